@@ -1,0 +1,43 @@
+"""The one module that owns coordinate conventions.
+
+- OpenCV camera frame (``cam``): x right, y down, z forward (the depth readers, key-points).
+- Blender camera frame (``bcam``): x right, y up, looking down -z.
+- World frame (``world``): Blender's, z up, metres.
+
+Transforms are 4x4 float64 matrices named ``T_<to>_<from>``: ``p_world = T_world_cam @ p_cam``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["T_BCAM_CAM", "T_CAM_BCAM", "transform_points", "look_at_T_world_cam"]
+
+#: OpenCV camera -> Blender camera: flip y and z.
+T_BCAM_CAM = np.diag([1.0, -1.0, -1.0, 1.0])
+T_CAM_BCAM = T_BCAM_CAM.copy()
+
+
+def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply 4x4 ``T`` to points (..., 3); returns the same shape and dtype."""
+    p = np.asarray(points)
+    out = p @ T[:3, :3].T.astype(p.dtype, copy=False) + T[:3, 3].astype(p.dtype, copy=False)
+    return out
+
+
+def look_at_T_world_cam(eye_world: np.ndarray, target_world: np.ndarray, up_world=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """Pose of an OpenCV camera at ``eye_world`` looking at ``target_world`` (z up world)."""
+    eye = np.asarray(eye_world, dtype=np.float64)
+    z = np.asarray(target_world, dtype=np.float64) - eye
+    n = np.linalg.norm(z)
+    if n < 1e-9:
+        raise ValueError("camera eye and target coincide")
+    z /= n
+    up = np.asarray(up_world, dtype=np.float64)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:  # looking straight up/down
+        x = np.cross(z, np.array([0.0, 1.0, 0.0]))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
