@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["T_BCAM_CAM", "T_CAM_BCAM", "transform_points", "look_at_T_world_cam"]
+__all__ = ["T_BCAM_CAM", "T_CAM_BCAM", "default_T_world_cam", "transform_points", "look_at_T_world_cam"]
 
 #: OpenCV camera -> Blender camera: flip y and z.
 T_BCAM_CAM = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -40,4 +40,15 @@ def look_at_T_world_cam(eye_world: np.ndarray, target_world: np.ndarray, up_worl
     y = np.cross(z, x)
     T = np.eye(4)
     T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
+
+
+def default_T_world_cam(height_m: float = 1.0) -> np.ndarray:
+    """Pose given to an imported camera whose extrinsics are unknown: at (0, 0, height_m),
+    looking along world +Y with its image 'down' along world -Z."""
+    T = np.eye(4)
+    T[:3, 0] = (1.0, 0.0, 0.0)   # camera x (right)   -> world +X
+    T[:3, 1] = (0.0, 0.0, -1.0)  # camera y (down)    -> world -Z
+    T[:3, 2] = (0.0, 1.0, 0.0)   # camera z (forward) -> world +Y
+    T[2, 3] = height_m
     return T

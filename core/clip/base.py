@@ -21,10 +21,13 @@ import numpy as np
 from ..camera import Intrinsics
 from ..errors import ClipFormatError
 
-__all__ = ["DepthClip", "DepthFrame", "validate_depth", "MAX_DEPTH_M"]
+__all__ = ["DepthClip", "DepthFrame", "validate_depth", "rate_from_timestamps", "MAX_DEPTH_M", "DEFAULT_FPS"]
 
 #: Largest depth any supported sensor reports; larger values are treated as corrupt.
 MAX_DEPTH_M = 100.0
+
+#: Frame rate assumed when a file states none and has fewer than two distinct timestamps.
+DEFAULT_FPS = 30.0
 
 
 @dataclass(frozen=True)
@@ -70,12 +73,27 @@ def validate_depth(depth_m: np.ndarray, intr: Intrinsics, where: str) -> np.ndar
     return out
 
 
+def rate_from_timestamps(timestamps_s: np.ndarray) -> float | None:
+    """Median frame rate (frames per second) of increasing timestamps (N,) in seconds.
+
+    None when there are fewer than two distinct timestamps (the rate is then unknown).
+    """
+    steps = np.diff(np.asarray(timestamps_s, dtype=np.float64))
+    steps = steps[steps > 0]
+    return float(1.0 / np.median(steps)) if steps.size else None
+
+
 class DepthClip(abc.ABC):
     """A sequence of depth frames with its camera.
 
     Attributes every reader sets: ``path`` (Path), ``format_name`` (str), ``intrinsics``
     (:class:`Intrinsics`), ``depth_unit_m`` (metres per raw unit of the file), ``fps`` (nominal
     frames per second) and ``timestamps_s`` ((N,) float64 seconds from the first frame).
+
+    Optional, with class defaults: ``distortion`` (dict of lens-distortion coefficients as the
+    file states them, or None when the format has none; frames are *not* undistorted),
+    ``fps_assumed`` (True when the file states no rate and ``fps`` is a default) and ``notes``
+    (tuple of human-readable remarks: assumed values, truncation, which intrinsics were used).
     """
 
     path: Path
@@ -84,6 +102,9 @@ class DepthClip(abc.ABC):
     depth_unit_m: float
     fps: float
     timestamps_s: np.ndarray
+    distortion: dict | None = None
+    fps_assumed: bool = False
+    notes: tuple[str, ...] = ()
 
     # -- what a reader implements -------------------------------------------------------
     @abc.abstractmethod
@@ -154,6 +175,9 @@ class DepthClip(abc.ABC):
             "depth_unit_m": self.depth_unit_m,
             "depth_range_m": [lo, hi],
             **self.intrinsics.as_dict(),
+            "fps_assumed": self.fps_assumed,
+            "distortion": self.distortion,
+            "notes": list(self.notes),
         }
 
     def __enter__(self) -> "DepthClip":

@@ -26,7 +26,15 @@ from ..camera import Intrinsics
 from ..errors import CalibrationError, ClipFormatError
 from .base import DepthClip
 
-__all__ = ["CanonicalClip", "CanonicalClipWriter", "write_canonical_clip", "FORMAT_ID", "read_png_header"]
+__all__ = [
+    "CanonicalClip",
+    "CanonicalClipWriter",
+    "write_canonical_clip",
+    "FORMAT_ID",
+    "read_png_header",
+    "check_png16",
+    "read_png16",
+]
 
 FORMAT_ID = "depth_mocap.clip/1"
 _FRAME_RE = re.compile(r"^(\d{6})\.png$")
@@ -47,6 +55,34 @@ def read_png_header(path: Path) -> tuple[int, int, int, int]:
     return w, h, bit_depth, colour
 
 
+def check_png16(path: Path, width: int, height: int, size_source: str) -> None:
+    """Raise :class:`ClipFormatError` unless ``path`` is a 16-bit grayscale PNG of ``width`` x ``height``.
+
+    Reads only the PNG header. ``size_source`` names where the expected size comes from.
+    """
+    w, h, bit_depth, colour = read_png_header(path)
+    if bit_depth != 16 or colour != 0:
+        raise ClipFormatError(
+            f"{path}: is a {bit_depth}-bit {_COLOUR_TYPES.get(colour, 'unknown')} PNG; depth frames must be "
+            "16-bit single-channel (grayscale) PNGs"
+        )
+    if (w, h) != (width, height):
+        raise ClipFormatError(f"{path}: is {w}x{h} pixels but {size_source} says {width}x{height}")
+
+
+def read_png16(path: Path, width: int, height: int, size_source: str) -> np.ndarray:
+    """Decode a 16-bit grayscale PNG into a (height, width) uint16 array, or :class:`ClipFormatError`."""
+    check_png16(path, width, height, size_source)
+    try:
+        buf = np.fromfile(path, dtype=np.uint8)
+    except OSError as exc:
+        raise ClipFormatError(f"{path}: cannot read ({exc.strerror})") from None
+    raw = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    if raw is None or raw.dtype != np.uint16 or raw.shape != (height, width):
+        raise ClipFormatError(f"{path}: the PNG is truncated or corrupt and cannot be decoded")
+    return raw
+
+
 def _load_camera_json(folder: Path) -> dict:
     cam_path = folder / "camera.json"
     if not cam_path.is_file():
@@ -55,7 +91,9 @@ def _load_camera_json(folder: Path) -> dict:
             "(see README, 'Canonical clip format')"
         )
     try:
-        cam = json.loads(cam_path.read_text(encoding="utf-8"))
+        cam = json.loads(cam_path.read_bytes())
+    except OSError as exc:
+        raise ClipFormatError(f"{cam_path}: cannot read ({exc.strerror})") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ClipFormatError(f"{cam_path}: not valid JSON ({exc})") from None
     if not isinstance(cam, dict):
@@ -96,6 +134,8 @@ class CanonicalClip(DepthClip):
             self.fps = float(cam["fps"])
         except (TypeError, ValueError):
             raise ClipFormatError(f"{where}: fps must be a number, got {cam['fps']!r}") from None
+        if not (math.isfinite(self.fps) and 0 < self.fps <= 10000):
+            raise ClipFormatError(f"{where}: fps = {cam['fps']!r} is absurd; expected 0-10000 frames per second")
         frames_dir = self.path / "frames"
         if not frames_dir.is_dir():
             raise ClipFormatError(f"{self.path}: no frames/ folder")
@@ -109,7 +149,7 @@ class CanonicalClip(DepthClip):
                 + ", ".join(f"{g:06d}.png" for g in gaps)
             )
         self._frames_dir = frames_dir
-        self.timestamps_s = np.arange(len(indices), dtype=np.float64) / self.fps if self.fps > 0 else np.zeros(0)
+        self.timestamps_s = np.arange(len(indices), dtype=np.float64) / self.fps
         self._check_nonempty()
 
     def frame_path(self, index: int) -> Path:
@@ -119,21 +159,7 @@ class CanonicalClip(DepthClip):
         return str(self.frame_path(index))
 
     def _read_depth_m(self, index: int) -> np.ndarray:
-        path = self.frame_path(index)
-        w, h, bit_depth, colour = read_png_header(path)
-        if bit_depth != 16 or colour != 0:
-            raise ClipFormatError(
-                f"{path}: is a {bit_depth}-bit {_COLOUR_TYPES.get(colour, 'unknown')} PNG; depth frames must be "
-                "16-bit single-channel (grayscale) PNGs"
-            )
-        if (w, h) != (self.intrinsics.width, self.intrinsics.height):
-            raise ClipFormatError(
-                f"{path}: is {w}x{h} pixels but camera.json says {self.intrinsics.width}x{self.intrinsics.height}"
-            )
-        buf = np.fromfile(path, dtype=np.uint8)
-        raw = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
-        if raw is None or raw.dtype != np.uint16 or raw.shape != (h, w):
-            raise ClipFormatError(f"{path}: the PNG is truncated or corrupt and cannot be decoded")
+        raw = read_png16(self.frame_path(index), self.intrinsics.width, self.intrinsics.height, "camera.json")
         return raw.astype(np.float32) * np.float32(self.depth_unit_m)
 
 

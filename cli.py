@@ -1,0 +1,210 @@
+"""The ``depth-mocap`` command line (plain Python) and ``blender --command depth_mocap`` (Blender).
+
+Sub-commands:
+  info CLIP                     format, frames, resolution, intrinsics, fps, depth range
+  simulate MOTION --out CLIP    render a depth clip + ground truth from BVH / ASF+AMC motion
+  import CLIP --save OUT.blend  import a clip into a new scene and save it (needs bpy)
+
+Errors exit with status 2 and a one-line message, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from .core.errors import MocapError
+from .core.progress import Progress
+
+__all__ = ["main", "blender_command", "build_parser"]
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr (a line per 10 % when stderr is not a terminal)."""
+
+    def __init__(self, stream=None, width: int = 30):
+        self.stream = stream or sys.stderr
+        self.width = width
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._last = (None, -1)
+        self._t0 = time.perf_counter()
+
+    def __call__(self, p: Progress) -> None:
+        frac = p.fraction
+        if self.tty:
+            n = int(frac * self.width)
+            rate = p.done / max(1e-9, time.perf_counter() - self._t0)
+            self.stream.write(f"\r{p.stage:>10} [{'#' * n}{'.' * (self.width - n)}] {p.done}/{p.total} {rate:6.1f}/s")
+            self.stream.flush()
+        else:
+            decile = int(frac * 10)
+            if (p.stage, decile) != self._last:
+                self._last = (p.stage, decile)
+                self.stream.write(f"{p.stage}: {p.done}/{p.total}\n")
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _run(job):
+    from .core.progress import drain
+
+    bar = ProgressBar()
+    try:
+        return drain(job, bar)
+    finally:
+        bar.close()
+
+
+def _fmt_info(d: dict) -> str:
+    lo, hi = d["depth_range_m"]
+    rng = "no valid depth" if math.isnan(lo) else f"{lo:.3f} - {hi:.3f} m"
+    lines = [
+        f"clip:        {d['path']}",
+        f"format:      {d['format']}",
+        f"frames:      {d['frames']} ({d['duration_s']:.2f} s at {d['fps']:g} fps)",
+        f"resolution:  {d['width']}x{d['height']}",
+        f"intrinsics:  fx={d['fx']:.3f} fy={d['fy']:.3f} cx={d['cx']:.3f} cy={d['cy']:.3f} (pixels)",
+        f"depth unit:  {d['depth_unit_m']:g} m",
+        f"depth range: {rng} (sampled frames)",
+    ]
+    for k, v in d.items():
+        if k not in {"path", "format", "frames", "duration_s", "fps", "width", "height", "fx", "fy", "cx", "cy",
+                     "depth_unit_m", "depth_range_m"}:
+            lines.append(f"{k + ':':<13}{v}")
+    return "\n".join(lines)
+
+
+def cmd_info(args) -> int:
+    from .core.clip import open_clip
+
+    with open_clip(args.clip) as clip:
+        d = clip.describe()
+    print(json.dumps(d, indent=2) if args.json else _fmt_info(d))
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from .core import sim
+
+    job = sim.simulate_cli(
+        args.motion, args.out, camera=args.camera, subject_spec=args.subject, asf=args.asf, fps=args.fps,
+        seconds=args.seconds, start_s=args.start, tpose_hold_s=args.tpose_hold, noise=not args.no_noise,
+        floor=not args.no_floor, walls=args.walls, clutter=args.clutter, seed=args.seed, scale=args.scale,
+        overwrite=args.overwrite,
+    )
+    result = _run(job)
+    summary = getattr(result, "summary", None)
+    print(summary() if callable(summary) else f"wrote {args.out}")
+    return 0
+
+
+def _ensure_blender(in_blender: bool):
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        raise MocapError(
+            "this command needs Blender's Python module; run it from the project environment "
+            "(.venv/dev/bin/depth-mocap, see README) or as 'blender --background --command depth_mocap ...'"
+        ) from None
+    import bpy
+
+    if not in_blender:
+        from . import register
+
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        if not hasattr(bpy.types.Scene, "depth_mocap"):
+            register()
+    return bpy
+
+
+def cmd_import(args, in_blender: bool = False) -> int:
+    bpy = _ensure_blender(in_blender)
+    from .addon import api
+    from .core.preview import ImportConfig, PreviewConfig
+
+    config = ImportConfig(preview=PreviewConfig(stride=args.stride), cache_dir=args.cache or "")
+    prepared = _run(api.import_clip_job(args.clip, config))
+    result = api.create_clip_objects(bpy.context, prepared, config)
+    print(result.summary())
+    if args.save:
+        out = Path(args.save).resolve()
+        if out.exists() and not args.overwrite:
+            raise MocapError(f"{out} exists; pass --overwrite or choose another path")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        bpy.ops.wm.save_as_mainfile(filepath=str(out), check_existing=False)
+        print(f"saved {out}")
+    return 0
+
+
+def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description="DepthMocap: markerless motion capture from depth clips")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("info", help="describe a depth clip")
+    p.add_argument("clip")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("simulate", help="render a depth clip with ground truth from motion capture")
+    p.add_argument("motion", help=".bvh, or .amc (with --asf or the .asf beside it)")
+    p.add_argument("--out", required=True, help="new clip folder")
+    p.add_argument("--asf", default=None)
+    p.add_argument("--camera", default="kinect_v1", help="sr3000, kinect_v1, kinect_v2, azure_nfov")
+    p.add_argument("--scale", type=float, default=1.0, help="resolution scale of the camera preset (0.5: half)")
+    p.add_argument("--subject", default=None, help="body shape, e.g. 'height=1.8,girth=1.1' (see README)")
+    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--seconds", type=float, default=None, help="length of motion to render (default: all)")
+    p.add_argument("--start", type=float, default=0.0, help="start time in the motion, seconds")
+    p.add_argument("--tpose-hold", type=float, default=1.0, help="T-pose hold prepended, seconds (0: none)")
+    p.add_argument("--no-noise", action="store_true", help="exact depth, no sensor model")
+    p.add_argument("--no-floor", action="store_true")
+    p.add_argument("--walls", action="store_true")
+    p.add_argument("--clutter", type=int, default=0, help="number of clutter objects")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("import", help="import a clip into a new Blender scene and save it")
+    p.add_argument("clip")
+    p.add_argument("--save", default=None, help="write the scene to this .blend")
+    p.add_argument("--stride", type=int, default=2, help="point-cloud preview stride")
+    p.add_argument("--cache", default=None, help="folder for converted clips")
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=cmd_import)
+    return ap
+
+
+def _dispatch(argv, prog: str, in_blender: bool) -> int:
+    args = build_parser(prog).parse_args(argv)
+    try:
+        if args.func is cmd_import:
+            return cmd_import(args, in_blender)
+        return args.func(args)
+    except MocapError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+def main(argv=None) -> int:
+    """Entry of the ``depth-mocap`` command."""
+    try:
+        return _dispatch(sys.argv[1:] if argv is None else argv, "depth-mocap", in_blender=False)
+    except SystemExit as exc:  # argparse
+        return int(exc.code or 0)
+
+
+def blender_command(argv) -> int:
+    """Entry of ``blender --command depth_mocap ...`` (registered by the extension)."""
+    try:
+        return _dispatch(list(argv), "blender --command depth_mocap", in_blender=True)
+    except SystemExit as exc:
+        return int(exc.code or 0)

@@ -1,0 +1,167 @@
+"""Small rotation helpers for motion capture: Euler angles, quaternions, slerp.
+
+Conventions (the whole ``core.motion`` package uses them):
+
+- Rotation matrices act on column vectors: ``v_parent = R @ v_child``; shape ``(..., 3, 3)``.
+- Quaternions are unit ``(w, x, y, z)`` arrays of shape ``(..., 4)``, named ``*_quat_wxyz``.
+- Angles are radians unless a name says ``_deg``.
+- Euler angles: ``axes`` is a string of ``X``/``Y``/``Z`` letters, one per angle.
+  *Intrinsic* (``intrinsic=True``, the BVH rule): ``R = R_axes[0] @ R_axes[1] @ R_axes[2]``,
+  each turn about the axis of the frame already turned by the previous ones.
+  *Extrinsic* (``intrinsic=False``, the Acclaim ASF/AMC rule): the turns are applied to the
+  vector in the listed order about fixed axes, ``R = R_axes[2] @ R_axes[1] @ R_axes[0]``.
+
+Everything is vectorised over leading axes; nothing loops over frames.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+__all__ = [
+    "axis_rotation_matrix",
+    "euler_to_matrix",
+    "matrix_to_quat_wxyz",
+    "quat_wxyz_to_matrix",
+    "quat_wxyz_continuous",
+    "quat_wxyz_slerp",
+    "rotation_between_vectors",
+    "rotation_about_z",
+]
+
+_AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
+
+
+def axis_rotation_matrix(axis: str, angle_rad: np.ndarray) -> np.ndarray:
+    """Right-handed rotation by ``angle_rad`` (any shape S) about ``axis`` ('X', 'Y' or 'Z').
+
+    Returns ``(*S, 3, 3)`` float64.
+    """
+    key = axis.upper()
+    if key not in _AXIS_INDEX:
+        raise ValueError(f"rotation axis must be one of X, Y, Z, got {axis!r}")
+    a = np.asarray(angle_rad, dtype=np.float64)
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros(a.shape + (3, 3), dtype=np.float64)
+    i = _AXIS_INDEX[key]
+    j, k = (i + 1) % 3, (i + 2) % 3
+    R[..., i, i] = 1.0
+    R[..., j, j] = c
+    R[..., k, k] = c
+    R[..., j, k] = -s
+    R[..., k, j] = s
+    return R
+
+
+def euler_to_matrix(angles_rad: np.ndarray, axes: str, *, intrinsic: bool = True) -> np.ndarray:
+    """Rotation matrices from Euler angles ``(..., k)`` about ``axes`` (k letters, e.g. 'ZYX').
+
+    ``intrinsic=True``: ``R = R_axes[0] @ R_axes[1] @ ...`` (BVH channel order).
+    ``intrinsic=False``: ``R = ... @ R_axes[1] @ R_axes[0]`` (ASF ``axis``/``dof`` order).
+    ``k`` may be 0 (identity), 1, 2 or 3; repeated axes are allowed. Returns ``(..., 3, 3)``.
+    """
+    a = np.asarray(angles_rad, dtype=np.float64)
+    if a.shape[-1:] != (len(axes),):
+        raise ValueError(f"got angles of shape {a.shape} for the {len(axes)} axes {axes!r}")
+    R = np.broadcast_to(np.eye(3), a.shape[:-1] + (3, 3)).copy()
+    for n, axis in enumerate(axes):
+        Rn = axis_rotation_matrix(axis, a[..., n])
+        R = R @ Rn if intrinsic else Rn @ R
+    return R
+
+
+def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(..., 4)`` (w, x, y, z), ``w >= 0``, of rotation matrices ``(..., 3, 3)``."""
+    R = np.asarray(R, dtype=np.float64)
+    lead = R.shape[:-2]
+    if R.size == 0:
+        return np.zeros(lead + (4,))
+    xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
+    q = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
+    q[q[:, 0] < 0] *= -1.0
+    return q.reshape(lead + (4,))
+
+
+def quat_wxyz_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` of quaternions ``(..., 4)`` (w, x, y, z); normalises first."""
+    q = np.asarray(q_wxyz, dtype=np.float64)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    if np.any(n < 1e-12):
+        raise ValueError("cannot make a rotation from a zero quaternion")
+    w, x, y, z = np.moveaxis(q / n, -1, 0)
+    R = np.empty(q.shape[:-1] + (3, 3), dtype=np.float64)
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - w * z)
+    R[..., 0, 2] = 2 * (x * z + w * y)
+    R[..., 1, 0] = 2 * (x * y + w * z)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - w * x)
+    R[..., 2, 0] = 2 * (x * z - w * y)
+    R[..., 2, 1] = 2 * (y * z + w * x)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def quat_wxyz_continuous(q_wxyz: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Flip quaternion signs along ``axis`` (time) so consecutive samples have a positive dot.
+
+    ``q`` and ``-q`` are the same rotation; continuous signs make linear filtering and
+    interpolation of the components meaningful. Returns a new array of the same shape.
+    """
+    q = np.moveaxis(np.array(q_wxyz, dtype=np.float64, copy=True), axis, 0)
+    if q.shape[0] > 1:
+        dots = np.sum(q[1:] * q[:-1], axis=-1)
+        flips = np.cumprod(np.where(dots < 0.0, -1.0, 1.0), axis=0)
+        q[1:] *= flips[..., None]
+    return np.moveaxis(q, 0, axis)
+
+
+def quat_wxyz_slerp(q0_wxyz: np.ndarray, q1_wxyz: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation along the shortest arc, ``t=0 -> q0``, ``t=1 -> q1``.
+
+    ``q0``, ``q1``: ``(..., 4)``; ``t``: broadcastable to ``(...)``. Returns unit ``(..., 4)``.
+    """
+    q0 = np.asarray(q0_wxyz, dtype=np.float64)
+    q1 = np.asarray(q1_wxyz, dtype=np.float64)
+    q0 = q0 / np.linalg.norm(q0, axis=-1, keepdims=True)
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    t = np.asarray(t, dtype=np.float64)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0.0, -q1, q1)
+    dot = np.clip(np.abs(dot), 0.0, 1.0)
+    theta = np.arccos(dot)
+    sin_theta = np.sin(theta)
+    near = sin_theta < 1e-6
+    safe = np.where(near, 1.0, sin_theta)
+    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+    w1 = np.where(near, t, np.sin(t * theta) / safe)
+    out = w0 * q0 + w1 * q1
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def rotation_between_vectors(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation ``R`` (3, 3) with ``R @ a/|a| == b/|b|`` for two 3-vectors.
+
+    Antiparallel vectors get a half turn about an axis perpendicular to ``a``.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    if na < 1e-12 or nb < 1e-12:
+        raise ValueError("rotation_between_vectors needs two non-zero vectors")
+    a, b = a / na, b / nb
+    v = np.cross(a, b)
+    c = float(np.dot(a, b))
+    if c < -1.0 + 1e-10:
+        perp = np.cross(a, [1.0, 0.0, 0.0])
+        if np.linalg.norm(perp) < 1e-6:
+            perp = np.cross(a, [0.0, 1.0, 0.0])
+        perp /= np.linalg.norm(perp)
+        return 2.0 * np.outer(perp, perp) - np.eye(3)
+    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + K + K @ K / (1.0 + c)
+
+
+def rotation_about_z(angle_rad: float) -> np.ndarray:
+    """Rotation (3, 3) by ``angle_rad`` about +z (a change of heading in the z-up world)."""
+    return axis_rotation_matrix("Z", float(angle_rad))

@@ -1,0 +1,1 @@
+"""Thin Blender operators (``mocap.*``): gather settings, call one API entry, report one line."""
