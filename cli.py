@@ -197,9 +197,14 @@ def _dispatch(argv, prog: str, in_blender: bool) -> int:
 def main(argv=None) -> int:
     """Entry of the ``depth-mocap`` command."""
     try:
-        return _dispatch(sys.argv[1:] if argv is None else argv, "depth-mocap", in_blender=False)
+        status = _dispatch(sys.argv[1:] if argv is None else argv, "depth-mocap", in_blender=False)
     except SystemExit as exc:  # argparse
-        return int(exc.code or 0)
+        status = int(exc.code or 0)
+    if "bpy" in sys.modules and argv is None:  # the command, not a call from Python code
+        from .addon import compat
+
+        compat.exit_process(status)
+    return status
 
 
 def blender_command(argv) -> int:

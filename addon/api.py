@@ -139,6 +139,7 @@ def create_clip_objects(context, prepared: PreparedClip, config: ImportConfig = 
     cam_data = bpy.data.cameras.new(f"{name}_camera")
     cam_data.lens = params.lens_mm
     cam_data.sensor_width = params.sensor_width_mm
+    cam_data.sensor_height = params.sensor_width_mm  # used when the fit is VERTICAL
     cam_data.sensor_fit = params.sensor_fit
     cam_data.shift_x, cam_data.shift_y = params.shift_x, params.shift_y
     cam_data.clip_start, cam_data.clip_end = 0.05, 100.0

@@ -20,6 +20,8 @@ __all__ = [
     "new_socket",
     "set_modifier_input",
     "get_modifier_input",
+    "module_crashes_at_exit",
+    "exit_process",
 ]
 
 
@@ -110,3 +112,23 @@ def get_modifier_input(modifier, socket_identifier: str):
     if "properties" in bpy.types.NodesModifier.bl_rna.properties:
         return getattr(modifier.properties.inputs, socket_identifier).value
     return modifier[socket_identifier]
+
+
+def module_crashes_at_exit() -> bool:
+    """The pip ``bpy`` module of the 4.2 line segfaults during interpreter teardown once any
+    Python class with methods was registered (seen with bpy 4.2.23; 5.0 and 5.3 exit cleanly).
+    Only the stand-alone module is affected: a real Blender binary exits through its own path.
+    There is no RNA feature to probe for a crash, so this one check is by version."""
+    return bpy.app.version < (4, 3, 0) and not bpy.app.binary_path
+
+
+def exit_process(status: int) -> None:
+    """Flush and end the process with ``status`` without interpreter teardown where the
+    module would crash in it (see :func:`module_crashes_at_exit`); otherwise do nothing."""
+    if module_crashes_at_exit():
+        import os
+        import sys
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)

@@ -48,7 +48,8 @@ class BlenderCameraParams:
     """A Blender camera equivalent to pinhole intrinsics.
 
     Blender measures the focal length and shifts against the sensor's fitted dimension
-    (``sensor_fit``); non-square pixels become the scene's pixel aspect.
+    (``sensor_fit``; the fitted dimension gets ``sensor_width_mm`` whichever it is); non-square
+    pixels become the scene's pixel aspect.
     """
 
     lens_mm: float

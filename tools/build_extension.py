@@ -11,7 +11,7 @@ cp313 builds of a package never share a zip):
 Every dependency except numpy (Blender ships it) is bundled as wheels downloaded with pip
 (``--no-deps``: the requirements file is the full pinned closure). Each zip is built and then
 validated with Blender's own packager (``bl_pkg/cli/blender_ext.py`` from the pip bpy module).
-Wheels are cached in build/wheels/; zips land in dist/ (or --out).
+Wheels are cached in build/wheels/ (or --wheel-cache); zips land in dist/<line>/ (or --out).
 """
 from __future__ import annotations
 
@@ -121,7 +121,7 @@ def stage(line: Line, platforms: list[str], wheels: dict[str, list[Path]], stage
 
 def build_line(line: Line, platforms: list[str], out_dir: Path, cache: Path) -> list[Path]:
     wheels = {p: download_wheels(line, p, cache) for p in platforms}
-    sdir = stage(line, platforms, wheels, ROOT / "build" / "stage" / line.name)
+    sdir = stage(line, platforms, wheels, out_dir / ".stage" / line.name)
     py, tool = blender_ext(line.packager_env)
     out = out_dir / line.name
     shutil.rmtree(out, ignore_errors=True)
@@ -133,6 +133,7 @@ def build_line(line: Line, platforms: list[str], out_dir: Path, cache: Path) -> 
     else:
         cmd += ["--output-filepath", str(out / f"depth_mocap-{_version()}-{platforms[0].replace('-', '_')}.zip")]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    shutil.rmtree(out_dir / ".stage", ignore_errors=True)
     zips = sorted(out.glob("*.zip"))
     for z in zips:
         subprocess.run([py, tool, "validate", str(z)], check=True)

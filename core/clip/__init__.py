@@ -4,17 +4,27 @@ See :mod:`.base` for the depth convention (float32 metres, 0 = no measurement).
 """
 from __future__ import annotations
 
-from .base import DepthClip, DepthFrame, validate_depth
+from .base import DepthClip, DepthFrame, rate_from_timestamps, validate_depth
 from .canonical import CanonicalClip, CanonicalClipWriter, write_canonical_clip
 from .detect import FORMATS, detect_format, open_clip
+from .mkv import MkvClip, azure_depth_intrinsics
+from .npz import NpzClip
+from .rosbag import RosbagClip
+from .tum import TumClip
 
 __all__ = [
     "DepthClip",
     "DepthFrame",
     "validate_depth",
+    "rate_from_timestamps",
     "CanonicalClip",
     "CanonicalClipWriter",
     "write_canonical_clip",
+    "TumClip",
+    "NpzClip",
+    "MkvClip",
+    "azure_depth_intrinsics",
+    "RosbagClip",
     "FORMATS",
     "detect_format",
     "open_clip",

@@ -17,6 +17,10 @@ inflating the bytes before it: the reader keeps one open decompression stream an
 forward, so sequential reading costs one pass over the file, but jumping *back* restarts the
 stream from the first frame (slow random access, never more than one frame in memory).
 Convert with ``np.savez`` when random access matters.
+
+Integrity: frame reads check no checksum (the zip CRC-32 covers the whole array; a
+compressed archive's is checked when a sequential pass reaches the end). Call
+:meth:`NpzClip.verify` to check a file of unknown history in one pass.
 """
 from __future__ import annotations
 
@@ -243,6 +247,20 @@ class NpzClip(DepthClip):
             self._drop_stream()
             raise ClipFormatError(f"{self.frame_label(index)}: the 'depth' array ends early (truncated archive)")
         return np.frombuffer(buf, dtype=self._dtype).reshape(self._shape[1:])
+
+    def verify(self) -> None:
+        """Check the whole depth array against the archive's CRC-32; :class:`ClipFormatError` if corrupt.
+
+        Reads (and for compressed archives inflates) the array once, 16 MiB at a time. Frame
+        reads check no checksum (a compressed archive's CRC is checked only when a sequential
+        pass reaches its end), so call this to vet a file of unknown history.
+        """
+        try:
+            with self._zip.open(self._member) as fh:
+                while fh.read(16 << 20):
+                    pass
+        except (OSError, EOFError, zipfile.BadZipFile, ValueError, zlib.error) as exc:
+            raise ClipFormatError(f"{self.path}: the 'depth' array is corrupt ({exc})") from None
 
     def _drop_stream(self) -> None:
         if self._stream is not None:

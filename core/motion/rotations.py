@@ -16,7 +16,6 @@ Everything is vectorised over leading axes; nothing loops over frames.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "axis_rotation_matrix",
@@ -63,21 +62,43 @@ def euler_to_matrix(angles_rad: np.ndarray, axes: str, *, intrinsic: bool = True
     a = np.asarray(angles_rad, dtype=np.float64)
     if a.shape[-1:] != (len(axes),):
         raise ValueError(f"got angles of shape {a.shape} for the {len(axes)} axes {axes!r}")
-    R = np.broadcast_to(np.eye(3), a.shape[:-1] + (3, 3)).copy()
-    for n, axis in enumerate(axes):
-        Rn = axis_rotation_matrix(axis, a[..., n])
+    if not axes:
+        return np.broadcast_to(np.eye(3), a.shape[:-1] + (3, 3)).copy()
+    R = axis_rotation_matrix(axes[0], a[..., 0])
+    for n in range(1, len(axes)):
+        Rn = axis_rotation_matrix(axes[n], a[..., n])
         R = R @ Rn if intrinsic else Rn @ R
     return R
 
 
 def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(..., 4)`` (w, x, y, z), ``w >= 0``, of rotation matrices ``(..., 3, 3)``."""
+    """Unit quaternions ``(..., 4)`` (w, x, y, z), ``w >= 0``, of rotation matrices ``(..., 3, 3)``.
+
+    Shepperd's method (branch on the largest of trace and diagonal, so no division by a small
+    number); ``R`` is assumed orthonormal.
+    """
     R = np.asarray(R, dtype=np.float64)
     lead = R.shape[:-2]
-    if R.size == 0:
-        return np.zeros(lead + (4,))
-    xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
-    q = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
+    m = R.reshape(-1, 3, 3)
+    m00, m01, m02 = m[:, 0, 0], m[:, 0, 1], m[:, 0, 2]
+    m10, m11, m12 = m[:, 1, 0], m[:, 1, 1], m[:, 1, 2]
+    m20, m21, m22 = m[:, 2, 0], m[:, 2, 1], m[:, 2, 2]
+    trace = m00 + m11 + m22
+    case = np.argmax(np.stack([trace, m00, m11, m22], axis=1), axis=1)
+    q = np.empty((m.shape[0], 4))
+    c = case == 0
+    s = 2.0 * np.sqrt(np.maximum(1.0 + trace[c], 1e-300))
+    q[c] = np.stack([0.25 * s, (m21[c] - m12[c]) / s, (m02[c] - m20[c]) / s, (m10[c] - m01[c]) / s], axis=1)
+    c = case == 1
+    s = 2.0 * np.sqrt(np.maximum(1.0 + m00[c] - m11[c] - m22[c], 1e-300))
+    q[c] = np.stack([(m21[c] - m12[c]) / s, 0.25 * s, (m01[c] + m10[c]) / s, (m02[c] + m20[c]) / s], axis=1)
+    c = case == 2
+    s = 2.0 * np.sqrt(np.maximum(1.0 + m11[c] - m00[c] - m22[c], 1e-300))
+    q[c] = np.stack([(m02[c] - m20[c]) / s, (m01[c] + m10[c]) / s, 0.25 * s, (m12[c] + m21[c]) / s], axis=1)
+    c = case == 3
+    s = 2.0 * np.sqrt(np.maximum(1.0 + m22[c] - m00[c] - m11[c], 1e-300))
+    q[c] = np.stack([(m10[c] - m01[c]) / s, (m02[c] + m20[c]) / s, (m12[c] + m21[c]) / s, 0.25 * s], axis=1)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0] *= -1.0
     return q.reshape(lead + (4,))
 

@@ -18,17 +18,7 @@ from dataclasses import asdict, dataclass, fields, replace
 import numpy as np
 
 from ..errors import ConfigError
-try:
-    from ..motion import STANDARD_JOINTS, STANDARD_PARENTS
-except ImportError:  # TEMPORARY until core/motion lands: the contract's tables
-    STANDARD_JOINTS = (
-        "pelvis", "spine", "chest", "neck", "head", "head_top",
-        "left_shoulder", "left_elbow", "left_wrist", "left_hand",
-        "right_shoulder", "right_elbow", "right_wrist", "right_hand",
-        "left_hip", "left_knee", "left_ankle", "left_toe",
-        "right_hip", "right_knee", "right_ankle", "right_toe",
-    )
-    STANDARD_PARENTS = (-1, 0, 1, 2, 3, 4, 2, 6, 7, 8, 2, 10, 11, 12, 0, 14, 15, 16, 0, 18, 19, 20)
+from ..motion import STANDARD_JOINTS, STANDARD_PARENTS
 
 __all__ = [
     "BodyShape",
@@ -38,6 +28,7 @@ __all__ = [
     "body_geometry",
     "retarget_positions",
     "estimate_source_height_m",
+    "tpose_standard_positions",
     "DEFAULT_HEIGHT_M",
 ]
 
@@ -386,6 +377,43 @@ def _topological_order() -> list[int]:
         if not progress:  # pragma: no cover - a malformed STANDARD_PARENTS table
             raise ConfigError("STANDARD_PARENTS is not a tree rooted at the pelvis")
     return order
+
+
+def tpose_standard_positions(shape: BodyShape, pelvis_xy_m=(0.0, 0.0), facing_deg: float = 90.0) -> np.ndarray:
+    """(22, 3) world standard joint positions of ``shape`` standing in a T-pose on z = 0.
+
+    The subject faces the horizontal direction ``facing_deg`` (degrees from world +X towards +Y;
+    90 = facing +Y, so the subject's left is -X), arms horizontal, legs straight.
+    """
+    s = shape
+    a = math.radians(facing_deg)
+    fwd = np.array([math.cos(a), math.sin(a), 0.0])
+    left = np.cross(_Z, fwd)  # up x forward = left (forward = left x up)
+    P = np.zeros((len(STANDARD_JOINTS), 3))
+    hip_z = s.ankle_height_m + s.shin_m + s.thigh_m
+    base = np.array([pelvis_xy_m[0], pelvis_xy_m[1], hip_z])
+    pos = {
+        "pelvis": base, "spine": base + _Z * 0.35 * s.torso_m, "chest": base + _Z * 0.70 * s.torso_m,
+        "neck": base + _Z * s.torso_m,
+    }
+    pos["head"] = pos["neck"] + _Z * (s.neck_m + 0.5 * s.head_m)
+    pos["head_top"] = pos["head"] + _Z * 0.5 * s.head_m
+    toe_dz = s.ankle_height_m - s.foot_r_m
+    toe_fwd = math.sqrt(max(s.foot_m ** 2 - toe_dz ** 2, 1e-6))
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        sh = pos["neck"] - _Z * 0.025 * s.height_m + sign * left * 0.5 * s.shoulder_width_m
+        pos[f"{side}_shoulder"] = sh
+        pos[f"{side}_elbow"] = sh + sign * left * s.upper_arm_m
+        pos[f"{side}_wrist"] = pos[f"{side}_elbow"] + sign * left * s.forearm_m
+        pos[f"{side}_hand"] = pos[f"{side}_wrist"] + sign * left * s.hand_m
+        hip = base + sign * left * 0.5 * s.hip_width_m
+        pos[f"{side}_hip"] = hip
+        pos[f"{side}_knee"] = hip - _Z * s.thigh_m
+        pos[f"{side}_ankle"] = pos[f"{side}_knee"] - _Z * s.shin_m
+        pos[f"{side}_toe"] = pos[f"{side}_ankle"] + fwd * toe_fwd - _Z * toe_dz
+    for name, p in pos.items():
+        P[_J[name]] = p
+    return P
 
 
 # --------------------------------------------------------------------------------------------

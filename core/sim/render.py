@@ -1,0 +1,493 @@
+"""Vectorised ray casting of analytic primitives into a pinhole depth image.
+
+Rays: pixel (u, v) (origin at the top-left pixel centre) casts the ray ``t * d`` from the
+camera centre with ``d = ((u - cx) / fx, (v - cy) / fy, 1)`` in the OpenCV camera frame. Since
+``d_z = 1`` the ray parameter ``t`` of a hit *is* its depth z along the optical axis (not the
+ray length), which is what depth cameras report.
+
+Every primitive group (:class:`Spheres`, :class:`Ellipsoids`, :class:`Capsules`,
+:class:`Cylinders`, :class:`Boxes`, :class:`Planes`) holds K items as arrays. The renderer
+computes each item's image-space bounding box analytically (exact for spheres and ellipsoids,
+the union of the end spheres for capsules and cylinders, projected corners for boxes) and
+intersects only the rays of those pixels, so cost grows with the covered pixels, not the image.
+Quadrics are solved in cross-product form (``disc = r^2 |d|^2 - |c x d|^2``) so float32 keeps
+sub-0.1 mm accuracy at room distances. Misses produce NaN, which fails every depth comparison.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..camera import Intrinsics, pixel_rays
+from ..errors import ConfigError
+
+__all__ = [
+    "Spheres", "Ellipsoids", "Capsules", "Cylinders", "Boxes", "Planes",
+    "RenderResult", "DepthRenderer", "render_depth", "BACKGROUND_LABEL",
+]
+
+#: label of pixels where no primitive is hit
+BACKGROUND_LABEL = -1
+
+
+def _arr(name: str, v, shape_tail: tuple[int, ...]) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64)
+    if a.ndim == len(shape_tail):  # a single item
+        a = a[None]
+    if a.ndim != len(shape_tail) + 1 or a.shape[1:] != shape_tail:
+        raise ConfigError(f"primitive {name} must have shape (K, {', '.join(map(str, shape_tail))}), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError(f"primitive {name} holds NaN or inf")
+    return a
+
+
+def _vec(name: str, v, k: int, positive: bool = True) -> np.ndarray:
+    a = np.broadcast_to(np.asarray(v, dtype=np.float64), (k,)).copy()
+    if not np.all(np.isfinite(a)) or (positive and np.any(a <= 0)):
+        raise ConfigError(f"primitive {name} must be finite{' and positive' if positive else ''}, got {a}")
+    return a
+
+
+def _labels(v, k: int) -> np.ndarray:
+    a = np.broadcast_to(np.asarray(v), (k,))
+    if not np.issubdtype(a.dtype, np.integer) or np.any(a < -1) or np.any(a > 127):
+        raise ConfigError(f"primitive labels must be integers in -1..127, got {v!r}")
+    return a.astype(np.int8)
+
+
+def _rot(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ConfigError(f"a transform must be a 4x4 matrix, got shape {T.shape}")
+    return T[:3, :3], T[:3, 3]
+
+
+@dataclass(frozen=True)
+class Spheres:
+    """K spheres: ``centre_m`` (K, 3), ``radius_m`` (K,), ``label`` (K,) int8."""
+
+    centre_m: np.ndarray
+    radius_m: np.ndarray
+    label: np.ndarray
+
+    def __post_init__(self):
+        c = _arr("sphere centre_m", self.centre_m, (3,))
+        object.__setattr__(self, "centre_m", c)
+        object.__setattr__(self, "radius_m", _vec("sphere radius_m", self.radius_m, len(c)))
+        object.__setattr__(self, "label", _labels(self.label, len(c)))
+
+    def transformed(self, T: np.ndarray) -> "Spheres":
+        R, t = _rot(T)
+        return Spheres(self.centre_m @ R.T + t, self.radius_m, self.label)
+
+
+@dataclass(frozen=True)
+class Ellipsoids:
+    """K ellipsoids: ``centre_m`` (K, 3), ``axes`` (K, 3, 3) unit axes as columns,
+    ``semi_axes_m`` (K, 3) half lengths along those axes, ``label`` (K,)."""
+
+    centre_m: np.ndarray
+    axes: np.ndarray
+    semi_axes_m: np.ndarray
+    label: np.ndarray
+
+    def __post_init__(self):
+        c = _arr("ellipsoid centre_m", self.centre_m, (3,))
+        k = len(c)
+        ax = _arr("ellipsoid axes", self.axes, (3, 3))
+        s = _arr("ellipsoid semi_axes_m", self.semi_axes_m, (3,))
+        if ax.shape[0] != k or s.shape[0] != k or np.any(s <= 0):
+            raise ConfigError("ellipsoid axes / semi_axes_m must match the centres and be positive")
+        object.__setattr__(self, "centre_m", c)
+        object.__setattr__(self, "axes", ax)
+        object.__setattr__(self, "semi_axes_m", s)
+        object.__setattr__(self, "label", _labels(self.label, k))
+
+    def transformed(self, T: np.ndarray) -> "Ellipsoids":
+        R, t = _rot(T)
+        return Ellipsoids(self.centre_m @ R.T + t, R @ self.axes, self.semi_axes_m, self.label)
+
+
+@dataclass(frozen=True)
+class Capsules:
+    """K capsules (segment ``p0_m`` -> ``p1_m`` (K, 3) swept by a ball of ``radius_m`` (K,))."""
+
+    p0_m: np.ndarray
+    p1_m: np.ndarray
+    radius_m: np.ndarray
+    label: np.ndarray
+
+    def __post_init__(self):
+        a = _arr("capsule p0_m", self.p0_m, (3,))
+        b = _arr("capsule p1_m", self.p1_m, (3,))
+        if a.shape != b.shape:
+            raise ConfigError("capsule p0_m and p1_m must have the same shape")
+        object.__setattr__(self, "p0_m", a)
+        object.__setattr__(self, "p1_m", b)
+        object.__setattr__(self, "radius_m", _vec("capsule radius_m", self.radius_m, len(a)))
+        object.__setattr__(self, "label", _labels(self.label, len(a)))
+
+    def transformed(self, T: np.ndarray):
+        R, t = _rot(T)
+        return type(self)(self.p0_m @ R.T + t, self.p1_m @ R.T + t, self.radius_m, self.label)
+
+
+@dataclass(frozen=True)
+class Cylinders(Capsules):
+    """K capped (flat-ended) cylinders along ``p0_m`` -> ``p1_m`` with ``radius_m``."""
+
+
+@dataclass(frozen=True)
+class Boxes:
+    """K oriented boxes: ``centre_m`` (K, 3), ``axes`` (K, 3, 3) columns, ``half_extents_m`` (K, 3)."""
+
+    centre_m: np.ndarray
+    axes: np.ndarray
+    half_extents_m: np.ndarray
+    label: np.ndarray
+
+    def __post_init__(self):
+        c = _arr("box centre_m", self.centre_m, (3,))
+        k = len(c)
+        ax = _arr("box axes", self.axes, (3, 3))
+        h = _arr("box half_extents_m", self.half_extents_m, (3,))
+        if ax.shape[0] != k or h.shape[0] != k or np.any(h <= 0):
+            raise ConfigError("box axes / half_extents_m must match the centres and be positive")
+        object.__setattr__(self, "centre_m", c)
+        object.__setattr__(self, "axes", ax)
+        object.__setattr__(self, "half_extents_m", h)
+        object.__setattr__(self, "label", _labels(self.label, k))
+
+    def transformed(self, T: np.ndarray) -> "Boxes":
+        R, t = _rot(T)
+        return Boxes(self.centre_m @ R.T + t, R @ self.axes, self.half_extents_m, self.label)
+
+
+@dataclass(frozen=True)
+class Planes:
+    """K infinite planes ``normal . p = offset_m``: ``normal`` (K, 3) (normalised here), ``offset_m`` (K,)."""
+
+    normal: np.ndarray
+    offset_m: np.ndarray
+    label: np.ndarray
+
+    def __post_init__(self):
+        n = _arr("plane normal", self.normal, (3,))
+        norm = np.linalg.norm(n, axis=1)
+        if np.any(norm < 1e-9):
+            raise ConfigError("a plane normal has zero length")
+        object.__setattr__(self, "normal", n / norm[:, None])
+        object.__setattr__(self, "offset_m", _vec("plane offset_m", np.asarray(self.offset_m) / norm, len(n), False))
+        object.__setattr__(self, "label", _labels(self.label, len(n)))
+
+    def transformed(self, T: np.ndarray) -> "Planes":
+        R, t = _rot(T)
+        n = self.normal @ R.T
+        return Planes(n, self.offset_m + n @ t, self.label)
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """``depth_m`` (H, W) float32 z along the optical axis, 0 = nothing hit; ``label`` (H, W)
+    int8 primitive labels, :data:`BACKGROUND_LABEL` (-1) = nothing hit, or None."""
+
+    depth_m: np.ndarray
+    label: np.ndarray | None
+
+
+class DepthRenderer:
+    """Ray caster for one camera; keeps the per-pixel ray tables between frames.
+
+    ``near_m``: hits closer than this are ignored (a primitive reaching behind the camera is
+    cast over the whole image with this check instead of a bounding box).
+    """
+
+    def __init__(self, intrinsics: Intrinsics, near_m: float = 0.05):
+        if not isinstance(intrinsics, Intrinsics):
+            raise ConfigError(f"DepthRenderer needs Intrinsics, got {type(intrinsics).__name__}")
+        if not (math.isfinite(near_m) and 0 < near_m < 10):
+            raise ConfigError(f"near_m = {near_m!r} must be between 0 and 10 m")
+        self.intrinsics = intrinsics
+        self.near_m = float(near_m)
+        self.width, self.height = intrinsics.width, intrinsics.height
+        xs, ys = pixel_rays(intrinsics)  # float32 (W,), (H,)
+        self._x = xs[None, :]
+        self._y = ys[:, None]
+        self._x2 = self._x * self._x
+        self._y2 = self._y * self._y
+        self._dd = (self._x2 + self._y2 + np.float32(1.0)).astype(np.float32)  # |d|^2, (H, W)
+        self._xy = (self._y * self._x).astype(np.float32)  # (H, W)
+        self._fx, self._fy = intrinsics.fx, intrinsics.fy
+        self._cx, self._cy = intrinsics.cx, intrinsics.cy
+        self._full = (slice(0, self.height), slice(0, self.width))
+        self._dispatch = {
+            Spheres: self._spheres, Ellipsoids: self._ellipsoids, Capsules: self._capsules,
+            Cylinders: self._cylinders, Boxes: self._boxes, Planes: self._planes,
+        }
+
+    # -- public ---------------------------------------------------------------------------
+    def render(self, groups: Sequence, T_cam_world: np.ndarray | None = None,
+               with_labels: bool = True) -> RenderResult:
+        """Z-buffer every primitive of ``groups``; ``T_cam_world`` maps them into the camera frame
+        (None = already in the OpenCV camera frame)."""
+        zb = np.full((self.height, self.width), np.inf, dtype=np.float32)
+        lab = np.full((self.height, self.width), BACKGROUND_LABEL, dtype=np.int8) if with_labels else None
+        with np.errstate(all="ignore"):
+            for g in groups:
+                fn = self._dispatch.get(type(g))
+                if fn is None:
+                    raise ConfigError(f"cannot render a {type(g).__name__}; use the primitive groups of core.sim.render")
+                fn(g.transformed(T_cam_world) if T_cam_world is not None else g, zb, lab)
+        zb[np.isinf(zb)] = 0.0
+        return RenderResult(zb, lab)
+
+    # -- helpers --------------------------------------------------------------------------
+    def _window(self, u_lo, u_hi, v_lo, v_hi):
+        """Pixel slices covering the image-space box [u_lo, u_hi] x [v_lo, v_hi] (+1 px margin)."""
+        u0 = max(0, int(math.floor(u_lo)))
+        u1 = min(self.width, int(math.ceil(u_hi)) + 1)
+        v0 = max(0, int(math.floor(v_lo)))
+        v1 = min(self.height, int(math.ceil(v_hi)) + 1)
+        if u0 >= u1 or v0 >= v1:
+            return None
+        return slice(v0, v1), slice(u0, u1)
+
+    def _quadric_limits(self, c: np.ndarray, A: np.ndarray):
+        """Exact image-space extents of K ellipsoids ``(p-c)^T A^-1 (p-c) <= 1`` (A = R S^2 R^T).
+
+        Returns ``(lims, state)``: lims (K, 4) = u_lo, u_hi, v_lo, v_hi in pixels (unclipped,
+        valid where state == 1); state 1 = wholly beyond ``near_m``, 0 = straddles the near
+        plane (cast over the whole image with the near check), -1 = wholly behind (skip).
+        Tangent planes ``x = k z`` through the camera centre: (c_x - k c_z)^2 = A_xx - 2k A_xz + k^2 A_zz.
+        """
+        cz = c[:, 2]
+        ext_z = np.sqrt(np.maximum(A[:, 2, 2], 0.0))
+        qa = cz * cz - A[:, 2, 2]
+        lims = np.empty((len(c), 4))
+        with np.errstate(all="ignore"):
+            for i, (fi, pi) in enumerate(((self._fx, self._cx), (self._fy, self._cy))):
+                ci = c[:, i]
+                qb = ci * cz - A[:, i, 2]
+                disc = np.sqrt(np.maximum(qb * qb - qa * (ci * ci - A[:, i, i]), 0.0))
+                lims[:, 2 * i] = fi * (qb - disc) / qa + pi
+                lims[:, 2 * i + 1] = fi * (qb + disc) / qa + pi
+        state = np.where(cz - ext_z > self.near_m, 1, np.where(cz + ext_z > self.near_m, 0, -1))
+        return lims, state
+
+    def _windows(self, lims, state):
+        """Per item: pixel window (tuple of slices), None (nothing to cast) and the near flag."""
+        out = []
+        for k in range(len(state)):
+            if state[k] == 1:
+                out.append((self._window(*lims[k]), False))
+            elif state[k] == 0:
+                out.append((self._full, True))
+            else:
+                out.append((None, False))
+        return out
+
+    def _commit(self, zb, lab, win, t, label, ok=None, near=False):
+        zv = zb[win]
+        m = t < zv  # NaN (a miss) compares False
+        if ok is not None:
+            m &= ok
+        if near:
+            m &= t > self.near_m
+        np.copyto(zv, t, where=m)
+        if lab is not None:
+            np.copyto(lab[win], np.int8(label), where=m)
+
+    def _rays(self, win):
+        rs, cs = win
+        return self._x[:, cs], self._y[rs, :]
+
+    def _lin(self, X, Y, a, b, c):
+        """a x + b y + c over the window, (h, w) float32."""
+        return X * float(a) + (Y * float(b) + float(c))
+
+    # -- primitive kinds ------------------------------------------------------------------
+    def _sphere_one(self, zb, lab, win, c, r, label, near):
+        X, Y = self._rays(win)
+        cx, cy, cz = float(c[0]), float(c[1]), float(c[2])
+        # |c x d|^2 with d = (x, y, 1): components (cy - cz y, cz x - cx, cx y - cy x)
+        e0 = Y * (-cz) + cy
+        e1 = X * cz - cx
+        e2 = self._lin(X, Y, -cy, cx, 0.0)
+        cr2 = e0 * e0 + e1 * e1
+        e2 *= e2
+        cr2 += e2
+        dd = self._dd[win]
+        disc = dd * float(r * r)
+        disc -= cr2
+        np.sqrt(disc, out=disc)
+        t = self._lin(X, Y, cx, cy, cz)  # c . d
+        t -= disc
+        t /= dd
+        self._commit(zb, lab, win, t, label, near=near)
+
+    def _spheres(self, g: Spheres, zb, lab):
+        r2 = g.radius_m ** 2
+        A = np.zeros((len(r2), 3, 3))
+        A[:, [0, 1, 2], [0, 1, 2]] = r2[:, None]
+        for k, (win, near) in enumerate(self._windows(*self._quadric_limits(g.centre_m, A))):
+            if win is not None:
+                self._sphere_one(zb, lab, win, g.centre_m[k], g.radius_m[k], g.label[k], near)
+
+    def _ellipsoids(self, g: Ellipsoids, zb, lab):
+        R, s = g.axes, g.semi_axes_m
+        A = np.einsum("kij,kj,klj->kil", R, s * s, R)
+        wins = self._windows(*self._quadric_limits(g.centre_m, A))
+        # unit-sphere space: q = M (p - c), M = S^-1 R^T
+        M = np.swapaxes(R, 1, 2) / s[:, :, None]
+        cp = np.einsum("kij,kj->ki", M, g.centre_m)  # c' = M c
+        for k, (win, near) in enumerate(wins):
+            if win is None:
+                continue
+            X, Y = self._rays(win)
+            Mk, c = M[k], cp[k]
+            Q = Mk.T @ Mk  # |d'|^2 = d^T Q d
+            a = self._xy[win] * float(2 * Q[0, 1])
+            a += (self._x2[:, win[1]] * float(Q[0, 0]) + X * float(2 * Q[0, 2])) + \
+                 (self._y2[win[0], :] * float(Q[1, 1]) + Y * float(2 * Q[1, 2]) + float(Q[2, 2]))
+            Nm = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]]) @ Mk  # c' x d'
+            disc = a.copy()
+            for row in Nm:
+                e = self._lin(X, Y, *row)
+                e *= e
+                disc -= e
+            np.sqrt(disc, out=disc)
+            g_ = Mk.T @ c
+            t = self._lin(X, Y, *g_)  # c' . d'
+            t -= disc
+            t /= a
+            self._commit(zb, lab, win, t, g.label[k], near=near)
+
+    def _segment_windows(self, g):
+        """Per item: (hull window, end-0 window, end-1 window, near flag) of a swept segment.
+
+        The image box of the capsule hull is the union of its end balls' boxes (projection
+        preserves convex hulls); a cylinder of the same radius lies inside that capsule.
+        """
+        r2 = g.radius_m ** 2
+        A = np.zeros((len(r2), 3, 3))
+        A[:, [0, 1, 2], [0, 1, 2]] = r2[:, None]
+        l0, s0 = self._quadric_limits(g.p0_m, A)
+        l1, s1 = self._quadric_limits(g.p1_m, A)
+        out = []
+        for k in range(len(r2)):
+            if s0[k] == 1 and s1[k] == 1:
+                hull = (min(l0[k, 0], l1[k, 0]), max(l0[k, 1], l1[k, 1]),
+                        min(l0[k, 2], l1[k, 2]), max(l0[k, 3], l1[k, 3]))
+                out.append((self._window(*hull), self._window(*l0[k]), self._window(*l1[k]), False))
+            elif s0[k] == -1 and s1[k] == -1:
+                out.append((None, None, None, False))
+            else:
+                out.append((self._full, None if s0[k] == -1 else self._full,
+                            None if s1[k] == -1 else self._full, True))
+        return out
+
+    def _body(self, zb, lab, win, pa, pb, r, label, near):
+        """Side surface of the cylinder pa-pb clipped to the segment (cross-product form)."""
+        X, Y = self._rays(win)
+        ba = pb - pa
+        baba = float(ba @ ba)
+        if baba < 1e-18:
+            return
+        # C = d x ba = (y ba2 - ba1, ba0 - x ba2, x ba1 - y ba0); A = |C|^2
+        c0 = Y * float(ba[2]) - float(ba[1])
+        c1 = X * float(-ba[2]) + float(ba[0])
+        A = c0 * c0 + c1 * c1
+        c2 = self._lin(X, Y, ba[1], -ba[0], 0.0)
+        c2 *= c2
+        A += c2
+        s = self._lin(X, Y, *np.cross(ba, pa))  # d . (ba x pa)
+        s *= s
+        disc = A * float(r * r)
+        disc -= s
+        np.sqrt(disc, out=disc)
+        disc *= math.sqrt(baba)
+        t = self._lin(X, Y, *(baba * pa - float(ba @ pa) * ba))  # B = d . (baba pa - (ba.pa) ba)
+        t -= disc
+        t /= A
+        y = self._lin(X, Y, *ba)  # d . ba
+        y *= t
+        y -= float(ba @ pa)  # axial coordinate of the hit * |ba|
+        ok = y >= 0
+        ok &= y <= baba
+        self._commit(zb, lab, win, t, label, ok=ok, near=near)
+
+    def _capsules(self, g: Capsules, zb, lab):
+        for k, (win, w0, w1, near) in enumerate(self._segment_windows(g)):
+            if win is None:
+                continue
+            pa, pb, r, label = g.p0_m[k], g.p1_m[k], float(g.radius_m[k]), g.label[k]
+            self._body(zb, lab, win, pa, pb, r, label, near)
+            for p, w in ((pa, w0), (pb, w1)):
+                if w is not None:
+                    self._sphere_one(zb, lab, w, p, r, label, near)
+
+    def _cylinders(self, g: Cylinders, zb, lab):
+        for k, (win, w0, w1, near) in enumerate(self._segment_windows(g)):
+            if win is None:
+                continue
+            pa, pb, r, label = g.p0_m[k], g.p1_m[k], float(g.radius_m[k]), g.label[k]
+            self._body(zb, lab, win, pa, pb, r, label, near)
+            ba = pb - pa
+            for p, w in ((pa, w0), (pb, w1)):
+                if w is None:
+                    continue
+                X, Y = self._rays(w)
+                t = self._lin(X, Y, *ba)  # d . ba
+                np.divide(float(ba @ p), t, out=t)  # plane through p with normal ba
+                # |t d - p|^2 <= r^2
+                q = self._dd[w] * t
+                q -= self._lin(X, Y, *(2 * p))
+                q *= t
+                q += float(p @ p) - r * r
+                self._commit(zb, lab, w, t, label, ok=q <= 0, near=near)
+
+    def _boxes(self, g: Boxes, zb, lab):
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+        for k in range(len(g.centre_m)):
+            c, R, h = g.centre_m[k], g.axes[k], g.half_extents_m[k]
+            corners = c + (signs * h) @ R.T
+            if np.all(corners[:, 2] > self.near_m):
+                u = self._fx * corners[:, 0] / corners[:, 2] + self._cx
+                v = self._fy * corners[:, 1] / corners[:, 2] + self._cy
+                win, near = self._window(u.min(), u.max(), v.min(), v.max()), False
+            elif np.any(corners[:, 2] > self.near_m):
+                win, near = self._full, True
+            else:
+                continue
+            if win is None:
+                continue
+            X, Y = self._rays(win)
+            o = -(R.T @ c)  # ray origin in box coordinates
+            tn = tf = None
+            for i in range(3):
+                di = self._lin(X, Y, *R[:, i])
+                np.reciprocal(di, out=di)
+                t1 = di * float(-h[i] - o[i])
+                t2 = di * float(h[i] - o[i])
+                lo = np.minimum(t1, t2)
+                hi = np.maximum(t1, t2, out=t1)
+                tn = lo if tn is None else np.maximum(tn, lo, out=tn)
+                tf = hi if tf is None else np.minimum(tf, hi, out=tf)
+            self._commit(zb, lab, win, tn, g.label[k], ok=tn <= tf, near=True)
+
+    def _planes(self, g: Planes, zb, lab):
+        X, Y = self._x, self._y
+        for k in range(len(g.normal)):
+            n = g.normal[k]
+            t = self._lin(X, Y, *n)
+            np.divide(float(g.offset_m[k]), t, out=t)
+            self._commit(zb, lab, self._full, t, g.label[k], near=True)
+
+
+def render_depth(groups: Sequence, intrinsics: Intrinsics, T_cam_world: np.ndarray | None = None,
+                 with_labels: bool = True) -> RenderResult:
+    """One-shot :meth:`DepthRenderer.render` (build a :class:`DepthRenderer` to render many frames)."""
+    return DepthRenderer(intrinsics).render(groups, T_cam_world, with_labels)

@@ -1,0 +1,226 @@
+"""Depth-sensor error model: noise, quantisation, flying pixels, dropouts and range limits.
+
+:meth:`SensorModel.apply` turns an exact rendered depth image (float32 metres along the
+optical axis, 0 = nothing hit) into what the sensor would report, in this order:
+
+1. discontinuities: a pixel is on an *edge* when a 3x3 neighbour is invalid or differs by more
+   than ``edge_jump_m``;
+2. flying pixels: with probability ``flying_pixel_rate`` an edge pixel between two valid
+   surfaces takes a mixed depth ``z_near + a (z_far - z_near)``, ``a ~ U(0.1, 0.9)``, where
+   z_near / z_far are the 3x3 minimum / maximum (a time-of-flight pixel integrating both
+   returns);
+3. edge dropouts: with probability ``edge_dropout_rate`` an edge pixel reports nothing
+   (structured-light shadows, low-amplitude ToF pixels);
+4. Gaussian noise of standard deviation :meth:`sigma_m` ``= sigma_const_m + sigma_linear * z +
+   sigma_quadratic_per_m * z^2``;
+5. quantisation: structured light rounds the disparity ``f b / z`` to ``disparity_step_px``;
+   every sensor then rounds to ``depth_unit_m``;
+6. random dropouts (each valid pixel with probability ``dropout_rate``);
+7. range: depths outside ``[min_range_m, max_range_m]`` become 0.
+
+Randomness comes only from the ``numpy.random.Generator`` passed in, so a seed reproduces
+every frame.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+import cv2
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = ["SensorModel", "SENSOR_PRESETS", "sensor_preset", "frame_rng"]
+
+_KINDS = ("tof", "structured_light")
+_K3 = np.ones((3, 3), np.uint8)
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Error model of one depth camera (see the module notes for the order of effects).
+
+    kind: ``"tof"`` (time of flight) or ``"structured_light"``.
+    sigma_const_m, sigma_linear (per metre of depth, unitless), sigma_quadratic_per_m (1/m):
+    Gaussian noise std ``sigma(z) = c + l z + q z^2`` metres.
+    depth_unit_m: output step (0 = continuous). Structured light only: disparity_focal_px and
+    baseline_m (native sensor, independent of the rendered resolution), disparity_step_px.
+    min_range_m / max_range_m: measured interval. dropout_rate: i.i.d. missing pixels;
+    edge_dropout_rate / flying_pixel_rate: probabilities per edge pixel; edge_jump_m: depth
+    step that counts as a discontinuity.
+    """
+
+    name: str = "generic_tof"
+    kind: str = "tof"
+    sigma_const_m: float = 0.0015
+    sigma_linear: float = 0.0015
+    sigma_quadratic_per_m: float = 0.0
+    depth_unit_m: float = 0.001
+    disparity_focal_px: float = 580.0
+    baseline_m: float = 0.075
+    disparity_step_px: float = 0.125
+    min_range_m: float = 0.5
+    max_range_m: float = 4.5
+    dropout_rate: float = 0.001
+    edge_dropout_rate: float = 0.1
+    flying_pixel_rate: float = 0.3
+    edge_jump_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.kind not in _KINDS:
+            raise ConfigError(f"sensor kind {self.kind!r} is unknown; choose one of: {', '.join(_KINDS)}")
+        for f in fields(self):
+            if f.name in ("name", "kind"):
+                continue
+            v = getattr(self, f.name)
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                raise ConfigError(f"sensor {f.name} must be a number, got {v!r}") from None
+            if isinstance(v, bool) or not math.isfinite(fv) or fv < 0:
+                raise ConfigError(f"sensor {f.name} must be a finite non-negative number, got {v!r}")
+            object.__setattr__(self, f.name, fv)
+        for name in ("dropout_rate", "edge_dropout_rate", "flying_pixel_rate"):
+            if getattr(self, name) > 1:
+                raise ConfigError(f"sensor {name} is a probability (0-1), got {getattr(self, name):g}")
+        if not 0 <= self.min_range_m < self.max_range_m <= 100:
+            raise ConfigError(
+                f"sensor range {self.min_range_m:g}-{self.max_range_m:g} m is invalid; need 0 <= min < max <= 100 m"
+            )
+        if self.sigma_const_m > 0.5 or self.sigma_linear > 0.2 or self.sigma_quadratic_per_m > 0.1:
+            raise ConfigError("sensor noise coefficients are absurd (over 0.5 m, 20 % or 0.1 z^2); check the units")
+        if self.depth_unit_m > 0.1:
+            raise ConfigError(f"sensor depth_unit_m = {self.depth_unit_m:g} m is absurd; use e.g. 0.001")
+        if self.kind == "structured_light" and (self.disparity_focal_px <= 0 or self.baseline_m <= 0
+                                                or self.disparity_step_px <= 0):
+            raise ConfigError("a structured-light sensor needs positive disparity_focal_px, baseline_m, disparity_step_px")
+
+    # -- the model ------------------------------------------------------------------------
+    def sigma_m(self, z_m):
+        """Gaussian noise standard deviation (metres) at depth ``z_m`` (scalar or array)."""
+        z = np.asarray(z_m, dtype=np.float64) if not isinstance(z_m, np.ndarray) else z_m
+        return self.sigma_const_m + z * (self.sigma_linear + z * self.sigma_quadratic_per_m)
+
+    def quantisation_step_m(self, z_m):
+        """Depth step (metres) of the output at depth ``z_m``: the disparity step for structured
+        light (``step_px z^2 / (f b)``, to first order) or ``depth_unit_m``, whichever is larger."""
+        z = np.asarray(z_m, dtype=np.float64)
+        step = np.full_like(z, self.depth_unit_m)
+        if self.kind == "structured_light":
+            step = np.maximum(step, self.disparity_step_px * z * z / (self.disparity_focal_px * self.baseline_m))
+        return step
+
+    def expected_error_std_m(self, z_m):
+        """Standard deviation of (noisy - exact) on a flat surface at ``z_m``, edges and dropouts
+        aside: ``sqrt(sigma^2 + step^2 / 12)`` (Gaussian noise plus uniform rounding error)."""
+        return np.sqrt(np.square(self.sigma_m(z_m)) + np.square(self.quantisation_step_m(z_m)) / 12.0)
+
+    def replace(self, **changes) -> "SensorModel":
+        return replace(self, **changes)
+
+    def noiseless(self) -> "SensorModel":
+        """The same sensor without noise, quantisation, flying pixels or dropouts (range kept)."""
+        return replace(self, sigma_const_m=0.0, sigma_linear=0.0, sigma_quadratic_per_m=0.0, depth_unit_m=0.0,
+                       kind="tof", dropout_rate=0.0, edge_dropout_rate=0.0, flying_pixel_rate=0.0)
+
+    def edges(self, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Discontinuity analysis of an exact depth image (H, W) float32.
+
+        Returns ``(edge, jump, z_near, z_far)``: edge (H, W) bool = valid pixel with an invalid
+        3x3 neighbour or one more than ``edge_jump_m`` away; jump (H, W) bool = valid pixel whose
+        3x3 neighbourhood spans more than ``edge_jump_m`` between valid pixels; z_near / z_far =
+        3x3 minimum / maximum of the valid depths.
+        """
+        z = np.asarray(depth_m, dtype=np.float32)
+        valid = z > 0
+        z_far = cv2.dilate(z, _K3, borderType=cv2.BORDER_REPLICATE)
+        z_near = cv2.erode(np.where(valid, z, np.float32(np.inf)), _K3, borderType=cv2.BORDER_REPLICATE)
+        near_invalid = cv2.dilate((~valid).view(np.uint8), _K3, borderType=cv2.BORDER_REPLICATE).view(bool)
+        jump = (z_far - z_near) > self.edge_jump_m
+        jump &= valid
+        edge = jump | (near_invalid & valid)
+        return edge, jump, z_near, z_far
+
+    def apply(self, depth_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Sensor reading (H, W) float32 metres (0 = no measurement) of the exact ``depth_m``."""
+        if not isinstance(rng, np.random.Generator):
+            raise ConfigError("SensorModel.apply needs a numpy.random.Generator (e.g. frame_rng(seed, i))")
+        z = np.array(depth_m, dtype=np.float32, copy=True)
+        if z.ndim != 2:
+            raise ConfigError(f"a depth image must be 2-D, got shape {z.shape}")
+        valid = z > 0
+        if self.flying_pixel_rate > 0 or self.edge_dropout_rate > 0:
+            edge, jump, z_near, z_far = self.edges(z)
+            if self.flying_pixel_rate > 0:
+                idx = np.flatnonzero(jump)
+                pick = idx[rng.random(idx.size) < self.flying_pixel_rate]
+                a = rng.uniform(0.1, 0.9, pick.size).astype(np.float32)
+                zn, zf = z_near.ravel()[pick], z_far.ravel()[pick]
+                z.ravel()[pick] = zn + a * (zf - zn)
+            if self.edge_dropout_rate > 0:
+                idx = np.flatnonzero(edge)
+                z.ravel()[idx[rng.random(idx.size) < self.edge_dropout_rate]] = 0.0
+                valid = z > 0
+        noisy = self.sigma_const_m > 0 or self.sigma_linear > 0 or self.sigma_quadratic_per_m > 0
+        if noisy:
+            sig = self.sigma_m(z).astype(np.float32, copy=False)
+            n = rng.standard_normal(z.shape, dtype=np.float32)
+            n *= sig
+            z += n
+        if self.kind == "structured_light":
+            fb = np.float32(self.disparity_focal_px * self.baseline_m)
+            step = np.float32(self.disparity_step_px)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                disp = np.rint(fb / z / step) * step
+                z = np.where(disp > 0, fb / disp, np.float32(0.0)).astype(np.float32)
+        if self.depth_unit_m > 0:
+            unit = np.float32(self.depth_unit_m)
+            z = np.rint(z / unit) * unit
+        if self.dropout_rate > 0:
+            z[rng.random(z.shape, dtype=np.float32) < self.dropout_rate] = 0.0
+        z[~valid] = 0.0
+        z[(z < self.min_range_m) | (z > self.max_range_m)] = 0.0
+        return z.astype(np.float32, copy=False)
+
+
+#: Presets per camera of :data:`core.camera.CAMERA_PRESETS`.
+#: - sr3000: CSEM SwissRanger SR3000 (20 MHz ToF, 7.5 m unambiguous range; the thesis's sensor):
+#:   centimetre noise growing with distance as the returned amplitude falls (~1.5 cm at 2 m),
+#:   many flying pixels at silhouettes.
+#: - kinect_v1: structured light; sigma = 1.425e-3 z^2 m (Khoshelham & Elberink 2012, Sensors
+#:   12(2):1437) and disparity quantised to 1/8 px with f = 580 px, b = 7.5 cm (~1.1 cm steps at
+#:   2 m); shadows drop many edge pixels, few flying pixels.
+#: - kinect_v2 / azure_nfov: ToF, ~1-1.5 mm + 0.1-0.15 % of z, flying pixels, 1 mm output.
+SENSOR_PRESETS: dict[str, SensorModel] = {
+    "sr3000": SensorModel(
+        name="sr3000", kind="tof", sigma_const_m=0.003, sigma_linear=0.003, sigma_quadratic_per_m=0.0015,
+        depth_unit_m=0.001, min_range_m=0.3, max_range_m=7.5, dropout_rate=0.001, edge_dropout_rate=0.05,
+        flying_pixel_rate=0.6, edge_jump_m=0.05),
+    "kinect_v1": SensorModel(
+        name="kinect_v1", kind="structured_light", sigma_const_m=0.0, sigma_linear=0.0,
+        sigma_quadratic_per_m=1.425e-3, depth_unit_m=0.001, disparity_focal_px=580.0, baseline_m=0.075,
+        disparity_step_px=0.125, min_range_m=0.5, max_range_m=4.5, dropout_rate=0.002,
+        edge_dropout_rate=0.35, flying_pixel_rate=0.05, edge_jump_m=0.05),
+    "kinect_v2": SensorModel(
+        name="kinect_v2", kind="tof", sigma_const_m=0.0015, sigma_linear=0.0015, depth_unit_m=0.001,
+        min_range_m=0.5, max_range_m=4.5, dropout_rate=0.001, edge_dropout_rate=0.1, flying_pixel_rate=0.4,
+        edge_jump_m=0.05),
+    "azure_nfov": SensorModel(
+        name="azure_nfov", kind="tof", sigma_const_m=0.001, sigma_linear=0.001, depth_unit_m=0.001,
+        min_range_m=0.5, max_range_m=3.86, dropout_rate=0.001, edge_dropout_rate=0.2, flying_pixel_rate=0.2,
+        edge_jump_m=0.05),
+}
+
+
+def sensor_preset(name: str) -> SensorModel:
+    """Sensor model of a camera preset name; the error lists the valid names."""
+    try:
+        return SENSOR_PRESETS[str(name).lower()]
+    except KeyError:
+        raise ConfigError(f"unknown sensor preset {name!r}; choose one of: {', '.join(sorted(SENSOR_PRESETS))}") from None
+
+
+def frame_rng(seed: int, frame_index: int, stream: int = 0) -> np.random.Generator:
+    """Independent generator for one frame: the same (seed, frame, stream) always gives the same draws."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(frame_index), int(stream)]))

@@ -1,0 +1,63 @@
+"""The depth-mocap command: real subprocesses of the installed launcher."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BIN = Path(sys.executable).parent / "depth-mocap"
+
+
+def run(*args, **kw):
+    assert BIN.exists(), f"{BIN} missing: run tools/setup_env.sh"
+    return subprocess.run([str(BIN), *map(str, args)], capture_output=True, text=True, timeout=300, **kw)
+
+
+def test_info_canonical(tiny_clip):
+    r = run("info", tiny_clip)
+    assert r.returncode == 0, r.stderr
+    assert "64x48" in r.stdout and "depth_mocap.clip/1" in r.stdout and "fx=60.000" in r.stdout
+    r = run("info", tiny_clip, "--json")
+    d = json.loads(r.stdout)
+    assert d["frames"] == 6 and d["fps"] == 30.0
+    assert d["depth_range_m"][0] == pytest.approx(1.5, abs=1e-3) and d["depth_range_m"][1] == pytest.approx(3.0, abs=1e-3)
+
+
+def test_info_azure_kinect_recording(shared_data):
+    mkv = shared_data / "sensors" / "azure_kinect" / "recording.mkv"
+    r = run("info", mkv, "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert (d["width"], d["height"]) == (640, 576)
+    # intrinsics come from the calibration attached inside the file, not a preset
+    calib = json.loads((shared_data / "sensors" / "azure_kinect" / "calibration.json").read_text())
+    depth_cam = next(c for c in calib["CalibrationInformation"]["Cameras"] if c["Location"] == "CALIBRATION_CameraLocationD0")
+    fx_norm = depth_cam["Intrinsics"]["ModelParameters"][2]
+    assert d["fx"] == pytest.approx(fx_norm * 1024, rel=1e-6), "NFOV unbinned keeps the 1024-px sensor's focal length"
+    text = run("info", mkv).stdout
+    assert "640x576" in text and f"fx={d['fx']:.3f}" in text
+
+
+@pytest.mark.parametrize("make", ["missing", "garbage", "empty_dir"])
+def test_errors_exit_nonzero_without_traceback(tmp_path, make):
+    target = tmp_path / "x"
+    if make == "garbage":
+        target = tmp_path / "x.mkv"
+        target.write_bytes(b"\x00garbage" * 100)
+    elif make == "empty_dir":
+        target.mkdir()
+    r = run("info", target)
+    assert r.returncode == 2
+    assert r.stderr.startswith("error: ") and "Traceback" not in r.stderr
+    assert str(target.name) in r.stderr
+
+
+def test_import_saves_blend(tiny_clip, tmp_path):
+    out = tmp_path / "scene.blend"
+    r = run("import", tiny_clip, "--save", out)
+    assert r.returncode == 0, r.stderr
+    assert out.is_file() and out.stat().st_size > 10000
+    assert f"saved {out}" in r.stdout
+    r2 = run("import", tiny_clip, "--save", out)  # never silently overwrite
+    assert r2.returncode == 2 and "--overwrite" in r2.stderr
