@@ -86,12 +86,14 @@ class Intrinsics:
 
 # Sensor presets. SR3000: 176x144, 43.6 x 34.6 deg field of view (the thesis's camera).
 # Kinect v1 depth: 640x480, 57 x 43 deg. Kinect v2 depth: 512x424, 70.6 x 60 deg.
-# Azure Kinect NFOV unbinned: 640x576, 75 x 65 deg.
+# Azure Kinect NFOV unbinned: 640x576. Its nominal 75 x 65 deg field of view includes lens
+# distortion; the calibrated pinhole focal length is about 504 px (the attached calibration of
+# the real recording in ../shared gives fx 504.6, fy 504.7), so the preset uses 504 px.
 CAMERA_PRESETS: dict[str, Intrinsics] = {
     "sr3000": Intrinsics.from_fov(176, 144, 43.6, 34.6),
     "kinect_v1": Intrinsics.from_fov(640, 480, 57.0, 43.0),
     "kinect_v2": Intrinsics.from_fov(512, 424, 70.6, 60.0),
-    "azure_nfov": Intrinsics.from_fov(640, 576, 75.0, 65.0),
+    "azure_nfov": Intrinsics(640, 576, 504.0, 504.0, 319.5, 287.5),
 }
 
 

@@ -11,7 +11,7 @@ import pytest
 from depth_mocap.core.clip import MkvClip, azure_depth_intrinsics, open_clip
 from depth_mocap.core.errors import CalibrationError, ClipFormatError
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sensors" / "azure_kinect"
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "sensors" / "azure_kinect"
 RECORDING = DATA / "recording.mkv"
 needs_recording = pytest.mark.skipif(not RECORDING.is_file(), reason="shared Azure Kinect recording not present")
 
@@ -143,7 +143,8 @@ def test_real_recording():
         assert d.shape == (576, 640) and d.dtype == np.float32
         assert valid.size > 0.5 * d.size  # NFOV: octagonal field of view, corners invalid
         lo, med, hi = np.percentile(valid, [1, 50, 99])
-        print(f"\nreal recording depth: 1% {lo:.3f} m, median {med:.3f} m, 99% {hi:.3f} m, valid {valid.size / d.size:.1%}")
+        print(f"\nreal recording depth: 1% {lo:.3f} m, median {med:.3f} m, 99% {hi:.3f} m, "
+              f"valid {valid.size / d.size:.1%}")
         assert 0.1 < lo < med < hi < 4.0 and 0.8 < med < 2.5  # a desk scene within NFOV range
 
 

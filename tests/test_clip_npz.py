@@ -129,6 +129,11 @@ def test_bad_timestamps(tmp_path, ts, match):
         NpzClip(_save(tmp_path / "s.npz", depth=_raw(), timestamps_s=ts, **CAM))
 
 
+def test_zero_frames_with_timestamps(tmp_path):
+    with pytest.raises(ClipFormatError, match="no depth frames"):
+        NpzClip(_save(tmp_path / "s.npz", depth=np.zeros((0, H, W), np.uint16), timestamps_s=np.zeros(0), **CAM))
+
+
 def test_bad_fps(tmp_path):
     with pytest.raises(ClipFormatError, match="fps"):
         NpzClip(_save(tmp_path / "s.npz", depth=_raw(), fps=-3.0, **CAM))

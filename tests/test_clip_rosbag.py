@@ -110,9 +110,11 @@ def test_generic_float_bag_with_nan_and_a_decoy_camera_info(tmp_path):
     depth = np.full((3, H, W), 1.5, np.float32)
     depth[0, :4, :4] = np.nan
     depth[1] = np.nan
-    msgs = [("/camera/rgb/camera_info", "sensor_msgs/msg/CameraInfo", T0, info(w=640, h=480, k=[500, 0, 320, 0, 500, 240, 0, 0, 1])),
+    rgb_info = info(w=640, h=480, k=[500, 0, 320, 0, 500, 240, 0, 0, 1])
+    msgs = [("/camera/rgb/camera_info", "sensor_msgs/msg/CameraInfo", T0, rgb_info),
             ("/camera/depth/camera_info", "sensor_msgs/msg/CameraInfo", T0, info())]
-    msgs += [("/camera/depth/image", "sensor_msgs/msg/Image", T0 + i * 10**8, image(d, "32FC1")) for i, d in enumerate(depth)]
+    msgs += [("/camera/depth/image", "sensor_msgs/msg/Image", T0 + i * 10**8, image(d, "32FC1"))
+             for i, d in enumerate(depth)]
     clip = RosbagClip(write_bag(tmp_path / "g.bag", msgs))
     assert clip.format_name.startswith("ROS1 bag") and clip.depth_unit_m == 1.0 and clip.fps == pytest.approx(10.0)
     assert clip.camera_info_topic == "/camera/depth/camera_info"
@@ -178,7 +180,8 @@ def test_depth_named_topic_preferred_and_aligned_dropped(tmp_path):
 # -- missing pieces and damage ------------------------------------------------------------
 def test_no_camera_info_is_a_calibration_error(tmp_path):
     msgs = [("/cam/depth", "sensor_msgs/msg/Image", T0, image(raw_frames(1)[0], "16UC1"))]
-    with pytest.raises(CalibrationError, match=r"nocal.bag: no sensor_msgs/CameraInfo for the 48x36 depth topic /cam/depth"):
+    with pytest.raises(CalibrationError, match=r"nocal.bag: no sensor_msgs/CameraInfo for the 48x36 depth topic "
+                                               r"/cam/depth"):
         RosbagClip(write_bag(tmp_path / "nocal.bag", msgs))
 
 
@@ -220,8 +223,10 @@ def test_only_non_depth_images(tmp_path):
 def test_frame_size_change_fails_on_that_frame(tmp_path):
     frames = raw_frames(3)
     msgs = [("/cam/camera_info", "sensor_msgs/msg/CameraInfo", T0, info())]
-    msgs += [("/cam/depth", "sensor_msgs/msg/Image", T0 + i * 33_333_333, image(f, "16UC1")) for i, f in enumerate(frames[:2])]
-    msgs.append(("/cam/depth", "sensor_msgs/msg/Image", T0 + 2 * 33_333_333, image(np.zeros((H, W + 2), np.uint16), "16UC1")))
+    msgs += [("/cam/depth", "sensor_msgs/msg/Image", T0 + i * 33_333_333, image(f, "16UC1"))
+             for i, f in enumerate(frames[:2])]
+    wider = image(np.zeros((H, W + 2), np.uint16), "16UC1")
+    msgs.append(("/cam/depth", "sensor_msgs/msg/Image", T0 + 2 * 33_333_333, wider))
     clip = RosbagClip(write_bag(tmp_path / "sz.bag", msgs))
     clip.depth_m(1)
     with pytest.raises(ClipFormatError, match="frame 2: frame is 50x36"):
@@ -232,7 +237,8 @@ def test_short_image_data(tmp_path):
     msg = image(raw_frames(1)[0], "16UC1")
     msg = Image(header=msg.header, height=H, width=W, encoding="16UC1", is_bigendian=0, step=W * 2,
                 data=msg.data[: W * 2 * 10])
-    msgs = [("/cam/camera_info", "sensor_msgs/msg/CameraInfo", T0, info()), ("/cam/depth", "sensor_msgs/msg/Image", T0, msg)]
+    msgs = [("/cam/camera_info", "sensor_msgs/msg/CameraInfo", T0, info()),
+            ("/cam/depth", "sensor_msgs/msg/Image", T0, msg)]
     with pytest.raises(ClipFormatError, match="too few for 48x36"):
         RosbagClip(write_bag(tmp_path / "short.bag", msgs)).depth_m(0)
 

@@ -43,14 +43,15 @@ LINES = {
     "blender-5.1": Line("blender-5.1", "3.13", "requirements/extension-py313.txt", "5.1.0", None, "bpy-5.3"),
 }
 
-# Blender platform -> pip platform tags (newest first accepted); macOS x64 only where every wheel exists.
+# Blender platform -> pip platform tags, most compatible (oldest OS) first: pip prefers the
+# earlier tags, so a wheel built for an older OS wins over one needing a newer OS.
 PLATFORMS = {
-    "linux-x64": ["manylinux_2_28_x86_64", "manylinux_2_27_x86_64", "manylinux_2_24_x86_64",
-                  "manylinux_2_17_x86_64", "manylinux2014_x86_64"],
+    "linux-x64": ["manylinux2014_x86_64", "manylinux_2_17_x86_64", "manylinux_2_24_x86_64",
+                  "manylinux_2_27_x86_64", "manylinux_2_28_x86_64"],
     "windows-x64": ["win_amd64"],
-    "macos-arm64": ["macosx_14_0_arm64", "macosx_13_0_arm64", "macosx_12_0_arm64", "macosx_11_0_arm64"],
-    "macos-x64": ["macosx_13_0_x86_64", "macosx_12_0_x86_64", "macosx_11_0_x86_64", "macosx_10_15_x86_64",
-                  "macosx_10_14_x86_64", "macosx_10_13_x86_64", "macosx_10_9_x86_64"],
+    "macos-arm64": ["macosx_11_0_arm64", "macosx_12_0_arm64", "macosx_13_0_arm64"],
+    "macos-x64": ["macosx_10_9_x86_64", "macosx_10_13_x86_64", "macosx_10_14_x86_64", "macosx_10_15_x86_64",
+                  "macosx_11_0_x86_64", "macosx_12_0_x86_64", "macosx_13_0_x86_64"],
 }
 
 # What goes into the zip (everything else of the checkout stays out).

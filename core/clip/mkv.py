@@ -75,7 +75,8 @@ class _Corrupt(Exception):
     """Bytes that are not a valid element (``args[0]``: byte position, ``args[1]``: reason)."""
 
 
-def azure_depth_intrinsics(calibration: dict, depth_mode: str, where: str = "calibration.json") -> tuple[Intrinsics, dict]:
+def azure_depth_intrinsics(calibration: dict, depth_mode: str,
+                           where: str = "calibration.json") -> tuple[Intrinsics, dict]:
     """Pixel intrinsics and distortion of the depth camera for ``depth_mode`` (a key of AZURE_DEPTH_MODES).
 
     ``calibration``: the parsed Azure Kinect calibration JSON (``CalibrationInformation.Cameras[]``).
@@ -110,9 +111,13 @@ def azure_depth_intrinsics(calibration: dict, depth_mode: str, where: str = "cal
         )
     (bw, bh), (ox, oy), (w, h) = AZURE_DEPTH_MODES[depth_mode]
     cx_n, cy_n, fx_n, fy_n = params[:4]
-    intr = Intrinsics(w, h, fx_n * bw, fy_n * bh, cx_n * bw - ox - 0.5, cy_n * bh - oy - 0.5)
+    try:
+        intr = Intrinsics(w, h, fx_n * bw, fy_n * bh, cx_n * bw - ox - 0.5, cy_n * bh - oy - 0.5)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{where}: depth camera for {depth_mode}: {exc}") from None
     model_name = model.removeprefix("CALIBRATION_LensDistortionModel")
-    distortion = {"model": model_name, **dict(zip(_AZURE_DISTORTION_NAMES, params[4:14])), "metric_radius": metric_radius}
+    distortion = {"model": model_name, **dict(zip(_AZURE_DISTORTION_NAMES, params[4:14])),
+                  "metric_radius": metric_radius}
     return intr, distortion
 
 

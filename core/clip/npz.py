@@ -39,6 +39,10 @@ from .base import DEFAULT_FPS, DepthClip, rate_from_timestamps
 
 __all__ = ["NpzClip", "is_depth_npz"]
 
+#: what zipfile / zlib / numpy raise on damaged archives (NotImplementedError: unknown zip version or
+#: compression; RuntimeError: encrypted member)
+_ZIP_ERRORS = (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError, KeyError, struct.error,
+               zlib.error, NotImplementedError, RuntimeError)
 _SMALL_KEYS = ("fx", "fy", "cx", "cy", "K", "depth_unit_m", "fps", "timestamps_s")
 _LOCAL_HEADER = struct.Struct("<4s22xHH")  # signature ... file-name length, extra-field length
 
@@ -48,15 +52,14 @@ def is_depth_npz(path: Path) -> bool:
     try:
         with zipfile.ZipFile(path) as zf:
             return "depth.npy" in zf.namelist()
-    except (zipfile.BadZipFile, OSError, ValueError):
+    except _ZIP_ERRORS:
         return False
 
 
-def _scalar(value: np.ndarray, key: str, where: str) -> float:
+def _scalar(value: np.ndarray, key: str, where: str, error: type = CalibrationError) -> float:
     arr = np.asarray(value)
-    if arr.size != 1 or not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
-        raise CalibrationError(f"{where}: '{key}' must be one real number, got an array of shape {arr.shape}, "
-                               f"dtype {arr.dtype}")
+    if arr.size != 1 or arr.dtype.kind not in "uif":
+        raise error(f"{where}: '{key}' must be one real number, got an array of shape {arr.shape}, dtype {arr.dtype}")
     return float(arr.reshape(-1)[0])
 
 
@@ -68,7 +71,7 @@ class NpzClip(DepthClip):
         where = str(self.path)
         try:
             self._zip = zipfile.ZipFile(self.path)
-        except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        except _ZIP_ERRORS as exc:
             raise ClipFormatError(f"{where}: not a readable .npz (zip) archive ({exc})") from None
         self._memmap: np.memmap | None = None
         self._stream = None  # open decompression stream of the depth member (compressed archives)
@@ -114,9 +117,9 @@ class NpzClip(DepthClip):
             ts = ts.astype(np.float64)
             if not (np.all(np.isfinite(ts)) and np.all(np.diff(ts) > 0)):
                 raise ClipFormatError(f"{where}: timestamps_s must be finite and strictly increasing")
-            ts = ts - ts[0]
+            ts = ts - ts[0] if n else ts
         if "fps" in small:
-            self.fps = _scalar(small["fps"], "fps", where)
+            self.fps = _scalar(small["fps"], "fps", where, ClipFormatError)
         else:
             rate = rate_from_timestamps(ts) if ts is not None else None
             if rate is None:
@@ -140,7 +143,7 @@ class NpzClip(DepthClip):
             try:
                 with self._zip.open(members[key]) as fh:
                     small[key] = np.lib.format.read_array(fh, allow_pickle=False)
-            except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            except _ZIP_ERRORS as exc:
                 raise ClipFormatError(f"{where}: array '{key}' cannot be read ({exc})") from None
         return small
 
@@ -157,7 +160,7 @@ class NpzClip(DepthClip):
                 else:
                     raise ValueError(f"unsupported .npy format version {version}")
                 header_len = fh.tell()
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        except _ZIP_ERRORS as exc:
             raise ClipFormatError(f"{where}: the 'depth' array is unreadable ({exc})") from None
         if len(shape) != 3:
             raise ClipFormatError(
@@ -174,16 +177,18 @@ class NpzClip(DepthClip):
         if info.file_size < header_len + self._frame_bytes * self._shape[0]:
             raise ClipFormatError(f"{where}: the 'depth' array is truncated ({info.file_size} bytes for shape {shape})")
         if info.compress_type == zipfile.ZIP_STORED:
-            with open(self.path, "rb") as fh:
-                fh.seek(info.header_offset)
-                sig, name_len, extra_len = _LOCAL_HEADER.unpack(fh.read(_LOCAL_HEADER.size))
-            if sig != b"PK\x03\x04":
-                raise ClipFormatError(f"{where}: damaged zip local header of 'depth.npy'")
-            offset = info.header_offset + _LOCAL_HEADER.size + name_len + extra_len + header_len
-            order = "F" if fortran else "C"
-            if self._frame_bytes * self._shape[0]:
-                self._memmap = np.memmap(self.path, dtype=dtype, mode="r", offset=offset, shape=self._shape,
-                                         order=order)
+            try:
+                with open(self.path, "rb") as fh:
+                    fh.seek(info.header_offset)
+                    sig, name_len, extra_len = _LOCAL_HEADER.unpack(fh.read(_LOCAL_HEADER.size))
+                if sig != b"PK\x03\x04":
+                    raise ValueError("bad local header signature")
+                offset = info.header_offset + _LOCAL_HEADER.size + name_len + extra_len + header_len
+                if self._frame_bytes * self._shape[0]:
+                    self._memmap = np.memmap(self.path, dtype=dtype, mode="r", offset=offset, shape=self._shape,
+                                             order="F" if fortran else "C")
+            except _ZIP_ERRORS as exc:
+                raise ClipFormatError(f"{where}: the zip entry of 'depth.npy' is damaged ({exc})") from None
         elif fortran:
             raise ClipFormatError(
                 f"{where}: 'depth' is a compressed Fortran-ordered array; frames cannot be streamed. Save it "
@@ -240,7 +245,7 @@ class NpzClip(DepthClip):
                 self._stream = self._zip.open(self._member)
             self._stream.seek(target)  # forward: inflates and discards the frames in between
             buf = self._stream.read(self._frame_bytes)
-        except (OSError, EOFError, zipfile.BadZipFile, ValueError, zlib.error) as exc:
+        except _ZIP_ERRORS as exc:
             self._drop_stream()
             raise ClipFormatError(f"{self.frame_label(index)}: compressed data is corrupt ({exc})") from None
         if len(buf) != self._frame_bytes:
@@ -259,7 +264,7 @@ class NpzClip(DepthClip):
             with self._zip.open(self._member) as fh:
                 while fh.read(16 << 20):
                     pass
-        except (OSError, EOFError, zipfile.BadZipFile, ValueError, zlib.error) as exc:
+        except _ZIP_ERRORS as exc:
             raise ClipFormatError(f"{self.path}: the 'depth' array is corrupt ({exc})") from None
 
     def _drop_stream(self) -> None:

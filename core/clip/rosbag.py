@@ -16,7 +16,9 @@ When several depth-encoded image topics exist, one whose name contains ``depth``
 index (connection, time and byte position of every message) and the first message of the
 topics it inspects; a frame's chunk is decompressed and its one message deserialised on
 request (the last chunk is cached, so sequential reading decompresses each chunk once).
-The camera intrinsics are taken from the first CameraInfo message and assumed constant.
+The camera intrinsics are taken from the first CameraInfo message and assumed constant;
+frame times are the bag's record times of the image messages. ROS bags carry no checksums:
+damaged pixel bytes cannot be detected, damaged record structure raises ClipFormatError.
 """
 from __future__ import annotations
 
@@ -80,8 +82,9 @@ class RosbagClip(DepthClip):
             self._reader.open()
         except Exception as exc:  # the library raises ReaderError, struct.error, AssertionError ...
             raise ClipFormatError(
-                f"{self.path}: cannot be read as a ROS1 bag v2.0 ({type(exc).__name__}: {exc}). A recording that "
-                "was interrupted has no index: 'rosbag reindex' can repair it"
+                f"{self.path}: cannot be read as a ROS1 bag v2.0 ({type(exc).__name__}: {exc}). The bag is "
+                "truncated or was not closed properly (its index at the end is missing); 'rosbag reindex' can "
+                "repair an interrupted recording"
             ) from None
         try:
             self._open(topic)
@@ -95,8 +98,8 @@ class RosbagClip(DepthClip):
         by_topic: dict[str, list] = {}
         for conn in self._reader.connections:
             by_topic.setdefault(conn.topic, []).append(conn)
-        self._entries = {t: self._index(conns) for t, conns in by_topic.items()}
         types = {t: conns[0].msgtype for t, conns in by_topic.items()}
+        self._entries = {t: self._index(by_topic[t]) for t in types if types[t] in (_IMAGE, _INFO, _FLOAT32)}
         listing = ", ".join(f"{t} ({types[t]})" for t in sorted(types)) or "none"
         images = [t for t in sorted(types) if types[t] == _IMAGE and self._entries[t]]
         if not images:
@@ -233,7 +236,9 @@ class RosbagClip(DepthClip):
         try:
             return _store().deserialize_ros1(self._raw(entry), msgtype)
         except Exception as exc:  # corrupt bytes can make the deserialiser raise almost anything
-            raise ClipFormatError(f"{where}: message cannot be decoded as {msgtype} ({type(exc).__name__}: {exc})") from None
+            raise ClipFormatError(
+                f"{where}: message cannot be decoded as {msgtype} ({type(exc).__name__}: {exc})"
+            ) from None
 
     # -- frames -------------------------------------------------------------------------
     def _read_depth_m(self, index: int) -> np.ndarray:

@@ -324,11 +324,11 @@ def parse_bvh(
     n = len(data_lines)
     try:
         values = np.loadtxt([ln for _, ln in data_lines], dtype=np.float64, ndmin=2, comments=None)
-        if values.shape != (n, n_channels):
-            raise ValueError("shape")
     except ValueError:
+        values = None
+    if values is None or values.shape != (n, n_channels):
         _diagnose_frames(data_lines, n_channels, path)
-        raise
+        raise MotionFormatError(f"{path}: cannot read the frame data as {n} lines of {n_channels} numbers")
     bad = ~np.all(np.isfinite(values), axis=1)
     if bad.any():
         ln = data_lines[int(np.argmax(bad))][0]

@@ -68,11 +68,11 @@ _LENGTH_RATIOS = {
     "torso_m": 0.288, "neck_m": 0.052, "head_m": 0.130,
 }
 _GIRTH_RATIOS = {
-    "upper_arm_r_m": 0.026, "forearm_r_m": 0.021, "hand_r_m": 0.014,
-    "thigh_r_m": 0.041, "shin_r_m": 0.028, "foot_r_m": 0.020, "neck_r_m": 0.033,
-    "chest_half_width_m": 0.090, "chest_half_depth_m": 0.068,
-    "waist_half_width_m": 0.082, "waist_half_depth_m": 0.062,
-    "pelvis_half_width_m": 0.098, "pelvis_half_depth_m": 0.068,
+    "upper_arm_r_m": 0.027, "forearm_r_m": 0.022, "hand_r_m": 0.016,
+    "thigh_r_m": 0.046, "shin_r_m": 0.032, "foot_r_m": 0.021, "neck_r_m": 0.034,
+    "chest_half_width_m": 0.095, "chest_half_depth_m": 0.070,
+    "waist_half_width_m": 0.088, "waist_half_depth_m": 0.065,
+    "pelvis_half_width_m": 0.100, "pelvis_half_depth_m": 0.070,
 }
 # Head size barely follows girth (obesity does not widen the skull): not scaled by girth_scale.
 _HEAD_RATIOS = {"head_half_width_m": 0.044, "head_half_depth_m": 0.056}
@@ -92,7 +92,7 @@ class BodyShape:
     humeral) -> elbow, ``forearm_m`` elbow -> wrist, ``hand_m`` wrist -> hand tip, ``thigh_m`` hip
     joint -> knee, ``shin_m`` knee -> ankle, ``foot_m`` ankle -> toe tip, ``ankle_height_m`` ankle
     centre above the sole, ``shoulder_width_m`` / ``hip_width_m`` between the left and right
-    joint centres, ``torso_m`` pelvis -> neck base (summed along the spine), ``neck_m`` neck base ->
+    joint centres, ``torso_m`` hip-joint level -> neck base (along the spine), ``neck_m`` neck base ->
     chin level, ``head_m`` chin -> skull top.
 
     Girths: capsule radii ``*_r_m``; the torso is three ellipsoids (chest, waist = abdomen,
@@ -296,18 +296,27 @@ def _median_length(P: np.ndarray, a: str, b: str) -> float:
     return float(np.median(np.linalg.norm(P[:, _J[b]] - P[:, _J[a]], axis=-1)))
 
 
+def _hip_drop_m(P: np.ndarray) -> float:
+    """Median drop of the hip joints below the pelvis along the trunk axis (pelvis -> neck)."""
+    up = _unit(P[:, _J["neck"]] - P[:, _J["pelvis"]], _Z)
+    mid = 0.5 * (P[:, _J["left_hip"]] + P[:, _J["right_hip"]])
+    return float(max(0.0, np.median(np.sum((P[:, _J["pelvis"]] - mid) * up, axis=-1))))
+
+
 def estimate_source_height_m(standard_positions_m: np.ndarray) -> float:
     """Stature of the motion's own subject, metres, from median bone lengths.
 
-    Sum of shin, thigh, pelvis->neck chain, neck->head_top lengths (averaged sides), divided
-    by 0.961 (the Drillis-Contini share of stature above the ankle). Clamped to 1.0-2.3 m.
+    Sum of shin and thigh (averaged sides), the hips' drop below the pelvis, the pelvis -> neck
+    chain and neck -> head -> head_top, divided by 0.961 (the Drillis-Contini share of stature
+    above the ankle). Clamped to 1.0-2.3 m.
     """
     P = np.asarray(standard_positions_m, dtype=np.float64)
     leg = 0.5 * sum(_median_length(P, a.format(s), b.format(s)) for s in ("left", "right")
                     for a, b in (("{}_hip", "{}_knee"), ("{}_knee", "{}_ankle")))
     torso = sum(_median_length(P, a, b) for a, b in zip(_TORSO_CHAIN[:-1], _TORSO_CHAIN[1:]))
     head = _median_length(P, "neck", "head") + _median_length(P, "head", "head_top")
-    return float(np.clip((leg + torso + head) / (1.0 - _LENGTH_RATIOS["ankle_height_m"]), 1.0, 2.3))
+    total = leg + _hip_drop_m(P) + torso + head
+    return float(np.clip(total / (1.0 - _LENGTH_RATIOS["ankle_height_m"]), 1.0, 2.3))
 
 
 def retarget_positions(standard_positions_m: np.ndarray, shape: BodyShape,
@@ -317,7 +326,8 @@ def retarget_positions(standard_positions_m: np.ndarray, shape: BodyShape,
     standard_positions_m: (N, 22, 3) in ``STANDARD_JOINTS`` order, world Z up.
     Walking ``STANDARD_PARENTS`` from the pelvis, each bone keeps its per-frame direction from
     the motion and takes its length from the shape: limbs, neck and head directly; the pelvis ->
-    neck chain is split in the motion's own proportions so it sums to ``torso_m``; the
+    neck chain is split in the motion's own proportions so that, with the hips' drop below the
+    pelvis, hip level -> neck base is ``torso_m``; the
     shoulder and hip offsets are scaled so the joint-centre widths equal ``shoulder_width_m`` and
     ``hip_width_m``. The pelvis trajectory is scaled by ``shape.height_m / source_height_m``
     about the first frame's ground point. Finally the whole clip is shifted vertically so the
@@ -335,16 +345,21 @@ def retarget_positions(standard_positions_m: np.ndarray, shape: BodyShape,
     ratio = shape.height_m / h_src
 
     lengths = shape.limb_lengths_m()
-    src_torso = [_median_length(P, a, b) for a, b in zip(_TORSO_CHAIN[:-1], _TORSO_CHAIN[1:])]
-    total = sum(src_torso)
-    for name, l_src in zip(_TORSO_CHAIN[1:], src_torso):
-        lengths[name] = shape.torso_m * (l_src / total if total > 1e-6 else 1.0 / 3.0)
+    hip_scale = 1.0
     for pair, width in ((("left_shoulder", "right_shoulder"), shape.shoulder_width_m),
                         (("left_hip", "right_hip"), shape.hip_width_m)):
         w_src = _median_length(P, *pair)
         k = width / w_src if w_src > 1e-6 else ratio
+        hip_scale = k
         for name in pair:
             lengths[name] = k * _median_length(P, STANDARD_JOINTS[STANDARD_PARENTS[_J[name]]], name)
+    # torso_m runs from hip-joint level to the neck base: the pelvis -> neck chain gets what the
+    # (scaled) drop of the hips below the pelvis leaves of it
+    chain = max(0.5 * shape.torso_m, shape.torso_m - hip_scale * _hip_drop_m(P))
+    src_torso = [_median_length(P, a, b) for a, b in zip(_TORSO_CHAIN[:-1], _TORSO_CHAIN[1:])]
+    total = sum(src_torso)
+    for name, l_src in zip(_TORSO_CHAIN[1:], src_torso):
+        lengths[name] = chain * (l_src / total if total > 1e-6 else 1.0 / 3.0)
 
     out = np.empty_like(P)
     root = _J["pelvis"]

@@ -3,8 +3,9 @@
 :meth:`SensorModel.apply` turns an exact rendered depth image (float32 metres along the
 optical axis, 0 = nothing hit) into what the sensor would report, in this order:
 
-1. discontinuities: a pixel is on an *edge* when a 3x3 neighbour is invalid or differs by more
-   than ``edge_jump_m``;
+1. discontinuities: a pixel is on an *edge* when a 3x3 neighbour is invalid, or when its 3x3
+   neighbourhood crosses a surface boundary with a depth step over ``edge_jump_m``
+   (:meth:`SensorModel.edges`);
 2. flying pixels: with probability ``flying_pixel_rate`` an edge pixel between two valid
    surfaces takes a mixed depth ``z_near + a (z_far - z_near)``, ``a ~ U(0.1, 0.9)``, where
    z_near / z_far are the 3x3 minimum / maximum (a time-of-flight pixel integrating both
@@ -124,13 +125,16 @@ class SensorModel:
         return replace(self, sigma_const_m=0.0, sigma_linear=0.0, sigma_quadratic_per_m=0.0, depth_unit_m=0.0,
                        kind="tof", dropout_rate=0.0, edge_dropout_rate=0.0, flying_pixel_rate=0.0)
 
-    def edges(self, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def edges(self, depth_m: np.ndarray, label: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Discontinuity analysis of an exact depth image (H, W) float32.
 
-        Returns ``(edge, jump, z_near, z_far)``: edge (H, W) bool = valid pixel with an invalid
-        3x3 neighbour or one more than ``edge_jump_m`` away; jump (H, W) bool = valid pixel whose
-        3x3 neighbourhood spans more than ``edge_jump_m`` between valid pixels; z_near / z_far =
-        3x3 minimum / maximum of the valid depths.
+        Returns ``(edge, jump, z_near, z_far)``: z_near / z_far = 3x3 minimum / maximum of the
+        valid depths; jump (H, W) bool = valid pixel at a depth discontinuity: its 3x3 neighbourhood
+        spans more than ``edge_jump_m`` *and* crosses a surface boundary (the ``label`` image
+        changes within it, when given; otherwise a second difference of depth along a row or column
+        exceeds ``edge_jump_m`` next to it, so a steep but smooth surface such as a floor seen at a
+        grazing angle is no edge); edge = jump or a valid pixel next to an invalid one.
         """
         z = np.asarray(depth_m, dtype=np.float32)
         valid = z > 0
@@ -139,11 +143,32 @@ class SensorModel:
         near_invalid = cv2.dilate((~valid).view(np.uint8), _K3, borderType=cv2.BORDER_REPLICATE).view(bool)
         jump = (z_far - z_near) > self.edge_jump_m
         jump &= valid
+        if label is not None:
+            lab = np.asarray(label)
+            if lab.shape != z.shape:
+                raise ConfigError(f"label image {lab.shape} does not match the depth image {z.shape}")
+            lab16 = lab.astype(np.int16)
+            boundary = cv2.dilate(lab16, _K3, borderType=cv2.BORDER_REPLICATE) != \
+                cv2.erode(lab16, _K3, borderType=cv2.BORDER_REPLICATE)
+        else:
+            step = np.zeros(z.shape, dtype=np.uint8)
+            d2v = np.abs(z[2:, :] - 2 * z[1:-1, :] + z[:-2, :]) > self.edge_jump_m
+            d2v &= valid[2:, :] & valid[1:-1, :] & valid[:-2, :]
+            d2u = np.abs(z[:, 2:] - 2 * z[:, 1:-1] + z[:, :-2]) > self.edge_jump_m
+            d2u &= valid[:, 2:] & valid[:, 1:-1] & valid[:, :-2]
+            step[1:-1, :] |= d2v
+            step[:, 1:-1] |= d2u
+            boundary = cv2.dilate(step, _K3, borderType=cv2.BORDER_REPLICATE).view(bool)
+        jump &= boundary
         edge = jump | (near_invalid & valid)
         return edge, jump, z_near, z_far
 
-    def apply(self, depth_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Sensor reading (H, W) float32 metres (0 = no measurement) of the exact ``depth_m``."""
+    def apply(self, depth_m: np.ndarray, rng: np.random.Generator, label: np.ndarray | None = None) -> np.ndarray:
+        """Sensor reading (H, W) float32 metres (0 = no measurement) of the exact ``depth_m``.
+
+        ``label``: the renderer's label image (H, W), which tells surface boundaries from steep
+        surfaces exactly (see :meth:`edges`); without it they are told from depth alone.
+        """
         if not isinstance(rng, np.random.Generator):
             raise ConfigError("SensorModel.apply needs a numpy.random.Generator (e.g. frame_rng(seed, i))")
         z = np.array(depth_m, dtype=np.float32, copy=True)
@@ -151,7 +176,7 @@ class SensorModel:
             raise ConfigError(f"a depth image must be 2-D, got shape {z.shape}")
         valid = z > 0
         if self.flying_pixel_rate > 0 or self.edge_dropout_rate > 0:
-            edge, jump, z_near, z_far = self.edges(z)
+            edge, jump, z_near, z_far = self.edges(z, label)
             if self.flying_pixel_rate > 0:
                 idx = np.flatnonzero(jump)
                 pick = idx[rng.random(idx.size) < self.flying_pixel_rate]
@@ -190,7 +215,8 @@ class SensorModel:
 #:   many flying pixels at silhouettes.
 #: - kinect_v1: structured light; sigma = 1.425e-3 z^2 m (Khoshelham & Elberink 2012, Sensors
 #:   12(2):1437) and disparity quantised to 1/8 px with f = 580 px, b = 7.5 cm (~1.1 cm steps at
-#:   2 m); shadows drop many edge pixels, few flying pixels.
+#:   2 m); shadows drop many edge pixels, few flying pixels; 0.5-8 m as OpenNI / libfreenect
+#:   report it (Microsoft's SDK cuts at 4 m).
 #: - kinect_v2 / azure_nfov: ToF, ~1-1.5 mm + 0.1-0.15 % of z, flying pixels, 1 mm output.
 SENSOR_PRESETS: dict[str, SensorModel] = {
     "sr3000": SensorModel(
@@ -200,7 +226,7 @@ SENSOR_PRESETS: dict[str, SensorModel] = {
     "kinect_v1": SensorModel(
         name="kinect_v1", kind="structured_light", sigma_const_m=0.0, sigma_linear=0.0,
         sigma_quadratic_per_m=1.425e-3, depth_unit_m=0.001, disparity_focal_px=580.0, baseline_m=0.075,
-        disparity_step_px=0.125, min_range_m=0.5, max_range_m=4.5, dropout_rate=0.002,
+        disparity_step_px=0.125, min_range_m=0.5, max_range_m=8.0, dropout_rate=0.002,
         edge_dropout_rate=0.35, flying_pixel_rate=0.05, edge_jump_m=0.05),
     "kinect_v2": SensorModel(
         name="kinect_v2", kind="tof", sigma_const_m=0.0015, sigma_linear=0.0015, depth_unit_m=0.001,

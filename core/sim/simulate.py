@@ -1,0 +1,591 @@
+"""Simulate a depth clip of a motion-capture take, with ground truth.
+
+:func:`simulate` renders a :class:`~depth_mocap.core.motion.MotionClip` on a parameterised body
+(:mod:`.body`) in a scene (:mod:`.scene`) seen by a depth camera (:mod:`.render` +
+:mod:`.sensor`). It is a generator: it yields one :class:`SimulationFrame` per frame (progress
+``index`` of ``n_frames`` plus the images) and returns a :class:`SimulationResult` (ground
+truth and timing) as ``StopIteration.value``. :func:`simulate_to_clip` streams the frames into a
+canonical clip folder and writes the ground truth beside them; :func:`simulate_cli` is the
+command line's entry point.
+
+Ground truth written by :func:`simulate_to_clip` into the clip folder:
+
+- ``ground_truth.npz``: ``keypoints_cam_m`` (N, 14, 3) OpenCV camera frame metres in
+  ``KEYPOINT_NAMES`` order, ``keypoints_world_m`` (N, 14, 3), ``keypoints_uv_px`` (N, 14, 2),
+  ``keypoint_names``, ``keypoints_visible`` (N, 14) bool, ``joint_names`` / ``joint_quat_wxyz``
+  (N, J, 4: the source's local rotations), ``standard_joint_names``,
+  ``standard_positions_world_m`` (N, 22, 3: the joints of the *rendered* body), ``T_world_cam``
+  (4, 4), ``fps``, ``time_s`` (N,), ``n_tpose_frames``, ``body_shape_json``,
+  ``sensor_json``, ``label_names``;
+- ``ground_truth_keypoints.json``: the project's key-point file (``depth_mocap.keypoints/1``);
+- optionally ``labels/000000.png`` ...: 8-bit label images holding label id + 1 (0 = nothing).
+
+Key-point visibility (``keypoints_visible``) is decided on the exact (noise-free) render: a
+key-point ``p`` (camera frame) is visible iff (1) ``p_z > 0`` and its pixel
+``(round(fx p_x / p_z + cx), round(fy p_y / p_z + cy))`` lies in the image, (2) the label there
+is one of the body parts that carry the key-point (:data:`KEYPOINT_CARRIERS`, e.g. upper arm or
+forearm for an elbow), and (3) the rendered depth ``z`` there satisfies
+``p_z - depth_allowance - 0.03 m <= z <= p_z + 0.03 m``, with the per-key-point allowance of
+:func:`keypoint_depth_allowance_m` (how far in front of the joint centre the carrying surface
+can lie: the limb radius, the torso half depth, the foot length for ankles).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Generator
+
+import cv2
+import numpy as np
+
+from ..camera import Intrinsics, camera_preset
+from ..errors import ConfigError, MocapError
+from ..frames import look_at_T_world_cam, transform_points
+from ..keypoints import KEYPOINT_NAMES, KEYPOINTS_FORMAT_ID
+from ..motion import STANDARD_INDEX, STANDARD_JOINTS, heading_yaw_rad
+from .body import BODY_PART_INDEX, BodyShape, body_geometry, estimate_source_height_m, retarget_positions
+from .render import Capsules, DepthRenderer, Ellipsoids
+from .scene import LABEL_NAMES, SceneConfig, SceneLayout, build_scene
+from .sensor import SENSOR_PRESETS, SensorModel, frame_rng
+
+__all__ = [
+    "SimulationConfig",
+    "SimulationFrame",
+    "SimulationResult",
+    "simulate",
+    "simulate_to_clip",
+    "simulate_cli",
+    "KEYPOINT_JOINTS",
+    "KEYPOINT_CARRIERS",
+    "keypoint_depth_allowance_m",
+    "keypoint_visibility",
+    "VISIBILITY_TOLERANCE_M",
+]
+
+#: standard joint of each key-point (thesis Table 6.1): waist = pelvis centre, hips = hip joints
+KEYPOINT_JOINTS: dict[str, str] = {
+    "head": "head", "waist": "pelvis",
+    "left_shoulder": "left_shoulder", "right_shoulder": "right_shoulder",
+    "left_elbow": "left_elbow", "right_elbow": "right_elbow",
+    "left_wrist": "left_wrist", "right_wrist": "right_wrist",
+    "left_hip": "left_hip", "right_hip": "right_hip",
+    "left_knee": "left_knee", "right_knee": "right_knee",
+    "left_ankle": "left_ankle", "right_ankle": "right_ankle",
+}
+_KP_STD = np.array([STANDARD_INDEX[KEYPOINT_JOINTS[n]] for n in KEYPOINT_NAMES])
+
+
+def _carriers() -> dict[str, tuple[str, ...]]:
+    out = {"head": ("head",), "waist": ("pelvis", "abdomen")}
+    for s in ("left", "right"):
+        out[f"{s}_shoulder"] = ("chest", f"{s}_upper_arm")
+        out[f"{s}_elbow"] = (f"{s}_upper_arm", f"{s}_forearm")
+        out[f"{s}_wrist"] = (f"{s}_forearm", f"{s}_hand")
+        out[f"{s}_hip"] = ("pelvis", f"{s}_thigh")
+        out[f"{s}_knee"] = (f"{s}_thigh", f"{s}_shin")
+        out[f"{s}_ankle"] = (f"{s}_shin", f"{s}_foot")
+    return out
+
+
+#: body parts whose surface counts as "seeing" each key-point
+KEYPOINT_CARRIERS: dict[str, tuple[str, ...]] = _carriers()
+#: depth slack of the visibility test, metres
+VISIBILITY_TOLERANCE_M = 0.03
+
+
+def keypoint_depth_allowance_m(shape: BodyShape) -> np.ndarray:
+    """(14,) metres: how far in front of each key-point its carrying surface may lie."""
+    s = shape
+    per = {"head": s.head_half_depth_m, "waist": s.pelvis_half_depth_m}
+    for side in ("left", "right"):
+        per[f"{side}_shoulder"] = s.chest_half_depth_m
+        per[f"{side}_elbow"] = s.upper_arm_r_m
+        per[f"{side}_wrist"] = s.forearm_r_m
+        per[f"{side}_hip"] = s.pelvis_half_depth_m
+        per[f"{side}_knee"] = s.thigh_r_m
+        per[f"{side}_ankle"] = s.foot_m
+    return np.array([per[n] for n in KEYPOINT_NAMES])
+
+
+_CARRIER_TABLE = np.zeros((len(KEYPOINT_NAMES), 128), dtype=bool)  # [key-point, label id]
+for _k, _n in enumerate(KEYPOINT_NAMES):
+    for _p in KEYPOINT_CARRIERS[_n]:
+        _CARRIER_TABLE[_k, BODY_PART_INDEX[_p]] = True
+
+
+def keypoint_visibility(points_cam_m: np.ndarray, depth_m: np.ndarray, label: np.ndarray,
+                        intrinsics: Intrinsics, allowance_m: np.ndarray,
+                        tol_m: float = VISIBILITY_TOLERANCE_M) -> tuple[np.ndarray, np.ndarray]:
+    """Visibility (14,) bool and pixels (14, 2) float of one frame's key-points (module notes).
+
+    points_cam_m: (14, 3) OpenCV camera frame; depth_m / label: the exact render (H, W).
+    """
+    p = np.asarray(points_cam_m, dtype=np.float64)
+    z = p[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = np.stack((intrinsics.fx * p[:, 0] / z + intrinsics.cx, intrinsics.fy * p[:, 1] / z + intrinsics.cy), 1)
+    ok = (z > 0) & np.all(np.isfinite(uv), axis=1)
+    ui = np.where(ok, np.rint(uv[:, 0]), -1).astype(int)
+    vi = np.where(ok, np.rint(uv[:, 1]), -1).astype(int)
+    ok &= (ui >= 0) & (ui < intrinsics.width) & (vi >= 0) & (vi < intrinsics.height)
+    ui, vi = np.where(ok, ui, 0), np.where(ok, vi, 0)
+    lab = label[vi, ui].astype(int)
+    zr = depth_m[vi, ui].astype(np.float64)
+    ok &= (lab >= 0) & _CARRIER_TABLE[np.arange(len(p)), np.clip(lab, 0, 127)]
+    ok &= (zr > 0) & (zr >= z - allowance_m - tol_m) & (zr <= z + tol_m)
+    return ok, uv
+
+
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class SimulationConfig:
+    """Everything :func:`simulate` needs besides the motion.
+
+    camera: preset name (``core.camera.CAMERA_PRESETS``) or :class:`Intrinsics`; scale: image
+    scale (e.g. 0.5 makes kinect_v1 320x240, via ``Intrinsics.scaled``).
+    Camera pose: ``distance_m`` horizontal distance from the subject's working-area centre (None =
+    3 m, or farther until the whole body stays in view over the clip), ``camera_height_m`` above
+    the floor, ``yaw_deg`` turn of the camera about the subject (0 = in front, facing the subject
+    in frame 0 / the T-pose; positive = towards the subject's left), ``pitch_deg`` downward tilt
+    (None = aim at the middle of the body's vertical extent); ``T_world_cam`` (4, 4) replaces all
+    of these. Time: ``fps`` (None = the motion's rate), ``start_s`` / ``duration_s`` of the source
+    motion (None = to its end), then ``tpose_hold_s`` seconds of T-pose (0 = none) blended into
+    the first frame over ``tpose_blend_s``. ``subject``: body shape (None = Drillis-Contini
+    proportions at the motion's own stature). ``sensor``: error model (None = the camera
+    preset's, or a generic ToF for custom intrinsics); ``noise=False`` writes the exact depth.
+    ``scene``: floor, walls, clutter. ``seed``: every random draw. ``with_labels``: produce label
+    images.
+    """
+
+    camera: str | Intrinsics = "kinect_v1"
+    scale: float = 1.0
+    distance_m: float | None = None
+    camera_height_m: float = 1.0
+    yaw_deg: float = 0.0
+    pitch_deg: float | None = None
+    T_world_cam: np.ndarray | None = None
+    fps: float | None = 30.0
+    start_s: float = 0.0
+    duration_s: float | None = None
+    tpose_hold_s: float = 1.0
+    tpose_blend_s: float = 0.5
+    subject: BodyShape | None = None
+    sensor: SensorModel | None = None
+    noise: bool = True
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    seed: int = 0
+    with_labels: bool = True
+
+    def __post_init__(self) -> None:
+        if isinstance(self.camera, str):
+            camera_preset(self.camera)  # raises with the valid names
+        elif not isinstance(self.camera, Intrinsics):
+            raise ConfigError(f"camera must be a preset name or Intrinsics, got {type(self.camera).__name__}")
+
+        def num(name, lo, hi, optional=False):
+            v = getattr(self, name)
+            if v is None and optional:
+                return
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v) \
+                    or not lo <= v <= hi:
+                raise ConfigError(f"simulation {name} = {v!r} must be a number in {lo:g}-{hi:g}")
+            object.__setattr__(self, name, float(v))
+
+        num("scale", 0.05, 4.0)
+        num("distance_m", 0.3, 30.0, optional=True)
+        num("camera_height_m", -5.0, 10.0)
+        num("yaw_deg", -360.0, 360.0)
+        num("pitch_deg", -89.0, 89.0, optional=True)
+        num("fps", 1.0, 1000.0, optional=True)
+        num("start_s", 0.0, 1e6)
+        num("duration_s", 1e-3, 1e6, optional=True)
+        num("tpose_hold_s", 0.0, 60.0)
+        num("tpose_blend_s", 0.0, 60.0)
+        if self.T_world_cam is not None:
+            T = np.array(self.T_world_cam, dtype=np.float64)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1]) \
+                    or not np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-6) or np.linalg.det(T[:3, :3]) < 0:
+                raise ConfigError("T_world_cam must be a 4x4 rigid transform (orthonormal rotation, last row 0 0 0 1)")
+            T.setflags(write=False)
+            object.__setattr__(self, "T_world_cam", T)
+        if self.subject is not None and not isinstance(self.subject, BodyShape):
+            raise ConfigError("subject must be a BodyShape (see BodyShape.from_spec)")
+        if self.sensor is not None and not isinstance(self.sensor, SensorModel):
+            raise ConfigError("sensor must be a SensorModel (see core.sim.sensor_preset)")
+        if not isinstance(self.scene, SceneConfig):
+            raise ConfigError("scene must be a SceneConfig")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ConfigError(f"seed must be a non-negative whole number, got {self.seed!r}")
+        object.__setattr__(self, "seed", int(self.seed))
+        object.__setattr__(self, "noise", bool(self.noise))
+        object.__setattr__(self, "with_labels", bool(self.with_labels))
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        base = camera_preset(self.camera) if isinstance(self.camera, str) else self.camera
+        return base if self.scale == 1.0 else base.scaled(self.scale)
+
+    @property
+    def sensor_model(self) -> SensorModel | None:
+        """The error model applied (None when ``noise`` is off)."""
+        if not self.noise:
+            return None
+        if self.sensor is not None:
+            return self.sensor
+        if isinstance(self.camera, str):
+            return SENSOR_PRESETS.get(self.camera.lower(), SensorModel())
+        return SensorModel()
+
+    def replace(self, **changes) -> "SimulationConfig":
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationFrame:
+    """Progress report of :func:`simulate`: frame ``index`` of ``n_frames`` and its images.
+
+    depth_m: (H, W) float32 sensor reading (= depth_clean_m without noise); depth_clean_m: exact
+    render; label: (H, W) int8 label ids (:data:`core.sim.scene.LABEL_NAMES`, -1 = nothing) or
+    None; keypoints_visible: (14,) bool.
+    """
+
+    index: int
+    n_frames: int
+    time_s: float
+    depth_m: np.ndarray
+    depth_clean_m: np.ndarray
+    label: np.ndarray | None
+    keypoints_visible: np.ndarray
+
+    @property
+    def fraction(self) -> float:
+        return (self.index + 1) / self.n_frames
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """Ground truth and diagnostics of a simulation (arrays in frame order, N frames).
+
+    keypoints_*: (N, 14, ...) in ``KEYPOINT_NAMES`` order (cam = OpenCV camera frame, world = z
+    up, uv = pixels); standard_positions_world_m: (N, 22, 3) joints of the rendered body;
+    joint_quat_wxyz: (N, J, 4) source local rotations of ``joint_names``; n_tpose_frames: frames
+    of the prepended T-pose hold and blend; in_view_fraction: share of frames with every
+    key-point projecting inside the image; render_s / sensor_s / total_s: seconds spent.
+    """
+
+    source_name: str
+    intrinsics: Intrinsics
+    T_world_cam: np.ndarray
+    fps: float
+    time_s: np.ndarray
+    keypoint_names: tuple[str, ...]
+    keypoints_world_m: np.ndarray
+    keypoints_cam_m: np.ndarray
+    keypoints_uv_px: np.ndarray
+    keypoints_visible: np.ndarray
+    standard_joint_names: tuple[str, ...]
+    standard_positions_world_m: np.ndarray
+    joint_names: tuple[str, ...]
+    joint_quat_wxyz: np.ndarray
+    body_shape: BodyShape
+    sensor: SensorModel | None
+    n_tpose_frames: int
+    camera_distance_m: float
+    scene: SceneLayout
+    in_view_fraction: float
+    render_s: float
+    sensor_s: float
+    total_s: float
+    seed: int
+    warnings: tuple[str, ...] = ()
+    clip_dir: Path | None = None
+
+    @property
+    def n_frames(self) -> int:
+        return int(len(self.time_s))
+
+    @property
+    def render_fps(self) -> float:
+        return self.n_frames / self.render_s if self.render_s > 0 else math.inf
+
+    def summary(self) -> str:
+        vis = float(self.keypoints_visible.mean()) if self.keypoints_visible.size else 0.0
+        where = f" -> {self.clip_dir}" if self.clip_dir is not None else ""
+        return (f"simulated {self.n_frames} frames ({self.n_frames / self.fps:.1f} s at {self.fps:g} fps, "
+                f"{self.intrinsics.width}x{self.intrinsics.height}) of {self.source_name} at "
+                f"{self.camera_distance_m:.2f} m; key-points visible {100 * vis:.0f} %; "
+                f"{self.n_frames / self.total_s:.0f} frames/s{where}")
+
+    def ground_truth_arrays(self) -> dict[str, np.ndarray]:
+        """The arrays of ``ground_truth.npz`` (module notes)."""
+        return {
+            "keypoints_cam_m": self.keypoints_cam_m.astype(np.float32),
+            "keypoints_world_m": self.keypoints_world_m.astype(np.float32),
+            "keypoints_uv_px": self.keypoints_uv_px.astype(np.float32),
+            "keypoint_names": np.array(self.keypoint_names),
+            "keypoints_visible": self.keypoints_visible.astype(bool),
+            "joint_names": np.array(self.joint_names),
+            "joint_quat_wxyz": self.joint_quat_wxyz.astype(np.float32),
+            "standard_joint_names": np.array(self.standard_joint_names),
+            "standard_positions_world_m": self.standard_positions_world_m.astype(np.float32),
+            "T_world_cam": self.T_world_cam.astype(np.float64),
+            "fps": np.float64(self.fps),
+            "time_s": self.time_s.astype(np.float64),
+            "n_tpose_frames": np.int64(self.n_tpose_frames),
+            "body_shape_json": np.array(self.body_shape.to_json()),
+            "sensor_json": np.array(json.dumps(None if self.sensor is None else asdict(self.sensor), sort_keys=True)),
+            "label_names": np.array(LABEL_NAMES),
+        }
+
+    def keypoints_json(self) -> dict:
+        """The ``depth_mocap.keypoints/1`` document of the ground-truth key-points."""
+        frames = []
+        for i in range(self.n_frames):
+            frames.append({
+                "index": i,
+                "time_s": round(float(self.time_s[i]), 6),
+                "points": [[round(float(c), 5) for c in p] for p in self.keypoints_cam_m[i]],
+                "visible": [bool(v) for v in self.keypoints_visible[i]],
+                "confidence": [1.0] * len(self.keypoint_names),
+            })
+        intr = self.intrinsics
+        return {
+            "format": KEYPOINTS_FORMAT_ID,
+            "fps": self.fps,
+            "camera": {"width": intr.width, "height": intr.height, "fx": intr.fx, "fy": intr.fy,
+                       "cx": intr.cx, "cy": intr.cy},
+            "names": list(self.keypoint_names),
+            "frames": frames,
+        }
+
+
+# --------------------------------------------------------------------------------------------
+def _prepare_motion(motion, cfg: SimulationConfig):
+    """Slice, resample and prepend the T-pose hold; returns (clip, n_tpose_frames, warnings)."""
+    warnings = []
+    src_fps = float(motion.fps)
+    a = int(round(cfg.start_s * src_fps))
+    if a >= motion.n_frames:
+        raise ConfigError(
+            f"start_s = {cfg.start_s:g} s is past the end of the motion ({(motion.n_frames - 1) / src_fps:.2f} s)"
+        )
+    b = motion.n_frames if cfg.duration_s is None else min(motion.n_frames, a + int(round(cfg.duration_s * src_fps)) + 1)
+    if cfg.duration_s is not None and a + int(round(cfg.duration_s * src_fps)) + 1 > motion.n_frames:
+        warnings.append(f"the motion ends {(motion.n_frames - 1 - a) / src_fps:.2f} s after start_s; "
+                        f"the clip is shorter than the {cfg.duration_s:g} s asked for")
+    clip = motion.slice(a, b) if (a, b) != (0, motion.n_frames) else motion
+    if cfg.fps is not None and abs(cfg.fps - src_fps) > 1e-9:
+        clip = clip.resample(cfg.fps)
+    n_tpose = 0
+    if cfg.tpose_hold_s > 0:
+        n0 = clip.n_frames
+        clip = clip.with_tpose_hold(cfg.tpose_hold_s, cfg.tpose_blend_s)
+        n_tpose = clip.n_frames - n0
+    return clip, n_tpose, warnings
+
+
+def _margin_points(P: np.ndarray, max_frames: int = 400) -> np.ndarray:
+    """Joint positions of up to ``max_frames`` evenly spaced frames, (M, 3)."""
+    idx = np.unique(np.linspace(0, len(P) - 1, min(len(P), max_frames)).round().astype(int))
+    return P[idx].reshape(-1, 3)
+
+
+def _in_view(points_world: np.ndarray, T_world_cam: np.ndarray, intr: Intrinsics, margin_m: float) -> np.ndarray:
+    """Per point: projects inside the image with ``margin_m`` of body around it."""
+    pc = transform_points(np.linalg.inv(T_world_cam), points_world)
+    z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = intr.fx * pc[:, 0] / z + intr.cx
+        v = intr.fy * pc[:, 1] / z + intr.cy
+        mu, mv = intr.fx * margin_m / z, intr.fy * margin_m / z
+    return (z > margin_m + 0.1) & (u - mu >= 0) & (u + mu <= intr.width - 1) & (v - mv >= 0) & (v + mv <= intr.height - 1)
+
+
+def _camera_pose(P: np.ndarray, cfg: SimulationConfig, intr: Intrinsics):
+    """(T_world_cam, distance_m, working centre xy, working radius, warnings) for the retargeted clip."""
+    warnings = []
+    pts = _margin_points(P)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre_xy = 0.5 * (lo[:2] + hi[:2])
+    radius = float(np.max(np.linalg.norm(pts[:, :2] - centre_xy, axis=1))) + 0.2
+    if cfg.T_world_cam is not None:
+        T = np.array(cfg.T_world_cam)
+        return T, float(np.linalg.norm(T[:2, 3] - centre_xy)), centre_xy, radius, warnings
+    heading = float(heading_yaw_rad(P[0]))
+    az = heading + math.radians(cfg.yaw_deg)
+    out_dir = np.array([math.cos(az), math.sin(az)])  # from the subject towards the camera
+    z_mid = 0.5 * (lo[2] + hi[2])
+
+    def pose(d):
+        eye = np.r_[centre_xy + out_dir * d, cfg.camera_height_m]
+        if cfg.pitch_deg is None:
+            target = np.r_[centre_xy, z_mid]
+        else:
+            p = math.radians(cfg.pitch_deg)
+            target = eye + np.r_[-out_dir * math.cos(p), -math.sin(p)]
+        return look_at_T_world_cam(eye, target)
+
+    if cfg.distance_m is not None:
+        d = cfg.distance_m
+        if d < radius + 0.3:
+            raise ConfigError(
+                f"distance_m = {d:g} m puts the camera inside the subject's working area (radius {radius:.2f} m); "
+                f"use at least {radius + 0.3:.2f} m or leave it unset"
+            )
+    else:
+        d = max(3.0, radius + 0.3)
+        while not np.all(_in_view(pts, pose(d), intr, 0.12)) and d < 15.0:
+            d += 0.05
+        d = round(d, 2)
+        if d >= 15.0:
+            warnings.append("the body does not fit in the image even 15 m away; key-points leave the view")
+    T = pose(d)
+    return T, float(d), centre_xy, radius, warnings
+
+
+def simulate(motion, config: SimulationConfig | None = None) -> Generator[SimulationFrame, None, SimulationResult]:
+    """Render ``motion`` (a :class:`MotionClip`) frame by frame; see the module notes.
+
+    Yields a :class:`SimulationFrame` per frame; returns the :class:`SimulationResult`.
+    Raises :class:`ConfigError` (a :class:`MocapError`) for settings the motion cannot satisfy.
+    """
+    cfg = SimulationConfig() if config is None else config
+    if not isinstance(cfg, SimulationConfig):
+        raise ConfigError(f"config must be a SimulationConfig, got {type(cfg).__name__}")
+    t_total = time.perf_counter()
+    intr = cfg.intrinsics
+    clip, n_tpose, warnings = _prepare_motion(motion, cfg)
+    P_src = np.asarray(clip.standard_positions_m, dtype=np.float64)
+    h_src = estimate_source_height_m(P_src)
+    shape = cfg.subject if cfg.subject is not None else BodyShape.from_height(round(h_src, 2))
+    P = retarget_positions(P_src, shape, source_height_m=h_src, floor_z_m=cfg.scene.floor_z_m)
+    T_world_cam, dist, centre_xy, radius, w2 = _camera_pose(P, cfg, intr)
+    warnings += w2
+    T_cam_world = np.linalg.inv(T_world_cam)
+    scene = build_scene(cfg.scene, centre_xy, radius, T_world_cam[:2, 3], seed=cfg.seed)
+    scene_cam = [g.transformed(T_cam_world) for g in scene.groups]
+
+    geo = body_geometry(P, shape)
+    R, t = T_cam_world[:3, :3], T_cam_world[:3, 3]
+    cap0 = geo.capsule_p0_m @ R.T + t
+    cap1 = geo.capsule_p1_m @ R.T + t
+    ecen = geo.ellipsoid_centre_m @ R.T + t
+    eax = np.einsum("ij,nkjl->nkil", R, geo.ellipsoid_axes)
+
+    n = len(P)
+    kp_world = P[:, _KP_STD]
+    kp_cam = transform_points(T_cam_world, kp_world)
+    allowance = keypoint_depth_allowance_m(shape)
+    visible = np.zeros((n, len(KEYPOINT_NAMES)), dtype=bool)
+    uv = np.zeros((n, len(KEYPOINT_NAMES), 2))
+    fps = float(clip.fps)
+    time_s = np.arange(n) / fps
+    sensor = cfg.sensor_model
+    renderer = DepthRenderer(intr)
+    render_s = sensor_s = 0.0
+    for i in range(n):
+        t0 = time.perf_counter()
+        groups = [Capsules(cap0[i], cap1[i], geo.capsule_radius_m, geo.capsule_label),
+                  Ellipsoids(ecen[i], eax[i], geo.ellipsoid_semi_axes_m, geo.ellipsoid_label), *scene_cam]
+        res = renderer.render(groups, None, with_labels=True)
+        t1 = time.perf_counter()
+        depth = sensor.apply(res.depth_m, frame_rng(cfg.seed, i), res.label) if sensor is not None else res.depth_m
+        t2 = time.perf_counter()
+        render_s += t1 - t0
+        sensor_s += t2 - t1
+        visible[i], uv[i] = keypoint_visibility(kp_cam[i], res.depth_m, res.label, intr, allowance)
+        yield SimulationFrame(i, n, float(time_s[i]), depth, res.depth_m, res.label if cfg.with_labels else None,
+                              visible[i].copy())
+    in_view = (kp_cam[..., 2] > 0) & (uv[..., 0] >= -0.5) & (uv[..., 0] <= intr.width - 0.5) \
+        & (uv[..., 1] >= -0.5) & (uv[..., 1] <= intr.height - 0.5)
+    in_view_fraction = float(np.mean(np.all(in_view, axis=1)))
+    if in_view_fraction < 1.0:
+        warnings.append(f"{100 * (1 - in_view_fraction):.0f} % of the frames have key-points outside the image")
+    if sensor is not None and dist + radius > sensor.max_range_m:
+        warnings.append(f"parts of the working area lie beyond the sensor's {sensor.max_range_m:g} m range")
+    return SimulationResult(
+        source_name=str(getattr(clip, "name", "motion")),
+        intrinsics=intr, T_world_cam=T_world_cam, fps=fps, time_s=time_s,
+        keypoint_names=KEYPOINT_NAMES, keypoints_world_m=kp_world, keypoints_cam_m=kp_cam,
+        keypoints_uv_px=uv, keypoints_visible=visible,
+        standard_joint_names=STANDARD_JOINTS, standard_positions_world_m=P,
+        joint_names=tuple(clip.joint_names), joint_quat_wxyz=np.asarray(clip.local_quat_wxyz),
+        body_shape=shape, sensor=sensor, n_tpose_frames=n_tpose, camera_distance_m=dist, scene=scene,
+        in_view_fraction=in_view_fraction, render_s=render_s, sensor_s=sensor_s,
+        total_s=time.perf_counter() - t_total, seed=cfg.seed, warnings=tuple(warnings),
+    )
+
+
+def simulate_to_clip(motion, out_dir: str | os.PathLike, config: SimulationConfig | None = None,
+                     overwrite: bool = False, write_labels: bool = False
+                     ) -> Generator[SimulationFrame, None, SimulationResult]:
+    """:func:`simulate` streamed into a canonical clip folder ``out_dir`` plus ground truth.
+
+    Writes ``camera.json`` + ``frames/`` (via :class:`CanonicalClipWriter`, 1 mm units),
+    ``ground_truth.npz``, ``ground_truth_keypoints.json`` and, with ``write_labels``, ``labels/``
+    (module notes). Refuses a non-empty folder unless ``overwrite``. Yields the frames; returns
+    the result with ``clip_dir`` set.
+    """
+    from ..clip import CanonicalClipWriter
+
+    cfg = SimulationConfig() if config is None else config
+    out = Path(out_dir)
+    writer = CanonicalClipWriter(out, cfg.intrinsics, float(cfg.fps or motion.fps), depth_unit_m=0.001,
+                                 overwrite=overwrite)
+    labels_dir = out / "labels"
+    if write_labels:
+        labels_dir.mkdir(exist_ok=True)
+        for p in labels_dir.glob("*.png"):
+            p.unlink()
+    gen = simulate(motion, cfg)
+    while True:
+        try:
+            frame = next(gen)
+        except StopIteration as stop:
+            result = stop.value
+            break
+        writer.write(frame.depth_m)
+        if write_labels and frame.label is not None:
+            ok, enc = cv2.imencode(".png", (frame.label.astype(np.int16) + 1).astype(np.uint8))
+            if not ok:
+                raise MocapError(f"{labels_dir}: PNG encoding of labels failed")
+            enc.tofile(labels_dir / f"{frame.index:06d}.png")
+        yield frame
+    if abs(writer.fps - result.fps) > 1e-9:  # fps=None in the config: the motion's own rate
+        raise ConfigError("internal: the clip's frame rate differs from the simulation's")  # pragma: no cover
+    np.savez_compressed(out / "ground_truth.npz", **result.ground_truth_arrays())
+    (out / "ground_truth_keypoints.json").write_text(json.dumps(result.keypoints_json()) + "\n", encoding="utf-8")
+    warnings = result.warnings
+    if writer.n_clipped:
+        warnings += (f"{writer.n_clipped} pixels beyond 65.5 m were written as 0",)
+    return replace(result, clip_dir=out, warnings=warnings)
+
+
+def simulate_cli(motion_path, out_dir, camera: str = "kinect_v1", subject_spec: str | None = None,
+                 asf=None, fps: float = 30.0, seconds: float | None = None, start_s: float = 0.0,
+                 tpose_hold_s: float = 1.0, noise: bool = True, floor: bool = True, walls: bool = False,
+                 clutter: int = 0, seed: int = 0, scale: float = 1.0, overwrite: bool = False,
+                 write_labels: bool = False) -> Generator[SimulationFrame, None, SimulationResult]:
+    """The ``depth-mocap simulate`` command: load a .bvh / .amc(+.asf), simulate into ``out_dir``.
+
+    ``subject_spec``: :meth:`BodyShape.from_spec` text (its height defaults to the motion's own
+    stature). Loads the motion and checks the settings now (raising :class:`MocapError`), then
+    returns the generator of :func:`simulate_to_clip`: drain it for progress; its return value
+    is the :class:`SimulationResult` (``result.summary()`` is a one-line report).
+    """
+    from ..motion import load_motion
+
+    motion = load_motion(motion_path, asf=asf)
+    subject = None
+    if subject_spec:
+        h = round(estimate_source_height_m(motion.standard_positions_m), 2)
+        subject = BodyShape.from_spec(subject_spec, default_height_m=h)
+    cfg = SimulationConfig(
+        camera=camera, scale=scale, fps=fps, start_s=start_s, duration_s=seconds, tpose_hold_s=tpose_hold_s,
+        subject=subject, noise=noise, scene=SceneConfig(floor=floor, back_wall=walls, side_walls=walls,
+                                                        clutter=int(clutter)), seed=seed)
+    return simulate_to_clip(motion, out_dir, cfg, overwrite=overwrite, write_labels=write_labels)
