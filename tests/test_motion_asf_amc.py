@@ -80,7 +80,8 @@ rwrist rhand
 rhand rfingers"""
 
 
-def make_asf(*, axes=None, dofs=None, length_unit="1.0", angle="deg", root_order="TX TY TZ RX RY RZ", drop=(), hierarchy=HIERARCHY):
+def make_asf(*, axes=None, dofs=None, length_unit="1.0", angle="deg", root_order="TX TY TZ RX RY RZ", drop=(),
+             hierarchy=HIERARCHY):
     axes, dofs = axes or {}, dofs or {}
     out = [":version 1.10", ":name test", ":units", "  mass 1.0", f"  length {length_unit}", f"  angle {angle}",
            ":documentation", "  synthetic", ":root", f"   order {root_order}", "   axis XYZ",
@@ -176,7 +177,8 @@ def test_cmu_subject_left_and_anatomy(clip_0201):
     left_axis = np.cross([0.0, 0.0, 1.0], fwd)
 
     def angle(u, v):
-        return np.degrees(np.arccos(np.clip(np.sum(u * v, -1) / np.linalg.norm(u, axis=-1) / np.linalg.norm(v, axis=-1), -1, 1)))
+        cos = np.sum(u * v, -1) / np.linalg.norm(u, axis=-1) / np.linalg.norm(v, axis=-1)
+        return np.degrees(np.arccos(np.clip(cos, -1, 1)))
 
     for side in ("left", "right"):
         foot = s[:, i[f"{side}_toe"]] - s[:, i[f"{side}_ankle"]]
@@ -372,7 +374,8 @@ def test_missing_asf(tmp_path):
     [
         (lambda t: t.replace(":hierarchy", ":hierarchx"), "no ':hierarchy' section"),
         (lambda t: t.replace("lfemur ltibia", "lfemur lshin"), "names 'lshin', which is not a bone"),
-        (lambda t: t.replace("lhipjoint lfemur", "lhipjoint"), r"not connected: \['lfemur', 'lfoot', 'ltibia', 'ltoes'\]"),
+        (lambda t: t.replace("lhipjoint lfemur", "lhipjoint"),
+         r"not connected: \['lfemur', 'lfoot', 'ltibia', 'ltoes'\]"),
         (lambda t: t.replace("rfemur rtibia", "rfemur rtibia ltibia"), "more than one parent"),
         (lambda t: t.replace("dof rx ry rz", "dof rx ty rz", 1), "translation/length dof 'ty'"),
         (lambda t: t.replace("dof rx ry rz", "dof rx rw rz", 1), "unknown dof 'rw'"),

@@ -1,6 +1,8 @@
 """BVH reader: real CMU data, synthetic files with exact answers, malformed files."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -88,7 +90,8 @@ def make_bvh(
             lines.append(f"{pad}  CHANNELS 3 {rot}")
         order.append(name)
         if end is not None and name not in no_end_site:
-            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {end[0]} {end[1]} {end[2]}", f"{pad}  }}"])
+            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {end[0]} {end[1]} {end[2]}",
+                          f"{pad}  }}"])
         for child in children.get(name, []):
             emit(child, depth + 1)
         lines.append(f"{pad}}}")
@@ -275,7 +278,9 @@ def test_head_top_extrapolated_without_end_site():
     np.testing.assert_allclose(s["head"], [0, 0, 14.5])
 
 
-@pytest.mark.parametrize("frame_time,fps", [("0.0083333", 120.0), ("0.04", 25.0), ("0.033333", 30.0), ("0.0333667", 1 / 0.0333667)])
+@pytest.mark.parametrize(
+    "frame_time,fps", [("0.0083333", 120.0), ("0.04", 25.0), ("0.033333", 30.0), ("0.0333667", 1 / 0.0333667)]
+)
 def test_frame_rate(frame_time, fps):
     assert parse_bvh(make_bvh(frame_time=frame_time)).fps == pytest.approx(fps, rel=1e-12)
 
@@ -372,7 +377,9 @@ def test_more_frame_lines_than_declared(tmp_path):
         (lambda t: t.replace("OFFSET 2.0 0.0 0.0", "OFFSET 2.0 zero 0.0", 1), "OFFSET values must be numbers"),
         (lambda t: t.replace("MOTION", "}\nMOTION"), "unbalanced"),
         (lambda t: t.replace("JOINT Spine1", "ROOT Spine1"), "second ROOT"),
-        (lambda t: t.replace("CHANNELS 3 Zrotation Yrotation Xrotation", "CHANNELS 3 Zrotation Zrotation Xrotation", 1), "repeated channel"),
+        (lambda t: re.sub(r"(JOINT LeftLeg\n)\s*\{\n", r"\1", t), r"expected '\{' to open the block"),
+        (lambda t: t.replace("CHANNELS 3 Zrotation Yrotation", "CHANNELS 3 Zrotation Zrotation", 1),
+         "repeated channel"),
     ],
 )
 def test_malformed_hierarchy(tmp_path, mutate, pattern):

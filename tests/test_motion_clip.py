@@ -207,7 +207,8 @@ def test_floor_aligned(clip):
     dz = f.root_position_m - clip.root_position_m
     np.testing.assert_allclose(dz[:, :2], 0.0)
     np.testing.assert_allclose(dz[:, 2], dz[0, 2])
-    np.testing.assert_allclose(f.positions_m - clip.positions_m, np.broadcast_to([0, 0, dz[0, 2]], f.positions_m.shape), atol=1e-12)
+    np.testing.assert_allclose(f.positions_m - clip.positions_m, np.broadcast_to([0, 0, dz[0, 2]], f.positions_m.shape),
+                               atol=1e-12)
     np.testing.assert_array_equal(f.local_quat_wxyz, clip.local_quat_wxyz)
     assert clip.floor_aligned(0.0).standard_positions_m[:, FEET, 2].min() == pytest.approx(0.0, abs=1e-12)
 
@@ -221,7 +222,8 @@ def test_with_tpose_hold(clip):
     np.testing.assert_allclose(h.positions_m[n_pre:], clip.positions_m, atol=1e-12)
     np.testing.assert_allclose(h.standard_positions_m[n_pre:], clip.standard_positions_m, atol=1e-12)
     # the hold is still
-    np.testing.assert_allclose(h.positions_m[:n_hold], np.broadcast_to(h.positions_m[0], h.positions_m[:n_hold].shape), atol=1e-12)
+    still = np.broadcast_to(h.positions_m[0], h.positions_m[:n_hold].shape)
+    np.testing.assert_allclose(h.positions_m[:n_hold], still, atol=1e-12)
     t = h.standard_positions_m[0]
     # arms horizontal and sideways, legs straight down
     for side in ("left", "right"):

@@ -187,7 +187,6 @@ def parse_asf(text: str, *, source: str = "<string>") -> AsfSkeleton:
     bones_raw: list[dict[str, object]] = []
     current: dict[str, object] | None = None
     hierarchy: list[tuple[int, list[str]]] = []
-    in_hierarchy_block = False
     seen_sections: set[str] = set()
     for ln, raw in enumerate(text.splitlines(), start=1):
         line = _strip(raw)
@@ -217,7 +216,8 @@ def parse_asf(text: str, *, source: str = "<string>") -> AsfSkeleton:
                 bad = [t for t in order if t not in _ROT_DOFS and t not in _ROOT_TRANS]
                 if bad or len(set(order)) != len(order):
                     raise MotionFormatError(
-                        f"{where}: ':root order' must list TX TY TZ RX RY RZ each at most once, got {' '.join(toks[1:])!r}"
+                        f"{where}: ':root order' must list TX TY TZ RX RY RZ each at most once, "
+                        f"got {' '.join(toks[1:])!r}"
                     )
                 root["order"] = order
             elif key == "axis":
@@ -261,14 +261,12 @@ def parse_asf(text: str, *, source: str = "<string>") -> AsfSkeleton:
                 current["dof"] = dofs
             # id, limits (and their continuation lines), bodymass, cofmass: not needed
         elif section == "hierarchy":
-            if key == "begin":
-                in_hierarchy_block = True
-            elif key == "end":
-                in_hierarchy_block = False
-            elif in_hierarchy_block:
+            if key not in ("begin", "end"):  # the begin/end pair is optional
                 hierarchy.append((ln, toks))
     if current is not None:
-        raise MotionFormatError(f"{path}: a :bonedata block starting at line {current['line']} has no 'end'; the file is truncated")
+        raise MotionFormatError(
+            f"{path}: a :bonedata block starting at line {current['line']} has no 'end'; the file is truncated"
+        )
     for sec in ("root", "bonedata", "hierarchy"):
         if sec not in seen_sections:
             raise MotionFormatError(f"{path}: no ':{sec}' section; is this an ASF skeleton file?")
@@ -531,7 +529,7 @@ def _build_clip(
         fps=fps,
         skeleton=skeleton,
         R_local=R_local,
-        root_position_m=(root_src * s) @ skeleton.R_world_source.T,
+        root_position_source_m=root_src * s,
         warnings=warnings,
     )
 

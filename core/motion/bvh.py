@@ -67,7 +67,7 @@ def _sided(side: str) -> dict[str, tuple[PointRef, ...]]:
         f"{std}_knee": (P.start(f"{S}Leg"),),
         f"{std}_ankle": (P.start(f"{S}Foot"),),
         f"{std}_toe": (P.end(f"{S}ToeBase"), P.start(f"{S}ToeBase"), P.end(f"{S}Foot")),
-    }  # fmt: skip
+    }
 
 
 #: CMU BVH conversions (Hips, LowerBack, Spine, Spine1, Neck, Neck1, Head, LeftArm, ...).
@@ -93,7 +93,10 @@ BVH_CONVENTIONS: tuple[NamingConvention, ...] = (CMU_BVH,)
 _CHANNELS = {
     "xposition": ("pos", 0), "yposition": ("pos", 1), "zposition": ("pos", 2),
     "xrotation": ("rot", "X"), "yrotation": ("rot", "Y"), "zrotation": ("rot", "Z"),
-}  # fmt: skip
+}
+
+
+_KEYWORDS = {"ROOT", "JOINT", "OFFSET", "CHANNELS", "MOTION", "HIERARCHY"}
 
 
 @dataclass
@@ -147,6 +150,8 @@ def _parse_hierarchy(lines: list[str], path: str) -> tuple[list[_Joint], int]:
         key = tok.upper()
         where = f"{path}:{ln}"
         if pending is not None:
+            if tok != "{" and (tok == "}" or key in _KEYWORDS):
+                raise MotionFormatError(f"{where}: expected '{{' to open the block started on line {pending[1]}")
             if tok != "{":
                 if pending[0] == "joint":  # names with spaces: keep collecting until "{"
                     pending = (pending[0], pending[1], f"{pending[2]} {tok}".strip())
@@ -291,7 +296,9 @@ def parse_bvh(
     except ValueError:
         frame_time_s = float("nan")
     if not (math.isfinite(frame_time_s) and frame_time_s > 0):
-        raise MotionFormatError(f"{path}:{ln_time}: 'Frame Time:' must be a positive number of seconds, got {time_str!r}")
+        raise MotionFormatError(
+            f"{path}:{ln_time}: 'Frame Time:' must be a positive number of seconds, got {time_str!r}"
+        )
     if n_declared == 0:
         raise MotionFormatError(f"{path}:{ln_frames}: the file declares 0 frames; there is no motion to load")
 
@@ -317,7 +324,9 @@ def parse_bvh(
             + "; the file is truncated"
         )
         if not allow_truncated:
-            raise MotionFormatError(msg + " (re-download it, or load it with allow_truncated=True to keep the complete frames)")
+            raise MotionFormatError(
+                msg + " (re-download it, or load it with allow_truncated=True to keep the complete frames)"
+            )
         if not data_lines:
             raise MotionFormatError(msg + " and has no complete frame")
         warnings.append(msg + f"; kept the {len(data_lines)} complete frames")
@@ -381,7 +390,6 @@ def parse_bvh(
             raise MotionFormatError(f"{path}: scale_m_per_unit must be a positive number, got {scale_m_per_unit!r}")
     skeleton = skeleton.scaled(scale)
     root = skeleton.root_index
-    root_position_m = (translation[:, root] * scale) @ skeleton.R_world_source.T
     joint_translation_m = None
     if translated[[k for k in range(J) if k != root]].any():
         joint_translation_m = translation * scale
@@ -390,7 +398,7 @@ def parse_bvh(
         fps=_snap_fps(1.0 / frame_time_s),
         skeleton=skeleton,
         R_local=R_local,
-        root_position_m=root_position_m,
+        root_position_source_m=translation[:, root] * scale,
         joint_translation_m=joint_translation_m,
         warnings=warnings,
     )

@@ -7,8 +7,9 @@ Frames and units
 - *World frame* (``world``): Blender's, z up, metres (see :mod:`depth_mocap.core.frames`).
   ``R_WORLD_MOCAP`` maps y-up mocap axes to it, ``(x, y, z) -> (x, -z, y)``: the same choice
   as Blender's own BVH importer (file -Z forward, Y up), so a subject facing the file's +z
-  faces world -y and its left is world +x. The conversion happens in exactly one place,
-  :func:`forward_kinematics` (it pre-multiplies the root's rotation and position).
+  faces world -y and its left is world +x. Readers never convert axes themselves: the root's
+  rotation is converted in :func:`forward_kinematics`, its path in :func:`clip_from_rotations`,
+  both with ``Skeleton.R_world_source``.
 
 Forward kinematics (both BVH and ASF reduce to it)
 ---------------------------------------------------
@@ -82,7 +83,7 @@ STANDARD_JOINTS: tuple[str, ...] = (
     "right_shoulder", "right_elbow", "right_wrist", "right_hand",
     "left_hip", "left_knee", "left_ankle", "left_toe",
     "right_hip", "right_knee", "right_ankle", "right_toe",
-)  # fmt: skip
+)
 
 #: Index of each standard joint.
 STANDARD_INDEX: dict[str, int] = {name: i for i, name in enumerate(STANDARD_JOINTS)}
@@ -99,7 +100,7 @@ def _standard_parents() -> tuple[int, ...]:
         "left_hip": "pelvis", "left_knee": "left_hip", "left_ankle": "left_knee", "left_toe": "left_ankle",
         "right_hip": "pelvis", "right_knee": "right_hip", "right_ankle": "right_knee",
         "right_toe": "right_ankle",
-    }  # fmt: skip
+    }
     return tuple(-1 if parent_of[n] is None else STANDARD_INDEX[parent_of[n]] for n in STANDARD_JOINTS)
 
 
@@ -117,9 +118,11 @@ R_WORLD_MOCAP.setflags(write=False)
 #: to the floor in the T-pose).
 DEFAULT_STANDING_HEIGHT_M = 1.7
 
-#: Height of the lowest foot joint (ankle/toe-end centre) above the floor when the foot is
-#: flat: the CMU toe-end joint sits on top of the toes, about 2 cm above the sole. Used by
-#: :meth:`MotionClip.floor_aligned` and when scaling a BVH skeleton to its standing height.
+#: Height of the lowest foot joint (ankle or toe-end centre) above the floor where the foot
+#: touches it. The CMU toe-end joint sits on top of the toes: standing, it is 3-5 cm above the
+#: capture floor (02_04..02_10), but walking takes dip lower, and floor alignment uses the
+#: lowest frame, so 2 cm is the compromise. Used by :meth:`MotionClip.floor_aligned` and when
+#: scaling a BVH skeleton to its standing height.
 SOLE_OFFSET_M = 0.02
 
 _KIND_CODES = {"start": 0, "end": 1, "mid": 2, "extrapolate": 3}
@@ -556,7 +559,9 @@ class MotionClip:
         try:
             return self.joint_names.index(name)
         except ValueError:
-            raise ConfigError(f"clip {self.name!r} has no joint {name!r}; its joints are {list(self.joint_names)}") from None
+            raise ConfigError(
+                f"clip {self.name!r} has no joint {name!r}; its joints are {list(self.joint_names)}"
+            ) from None
 
     # -- derived clips ---------------------------------------------------------------------
 
@@ -712,11 +717,13 @@ def clip_from_rotations(
     fps: float,
     skeleton: Skeleton,
     R_local: np.ndarray,
-    root_position_m: np.ndarray,
+    root_position_source_m: np.ndarray,
     joint_translation_m: np.ndarray | None = None,
     warnings: Sequence[str] = (),
 ) -> MotionClip:
-    """Build a clip from local rotations (N, J, 3, 3) and the world root path (N, 3) by FK."""
+    """Build a clip by FK from local rotations (N, J, 3, 3) and the root path (N, 3) in source
+    axes, metres (converted to the world with ``skeleton.R_world_source``)."""
+    root_position_m = np.asarray(root_position_source_m, dtype=np.float64) @ skeleton.R_world_source.T
     _, starts, ends = forward_kinematics(skeleton, R_local, root_position_m, joint_translation_m)
     quat = quat_wxyz_continuous(matrix_to_quat_wxyz(R_local), axis=0)
     return MotionClip(

@@ -31,6 +31,8 @@ __all__ = [
 
 #: label of pixels where no primitive is hit
 BACKGROUND_LABEL = -1
+#: corner index pairs of a box's 12 edges (corners ordered by signs (-1, 1)^3, x slowest)
+_BOX_EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8) if bin(i ^ j).count("1") == 1])
 
 
 def _arr(name: str, v, shape_tail: tuple[int, ...]) -> np.ndarray:
@@ -454,14 +456,20 @@ class DepthRenderer:
         for k in range(len(g.centre_m)):
             c, R, h = g.centre_m[k], g.axes[k], g.half_extents_m[k]
             corners = c + (signs * h) @ R.T
-            if np.all(corners[:, 2] > self.near_m):
-                u = self._fx * corners[:, 0] / corners[:, 2] + self._cx
-                v = self._fy * corners[:, 1] / corners[:, 2] + self._cy
-                win, near = self._window(u.min(), u.max(), v.min(), v.max()), False
-            elif np.any(corners[:, 2] > self.near_m):
-                win, near = self._full, True
-            else:
+            front = corners[:, 2] > self.near_m
+            if not np.any(front):
                 continue
+            near = not np.all(front)
+            pts = corners[front]
+            if near:  # clip the box by the near plane: add where its edges cross it
+                a, b = corners[_BOX_EDGES[:, 0]], corners[_BOX_EDGES[:, 1]]
+                cross = (a[:, 2] > self.near_m) != (b[:, 2] > self.near_m)
+                a, b = a[cross], b[cross]
+                s = (self.near_m - a[:, 2]) / (b[:, 2] - a[:, 2])
+                pts = np.concatenate((pts, a + s[:, None] * (b - a)))
+            u = self._fx * pts[:, 0] / pts[:, 2] + self._cx
+            v = self._fy * pts[:, 1] / pts[:, 2] + self._cy
+            win = self._window(u.min(), u.max(), v.min(), v.max())
             if win is None:
                 continue
             X, Y = self._rays(win)
