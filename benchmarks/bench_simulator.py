@@ -30,13 +30,13 @@ cv2.setNumThreads(1)
 
 from depth_mocap.core.camera import camera_preset  # noqa: E402
 from depth_mocap.core.frames import look_at_T_world_cam  # noqa: E402
-from depth_mocap.core.motion import load_motion  # noqa: E402
+from depth_mocap.core.motion import heading_yaw_rad, load_motion  # noqa: E402
 from depth_mocap.core.sim import (  # noqa: E402
     BodyShape, Capsules, DepthRenderer, Ellipsoids, SceneConfig, body_geometry, build_scene, frame_rng,
     retarget_positions, sensor_preset,
 )
 
-DEFAULT_MOTION = Path("/work/shared/data/mocap/cmu/02_07.amc")
+DEFAULT_MOTION = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap" / "cmu" / "02_07.amc"
 
 
 def _setup(motion_path: Path, n_frames: int):
@@ -45,10 +45,7 @@ def _setup(motion_path: Path, n_frames: int):
     shape = BodyShape.from_height(1.65)
     P = retarget_positions(clip.standard_positions_m, shape)[:n_frames]
     centre = P[:, 0, :2].mean(axis=0)
-    T_world_cam = look_at_T_world_cam(np.r_[centre + [0.0, -3.0], 1.0], np.r_[centre, 0.9])
-    # face the camera: put the camera where the subject faces in the first frame
-    from depth_mocap.core.motion import heading_yaw_rad
-
+    # face the camera: put it 3 m away where the subject faces in the first frame, 1 m high
     yaw = float(heading_yaw_rad(P[0]))
     eye = np.r_[centre + 3.0 * np.array([np.cos(yaw), np.sin(yaw)]), 1.0]
     T_world_cam = look_at_T_world_cam(eye, np.r_[centre, 0.85])

@@ -57,10 +57,11 @@ BODY_PART_INDEX: dict[str, int] = {n: i for i, n in enumerate(BODY_PART_NAMES)}
 #   foot here is ankle centre -> toe tip: the 0.152 foot length less ~0.040 behind the ankle,
 #   0.039 above the sole: sqrt(0.112^2 + 0.039^2) ~ 0.12.
 #   Joint-centre widths are narrower than the bony widths: glenohumeral centres ~0.21 H
-#   (biacromial 0.259 H less ~0.025 H per side), hip-joint centres ~0.105 H (CMU subject 2's
-#   skeleton: 0.187 m for ~1.75 m).
-# Girths: rounded adult means (ANSUR II 2012 circumferences / 2 pi, breadths / 2) divided by
-# stature; a single radius per capsule is the segment's mean radius.
+#   (biacromial 0.259 H less ~0.025 H per side), hip-joint centres ~0.105 H (Bell et al. 1990:
+#   each ~14 % of the ~0.25 m inter-ASIS width medial of the ASIS, ~0.18 m for a 1.75 m adult;
+#   CMU subject 2's skeleton has 0.187 m at 1.59 m).
+# Girths: approximate adult means of the order of ANSUR II (2012) values (circumferences / 2 pi,
+# breadths / 2) divided by stature and rounded; a capsule's radius is its segment's mean radius.
 _LENGTH_RATIOS = {
     "upper_arm_m": 0.186, "forearm_m": 0.146, "hand_m": 0.108,
     "thigh_m": 0.245, "shin_m": 0.246, "foot_m": 0.120, "ankle_height_m": 0.039,
@@ -365,33 +366,15 @@ def retarget_positions(standard_positions_m: np.ndarray, shape: BodyShape,
     root = _J["pelvis"]
     ground0 = np.array([P[0, root, 0], P[0, root, 1], 0.0])
     out[:, root] = ground0 + (P[:, root] - ground0) * ratio
-    done = {root}
-    for j in _topological_order():
-        p = STANDARD_PARENTS[j]
+    for j, p in enumerate(STANDARD_PARENTS):  # parents come before their children
+        if p < 0:
+            continue
         bone = P[:, j] - P[:, p]
-        med = np.median(bone, axis=0)
-        d = _unit(bone, _unit(med, np.array([0.0, 0.0, 1.0])))
+        d = _unit(bone, _unit(np.median(bone, axis=0), _Z))  # a zero-length source bone: its median direction
         out[:, j] = out[:, p] + lengths[STANDARD_JOINTS[j]] * d
-        done.add(j)
     lowest = _lowest_body_z(out, shape)
     out[..., 2] += floor_z_m - float(np.percentile(lowest, 2.0))
     return out
-
-
-def _topological_order() -> list[int]:
-    order, seen = [], {STANDARD_PARENTS.index(-1) if -1 in STANDARD_PARENTS else 0}
-    pending = [j for j in range(len(STANDARD_JOINTS)) if j not in seen]
-    while pending:
-        progress = False
-        for j in list(pending):
-            if STANDARD_PARENTS[j] in seen:
-                order.append(j)
-                seen.add(j)
-                pending.remove(j)
-                progress = True
-        if not progress:  # pragma: no cover - a malformed STANDARD_PARENTS table
-            raise ConfigError("STANDARD_PARENTS is not a tree rooted at the pelvis")
-    return order
 
 
 def tpose_standard_positions(shape: BodyShape, pelvis_xy_m=(0.0, 0.0), facing_deg: float = 90.0) -> np.ndarray:

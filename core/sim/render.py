@@ -306,9 +306,10 @@ class DepthRenderer:
         rs, cs = win
         return self._x[:, cs], self._y[rs, :]
 
-    def _lin(self, X, Y, a, b, c):
-        """a x + b y + c over the window, (h, w) float32."""
-        return X * float(a) + (Y * float(b) + float(c))
+    @staticmethod
+    def _lin(X, Y, a, b, c):
+        """a x + b y + c over the window, (h, w) float32 (a, b, c: Python floats)."""
+        return X * a + (Y * b + c)
 
     # -- primitive kinds ------------------------------------------------------------------
     def _sphere_one(self, zb, lab, win, c, r, label, near):
@@ -357,12 +358,12 @@ class DepthRenderer:
             Nm = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]]) @ Mk  # c' x d'
             disc = a.copy()
             for row in Nm:
-                e = self._lin(X, Y, *row)
+                e = self._lin(X, Y, *row.tolist())
                 e *= e
                 disc -= e
             np.sqrt(disc, out=disc)
             g_ = Mk.T @ c
-            t = self._lin(X, Y, *g_)  # c' . d'
+            t = self._lin(X, Y, *g_.tolist())  # c' . d'
             t -= disc
             t /= a
             self._commit(zb, lab, win, t, g.label[k], near=near)
@@ -392,31 +393,38 @@ class DepthRenderer:
         return out
 
     def _body(self, zb, lab, win, pa, pb, r, label, near):
-        """Side surface of the cylinder pa-pb clipped to the segment (cross-product form)."""
+        """Side surface of the cylinder pa-pb clipped to the segment (cross-product form).
+
+        With ``ba = pb - pa``: ``A = |d x ba|^2``, ``s = d . (ba x pa)``, ``B = d . (|ba|^2 pa -
+        (ba . pa) ba)``; the entry hit is ``t = (B - |ba| sqrt(r^2 A - s^2)) / A`` and lies on the
+        segment when ``0 <= (t d - pa) . ba <= |ba|^2``.
+        """
         X, Y = self._rays(win)
-        ba = pb - pa
-        baba = float(ba @ ba)
+        a0, a1, a2 = float(pa[0]), float(pa[1]), float(pa[2])
+        b0, b1, b2 = float(pb[0]) - a0, float(pb[1]) - a1, float(pb[2]) - a2
+        baba = b0 * b0 + b1 * b1 + b2 * b2
         if baba < 1e-18:
             return
-        # C = d x ba = (y ba2 - ba1, ba0 - x ba2, x ba1 - y ba0); A = |C|^2
-        c0 = Y * float(ba[2]) - float(ba[1])
-        c1 = X * float(-ba[2]) + float(ba[0])
+        bapa = b0 * a0 + b1 * a1 + b2 * a2
+        # C = d x ba = (y b2 - b1, b0 - x b2, x b1 - y b0); A = |C|^2
+        c0 = Y * b2 - b1
+        c1 = X * -b2 + b0
         A = c0 * c0 + c1 * c1
-        c2 = self._lin(X, Y, ba[1], -ba[0], 0.0)
+        c2 = self._lin(X, Y, b1, -b0, 0.0)
         c2 *= c2
         A += c2
-        s = self._lin(X, Y, *np.cross(ba, pa))  # d . (ba x pa)
+        s = self._lin(X, Y, b1 * a2 - b2 * a1, b2 * a0 - b0 * a2, b0 * a1 - b1 * a0)  # d . (ba x pa)
         s *= s
-        disc = A * float(r * r)
+        disc = A * (r * r)
         disc -= s
         np.sqrt(disc, out=disc)
         disc *= math.sqrt(baba)
-        t = self._lin(X, Y, *(baba * pa - float(ba @ pa) * ba))  # B = d . (baba pa - (ba.pa) ba)
+        t = self._lin(X, Y, baba * a0 - bapa * b0, baba * a1 - bapa * b1, baba * a2 - bapa * b2)
         t -= disc
         t /= A
-        y = self._lin(X, Y, *ba)  # d . ba
+        y = self._lin(X, Y, b0, b1, b2)  # d . ba
         y *= t
-        y -= float(ba @ pa)  # axial coordinate of the hit * |ba|
+        y -= bapa  # axial coordinate of the hit * |ba|
         ok = y >= 0
         ok &= y <= baba
         self._commit(zb, lab, win, t, label, ok=ok, near=near)
@@ -442,11 +450,11 @@ class DepthRenderer:
                 if w is None:
                     continue
                 X, Y = self._rays(w)
-                t = self._lin(X, Y, *ba)  # d . ba
+                t = self._lin(X, Y, *ba.tolist())  # d . ba
                 np.divide(float(ba @ p), t, out=t)  # plane through p with normal ba
                 # |t d - p|^2 <= r^2
                 q = self._dd[w] * t
-                q -= self._lin(X, Y, *(2 * p))
+                q -= self._lin(X, Y, *(2 * p).tolist())
                 q *= t
                 q += float(p @ p) - r * r
                 self._commit(zb, lab, w, t, label, ok=q <= 0, near=near)
@@ -476,7 +484,7 @@ class DepthRenderer:
             o = -(R.T @ c)  # ray origin in box coordinates
             tn = tf = None
             for i in range(3):
-                di = self._lin(X, Y, *R[:, i])
+                di = self._lin(X, Y, *R[:, i].tolist())
                 np.reciprocal(di, out=di)
                 t1 = di * float(-h[i] - o[i])
                 t2 = di * float(h[i] - o[i])
@@ -490,7 +498,7 @@ class DepthRenderer:
         X, Y = self._x, self._y
         for k in range(len(g.normal)):
             n = g.normal[k]
-            t = self._lin(X, Y, *n)
+            t = self._lin(X, Y, *n.tolist())
             np.divide(float(g.offset_m[k]), t, out=t)
             self._commit(zb, lab, self._full, t, g.label[k], near=True)
 

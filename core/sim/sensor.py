@@ -214,8 +214,9 @@ class SensorModel:
 
 
 #: Presets per camera of :data:`core.camera.CAMERA_PRESETS`.
-#: - sr3000: CSEM SwissRanger SR3000 (20 MHz ToF, 7.5 m unambiguous range; the thesis's sensor):
-#:   centimetre noise growing with distance as the returned amplitude falls (~1.5 cm at 2 m),
+#: - sr3000: CSEM SwissRanger SR3000 (20 MHz ToF, 7.5 m unambiguous range; the thesis's sensor,
+#:   "an accuracy of higher than 1cm within the distance measurement range of 7 meters", Ch. 1):
+#:   1 cm at 2 m, growing as the returned amplitude falls with distance (1.45 cm at 3 m);
 #:   many flying pixels at silhouettes.
 #: - kinect_v1: structured light; sigma = 1.425e-3 z^2 m (Khoshelham & Elberink 2012, Sensors
 #:   12(2):1437) and disparity quantised to 1/8 px with f = 580 px, b = 7.5 cm (~1.1 cm steps at
@@ -224,7 +225,7 @@ class SensorModel:
 #: - kinect_v2 / azure_nfov: ToF, ~1-1.5 mm + 0.1-0.15 % of z, flying pixels, 1 mm output.
 SENSOR_PRESETS: dict[str, SensorModel] = {
     "sr3000": SensorModel(
-        name="sr3000", kind="tof", sigma_const_m=0.003, sigma_linear=0.003, sigma_quadratic_per_m=0.0015,
+        name="sr3000", kind="tof", sigma_const_m=0.004, sigma_linear=0.002, sigma_quadratic_per_m=0.0005,
         depth_unit_m=0.001, min_range_m=0.3, max_range_m=7.5, dropout_rate=0.001, edge_dropout_rate=0.05,
         flying_pixel_rate=0.6, edge_jump_m=0.05),
     "kinect_v1": SensorModel(

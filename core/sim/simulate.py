@@ -47,6 +47,7 @@ from ..errors import ConfigError, MocapError
 from ..frames import look_at_T_world_cam, transform_points
 from ..keypoints import KEYPOINT_NAMES, KEYPOINTS_FORMAT_ID
 from ..motion import STANDARD_INDEX, STANDARD_JOINTS, heading_yaw_rad
+from ..progress import Progress
 from .body import BODY_PART_INDEX, BodyShape, body_geometry, estimate_source_height_m, retarget_positions
 from .render import Capsules, DepthRenderer, Ellipsoids
 from .scene import LABEL_NAMES, SceneConfig, SceneLayout, build_scene
@@ -157,8 +158,9 @@ class SimulationConfig:
     the first frame over ``tpose_blend_s``. ``subject``: body shape (None = Drillis-Contini
     proportions at the motion's own stature). ``sensor``: error model (None = the camera
     preset's, or a generic ToF for custom intrinsics); ``noise=False`` writes the exact depth.
-    ``scene``: floor, walls, clutter. ``seed``: every random draw. ``with_labels``: produce label
-    images.
+    ``scene``: floor, walls, clutter. ``seed``: every random draw. ``with_labels``: pass the label
+    images on in the yielded frames (they are always rendered: the visibility test and the
+    sensor's edge model use them).
     """
 
     camera: str | Intrinsics = "kinect_v1"
@@ -245,16 +247,16 @@ class SimulationConfig:
 
 
 @dataclass(frozen=True, eq=False)
-class SimulationFrame:
-    """Progress report of :func:`simulate`: frame ``index`` of ``n_frames`` and its images.
+class SimulationFrame(Progress):
+    """Progress report of :func:`simulate` (a :class:`core.progress.Progress`: ``stage`` =
+    "simulate", ``done`` = frames finished, ``total`` = frames) carrying frame ``index`` and its images.
 
     depth_m: (H, W) float32 sensor reading (= depth_clean_m without noise); depth_clean_m: exact
     render; label: (H, W) int8 label ids (:data:`core.sim.scene.LABEL_NAMES`, -1 = nothing) or
-    None; keypoints_visible: (14,) bool.
+    None; keypoints_visible: (14,) bool; time_s: seconds from the clip's first frame.
     """
 
     index: int
-    n_frames: int
     time_s: float
     depth_m: np.ndarray
     depth_clean_m: np.ndarray
@@ -262,8 +264,8 @@ class SimulationFrame:
     keypoints_visible: np.ndarray
 
     @property
-    def fraction(self) -> float:
-        return (self.index + 1) / self.n_frames
+    def n_frames(self) -> int:
+        return self.total
 
 
 @dataclass(frozen=True, eq=False)
@@ -498,8 +500,8 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
         render_s += t1 - t0
         sensor_s += t2 - t1
         visible[i], uv[i] = keypoint_visibility(kp_cam[i], res.depth_m, res.label, intr, allowance)
-        yield SimulationFrame(i, n, float(time_s[i]), depth, res.depth_m, res.label if cfg.with_labels else None,
-                              visible[i].copy())
+        yield SimulationFrame("simulate", i + 1, n, i, float(time_s[i]), depth, res.depth_m,
+                              res.label if cfg.with_labels else None, visible[i].copy())
     in_view = (kp_cam[..., 2] > 0) & (uv[..., 0] >= -0.5) & (uv[..., 0] <= intr.width - 0.5) \
         & (uv[..., 1] >= -0.5) & (uv[..., 1] <= intr.height - 0.5)
     in_view_fraction = float(np.mean(np.all(in_view, axis=1)))
