@@ -49,8 +49,8 @@ with funding from NSF EIA-0196217."
 
 ## Parameters
 
-- {hold:g} s still T-pose (the tracker's initialisation: thesis Sec. 4.5 and 5.2 ask for 1-2 s of
-  T-pose), then {blend:g} s blending into the motion: frames 0-{tp_last} are the T-pose hold and blend.
+- {hold:g} s still T-pose (the tracker's initialisation: the thesis asks the subject for T-pose
+  postures in the first few frames, Sec. 1.6), then {blend:g} s blending into the motion: frames 0-{tp_last} are the T-pose hold and blend.
 - Subject: Drillis-Contini proportions at the CMU subject's own stature, {height:.2f} m
   (`BodyShape.from_height({height:.2f})`).
 - Camera: {dist:.2f} m in front of the subject (facing it in the T-pose), 1.0 m above the floor,
