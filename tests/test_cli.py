@@ -61,3 +61,28 @@ def test_import_saves_blend(tiny_clip, tmp_path):
     assert f"saved {out}" in r.stdout
     r2 = run("import", tiny_clip, "--save", out)  # never silently overwrite
     assert r2.returncode == 2 and "--overwrite" in r2.stderr
+
+
+def test_simulate_writes_clip_and_ground_truth(tmp_path, shared_data):
+    out = tmp_path / "sim"
+    amc = shared_data / "mocap" / "cmu" / "02_01.amc"
+    r = run("simulate", amc, "--out", out, "--camera", "sr3000", "--seconds", "0.5", "--tpose-hold", "0.2",
+            "--subject", "height=1.8,girth=1.1", "--seed", "3")
+    assert r.returncode == 0, r.stderr
+    info = json.loads(run("info", out, "--json").stdout)
+    assert (info["width"], info["height"]) == (176, 144)
+    assert info["frames"] >= 20  # 0.2 s hold + blend + 0.5 s at 30 fps
+    assert (out / "ground_truth.npz").is_file() and (out / "ground_truth_keypoints.json").is_file()
+    from depth_mocap.core.keypoints import read_keypoints_json
+
+    gt = read_keypoints_json(out / "ground_truth_keypoints.json")
+    assert len(gt.frames) == info["frames"]
+    r2 = run("simulate", amc, "--out", out, "--seconds", "0.2")  # existing folder: refused, kept
+    assert r2.returncode == 2 and "exists" in r2.stderr
+    assert len(list((out / "frames").glob("*.png"))) == info["frames"]
+
+
+def test_simulate_bad_subject_lists_valid_keys(tmp_path, shared_data):
+    r = run("simulate", shared_data / "mocap" / "cmu" / "01_01.bvh", "--out", tmp_path / "x", "--subject", "wings=2")
+    assert r.returncode == 2 and "valid keys" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x").exists()
