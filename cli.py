@@ -3,6 +3,7 @@
 Sub-commands:
   info CLIP                     format, frames, resolution, intrinsics, fps, depth range
   simulate MOTION --out CLIP    render a depth clip + ground truth from BVH / ASF+AMC motion
+  track CLIP --out DIR          detect key-points, write DIR/keypoints.json
   import CLIP --save OUT.blend  import a clip into a new scene and save it (needs bpy)
 
 Errors exit with status 2 and a one-line message, never a traceback.
@@ -104,6 +105,31 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_track(args) -> int:
+    from .core.clip import open_clip
+    from .core.detect import DetectConfig, track_clip
+
+    out = Path(args.out)
+    target = out / "keypoints.json"
+    if target.exists() and not args.overwrite:
+        raise MocapError(f"{target} exists; pass --overwrite or choose another --out folder")
+    config = DetectConfig(body=args.body)
+    with open_clip(args.clip) as clip:
+        out.mkdir(parents=True, exist_ok=True)
+        debug_dir = out / "debug" if args.debug else None
+        track = _run(track_clip(clip, config, debug_dir=debug_dir))
+    tmp = out / "keypoints.json.part"
+    track.write(tmp)
+    tmp.replace(target)
+    vis = track.visible()
+    lost = track.diagnostics.get("frames_without_person", [])
+    busy_s = sum(track.diagnostics.get("timing_s", {}).values())
+    rate = f", {len(track.frames) / busy_s:.1f} frames/s" if busy_s > 0 else ""
+    print(f"wrote {target}: {len(track.frames)} frames, {100 * vis.mean() if vis.size else 0:.1f} % of key-points "
+          f"observed, {len(lost)} frames without a person{rate}")
+    return 0
+
+
 def _ensure_blender(in_blender: bool):
     try:
         import bpy  # noqa: F401
@@ -169,6 +195,14 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("track", help="detect the 14 key-points in every frame of a clip")
+    p.add_argument("clip")
+    p.add_argument("--out", required=True, help="folder for keypoints.json (created)")
+    p.add_argument("--body", choices=("full", "upper"), default="full")
+    p.add_argument("--debug", action="store_true", help="also write overlay PNGs to OUT/debug/")
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("import", help="import a clip into a new Blender scene and save it")
     p.add_argument("clip")

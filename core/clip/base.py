@@ -11,6 +11,7 @@ byte offsets, timestamps) is kept in memory.
 from __future__ import annotations
 
 import abc
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +38,19 @@ class DepthFrame:
     index: int
     time_s: float
     depth_m: np.ndarray
+
+
+def load_json_object(path: Path, error: type[Exception], what: str = "a JSON object") -> dict:
+    """Parse ``path`` as a JSON object, raising ``error`` naming the file for any problem."""
+    try:
+        doc = json.loads(path.read_bytes())
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({exc.strerror})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise error(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise error(f"{path}: must hold {what}")
+    return doc
 
 
 def validate_depth(depth_m: np.ndarray, intr: Intrinsics, where: str) -> np.ndarray:

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..camera import Intrinsics
 from ..errors import CalibrationError, ClipFormatError
-from .base import DepthClip
+from .base import DepthClip, load_json_object
 
 __all__ = [
     "CanonicalClip",
@@ -90,14 +90,7 @@ def _load_camera_json(folder: Path) -> dict:
             f"{folder}: no camera.json; a depth_mocap.clip/1 folder needs camera.json beside frames/ "
             "(see README, 'Canonical clip format')"
         )
-    try:
-        cam = json.loads(cam_path.read_bytes())
-    except OSError as exc:
-        raise ClipFormatError(f"{cam_path}: cannot read ({exc.strerror})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ClipFormatError(f"{cam_path}: not valid JSON ({exc})") from None
-    if not isinstance(cam, dict):
-        raise ClipFormatError(f"{cam_path}: must hold a JSON object")
+    cam = load_json_object(cam_path, ClipFormatError)
     if cam.get("format") != FORMAT_ID:
         raise ClipFormatError(f"{cam_path}: 'format' must be {FORMAT_ID!r}, got {cam.get('format')!r}")
     missing = [k for k in ("width", "height", "fx", "fy", "cx", "cy", "depth_unit_m", "fps") if k not in cam]

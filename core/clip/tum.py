@@ -18,7 +18,6 @@ relative to the first frame; ``fps`` is their median rate.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -28,7 +27,7 @@ import numpy as np
 
 from ..camera import Intrinsics
 from ..errors import CalibrationError, ClipFormatError
-from .base import DEFAULT_FPS, DepthClip, rate_from_timestamps
+from .base import DEFAULT_FPS, DepthClip, load_json_object, rate_from_timestamps
 from .canonical import check_png16, read_png16
 
 __all__ = ["TumClip", "TUM_INTRINSICS", "TUM_DEPTH_UNIT_M"]
@@ -93,14 +92,7 @@ def _load_override(folder: Path) -> dict | None:
     cam_path = folder / "camera.json"
     if not cam_path.exists():
         return None
-    try:
-        cam = json.loads(cam_path.read_bytes())
-    except OSError as exc:
-        raise CalibrationError(f"{cam_path}: cannot read ({exc.strerror})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CalibrationError(f"{cam_path}: not valid JSON ({exc})") from None
-    if not isinstance(cam, dict):
-        raise CalibrationError(f"{cam_path}: must hold a JSON object with fx, fy, cx, cy")
+    cam = load_json_object(cam_path, CalibrationError, "a JSON object with fx, fy, cx, cy")
     missing = [k for k in ("fx", "fy", "cx", "cy") if k not in cam]
     if missing:
         raise CalibrationError(f"{cam_path}: missing keys {', '.join(missing)} (pixels)")
