@@ -74,9 +74,15 @@ def _fmt_info(d: dict) -> str:
         f"depth unit:  {d['depth_unit_m']:g} m",
         f"depth range: {rng} (sampled frames)",
     ]
+    if d.get("fps_assumed"):
+        lines.append("fps:         not in the file; 30 assumed")
+    if d.get("distortion"):
+        lines.append(f"distortion:  {d['distortion']} (not applied)")
+    for note in d.get("notes") or ():
+        lines.append(f"note:        {note}")
     for k, v in d.items():
         if k not in {"path", "format", "frames", "duration_s", "fps", "width", "height", "fx", "fy", "cx", "cy",
-                     "depth_unit_m", "depth_range_m"}:
+                     "depth_unit_m", "depth_range_m", "fps_assumed", "distortion", "notes"}:
             lines.append(f"{k + ':':<13}{v}")
     return "\n".join(lines)
 

@@ -84,7 +84,8 @@ def _cache_folder(clip, config: ImportConfig) -> Path:
 
 
 def _resolve_clip_path(path: str) -> Path:
-    p = Path(bpy.path.abspath(path))
+    # Absolute, so the saved .blend finds its clip from any working directory.
+    p = Path(bpy.path.abspath(path)).resolve()
     # Picking camera.json or depth.txt in the file browser means "this folder".
     if p.is_file() and p.name in ("camera.json", "depth.txt"):
         p = p.parent

@@ -20,6 +20,8 @@ from . import compat
 __all__ = ["create_cloud_object", "update_cloud", "register", "unregister", "NODE_GROUP"]
 
 NODE_GROUP = "DepthMocap Points"
+MATERIAL = "DepthMocap Depth Colours"
+DEPTH_ATTRIBUTE = "depth_m"  # per-point distance from the camera plane, metres (drives the colours)
 PROP_CLIP = "depth_mocap_clip"
 _clips: dict[str, CanonicalClip | None] = {}
 _shown: dict[int, int] = {}  # id(object data) -> clip frame shown
@@ -37,11 +39,46 @@ def _points_node_group():
     n_in = ng.nodes.new("NodeGroupInput")
     n_out = ng.nodes.new("NodeGroupOutput")
     to_pts = ng.nodes.new("GeometryNodeMeshToPoints")
-    n_in.location, to_pts.location, n_out.location = (-300, 0), (0, 0), (300, 0)
+    set_mat = ng.nodes.new("GeometryNodeSetMaterial")
+    set_mat.inputs["Material"].default_value = _depth_material()
+    n_in.location, to_pts.location, set_mat.location, n_out.location = (-300, 0), (0, 0), (200, 0), (400, 0)
     ng.links.new(n_in.outputs["Geometry"], to_pts.inputs["Mesh"])
     ng.links.new(n_in.outputs["Radius"], to_pts.inputs["Radius"])
-    ng.links.new(to_pts.outputs["Points"], n_out.inputs["Geometry"])
+    ng.links.new(to_pts.outputs["Points"], set_mat.inputs["Geometry"])
+    ng.links.new(set_mat.outputs["Geometry"], n_out.inputs["Geometry"])
     return ng
+
+
+def _depth_material():
+    """Emission coloured by the points' ``depth_m`` attribute: near warm, far cool (0.5-6 m)."""
+    mat = bpy.data.materials.get(MATERIAL)
+    if mat is not None:
+        return mat
+    mat = bpy.data.materials.new(MATERIAL)
+    mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    attr = nt.nodes.new("ShaderNodeAttribute")
+    attr.attribute_name = DEPTH_ATTRIBUTE
+    rng = nt.nodes.new("ShaderNodeMapRange")
+    rng.inputs["From Min"].default_value = 0.5
+    rng.inputs["From Max"].default_value = 6.0
+    ramp = nt.nodes.new("ShaderNodeValToRGB")
+    stops = ramp.color_ramp.elements
+    stops[0].color = (1.0, 0.25, 0.05, 1.0)
+    stops[1].color = (0.1, 0.2, 1.0, 1.0)
+    mid = stops.new(0.35)
+    mid.color = (0.2, 1.0, 0.3, 1.0)
+    emit = nt.nodes.new("ShaderNodeEmission")
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    for i, n in enumerate((attr, rng, ramp, emit, out)):
+        n.location = (i * 220 - 440, 0)
+    nt.links.new(attr.outputs["Fac"], rng.inputs["Value"])
+    nt.links.new(rng.outputs["Result"], ramp.inputs["Fac"])
+    nt.links.new(ramp.outputs["Color"], emit.inputs["Color"])
+    nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+    mat.diffuse_color = (0.3, 0.7, 1.0, 1.0)  # solid-mode display colour
+    return mat
 
 
 def create_cloud_object(name: str, canonical_path: str, frame_start: int, preview: PreviewConfig, parent=None):
@@ -95,6 +132,8 @@ def update_cloud(obj, scene_frame: int) -> bool:
     mesh.clear_geometry()
     mesh.vertices.add(len(pts))
     mesh.vertices.foreach_set("co", pts.ravel())
+    attr = mesh.attributes.get(DEPTH_ATTRIBUTE) or mesh.attributes.new(DEPTH_ATTRIBUTE, "FLOAT", "POINT")
+    attr.data.foreach_set("value", -pts[:, 2])  # Blender camera looks down -z
     mesh.update()
     _shown[key] = i
     return True

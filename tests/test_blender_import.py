@@ -36,6 +36,9 @@ def test_import_creates_camera_cloud_and_sequence(blender, tiny_clip):
         got = _cloud_points(cloud)
         assert got.shape == want.shape
         np.testing.assert_allclose(got, want, atol=1e-6)
+        depth = np.zeros(len(got), np.float32)
+        cloud.data.attributes["depth_m"].data.foreach_get("value", depth)
+        np.testing.assert_allclose(depth, -want[:, 2], atol=1e-6)  # drives the depth colours
     scene.frame_set(20)  # past the clip: the preview is empty, not stale
     assert len(cloud.data.vertices) == 0
 
@@ -90,20 +93,24 @@ def test_operator_imports_via_camera_json(blender, tiny_clip):
     assert sum(1 for o in bpy.data.objects if "depth_mocap_clip" in o) == 1
 
 
-def test_preview_survives_save_and_reload(blender, tiny_clip, tmp_path):
+def test_preview_survives_save_and_reload(blender, tiny_clip, tmp_path, monkeypatch):
+    """Imported with a relative path, saved, reopened from elsewhere: the preview still follows the frame."""
     from depth_mocap.addon import api
 
     bpy = blender
-    api.import_clip(str(tiny_clip))
+    monkeypatch.chdir(tiny_clip.parent)
+    api.import_clip(tiny_clip.name, ImportConfig(preview=PreviewConfig(stride=1)))
     out = tmp_path / "scene.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(out))
     bpy.ops.wm.read_factory_settings(use_empty=True)
+    monkeypatch.chdir("/")
     bpy.ops.wm.open_mainfile(filepath=str(out))
     cloud = next(o for o in bpy.data.objects if "depth_mocap_clip" in o)
-    bpy.context.scene.frame_set(3)
-    n3 = len(cloud.data.vertices)
-    bpy.context.scene.frame_set(1)
-    assert n3 > 0 and len(cloud.data.vertices) > 0
+    clip = CanonicalClip(tiny_clip)
+    for f in (3, 1):
+        bpy.context.scene.frame_set(f)
+        want = preview_points_bcam(clip.depth_m(f - 1), clip.intrinsics, PreviewConfig(stride=1))
+        np.testing.assert_allclose(_cloud_points(cloud), want, atol=1e-6)
 
 
 def test_non_canonical_clip_converts_to_cache_and_cancel_cleans_up(blender, tiny_clip, tmp_path):

@@ -4,6 +4,10 @@ The subject moves inside a *working area*, a vertical cylinder (centre_xy, radiu
 every joint of the clip plus a body margin. Walls stand outside it; clutter is placed (seeded)
 beside and behind the subject, never inside the working area and never in the wedge between
 the camera and the subject, so it never intersects or hides the subject by construction.
+
+:class:`SecondPerson` describes an optional second, moving body (a distractor) that
+:func:`core.sim.simulate` places behind the subject and to one side; it is labelled
+``"person"`` in the label image and has no ground truth of its own.
 """
 from __future__ import annotations
 
@@ -13,14 +17,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError
-from .body import BODY_PART_NAMES
+from ..motion import MotionClip
+from .body import BODY_PART_NAMES, BodyShape
 from .render import Boxes, Cylinders, Spheres
 
-__all__ = ["ClutterObject", "SceneConfig", "SceneLayout", "build_scene", "LABEL_NAMES", "SCENE_LABELS"]
+__all__ = ["ClutterObject", "SceneConfig", "SceneLayout", "SecondPerson", "build_scene", "LABEL_NAMES",
+           "SCENE_LABELS"]
 
-#: label ids of the static scene in the renderer's label image (after the body parts)
+#: label ids of the scene in the renderer's label image (after the subject's body parts);
+#: "person" labels every part of a :class:`SecondPerson`
 SCENE_LABELS: dict[str, int] = {"floor": len(BODY_PART_NAMES), "wall": len(BODY_PART_NAMES) + 1,
-                                "clutter": len(BODY_PART_NAMES) + 2}
+                                "clutter": len(BODY_PART_NAMES) + 2, "person": len(BODY_PART_NAMES) + 3}
 #: every label id's name (index = id); -1 = nothing hit
 LABEL_NAMES: tuple[str, ...] = BODY_PART_NAMES + tuple(SCENE_LABELS)
 
@@ -104,6 +111,47 @@ class SceneConfig:
     @property
     def walls(self) -> bool:
         return self.back_wall or self.side_walls
+
+
+@dataclass(frozen=True, eq=False)
+class SecondPerson:
+    """A second body moving behind the subject (a distractor for person segmentation).
+
+    motion: a :class:`~depth_mocap.core.motion.MotionClip` it performs from ``start_s`` seconds
+    on, resampled to the clip's rate; it holds its last pose when the motion ends before the clip
+    (the clip's T-pose hold frames included: it starts moving with the clip's first frame).
+    subject: its :class:`BodyShape` (None = Drillis-Contini proportions at the motion's own
+    stature). Placement (world, metres): the centre of its own working area (the box around its
+    retargeted joints) goes ``behind_m`` beyond the subject's working-area centre along the
+    camera's horizontal viewing direction and ``side_m`` along the camera's horizontal right (+x
+    of the OpenCV camera; negative = left); it is turned so that it faces the camera in its first
+    frame, plus ``facing_deg`` (positive = turned towards its own left). It stands on the same
+    floor. It is not kept clear of seeded clutter, and :func:`~depth_mocap.core.sim.simulate`
+    refuses a placement that crosses the back wall.
+    """
+
+    motion: MotionClip
+    subject: BodyShape | None = None
+    behind_m: float = 1.2
+    side_m: float = 0.8
+    facing_deg: float = 0.0
+    start_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.motion, MotionClip):
+            raise ConfigError(f"second person motion must be a MotionClip (see load_motion), got "
+                              f"{type(self.motion).__name__}")
+        if self.subject is not None and not isinstance(self.subject, BodyShape):
+            raise ConfigError("second person subject must be a BodyShape (see BodyShape.from_height)")
+        for name, lo, hi in (("behind_m", 0.0, 20.0), ("side_m", -20.0, 20.0), ("facing_deg", -360.0, 360.0),
+                             ("start_s", 0.0, 1e6)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+                raise ConfigError(f"second person {name} = {v!r} must be a number in {lo:g}-{hi:g}")
+            object.__setattr__(self, name, float(v))
+        if self.start_s * self.motion.fps >= self.motion.n_frames:
+            raise ConfigError(f"second person start_s = {self.start_s:g} s is past the end of its motion "
+                              f"({self.motion.duration_s:.2f} s)")
 
 
 @dataclass(frozen=True)

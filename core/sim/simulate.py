@@ -20,6 +20,11 @@ Ground truth written by :func:`simulate_to_clip` into the clip folder:
 - ``ground_truth_keypoints.json``: the project's key-point file (``depth_mocap.keypoints/1``);
 - optionally ``labels/000000.png`` ...: 8-bit label images holding label id + 1 (0 = nothing).
 
+With a :class:`~depth_mocap.core.sim.scene.SecondPerson` (``SimulationConfig.second_person``)
+a second body is rendered behind the subject (label ``"person"``); the ground truth stays the
+subject's, and ``ground_truth.npz`` adds ``second_person_standard_positions_world_m`` (N, 22, 3)
+and ``second_person_body_shape_json``.
+
 Key-point visibility (``keypoints_visible``) is decided on the exact (noise-free) render: a
 key-point ``p`` (camera frame) is visible iff (1) ``p_z > 0`` and its pixel
 ``(round(fx p_x / p_z + cx), round(fy p_y / p_z + cy))`` lies in the image, (2) the label there
@@ -50,7 +55,7 @@ from ..motion import STANDARD_INDEX, STANDARD_JOINTS, heading_yaw_rad
 from ..progress import Progress
 from .body import BODY_PART_INDEX, BodyShape, body_geometry, estimate_source_height_m, retarget_positions
 from .render import Capsules, DepthRenderer, Ellipsoids
-from .scene import LABEL_NAMES, SceneConfig, SceneLayout, build_scene
+from .scene import LABEL_NAMES, SCENE_LABELS, SceneConfig, SceneLayout, SecondPerson, build_scene
 from .sensor import SENSOR_PRESETS, SensorModel, frame_rng
 
 __all__ = [
@@ -158,7 +163,8 @@ class SimulationConfig:
     the first frame over ``tpose_blend_s``. ``subject``: body shape (None = Drillis-Contini
     proportions at the motion's own stature). ``sensor``: error model (None = the camera
     preset's, or a generic ToF for custom intrinsics); ``noise=False`` writes the exact depth.
-    ``scene``: floor, walls, clutter. ``seed``: every random draw. ``with_labels``: pass the label
+    ``scene``: floor, walls, clutter. ``second_person``: an optional :class:`SecondPerson` moving
+    behind the subject (None = none). ``seed``: every random draw. ``with_labels``: pass the label
     images on in the yielded frames (they are always rendered: the visibility test and the
     sensor's edge model use them).
     """
@@ -181,6 +187,7 @@ class SimulationConfig:
     scene: SceneConfig = field(default_factory=SceneConfig)
     seed: int = 0
     with_labels: bool = True
+    second_person: SecondPerson | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.camera, str):
@@ -220,6 +227,8 @@ class SimulationConfig:
             raise ConfigError("sensor must be a SensorModel (see core.sim.sensor_preset)")
         if not isinstance(self.scene, SceneConfig):
             raise ConfigError("scene must be a SceneConfig")
+        if self.second_person is not None and not isinstance(self.second_person, SecondPerson):
+            raise ConfigError("second_person must be a SecondPerson (see core.sim.scene)")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ConfigError(f"seed must be a non-negative whole number, got {self.seed!r}")
         object.__setattr__(self, "seed", int(self.seed))
@@ -277,6 +286,8 @@ class SimulationResult:
     joint_quat_wxyz: (N, J, 4) source local rotations of ``joint_names``; n_tpose_frames: frames
     of the prepended T-pose hold and blend; in_view_fraction: share of frames with every
     key-point projecting inside the image; render_s / sensor_s / total_s: seconds spent.
+    second_person_positions_world_m: (N, 22, 3) standard joints of the second person (None
+    without one); second_person_shape: its body shape.
     """
 
     source_name: str
@@ -305,6 +316,8 @@ class SimulationResult:
     seed: int
     warnings: tuple[str, ...] = ()
     clip_dir: Path | None = None
+    second_person_positions_world_m: np.ndarray | None = None
+    second_person_shape: BodyShape | None = None
 
     @property
     def n_frames(self) -> int:
@@ -324,6 +337,11 @@ class SimulationResult:
 
     def ground_truth_arrays(self) -> dict[str, np.ndarray]:
         """The arrays of ``ground_truth.npz`` (module notes)."""
+        extra = {}
+        if self.second_person_positions_world_m is not None:
+            extra = {"second_person_standard_positions_world_m":
+                     self.second_person_positions_world_m.astype(np.float32),
+                     "second_person_body_shape_json": np.array(self.second_person_shape.to_json())}
         return {
             "keypoints_cam_m": self.keypoints_cam_m.astype(np.float32),
             "keypoints_world_m": self.keypoints_world_m.astype(np.float32),
@@ -341,6 +359,7 @@ class SimulationResult:
             "body_shape_json": np.array(self.body_shape.to_json()),
             "sensor_json": np.array(json.dumps(None if self.sensor is None else asdict(self.sensor), sort_keys=True)),
             "label_names": np.array(LABEL_NAMES),
+            **extra,
         }
 
     def keypoints_json(self) -> dict:
@@ -449,6 +468,35 @@ def _camera_pose(P: np.ndarray, cfg: SimulationConfig, intr: Intrinsics):
     return T, float(d), centre_xy, radius, warnings
 
 
+def _second_person_positions(sp: SecondPerson, n: int, fps: float, T_world_cam: np.ndarray,
+                             centre_xy: np.ndarray, floor_z_m: float) -> tuple[np.ndarray, BodyShape]:
+    """(n, 22, 3) world standard joints of the second person, placed (see :class:`SecondPerson`)."""
+    m = sp.motion
+    a = int(round(sp.start_s * m.fps))
+    if a > 0:
+        m = m.slice(a, m.n_frames)
+    if abs(m.fps - fps) > 1e-9:
+        m = m.resample(fps)
+    P_all = np.asarray(m.standard_positions_m, dtype=np.float64)
+    h = estimate_source_height_m(P_all)
+    shape = sp.subject if sp.subject is not None else BodyShape.from_height(round(h, 2))
+    P_src = P_all[np.minimum(np.arange(n), len(P_all) - 1)]  # holds the last pose
+    P = retarget_positions(P_src, shape, source_height_m=h, floor_z_m=floor_z_m)
+    pts = _margin_points(P)
+    own_centre = 0.5 * (pts[:, :2].min(axis=0) + pts[:, :2].max(axis=0))
+    cam_xy = T_world_cam[:2, 3]
+    view = np.asarray(centre_xy, dtype=np.float64) - cam_xy
+    view /= max(float(np.linalg.norm(view)), 1e-9)
+    right = np.array([view[1], -view[0]])  # view x up: the camera's horizontal right (world z up)
+    target = np.asarray(centre_xy, dtype=np.float64) + view * sp.behind_m + right * sp.side_m
+    to_cam = cam_xy - target
+    yaw = math.atan2(to_cam[1], to_cam[0]) + math.radians(sp.facing_deg) - float(heading_yaw_rad(P[0]))
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    Rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    origin = np.r_[own_centre, 0.0]
+    return (P - origin) @ Rz.T + np.r_[target, 0.0], shape
+
+
 def simulate(motion, config: SimulationConfig | None = None) -> Generator[SimulationFrame, None, SimulationResult]:
     """Render ``motion`` (a :class:`MotionClip`) frame by frame; see the module notes.
 
@@ -479,6 +527,25 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
     eax = np.einsum("ij,nkjl->nkil", R, geo.ellipsoid_axes)
 
     n = len(P)
+    P2 = shape2 = None
+    if cfg.second_person is not None:
+        P2, shape2 = _second_person_positions(cfg.second_person, n, float(clip.fps), T_world_cam, centre_xy,
+                                              cfg.scene.floor_z_m)
+        if cfg.scene.back_wall:
+            view = np.asarray(centre_xy) - T_world_cam[:2, 3]
+            view /= np.linalg.norm(view)
+            reach = float(np.max((_margin_points(P2)[:, :2] - centre_xy) @ view)) + 0.2
+            if reach > radius + cfg.scene.wall_gap_m:
+                raise ConfigError(
+                    f"the second person reaches {reach:.2f} m behind the subject's centre, through the back wall "
+                    f"({radius + cfg.scene.wall_gap_m:.2f} m); reduce second_person.behind_m or raise "
+                    "scene.wall_gap_m"
+                )
+        geo2 = body_geometry(P2, shape2)
+        person = SCENE_LABELS["person"]
+        cap0_2, cap1_2 = geo2.capsule_p0_m @ R.T + t, geo2.capsule_p1_m @ R.T + t
+        ecen_2 = geo2.ellipsoid_centre_m @ R.T + t
+        eax_2 = np.einsum("ij,nkjl->nkil", R, geo2.ellipsoid_axes)
     kp_world = P[:, _KP_STD]
     kp_cam = transform_points(T_cam_world, kp_world)
     allowance = keypoint_depth_allowance_m(shape)
@@ -493,6 +560,9 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
         t0 = time.perf_counter()
         groups = [Capsules(cap0[i], cap1[i], geo.capsule_radius_m, geo.capsule_label),
                   Ellipsoids(ecen[i], eax[i], geo.ellipsoid_semi_axes_m, geo.ellipsoid_label), *scene_cam]
+        if P2 is not None:
+            groups += [Capsules(cap0_2[i], cap1_2[i], geo2.capsule_radius_m, person),
+                       Ellipsoids(ecen_2[i], eax_2[i], geo2.ellipsoid_semi_axes_m, person)]
         res = renderer.render(groups, None, with_labels=True)
         t1 = time.perf_counter()
         depth = sensor.apply(res.depth_m, frame_rng(cfg.seed, i), res.label) if sensor is not None else res.depth_m
@@ -519,6 +589,7 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
         body_shape=shape, sensor=sensor, n_tpose_frames=n_tpose, camera_distance_m=dist, scene=scene,
         in_view_fraction=in_view_fraction, render_s=render_s, sensor_s=sensor_s,
         total_s=time.perf_counter() - t_total, seed=cfg.seed, warnings=tuple(warnings),
+        second_person_positions_world_m=P2, second_person_shape=shape2,
     )
 
 

@@ -1,0 +1,108 @@
+"""Frames per second of the key-point detector per stage, single-threaded, with peak memory.
+
+Run: ``.venv/dev/bin/python benchmarks/bench_detect.py [--seconds S] [--take 02_07 --start 180]``
+
+For 176x144 (sr3000), 320x240 (kinect_v1 x 0.5) and 640x480 (kinect_v1), full-body and
+upper-body mode, it simulates a clip (noise on, floor, 0.5 s T-pose hold + 0.5 s blend, then
+``--seconds`` of a CMU take; default 02_07 swordplay from frame 180) once, untimed, then runs
+``KeypointDetector.process`` over its frames in order and prints, from each frame's
+``diagnostics["timing_s"]``, frames per second of every stage (segment, template, skeleton,
+occlusion, export: frames / seconds spent in the stage) and in total (frames / wall time of
+``process``), plus the median error and detection rate so a fast but broken run shows.
+Peak memory: the peak traced Python allocation of one extra pass over 20 frames per
+configuration (tracemalloc, not timed) and the process's maximum resident set (ru_maxrss).
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import resource  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import tracemalloc  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+cv2.setNumThreads(1)
+
+from depth_mocap.core.detect import DetectConfig, KeypointDetector  # noqa: E402
+from depth_mocap.core.evaluate import evaluate_keypoints  # noqa: E402
+from depth_mocap.core.keypoints import KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS  # noqa: E402
+from depth_mocap.core.sim import SimulationConfig, simulate  # noqa: E402
+from depth_mocap.core.sim.scenarios import cmu_window  # noqa: E402
+
+STAGES = ("segment", "template", "skeleton", "occlusion", "export")
+CAMERAS = (("176x144", "sr3000", 1.0), ("320x240", "kinect_v1", 0.5), ("640x480", "kinect_v1", 1.0))
+
+
+def _simulate(motion, camera: str, scale: float):
+    cfg = SimulationConfig(camera=camera, scale=scale, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5, seed=0)
+    frames = []
+    gen = simulate(motion, cfg)
+    while True:
+        try:
+            f = next(gen)
+        except StopIteration as stop:
+            return frames, stop.value
+        frames.append((f.index, f.time_s, f.depth_m))
+
+
+def _run(intr, cfg: DetectConfig, frames):
+    det = KeypointDetector(intr, cfg)
+    stage_s = dict.fromkeys(STAGES, 0.0)
+    total_s = 0.0
+    out = []
+    for index, time_s, depth in frames:
+        t0 = time.perf_counter()
+        fk = det.process(depth, time_s, index)
+        total_s += time.perf_counter() - t0
+        for k, v in fk.diagnostics.get("timing_s", {}).items():
+            if k in stage_s:
+                stage_s[k] += float(v)
+        out.append(fk)
+    return out, stage_s, total_s
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=3.0, help="seconds of motion after the T-pose")
+    ap.add_argument("--take", default="02_07")
+    ap.add_argument("--start", type=int, default=180, help="first frame of the take (120 Hz)")
+    args = ap.parse_args(argv)
+    motion = cmu_window(args.take, args.start, args.start + int(round(args.seconds * 120)))
+    print(f"key-point detector benchmark: {args.take} from frame {args.start}, {args.seconds:g} s + 1 s T-pose, "
+          f"single thread, numpy {np.__version__}, opencv {cv2.__version__}, python {sys.version.split()[0]}")
+    head = (f"{'image':8s} {'body':5s} {'frames':>6s} " + " ".join(f"{s + ' fps':>13s}" for s in STAGES)
+            + f" {'total fps':>9s} {'ms/frame':>8s} {'median cm':>9s} {'found %':>7s} {'traced MB':>9s}")
+    print(head)
+    for label, camera, scale in CAMERAS:
+        frames, res = _simulate(motion, camera, scale)
+        for body in ("full", "upper"):
+            cfg = DetectConfig(body=body)
+            _run(res.intrinsics, cfg, frames[:5])  # warm-up (imports, caches)
+            fks, stage_s, total_s = _run(res.intrinsics, cfg, frames)
+            tracemalloc.start()
+            _run(res.intrinsics, cfg, frames[:20])
+            peak = tracemalloc.get_traced_memory()[1] / 2**20
+            tracemalloc.stop()
+            n = len(frames)
+            pts = np.stack([f.points_cam_m for f in fks])
+            vis = np.stack([f.visible for f in fks])
+            found = np.array([f.person_found for f in fks])
+            names = UPPER_BODY_KEYPOINTS if body == "upper" else KEYPOINT_NAMES
+            e = evaluate_keypoints(pts, res.keypoints_cam_m, res.keypoints_visible, names=names, visible=vis,
+                                   person_found=found)
+            fps = " ".join(f"{(n / stage_s[s] if stage_s[s] > 0 else float('inf')):13.1f}" for s in STAGES)
+            print(f"{label:8s} {body:5s} {n:6d} {fps} {n / total_s:9.1f} {1000 * total_s / n:8.2f} "
+                  f"{100 * e.median_m:9.1f} {100 * e.detection_rate:7.1f} {peak:9.1f}")
+    print(f"peak resident memory of the process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

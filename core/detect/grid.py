@@ -1,0 +1,131 @@
+"""The working grid: the depth image reduced to a roughly fixed metric pixel size.
+
+Every image-space step of the detector runs on a :class:`WorkGrid`: the depth image reduced by a
+whole factor ``k`` (median of the valid depths of each ``k x k`` block), so that one grid pixel
+spans about ``DetectConfig.grid_m`` at the subject's depth whatever the sensor resolution.
+Pixel-centre convention as in :mod:`core.camera`: grid pixel ``(u, v)`` covers image pixels
+``k u .. k u + k - 1``; its centre is image pixel ``k u + (k - 1) / 2``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..camera import Intrinsics
+
+__all__ = ["WorkGrid", "reduce_factor", "sanitize_depth"]
+
+
+def sanitize_depth(depth_m: np.ndarray, min_depth_m: float, max_depth_m: float) -> np.ndarray:
+    """(H, W) float32 copy with NaN / inf / negative / out-of-volume values set to 0 (Sec. 3.2.2)."""
+    d = np.array(depth_m, dtype=np.float32, copy=True)
+    bad = ~np.isfinite(d)
+    if bad.any():
+        d[bad] = 0.0
+    d[(d < min_depth_m) | (d > max_depth_m)] = 0.0
+    return d
+
+
+def reduce_factor(intr: Intrinsics, depth_ref_m: float, grid_m: float) -> int:
+    """Whole reduction factor whose grid pixel at ``depth_ref_m`` is closest to ``grid_m`` metres."""
+    f = 0.5 * (intr.fx + intr.fy)
+    k = grid_m * f / max(depth_ref_m, 0.3)
+    return int(max(1, min(16, round(k))))
+
+
+def _block_reduce(d: np.ndarray, k: int) -> np.ndarray:
+    """Robust mean depth of each k x k block: the mean of its valid (> 0) depths within 8 cm of the
+    block's nearest one (drops flying pixels and background behind an edge); 0 where fewer than a
+    third of the block is valid. Block minima and means come from cv2 (erode, area resize)."""
+    h, w = d.shape[0] // k, d.shape[1] // k
+    d = np.ascontiguousarray(d[: h * k, : w * k])
+    valid = d > 0
+    zi = np.where(valid, d, np.float32(1e6))
+    mn = cv2.erode(zi, np.ones((k, k), np.uint8), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)[::k, ::k]
+    mn_up = cv2.resize(mn, (w * k, h * k), interpolation=cv2.INTER_NEAREST)
+    keep = valid & (d < mn_up + np.float32(0.08))
+    s = cv2.resize(np.where(keep, d, np.float32(0)), (w, h), interpolation=cv2.INTER_AREA)
+    n = cv2.resize(keep.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    frac = cv2.resize(valid.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    out = np.zeros((h, w), np.float32)
+    ok = (frac * 3 >= 1 - 1e-6) & (n > 0)
+    out[ok] = s[ok] / n[ok]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class WorkGrid:
+    """Depth on the working grid and what is needed to go back and forth to 3D.
+
+    k: reduction factor; depth_m: (h, w) float32 metres (0 = invalid); intr: grid intrinsics;
+    ray_x / ray_y: (w,) / (h,) ray slopes x/z and y/z of the grid pixel centres;
+    full: the sanitised full-resolution depth (H, W) float32; full_intr: its intrinsics.
+    """
+
+    k: int
+    depth_m: np.ndarray
+    intr: Intrinsics
+    ray_x: np.ndarray
+    ray_y: np.ndarray
+    full: np.ndarray
+    full_intr: Intrinsics
+
+    @classmethod
+    def build(cls, depth_full_m: np.ndarray, intr: Intrinsics, k: int) -> "WorkGrid":
+        if k <= 1:
+            g, gi = depth_full_m, intr
+            k = 1
+        else:
+            g = _block_reduce(depth_full_m, k)
+            h, w = g.shape
+            gi = Intrinsics(w, h, intr.fx / k, intr.fy / k, (intr.cx + 0.5) / k - 0.5, (intr.cy + 0.5) / k - 0.5)
+        rx = ((np.arange(gi.width, dtype=np.float32) - np.float32(gi.cx)) / np.float32(gi.fx)).astype(np.float32)
+        ry = ((np.arange(gi.height, dtype=np.float32) - np.float32(gi.cy)) / np.float32(gi.fy)).astype(np.float32)
+        return cls(k, g, gi, rx, ry, depth_full_m, intr)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.depth_m.shape
+
+    @property
+    def focal_px(self) -> float:
+        return 0.5 * (self.intr.fx + self.intr.fy)
+
+    def px_per_m(self, depth_m: float) -> float:
+        """Grid pixels per metre (image-plane extent) at ``depth_m``."""
+        return self.focal_px / max(float(depth_m), 1e-3)
+
+    def points(self) -> np.ndarray:
+        """(h, w, 3) float32 OpenCV-camera points of every grid pixel (0 depth gives the origin)."""
+        z = self.depth_m
+        return np.stack((z * self.ray_x[None, :], z * self.ray_y[:, None], z), axis=-1)
+
+    def points_at(self, v: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """(N, 3) points of grid pixels (v, u) (integer arrays)."""
+        z = self.depth_m[v, u].astype(np.float64)
+        return np.stack((z * self.ray_x[u], z * self.ray_y[v], z), axis=-1)
+
+    def to_full_px(self, uv: np.ndarray) -> np.ndarray:
+        """Grid pixel coordinates (..., 2) to full-resolution pixel coordinates."""
+        return np.asarray(uv, dtype=np.float64) * self.k + 0.5 * (self.k - 1)
+
+    def to_grid_px(self, uv_full: np.ndarray) -> np.ndarray:
+        return (np.asarray(uv_full, dtype=np.float64) - 0.5 * (self.k - 1)) / self.k
+
+    def project(self, p_cam: np.ndarray) -> np.ndarray:
+        """(..., 3) camera points -> (..., 2) grid pixel coordinates (NaN for z <= 0)."""
+        p = np.asarray(p_cam, dtype=np.float64)
+        z = p[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.where(z > 0, self.intr.fx * p[..., 0] / z + self.intr.cx, np.nan)
+            v = np.where(z > 0, self.intr.fy * p[..., 1] / z + self.intr.cy, np.nan)
+        return np.stack((u, v), axis=-1)
+
+    def ray(self, uv: np.ndarray) -> np.ndarray:
+        """(..., 2) grid pixel coordinates -> (..., 3) ray directions with z = 1."""
+        uv = np.asarray(uv, dtype=np.float64)
+        x = (uv[..., 0] - self.intr.cx) / self.intr.fx
+        y = (uv[..., 1] - self.intr.cy) / self.intr.fy
+        return np.stack((x, y, np.ones_like(x)), axis=-1)

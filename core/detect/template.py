@@ -1,0 +1,425 @@
+"""Head-neck-trunk (HNT) deformable template (thesis Sec. 3.2.3, Fig. 3.2, Eq. 3.10-3.14).
+
+The template is a head circle ``H = {x_H0, y_H0, r_0}``, a neck trapezoid ``N`` rigidly on top of
+a torso box ``T = {x_T, y_T, w_T, h_T, alpha}`` (``(x_T, y_T)`` = midpoint of the top edge,
+``alpha`` = inclination from upright) and a waist trapezoid ``W`` hinged at the midpoint of the
+torso's bottom edge with rotation ``beta``. Here the head centre is parameterised by its distance
+``c`` from the neck top and a tilt ``phi``; the relative neck and waist sizes follow the body
+calibration (anthropometry, Sec. 3.2.3 [92]).
+
+A configuration ``L`` is scored by the posterior of Eq. 3.11: the image likelihood Eq. 3.12 with
+``P(I|H) = exp(-l1 N10H - l2 N01H)``, ``P(I|N) = exp(-l3 N10N - l4 N01N)``,
+``P(I|T) = exp(-l5 N10T)``, ``P(I|W) = exp(-l6 N10W - l7 N01W)`` (``N10`` background pixels inside a
+part, ``N01`` foreground pixels in its buffer region; counted on sample points and expressed as a
+fraction of the torso area so the weights do not depend on resolution), times the Gaussian priors
+of Eq. 3.13 on ``r_0``, ``w_T``, ``h_T`` and ``c``. It is accepted when the log posterior exceeds
+``DetectConfig.template_accept_logp`` (Eq. 3.14).
+
+Hypotheses (Sec. 3.2.3): the thesis's initialisation (centre of gravity, minimal oriented segment
+through it for torso width and axis, shoulder line where the width drops under 90 %), a
+distance-transform initialisation, and while tracking the last frame's configuration with local
+samples; each is refined by a small vectorised random search.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .body import BodyCalibration
+
+__all__ = ["HNTTemplate", "fit_template", "thesis_initial_params", "PARAM_NAMES"]
+
+#: template parameter vector (grid pixels / radians)
+PARAM_NAMES = ("x_T", "y_T", "alpha", "w_T", "h_T", "phi", "c", "r_0", "beta")
+_X, _Y, _AL, _WT, _HT, _PHI, _C, _R0, _BE = range(9)
+
+# Eq. 3.12 weights lambda_1..7 (per unit of torso area)
+_LAMBDA = np.array([14.0, 10.0, 10.0, 6.0, 18.0, 10.0, 2.0])
+
+
+def _grid01(nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
+    sx, sy = np.meshgrid((np.arange(nx) + 0.5) / nx, (np.arange(ny) + 0.5) / ny)
+    return sx.ravel(), sy.ravel()
+
+
+_TS, _TT = _grid01(6, 7)          # torso box
+_NS, _NT = _grid01(3, 4)          # neck trapezoid
+_WS, _WT_ = _grid01(5, 4)         # waist trapezoid
+_BS, _BT = _grid01(2, 4)          # side buffers
+_HR = np.r_[0.0, np.repeat([0.45, 0.85], 8)]
+_HA = np.r_[0.0, np.tile(np.arange(8) * (2 * np.pi / 8), 1), np.arange(8) * (2 * np.pi / 8) + np.pi / 8]
+_HBA = np.linspace(-1.1, 1.1, 7)  # head buffer: angles about the head axis
+_HBR = np.array([1.35, 1.7])
+# sample counts per part in score_params' concatenated order: torso, neck, neck buffer (x2),
+# head, head buffer, waist, waist buffer (x2)
+_COUNTS = np.array([_TS.size, _NS.size, _BS.size, _BS.size, _HR.size, _HBA.size * _HBR.size, _WS.size,
+                    _BS.size, _BS.size], dtype=np.float64)
+_SPLITS = np.r_[0, np.cumsum(_COUNTS)[:-1]].astype(np.intp)
+
+
+@dataclass(frozen=True, eq=False)
+class HNTTemplate:
+    """A fitted HNT configuration in grid-crop pixel coordinates (see module notes).
+
+    params: (9,) in :data:`PARAM_NAMES` order; logp: log posterior (Eq. 3.11); accepted: Eq. 3.14;
+    axis: (2,) unit torso axis pointing up (waist -> neck); side: (2,) unit vector to the image
+    right of the axis; px_per_m: grid pixels per metre used; points (2,) each: head centre,
+    neck_top, shoulder_mid (top edge midpoint), waist (bottom-edge midpoint = waist key-point),
+    left/right shoulder and hip joints (the subject's left is on the image right when facing the
+    camera: ``facing`` = +1, else -1).
+    """
+
+    params: np.ndarray
+    logp: float
+    accepted: bool
+    px_per_m: float
+    calib: BodyCalibration
+    facing: int = 1
+
+    @property
+    def axis(self) -> np.ndarray:
+        a = self.params[_AL]
+        return np.array([math.sin(a), -math.cos(a)])
+
+    @property
+    def side(self) -> np.ndarray:
+        ax = self.axis
+        return np.array([-ax[1], ax[0]])
+
+    @property
+    def shoulder_mid(self) -> np.ndarray:
+        return self.params[[_X, _Y]].astype(np.float64)
+
+    @property
+    def neck_top(self) -> np.ndarray:
+        return self.shoulder_mid + self.axis * self._neck_h()
+
+    @property
+    def head_centre(self) -> np.ndarray:
+        return self.neck_top + _rot(self.axis, self.params[_PHI]) * self.params[_C]
+
+    @property
+    def head_radius(self) -> float:
+        return float(self.params[_R0])
+
+    @property
+    def waist(self) -> np.ndarray:
+        return self.shoulder_mid - self.axis * self.params[_HT]
+
+    @property
+    def waist_axis(self) -> np.ndarray:
+        return _rot(self.axis, self.params[_BE])
+
+    def _neck_h(self) -> float:
+        return float(self.calib.neck_m * self.px_per_m * 0.55)
+
+    def shoulders(self) -> tuple[np.ndarray, np.ndarray]:
+        """(left, right) shoulder joints in the image (2,) each (calibrated width and drop)."""
+        s = self.px_per_m
+        base = self.shoulder_mid - self.axis * (self.calib.shoulder_drop_m * s)
+        half = 0.5 * self.calib.shoulder_width_m * s
+        return base + self.facing * self.side * half, base - self.facing * self.side * half
+
+    def hips(self) -> tuple[np.ndarray, np.ndarray]:
+        """(left, right) hip joints in the image (2,) each."""
+        s = self.px_per_m
+        aw = self.waist_axis
+        sw = np.array([-aw[1], aw[0]])
+        base = self.waist - aw * (self.calib.waist_to_hip_m * s)
+        half = 0.5 * self.calib.hip_width_m * s
+        return base + self.facing * sw * half, base - self.facing * sw * half
+
+    def polygons(self) -> dict[str, np.ndarray]:
+        """Outline polygons (K, 2) of torso, neck and waist, and the head as (cx, cy, r)."""
+        p = self.params
+        a, b = self.axis, self.side
+        T = self.shoulder_mid
+        wT, hT = p[_WT], p[_HT]
+        torso = np.array([T - b * wT / 2, T + b * wT / 2, T + b * wT / 2 - a * hT, T - b * wT / 2 - a * hT])
+        nh = self._neck_h()
+        wn1, wn2 = _neck_widths(wT, self.calib)
+        neck = np.array([T - b * wn2 / 2, T + b * wn2 / 2, T + b * wn1 / 2 + a * nh, T - b * wn1 / 2 + a * nh])
+        W = self.waist
+        aw = self.waist_axis
+        bw = np.array([-aw[1], aw[0]])
+        ww1, ww2, hw = _waist_dims(wT, self.calib, self.px_per_m)
+        waist = np.array([W - bw * ww1 / 2, W + bw * ww1 / 2, W + bw * ww2 / 2 - aw * hw, W - bw * ww2 / 2 - aw * hw])
+        hc = self.head_centre
+        return {"torso": torso, "neck": neck, "waist": waist, "head": np.array([hc[0], hc[1], p[_R0]])}
+
+    def rasterize(self, shape: tuple[int, int], dilate_px: float = 0.0) -> dict[str, np.ndarray]:
+        """Boolean masks (shape) of the template parts: head, neck, torso, waist, trunk (their union)."""
+        out = {}
+        polys = self.polygons()
+        for name in ("torso", "neck", "waist"):
+            m = np.zeros(shape, np.uint8)
+            cv2.fillConvexPoly(m, np.round(polys[name] * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+            out[name] = m
+        m = np.zeros(shape, np.uint8)
+        hx, hy, r = polys["head"]
+        cv2.circle(m, (int(round(hx * 16)), int(round(hy * 16))), int(round(r * 16)), 1, -1, shift=4)
+        out["head"] = m
+        trunk = out["torso"] | out["neck"] | out["waist"] | out["head"]
+        if dilate_px >= 1:
+            k = int(2 * round(dilate_px) + 1)
+            trunk = cv2.dilate(trunk, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        out["trunk"] = trunk
+        return {k: v.astype(bool) for k, v in out.items()}
+
+    def with_facing(self, facing: int) -> "HNTTemplate":
+        return HNTTemplate(self.params, self.logp, self.accepted, self.px_per_m, self.calib, facing)
+
+    def to_dict(self) -> dict:
+        return {"params": {n: round(float(v), 3) for n, v in zip(PARAM_NAMES, self.params)},
+                "logp": round(float(self.logp), 3), "accepted": bool(self.accepted)}
+
+
+def _rot(v: np.ndarray, ang) -> np.ndarray:
+    c, s = np.cos(ang), np.sin(ang)
+    return np.stack((c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]), axis=-1)
+
+
+def _neck_widths(wT, calib: BodyCalibration):
+    """Top and bottom widths of the neck trapezoid, proportional to the torso width."""
+    k = 2.0 * calib.head_radius_m / calib.torso_width_m  # a neck about as wide as ~0.8 head
+    return 0.75 * k * wT, 0.95 * k * wT
+
+
+def _waist_dims(wT, calib: BodyCalibration, s: float):
+    hw = (calib.waist_to_hip_m + 0.45 * calib.thigh_r_m * 2) * s
+    ratio = calib.pelvis_width_m / calib.torso_width_m
+    return ratio * wT, 0.95 * ratio * wT, hw
+
+
+def _lookup(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    h, w = mask.shape
+    ui = np.rint(u).astype(np.int32)
+    vi = np.rint(v).astype(np.int32)
+    ok = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+    out = np.zeros(u.shape, bool)
+    out[ok] = mask[vi[ok], ui[ok]]
+    return out
+
+
+def _priors(calib: BodyCalibration, s: float, measured: bool):
+    """Means and standard deviations (grid px) of r_0, w_T, h_T, c (Eq. 3.13)."""
+    rel = 0.08 if measured else 0.18
+    mu = np.array([calib.head_radius_m, calib.torso_width_m, calib.torso_height_m,
+                   calib.head_half_height_m + 0.45 * calib.neck_m]) * s
+    sig = mu * np.array([rel * 1.2, rel, rel * 0.8, rel * 1.5]) + 0.7
+    return mu, sig
+
+
+def score_params(P: np.ndarray, mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float,
+                 measured: bool, predicted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Log posterior (Eq. 3.11) of each row of ``P`` (n, 9) on ``mask``; also the (n, 7) counts.
+
+    up_angle: image angle of "up" (radians, 0 = towards -v); alpha is measured from it.
+    predicted: the configuration predicted from the last frame (relative alpha), which adds the
+    temporal prior p(x_t | x_t-1) of Eq. 3.4-3.5 (a Gaussian of 4 cm / 0.15 rad).
+    """
+    x, y = P[:, _X:_X + 1], P[:, _Y:_Y + 1]
+    al = P[:, _AL:_AL + 1] + up_angle
+    ax_, ay_ = np.sin(al), -np.cos(al)          # torso axis (up)
+    bx_, by_ = -ay_, ax_                        # image right of the axis
+    wT, hT = P[:, _WT:_WT + 1], P[:, _HT:_HT + 1]
+    r0, c = P[:, _R0:_R0 + 1], P[:, _C:_C + 1]
+    nh = calib.neck_m * s * 0.55
+    wn1, wn2 = _neck_widths(wT, calib)
+    ww1, ww2, hw = _waist_dims(wT, calib, s)
+    # local (s, t) coordinates of every sample of the torso, neck and neck buffers
+    gap, bwid = 0.12 * wT, 0.22 * wT
+    half_n = 0.5 * (wn2 + (wn1 - wn2) * _NT[None])
+    sb = wn2 / 2 + gap + _BS[None] * bwid
+    tb = (0.35 + 0.65 * _BT[None]) * nh + 0.04 * hT
+    S1 = np.concatenate(((_TS[None] - 0.5) * wT, (2 * _NS[None] - 1) * half_n, sb, -sb), axis=1)
+    T1 = np.concatenate((-_TT[None] * hT + 0 * wT, _NT[None] * nh + 0 * wT, tb, tb), axis=1)
+    U1 = x + S1 * bx_ + T1 * ax_
+    V1 = y + S1 * by_ + T1 * ay_
+    # head circle and the buffer above it
+    phi = P[:, _PHI:_PHI + 1]
+    ahx, ahy = np.cos(phi) * ax_ - np.sin(phi) * ay_, np.sin(phi) * ax_ + np.cos(phi) * ay_
+    hx = x + ax_ * nh + ahx * c
+    hy = y + ay_ * nh + ahy * c
+    ang0 = np.arctan2(ahy, ahx)
+    angs = np.concatenate((np.broadcast_to(_HA[None], (len(P), len(_HA))),
+                           ang0 + np.tile(_HBA, len(_HBR))[None]), axis=1)
+    rads = np.concatenate((r0 * _HR[None], r0 * np.repeat(_HBR, len(_HBA))[None]), axis=1)
+    U2 = hx + rads * np.cos(angs)
+    V2 = hy + rads * np.sin(angs)
+    # waist trapezoid hinged at the torso's bottom midpoint, and its side buffers
+    be = P[:, _BE:_BE + 1]
+    awx, awy = np.cos(be) * ax_ - np.sin(be) * ay_, np.sin(be) * ax_ + np.cos(be) * ay_
+    bwx, bwy = -awy, awx
+    wx, wy = x - ax_ * hT, y - ay_ * hT
+    halfw = 0.5 * (ww1 + (ww2 - ww1) * _WT_[None])
+    sbw = ww1 / 2 + 0.08 * wT + _BS[None] * 0.2 * wT
+    tbw = -(0.3 + 0.7 * _BT[None]) * hw + 0 * wT
+    S3 = np.concatenate(((2 * _WS[None] - 1) * halfw, sbw, -sbw), axis=1)
+    T3 = np.concatenate((-_WT_[None] * hw + 0 * wT, tbw, tbw), axis=1)
+    U3 = wx + S3 * bwx + T3 * awx
+    V3 = wy + S3 * bwy + T3 * awy
+    fg = _lookup(mask, np.concatenate((U1, U2, U3), axis=1), np.concatenate((V1, V2, V3), axis=1))
+    f = np.add.reduceat(fg, _SPLITS, axis=1, dtype=np.float64) / _COUNTS[None]
+    f_t, f_n, f_nb1, f_nb2, f_h, f_hb, f_w, f_wb1, f_wb2 = f.T
+    f_nb = 0.5 * (f_nb1 + f_nb2)
+    f_wb = 0.5 * (f_wb1 + f_wb2)
+    A0 = (calib.torso_width_m * calib.torso_height_m) * s * s
+    area_h = math.pi * r0[:, 0] ** 2 / A0
+    area_n = (0.5 * (wn1 + wn2) * nh)[:, 0] / A0
+    area_t = (wT * hT)[:, 0] / A0
+    area_w = (0.5 * (ww1 + ww2) * hw)[:, 0] / A0
+    N = np.stack((
+        (1 - f_h) * area_h,              # N10H
+        f_hb * area_h * 0.8,             # N01H
+        (1 - f_n) * area_n,              # N10N
+        f_nb * area_n * 1.5,             # N01N
+        (1 - f_t) * area_t,              # N10T
+        (1 - f_w) * area_w,              # N10W
+        f_wb * area_w,                   # N01W
+    ), axis=1)
+    loglik = -(N * _LAMBDA[None]).sum(axis=1)  # Eq. 3.12
+    mu, sig = _priors(calib, s, measured)
+    q = np.concatenate((r0, wT, hT, c), axis=1)
+    logprior = -0.5 * (((q - mu[None]) / sig[None]) ** 2).sum(axis=1)  # Eq. 3.13
+    # tilt priors: the head rarely bends far from the trunk, the waist hinge is limited
+    logprior -= 0.5 * ((P[:, _PHI] / 0.45) ** 2 + (P[:, _BE] / 0.5) ** 2)
+    if predicted is not None:  # Eq. 3.4-3.5: temporal prior around the predicted configuration
+        d_pos = np.hypot(x[:, 0] - predicted[_X], y[:, 0] - predicted[_Y]) / (0.04 * s)
+        d_head = np.hypot(hx[:, 0] - predicted[9], hy[:, 0] - predicted[10]) / (0.05 * s)
+        d_al = (P[:, _AL] - predicted[_AL]) / 0.15
+        logprior -= 0.5 * (d_pos ** 2 + d_head ** 2 + d_al ** 2)
+    return loglik + logprior, N
+
+
+def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float) -> np.ndarray | None:
+    """Initial HNT parameters by the thesis's procedure (Sec. 3.2.3), or None.
+
+    Centre of gravity (COG); oriented segments through it inside the foreground: the shortest
+    gives the torso width and (its normal) the torso axis; a segment perpendicular to the axis
+    moves up from the COG until it is shorter than 90 % of the torso width: the shoulder line.
+    """
+    vs, us = np.nonzero(mask)
+    if vs.size < 20:
+        return None
+    cog = np.array([us.mean(), vs.mean()])
+    h, w = mask.shape
+    if not _lookup(mask, np.array([cog[0]]), np.array([cog[1]]))[0]:
+        # the COG fell into a gap: start from the foreground pixel nearest to it
+        j = int(np.argmin((us - cog[0]) ** 2 + (vs - cog[1]) ** 2))
+        cog = np.array([us[j], vs[j]], dtype=np.float64)
+    R = int(max(h, w))
+    steps = np.arange(R, dtype=np.float64)
+    ang = up_angle + np.radians(np.arange(-60, 61, 10)) + np.pi / 2  # segment directions near horizontal
+    d = np.stack((np.cos(ang), np.sin(ang)), axis=1)  # (A, 2)
+
+    def run_len(origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+        u = origin[..., 0, None] + dirs[..., 0, None] * steps
+        v = origin[..., 1, None] + dirs[..., 1, None] * steps
+        inside = _lookup(mask, u, v)
+        inside[..., 0] = True
+        return np.argmin(inside, axis=-1).astype(np.float64)  # first background step
+
+    lens = run_len(np.broadcast_to(cog, (len(d), 2)), d) + run_len(np.broadcast_to(cog, (len(d), 2)), -d)
+    i = int(np.argmin(lens))
+    width = float(lens[i])
+    seg_dir = d[i]
+    axis = np.array([seg_dir[1], -seg_dir[0]])
+    up = np.array([math.sin(up_angle), -math.cos(up_angle)])
+    if axis @ up < 0:
+        axis = -axis
+    # centre the axis point on the segment's middle
+    fwd = run_len(cog[None], seg_dir[None])[0]
+    bwd = run_len(cog[None], -seg_dir[None])[0]
+    centre = cog + seg_dir * 0.5 * (fwd - bwd)
+    # shoulder line: the first perpendicular segment above the COG shorter than 90 % of the width
+    ts = np.arange(0, R, dtype=np.float64)
+    pts = centre[None] + axis[None] * ts[:, None]
+    l_f = run_len(pts, np.broadcast_to(seg_dir, pts.shape))
+    l_b = run_len(pts, np.broadcast_to(-seg_dir, pts.shape))
+    inside = _lookup(mask, pts[:, 0], pts[:, 1])
+    narrow = (l_f + l_b < 0.9 * width) & inside
+    # skip the first few rows (the narrowest cross-section is often at the COG itself)
+    min_t = 0.15 * calib.torso_height_m * s
+    cand = np.nonzero(narrow & (ts > min_t))[0]
+    if cand.size == 0:
+        t_sh = calib.torso_height_m * s * 0.6
+    else:
+        t_sh = float(ts[cand[0]])
+    shoulder_mid = centre + axis * t_sh
+    alpha = math.atan2(axis[0], -axis[1]) - up_angle
+    alpha = (alpha + math.pi) % (2 * math.pi) - math.pi
+    mu, _ = _priors(calib, s, False)
+    wT = min(width, mu[1] * 1.15) if width > 0.5 * mu[1] else mu[1]
+    return np.array([shoulder_mid[0], shoulder_mid[1], alpha, wT, mu[2], 0.0, mu[3], mu[0], 0.0])
+
+
+def dt_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float) -> np.ndarray | None:
+    """Initial parameters from the distance transform: the torso is the thickest part."""
+    dt = cv2.distanceTransform(mask.view(np.uint8), cv2.DIST_L2, 3)
+    mx = float(dt.max())
+    if mx < 1.0:
+        return None
+    thick = dt > 0.65 * mx
+    vs, us = np.nonzero(thick)
+    c = np.array([us.mean(), vs.mean()])
+    mu, _ = _priors(calib, s, False)
+    up = np.array([math.sin(up_angle), -math.cos(up_angle)])
+    # torso centre sits about 45 % of the torso height below the shoulder line
+    sm = c + up * 0.5 * mu[2]
+    return np.array([sm[0], sm[1], 0.0, min(2 * mx * 1.05, mu[1] * 1.15), mu[2], 0.0, mu[3], mu[0], 0.0])
+
+
+_STEP = np.array([1.0, 1.0, 0.08, 0.05, 0.05, 0.12, 0.08, 0.06, 0.12])  # relative / absolute step scales
+
+
+def _perturb(rng: np.random.Generator, base: np.ndarray, n: int, scale: float, s_unit: float) -> np.ndarray:
+    step = _STEP.copy()
+    step[[_X, _Y]] *= s_unit
+    step[_WT] *= base[_WT]
+    step[_HT] *= base[_HT]
+    step[_C] *= base[_C]
+    step[_R0] *= base[_R0]
+    return base[None] + rng.standard_normal((n, 9)) * step[None] * scale
+
+
+def fit_template(mask: np.ndarray, calib: BodyCalibration, px_per_m: float, up_angle: float,
+                 previous: np.ndarray | None, measured: bool, accept_logp: float,
+                 rng: np.random.Generator, n_iter: int = 3, n_samples: int = 48) -> HNTTemplate | None:
+    """Best HNT configuration for ``mask`` (grid crop, bool) or None when nothing fits at all.
+
+    previous: last frame's parameters (absolute alpha) in this crop's coordinates: a tracking
+    hypothesis with local samples around it and the temporal prior (Sec. 3.2.3, Eq. 3.4).
+    """
+    s = px_per_m
+    predicted = None
+    starts = []
+    if previous is not None:
+        prev = np.array(previous, dtype=np.float64)
+        prev[_AL] -= up_angle
+        tmp = HNTTemplate(np.asarray(previous, dtype=np.float64), 0.0, True, s, calib)
+        predicted = np.r_[prev, tmp.head_centre]
+        starts.append(prev)
+    for p0 in (thesis_initial_params(mask, calib, s, up_angle), dt_initial_params(mask, calib, s, up_angle)):
+        if p0 is not None and np.all(np.isfinite(p0)):
+            starts.append(np.asarray(p0, dtype=np.float64))
+    if not starts:
+        return None
+    unit = 0.03 * s  # 3 cm
+    P = np.concatenate([np.stack(starts)] + [_perturb(rng, p0, n_samples // len(starts), 1.0, unit) for p0 in starts])
+    lp, _ = score_params(P, mask, calib, s, up_angle, measured, predicted)
+    order = np.argsort(-lp)[:2]
+    best, best_lp = P[order], lp[order]
+    for it in range(n_iter):
+        scale = 0.6 ** (it + 1)
+        Q = np.concatenate([best] + [_perturb(rng, b, n_samples // 2, scale, unit) for b in best])
+        lq, _ = score_params(Q, mask, calib, s, up_angle, measured, predicted)
+        order = np.argsort(-lq)[:2]
+        best, best_lp = Q[order], lq[order]
+    p = best[0].copy()
+    p[_AL] = (p[_AL] + math.pi) % (2 * math.pi) - math.pi
+    p[_AL] += up_angle  # store the absolute image angle
+    return HNTTemplate(p, float(best_lp[0]), bool(best_lp[0] > accept_logp), s, calib)

@@ -1,0 +1,552 @@
+"""Named, deterministic test scenarios for the key-point detector, built from CMU takes.
+
+Each builder returns a :class:`Scenario`: the motion (already cut from its take and resampled to
+the clip's rate), the :class:`SimulationConfig` to render it with, and what happens when
+(``event_frames``, measured on the motion with the situation tests below). A scenario unpacks
+as ``config, motion = crossing_legs()``; :meth:`Scenario.to_clip` / :func:`write_scenario`
+render it into a canonical clip folder with ground truth.
+
+Situations are measured on the standard joint positions (world, z up) in the *camera's* body
+frame: the subject's left / forward / up axes at the heading of the motion's first frame
+(the camera faces that heading, ``SimulationConfig.yaw_deg = 0``), centred on the chest:
+
+- :func:`feet_crossed`: the left ankle lies right of the right ankle (seen from the camera);
+- :func:`wrists_crossed_in_front`: the left wrist lies right of the right wrist, both at least
+  8 cm in front of the chest centre and below the neck;
+- :func:`wrist_behind_torso`: a wrist at least 6 cm behind the chest centre and within 15 cm
+  of the midline sideways (behind the back, hidden by the torso);
+- :func:`hands_over_head_together`: both wrists above the top of the head and under 12 cm apart.
+
+What the ten CMU takes in ``../shared/data/mocap/cmu`` contain (measured with these tests over
+every window of 1.5 s whose heading stays within 35 degrees of its start, so the camera keeps
+seeing the front): no window has crossed feet (walking 02_01 / 02_02 overlap the ankles by
+at most 4 cm; 02_05 / 02_07 / 02_08 cross them only inside 70-140 degree turns), crossed
+wrists in front (02_07 frames 1532-1599 and 1801-1850 at 120 Hz, only during 105-120 degree
+turns), a wrist behind the back (01_01 frames 1160-1188 graze it during a run) or both hands
+together over the head (02_07 frames 68-121 raise a sword with both wrists up to 7 cm above the
+head centre, 19 cm apart). Those four situations are therefore *synthesised* by editing a real
+take (:func:`edit_limb`): two-bone inverse kinematics gives the wanted elbow / knee and wrist /
+ankle positions, the shoulder (hip) and elbow (knee) local rotations of the source skeleton
+are turned by the smallest rotations that aim the bones there, slerped with the original
+rotations by a smooth weight, and forward kinematics recomputes every joint, so bone lengths
+and the rest of the body stay those of the real take.
+
+Take windows (frame numbers at the take's 120 Hz):
+
+- base for the synthesised limb edits: 02_10 ("wash self") frames 2190-2550, the calmest 3 s of
+  the ten takes (pelvis within 3 cm, heading within 16 degrees; left arm hanging, right hand
+  near the face);
+- hands over head: 02_07 ("swordplay") frames 0-300, edited while the real sword raise lifts
+  the wrists (frames ~40-140);
+- second person: subject 02_05 ("punch / strike") frames 210-570 (pelvis within 5 cm),
+  second person 02_01 ("walk") from frame 0, turned to walk across the view behind;
+- cluttered room: 02_09 ("wash self") frames 240-600;
+- starts mid motion: 02_07 frames 180-450, starting mid-swing with the arms low in front, no T-pose;
+- single frames: :data:`SINGLE_FRAME_POSES`, nine frames of 02_01, 02_03, 02_04, 02_05, 02_06 (two),
+  02_07, 02_09 and 01_01.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Generator, Iterator
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..motion import STANDARD_INDEX, MotionClip, forward_kinematics, heading_yaw_rad, load_motion, \
+    standard_positions
+from ..motion.rotations import matrix_to_quat_wxyz, quat_wxyz_continuous, quat_wxyz_slerp, quat_wxyz_to_matrix
+from ..progress import drain
+from .body import BodyShape
+from .scene import SceneConfig, SecondPerson
+from .simulate import SimulationConfig, SimulationFrame, SimulationResult, simulate_to_clip
+
+__all__ = [
+    "Scenario", "SCENARIO_NAMES", "CMU_DIR_ENV", "cmu_dir", "cmu_motion", "cmu_window", "build_scenario",
+    "write_scenario", "edit_limb", "body_axes", "feet_crossed", "wrists_crossed_in_front", "wrist_behind_torso",
+    "hands_over_head_together", "crossing_legs", "arms_crossing_in_front", "arm_behind_back_reappears",
+    "hands_over_head_touching", "second_person_behind", "cluttered_room_with_floor", "starts_mid_motion",
+    "single_frames",
+]
+
+#: environment variable naming the folder of the CMU takes (default: ``../shared/data/mocap/cmu``
+#: beside the checkout)
+CMU_DIR_ENV = "DEPTH_MOCAP_CMU_DIR"
+_J = STANDARD_INDEX
+
+
+def cmu_dir(path: str | os.PathLike | None = None) -> Path:
+    """Folder of the CMU takes: ``path``, else ``$DEPTH_MOCAP_CMU_DIR``, else beside the checkout."""
+    if path is not None:
+        d = Path(path)
+    elif os.environ.get(CMU_DIR_ENV):
+        d = Path(os.environ[CMU_DIR_ENV])
+    else:
+        d = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap" / "cmu"
+    if not (d / "02_07.amc").is_file():
+        raise ConfigError(f"the CMU takes (02.asf, 02_01.amc ... 02_10.amc, 01_01.bvh) are not in {d}; "
+                          f"set {CMU_DIR_ENV} or pass cmu_dir=")
+    return d
+
+
+@functools.lru_cache(maxsize=16)
+def _load(path: str) -> MotionClip:
+    m = load_motion(path)
+    if Path(path).suffix.lower() == ".bvh":  # CMU BVH conversions: frame 0 is a conversion artefact
+        m = m.slice(1, m.n_frames)
+    return m
+
+
+def cmu_motion(take: str, cmu: str | os.PathLike | None = None) -> MotionClip:
+    """A whole CMU take (``"02_07"`` or ``"01_01"``); 01_01.bvh without its frame 0 (an artefact)."""
+    d = cmu_dir(cmu)
+    for ext in (".amc", ".bvh"):
+        p = d / f"{take}{ext}"
+        if p.is_file():
+            return _load(str(p))
+    raise ConfigError(f"no CMU take {take!r} (.amc or .bvh) in {d}")
+
+
+def cmu_window(take: str, start_frame: int, stop_frame: int, fps: float = 30.0,
+               cmu: str | os.PathLike | None = None) -> MotionClip:
+    """Frames ``start_frame .. stop_frame-1`` (take's own rate) of a CMU take, resampled to ``fps``."""
+    m = cmu_motion(take, cmu).slice(int(start_frame), int(stop_frame))
+    m = m.resample(fps) if abs(m.fps - fps) > 1e-9 else m
+    return dataclasses.replace(m, name=f"{take}[{start_frame}:{stop_frame}]")
+
+
+# --------------------------------------------------------------------------------------------
+# situation tests
+def body_axes(standard_positions_m: np.ndarray, yaw_rad: float | None = None) -> np.ndarray:
+    """(3, 3) rows = the body's left, forward, up (world) at ``yaw_rad`` (None = frame 0's heading)."""
+    P = np.asarray(standard_positions_m, dtype=np.float64)
+    y = float(heading_yaw_rad(P[0])) if yaw_rad is None else float(yaw_rad)
+    return np.array([[-math.sin(y), math.cos(y), 0.0], [math.cos(y), math.sin(y), 0.0], [0.0, 0.0, 1.0]])
+
+
+def _local(P: np.ndarray, name: str, axes: np.ndarray) -> np.ndarray:
+    """(N, 3) (left, forward, up) of joint ``name`` relative to the chest."""
+    return (P[:, _J[name]] - P[:, _J["chest"]]) @ axes.T
+
+
+def feet_crossed(standard_positions_m: np.ndarray, yaw_rad: float | None = None) -> np.ndarray:
+    """(N,) bool: the left ankle is right of the right ankle in the camera's body frame."""
+    P = np.asarray(standard_positions_m, dtype=np.float64)
+    ax = body_axes(P, yaw_rad)
+    return _local(P, "left_ankle", ax)[:, 0] < _local(P, "right_ankle", ax)[:, 0]
+
+
+def wrists_crossed_in_front(standard_positions_m: np.ndarray, yaw_rad: float | None = None) -> np.ndarray:
+    """(N,) bool: wrists crossed (left right of right), both >= 8 cm before the chest, below the neck."""
+    P = np.asarray(standard_positions_m, dtype=np.float64)
+    ax = body_axes(P, yaw_rad)
+    lw, rw = _local(P, "left_wrist", ax), _local(P, "right_wrist", ax)
+    neck = _local(P, "neck", ax)[:, 2]
+    return (lw[:, 0] < rw[:, 0]) & (lw[:, 1] > 0.08) & (rw[:, 1] > 0.08) & (lw[:, 2] < neck) & (rw[:, 2] < neck)
+
+
+def wrist_behind_torso(standard_positions_m: np.ndarray, side: str = "right",
+                       yaw_rad: float | None = None) -> np.ndarray:
+    """(N,) bool: the ``side`` wrist is >= 6 cm behind the chest centre and within 15 cm of the midline."""
+    if side not in ("left", "right"):
+        raise ConfigError(f"side must be 'left' or 'right', got {side!r}")
+    P = np.asarray(standard_positions_m, dtype=np.float64)
+    w = _local(P, f"{side}_wrist", body_axes(P, yaw_rad))
+    return (w[:, 1] < -0.06) & (np.abs(w[:, 0]) < 0.15)
+
+
+def hands_over_head_together(standard_positions_m: np.ndarray, max_gap_m: float = 0.12) -> np.ndarray:
+    """(N,) bool: both wrists above the top of the head and less than ``max_gap_m`` apart."""
+    P = np.asarray(standard_positions_m, dtype=np.float64)
+    top = P[:, _J["head_top"], 2]
+    gap = np.linalg.norm(P[:, _J["left_wrist"]] - P[:, _J["right_wrist"]], axis=1)
+    return (P[:, _J["left_wrist"], 2] > top) & (P[:, _J["right_wrist"], 2] > top) & (gap < max_gap_m)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    m = np.r_[False, np.asarray(mask, bool), False].astype(np.int8)
+    d = np.flatnonzero(np.diff(m))
+    return [(int(a), int(b)) for a, b in zip(d[::2], d[1::2])]
+
+
+def _span(mask: np.ndarray, what: str) -> tuple[int, int]:
+    """[first, last + 1) of the True frames; ConfigError when there are none."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        raise ConfigError(f"internal: the scenario's motion never shows {what}")  # pragma: no cover
+    return int(idx[0]), int(idx[-1]) + 1
+
+
+# --------------------------------------------------------------------------------------------
+# motion editing
+def _rotations_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) smallest rotations taking the directions of a (N, 3) to those of b (N, 3)."""
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=1, keepdims=True)
+    v = np.cross(a, b)
+    c = np.sum(a * b, axis=1)
+    K = np.zeros((len(a), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    if np.any(c < -1.0 + 1e-6):
+        raise ConfigError("edit_limb: a bone would have to turn by half a turn; choose a nearer target")
+    return np.eye(3) + K + K @ K / (1.0 + c)[:, None, None]
+
+
+def _fk(clip: MotionClip, R_local: np.ndarray):
+    W, starts, ends = forward_kinematics(clip.skeleton, R_local, clip.root_position_m, clip.joint_translation_m)
+    return W, starts, standard_positions(clip.skeleton, starts, ends)
+
+
+def _pivot(clip: MotionClip, std_name: str) -> int:
+    kind, j, _ = clip.skeleton.standard_points[_J[std_name]]
+    if kind != 0:
+        raise ConfigError(f"edit_limb: {std_name} is not a source joint of {clip.name!r}; cannot turn it")
+    return j
+
+
+def edit_limb(clip: MotionClip, limb: str, target_m: np.ndarray, pole_m: np.ndarray,
+              weight: np.ndarray) -> MotionClip:
+    """Move one limb's end towards per-frame targets by re-aiming its two upper joints.
+
+    limb: ``"left_arm"``, ``"right_arm"``, ``"left_leg"`` or ``"right_leg"``. target_m (N, 3):
+    wanted wrist / ankle positions (world, metres; clamped to the limb's reach); pole_m (N, 3):
+    direction (world) the elbow / knee should bend towards; weight (N,) in [0, 1]: 0 keeps the
+    take, 1 reaches the target, between slerps the two joints' local rotations. Two-bone IK
+    (law of cosines) places the middle joint; the shoulder (hip) and then the elbow (knee) local
+    rotations are turned by the smallest rotations that aim the bones there; forward kinematics
+    recomputes every joint. Needs the clip's skeleton (any :func:`load_motion` clip has one).
+    """
+    if clip.skeleton is None:
+        raise ConfigError(f"edit_limb: clip {clip.name!r} has no skeleton; load it with load_motion()")
+    names = {"left_arm": ("left_shoulder", "left_elbow", "left_wrist"),
+             "right_arm": ("right_shoulder", "right_elbow", "right_wrist"),
+             "left_leg": ("left_hip", "left_knee", "left_ankle"),
+             "right_leg": ("right_hip", "right_knee", "right_ankle")}
+    if limb not in names:
+        raise ConfigError(f"edit_limb: limb {limb!r} is unknown; choose one of {', '.join(names)}")
+    top, mid, end = names[limb]
+    n = clip.n_frames
+    T = np.broadcast_to(np.asarray(target_m, dtype=np.float64), (n, 3))
+    pole = np.broadcast_to(np.asarray(pole_m, dtype=np.float64), (n, 3))
+    w = np.clip(np.broadcast_to(np.asarray(weight, dtype=np.float64), (n,)), 0.0, 1.0)
+    parents = clip.skeleton.parents
+    j_top, j_mid = _pivot(clip, top), _pivot(clip, mid)
+    q0 = np.array(clip.local_quat_wxyz)
+    R = quat_wxyz_to_matrix(q0)
+    W, _, S = _fk(clip, R)
+    A, B, C = S[:, _J[top]], S[:, _J[mid]], S[:, _J[end]]
+    a = np.linalg.norm(B - A, axis=1)
+    b = np.linalg.norm(C - B, axis=1)
+    d = T - A
+    dist = np.clip(np.linalg.norm(d, axis=1), np.abs(a - b) + 1e-3, a + b - 1e-3)
+    u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    nrm = pole - np.sum(pole * u, axis=1, keepdims=True) * u
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-9)
+    cos_al = np.clip((a * a + dist * dist - b * b) / (2 * a * dist), -1.0, 1.0)
+    B_t = A + a[:, None] * (cos_al[:, None] * u + np.sqrt(1 - cos_al ** 2)[:, None] * nrm)
+    C_t = A + dist[:, None] * u
+
+    def aim(R, W, j, bone_from, bone_to_now, bone_to_target):
+        Rd = _rotations_between(bone_to_now - bone_from, bone_to_target - bone_from)
+        p = parents[j]
+        W_p = np.broadcast_to(clip.skeleton.R_world_source, W[:, j].shape) if p < 0 else W[:, p]
+        R = R.copy()
+        R[:, j] = np.swapaxes(W_p, 1, 2) @ Rd @ W[:, j]
+        return R
+
+    R1 = aim(R, W, j_top, A, B, B_t)
+    W1, _, S1 = _fk(clip, R1)
+    R2 = aim(R1, W1, j_mid, S1[:, _J[mid]], S1[:, _J[end]], C_t)
+    q_edit = matrix_to_quat_wxyz(R2)
+    q = q0.copy()
+    for j in (j_top, j_mid):
+        q[:, j] = quat_wxyz_slerp(q0[:, j], q_edit[:, j], w)
+    q = quat_wxyz_continuous(q, axis=0)
+    _, starts, std = _fk(clip, quat_wxyz_to_matrix(q))
+    return dataclasses.replace(clip, local_quat_wxyz=q, positions_m=starts, standard_positions_m=std)
+
+
+def _ramp(n: int, fps: float, start_s: float, hold_s: float, ramp_s: float) -> np.ndarray:
+    """(n,) weight: 0, smoothstep up over ramp_s from start_s, 1 for hold_s, smoothstep down."""
+    t = np.arange(n) / fps
+    up = np.clip((t - start_s) / ramp_s, 0, 1)
+    down = np.clip((start_s + ramp_s + hold_s + ramp_s - t) / ramp_s, 0, 1)
+    x = np.minimum(up, down)
+    return x * x * (3 - 2 * x)
+
+
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A named test scenario (module notes).
+
+    motion: the cut, resampled (and possibly edited) clip at ``config.fps``; config: how to render
+    it (``start_s`` 0, whole motion); event_frames: [first, last + 1) motion frames where the
+    situation holds (``(0, n)`` when it lasts throughout); focus: the key-points it is about;
+    source: take and window; synthesised: whether the situation was made by editing the take.
+    Unpacks as ``config, motion = scenario``.
+    """
+
+    name: str
+    description: str
+    config: SimulationConfig
+    motion: MotionClip
+    source: str
+    event_frames: tuple[int, int]
+    focus: tuple[str, ...] = ()
+    synthesised: bool = False
+
+    def __iter__(self) -> Iterator:
+        return iter((self.config, self.motion))
+
+    @property
+    def n_tpose_frames(self) -> int:
+        """Frames of T-pose hold + blend the simulator prepends (clip frame = this + motion frame)."""
+        c, fps = self.config, float(self.config.fps or self.motion.fps)
+        return 0 if c.tpose_hold_s <= 0 else int(round(c.tpose_hold_s * fps)) + int(round(c.tpose_blend_s * fps))
+
+    @property
+    def n_frames(self) -> int:
+        """Frames of the rendered clip."""
+        return self.n_tpose_frames + self.motion.n_frames
+
+    @property
+    def clip_event_frames(self) -> tuple[int, int]:
+        """event_frames in the rendered clip's numbering."""
+        return self.event_frames[0] + self.n_tpose_frames, self.event_frames[1] + self.n_tpose_frames
+
+    def replace(self, **config_changes) -> "Scenario":
+        """The same scenario rendered with other settings (camera, subject, noise, seed ...)."""
+        return dataclasses.replace(self, config=self.config.replace(**config_changes))
+
+    def to_clip(self, out_dir: str | os.PathLike, overwrite: bool = False, write_labels: bool = False
+                ) -> Generator[SimulationFrame, None, SimulationResult]:
+        """:func:`simulate_to_clip` of this scenario into ``out_dir`` (a generator; drain it)."""
+        return simulate_to_clip(self.motion, out_dir, self.config, overwrite=overwrite, write_labels=write_labels)
+
+
+def write_scenario(scenario: Scenario, out_dir: str | os.PathLike, overwrite: bool = False,
+                   write_labels: bool = False) -> SimulationResult:
+    """Render ``scenario`` into the clip folder ``out_dir`` (with ground truth); returns the result."""
+    return drain(scenario.to_clip(out_dir, overwrite=overwrite, write_labels=write_labels))
+
+
+def _config(*, camera="kinect_v1", scale=0.5, subject: BodyShape | None = None, noise=True, seed=0,
+            tpose_hold_s=0.5, tpose_blend_s=0.5, scene: SceneConfig | None = None, **more) -> SimulationConfig:
+    return SimulationConfig(camera=camera, scale=scale, fps=30.0, tpose_hold_s=tpose_hold_s,
+                            tpose_blend_s=tpose_blend_s, subject=subject, noise=noise, seed=seed,
+                            scene=SceneConfig() if scene is None else scene, **more)
+
+
+_CALM = ("02_10", 2190, 2550)  # the calmest 3 s of the ten takes (module notes)
+
+
+def _calm_base(cmu, seconds: float = 3.0) -> MotionClip:
+    """``seconds`` of 02_10 from frame 2190 (3 s: the calm window; 3.5 s reaches frame 2610)."""
+    take, a, _ = _CALM
+    return cmu_window(take, a, a + int(round(seconds * 120)), cmu=cmu)
+
+
+# --------------------------------------------------------------------------------------------
+# the scenarios
+def crossing_legs(cmu_dir: str | os.PathLike | None = None, **config) -> Scenario:
+    """The left foot steps across in front of the right, back, then the right across the left.
+
+    Synthesised on 02_10 frames 2190-2550: each ankle is aimed 12 cm in front of and 8 cm beyond
+    the other ankle (knee bending forward), 0.4 s in, 0.6 s held, 0.4 s out.
+    """
+    base = _calm_base(cmu_dir)
+    P = base.standard_positions_m
+    ax = body_axes(P)
+    left, fwd = ax[0], ax[1]
+    n, fps = base.n_frames, base.fps
+    m = base
+    for limb, other, sign, t0 in (("left_leg", "right_ankle", -1.0, 0.2), ("right_leg", "left_ankle", 1.0, 1.6)):
+        tgt = P[:, _J[other]] + 0.12 * fwd + sign * 0.08 * left
+        m = edit_limb(m, limb, tgt, np.broadcast_to(fwd, (n, 3)), _ramp(n, fps, t0, 0.6, 0.4))
+    ev = _span(feet_crossed(m.standard_positions_m), "crossed feet")
+    return Scenario("crossing_legs", crossing_legs.__doc__.strip().splitlines()[0], _config(**config),
+                    dataclasses.replace(m, name="crossing_legs"), f"02_10.amc frames {_CALM[1]}-{_CALM[2]}", ev,
+                    ("left_knee", "right_knee", "left_ankle", "right_ankle"), True)
+
+
+def arms_crossing_in_front(cmu_dir: str | os.PathLike | None = None, **config) -> Scenario:
+    """Both forearms cross in front of the belly (left wrist on the right side), held 1 s.
+
+    Synthesised on 02_10 frames 2190-2550: left wrist aimed 12 cm right of the chest centre,
+    25 cm in front and 15 cm below it, right wrist 12 cm left, 32 cm in front, 12 cm below
+    (so the forearms pass one over the other), elbows bending out and down; 0.5 s in, 1 s held.
+    """
+    base = _calm_base(cmu_dir)
+    P = base.standard_positions_m
+    ax = body_axes(P)
+    left, fwd, up = ax
+    n, fps = base.n_frames, base.fps
+    chest = P[:, _J["chest"]]
+    w = _ramp(n, fps, 0.3, 1.0, 0.5)
+    m = edit_limb(base, "left_arm", chest - 0.12 * left + 0.25 * fwd - 0.15 * up,
+                  np.broadcast_to(left - up, (n, 3)), w)
+    m = edit_limb(m, "right_arm", chest + 0.12 * left + 0.32 * fwd - 0.12 * up,
+                  np.broadcast_to(-left - up, (n, 3)), w)
+    ev = _span(wrists_crossed_in_front(m.standard_positions_m), "crossed wrists")
+    return Scenario("arms_crossing_in_front", arms_crossing_in_front.__doc__.strip().splitlines()[0],
+                    _config(**config), dataclasses.replace(m, name="arms_crossing_in_front"),
+                    f"02_10.amc frames {_CALM[1]}-{_CALM[2]}", ev,
+                    ("left_elbow", "right_elbow", "left_wrist", "right_wrist"), True)
+
+
+def arm_behind_back_reappears(cmu_dir: str | os.PathLike | None = None, **config) -> Scenario:
+    """The right hand goes behind the lower back for 0.8 s, then comes back to the side.
+
+    Synthesised on 02_10 frames 2190-2610: the right wrist aimed 18 cm behind the pelvis,
+    on the midline, 8 cm above it, elbow bending out and back; 0.5 s in, 0.8 s held, 0.5 s out,
+    then 1.5 s of the take's own motion to see the hand reappear.
+    """
+    base = _calm_base(cmu_dir, 3.5)
+    P = base.standard_positions_m
+    left, fwd, up = body_axes(P)
+    n, fps = base.n_frames, base.fps
+    tgt = P[:, _J["pelvis"]] - 0.18 * fwd + 0.08 * up
+    m = edit_limb(base, "right_arm", tgt, np.broadcast_to(-left - fwd, (n, 3)), _ramp(n, fps, 0.2, 0.8, 0.5))
+    ev = _span(wrist_behind_torso(m.standard_positions_m, "right"), "a wrist behind the back")
+    return Scenario("arm_behind_back_reappears", arm_behind_back_reappears.__doc__.strip().splitlines()[0],
+                    _config(**config), dataclasses.replace(m, name="arm_behind_back_reappears"),
+                    f"02_10.amc frames {_CALM[1]}-{_CALM[1] + 420}", ev, ("right_elbow", "right_wrist"), True)
+
+
+def hands_over_head_touching(cmu_dir: str | os.PathLike | None = None, **config) -> Scenario:
+    """Both hands raised above the head and touching (02_07's sword raise, taken further).
+
+    02_07 frames 0-300: the real raise lifts both wrists to ~7 cm above the head centre, 19 cm
+    apart; while the real wrists are above the chest, the edit (weight rising with their height)
+    aims them 12 cm above the head top, 3.5 cm either side of the midline (the forearms touch),
+    elbows out.
+    """
+    take, a, b = "02_07", 0, 300
+    base = cmu_window(take, a, b, cmu=cmu_dir)
+    P = base.standard_positions_m
+    left, fwd, up = body_axes(P)
+    n = base.n_frames
+    lift = np.minimum(P[:, _J["left_wrist"], 2], P[:, _J["right_wrist"], 2]) - P[:, _J["chest"], 2]
+    x = np.clip((lift - 0.15) / 0.2, 0.0, 1.0)
+    w = x * x * (3 - 2 * x)
+    top = P[:, _J["head_top"]] + 0.12 * up + 0.03 * fwd
+    m = edit_limb(base, "left_arm", top + 0.035 * left, np.broadcast_to(left, (n, 3)), w)
+    m = edit_limb(m, "right_arm", top - 0.035 * left, np.broadcast_to(-left, (n, 3)), w)
+    ev = _span(hands_over_head_together(m.standard_positions_m), "hands over the head")
+    return Scenario("hands_over_head_touching", hands_over_head_touching.__doc__.strip().splitlines()[0],
+                    _config(**config), dataclasses.replace(m, name="hands_over_head_touching"),
+                    f"02_07.amc frames {a}-{b}", ev, ("left_elbow", "right_elbow", "left_wrist", "right_wrist"), True)
+
+
+def second_person_behind(cmu_dir: str | os.PathLike | None = None, behind_m: float = 1.3, side_m: float = 0.5,
+                         second_subject: BodyShape | None = None, **config) -> Scenario:
+    """Subject punching (02_05) while a second person walks across the view behind them.
+
+    Subject: 02_05 frames 210-570. Second person: 02_01 (walk) from frame 0, a 1.80 m,
+    girth 1.15 body (``second_subject``), its path centred ``behind_m`` behind the subject and
+    ``side_m`` to the camera's right, turned to walk across the view (facing 90 degrees from
+    the camera); it passes behind the subject in the image. Ground truth: the subject's only.
+    """
+    take, a, b = "02_05", 210, 570
+    m = cmu_window(take, a, b, cmu=cmu_dir)
+    walker = cmu_motion("02_01", cmu_dir)
+    sp = SecondPerson(walker, second_subject if second_subject is not None else BodyShape.from_height(1.80, 1.15),
+                      behind_m=behind_m, side_m=side_m, facing_deg=90.0)
+    return Scenario("second_person_behind", second_person_behind.__doc__.strip().splitlines()[0],
+                    _config(second_person=sp, **config), dataclasses.replace(m, name="second_person_behind"),
+                    f"02_05.amc frames {a}-{b} + 02_01.amc (second person)", (0, m.n_frames), ())
+
+
+def cluttered_room_with_floor(cmu_dir: str | os.PathLike | None = None, clutter: int = 6, **config) -> Scenario:
+    """Subject washing (02_09) in a room: floor, back and side walls, seeded clutter.
+
+    02_09 frames 240-600; ``SceneConfig(floor=True, back_wall=True, side_walls=True,
+    wall_gap_m=0.8, clutter=6)``, clutter seeded by the simulation seed.
+    """
+    take, a, b = "02_09", 240, 600
+    m = cmu_window(take, a, b, cmu=cmu_dir)
+    scene = SceneConfig(floor=True, back_wall=True, side_walls=True, wall_gap_m=0.8, clutter=int(clutter))
+    return Scenario("cluttered_room_with_floor", cluttered_room_with_floor.__doc__.strip().splitlines()[0],
+                    _config(scene=scene, **config), dataclasses.replace(m, name="cluttered_room_with_floor"),
+                    f"02_09.amc frames {a}-{b}", (0, m.n_frames), ())
+
+
+def _tpose_distance_m(clip: MotionClip) -> float:
+    """Largest distance (m) of frame 0's wrists, elbows, knees, ankles from the clip's T-pose,
+    both with the pelvis at the origin and the same heading."""
+    sk = clip.skeleton
+    _, starts, ends = forward_kinematics(sk, quat_wxyz_to_matrix(sk.tpose_local_quat_wxyz)[None], np.zeros((1, 3)))
+    T = standard_positions(sk, starts, ends)[0]
+    P = clip.standard_positions_m[0]
+    yt, yp = float(heading_yaw_rad(T)), float(heading_yaw_rad(P))
+    c, s = math.cos(yp - yt), math.sin(yp - yt)
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    T = (T - T[_J["pelvis"]]) @ Rz.T
+    P = P - P[_J["pelvis"]]
+    idx = [_J[n] for s_ in ("left", "right") for n in (f"{s_}_wrist", f"{s_}_elbow", f"{s_}_knee", f"{s_}_ankle")]
+    return float(np.max(np.linalg.norm(P[idx] - T[idx], axis=1)))
+
+
+def starts_mid_motion(cmu_dir: str | os.PathLike | None = None, **config) -> Scenario:
+    """No T-pose: the clip starts mid sword-swing (02_07 frames 180-450), arms low in front.
+
+    ``tpose_hold_s = 0``. Of the windows whose heading stays within 45 degrees (02_05 has none),
+    this one starts farthest from the T-pose: frame 0's wrists / elbows / knees / ankles lie up
+    to 93 cm from where the T-pose puts them (stated in :attr:`Scenario.source`).
+    """
+    take, a, b = "02_07", 180, 450
+    m = cmu_window(take, a, b, cmu=cmu_dir)
+    d = _tpose_distance_m(m)
+    if d < 0.4:
+        raise ConfigError(f"internal: {take} frame {a} is only {d:.2f} m from the T-pose")  # pragma: no cover
+    config.setdefault("tpose_hold_s", 0.0)
+    return Scenario("starts_mid_motion", starts_mid_motion.__doc__.strip().splitlines()[0], _config(**config),
+                    dataclasses.replace(m, name="starts_mid_motion"),
+                    f"{take}.amc frames {a}-{b} (frame 0 is {100 * d:.0f} cm from the T-pose)", (0, m.n_frames), ())
+
+
+#: the poses of :func:`single_frames`: (take, frame at 120 Hz, what it shows)
+SINGLE_FRAME_POSES: tuple[tuple[str, int, str], ...] = (
+    ("02_01", 150, "mid-stride walking"),
+    ("02_03", 90, "running, one foot off the floor"),
+    ("02_04", 142, "knees tucked mid-jump (a one-frame clip is put on the floor)"),
+    ("02_05", 700, "punching, turned to the side"),
+    ("02_06", 150, "bent over, head 0.75 m above the floor"),
+    ("02_06", 900, "one arm raised"),
+    ("02_07", 100, "sword raised over the head with both hands"),
+    ("02_09", 400, "washing, hands in front of the chest"),
+    ("01_01", 1400, "playground"),
+)
+
+
+def single_frames(cmu_dir: str | os.PathLike | None = None, **config) -> tuple[Scenario, ...]:
+    """One-frame clips of varied poses (:data:`SINGLE_FRAME_POSES`), without T-pose."""
+    config.setdefault("tpose_hold_s", 0.0)
+    out = []
+    for take, frame, what in SINGLE_FRAME_POSES:
+        m = cmu_window(take, frame, frame + 1, cmu=cmu_dir)
+        out.append(Scenario(f"single_frame_{take}_{frame}", f"one frame: {what}", _config(**config),
+                            dataclasses.replace(m, name=f"single_{take}_{frame}"),
+                            f"{take} frame {frame}", (0, 1), ()))
+    return tuple(out)
+
+
+_BUILDERS = {f.__name__: f for f in (crossing_legs, arms_crossing_in_front, arm_behind_back_reappears,
+                                     hands_over_head_touching, second_person_behind, cluttered_room_with_floor,
+                                     starts_mid_motion, single_frames)}
+#: every scenario builder's name
+SCENARIO_NAMES: tuple[str, ...] = tuple(_BUILDERS)
+
+
+def build_scenario(name: str, **kwargs):
+    """The scenario (a tuple of them for ``single_frames``) of builder ``name`` (:data:`SCENARIO_NAMES`)."""
+    if name not in _BUILDERS:
+        raise ConfigError(f"unknown scenario {name!r}; choose one of: {', '.join(SCENARIO_NAMES)}")
+    return _BUILDERS[name](**kwargs)

@@ -1,0 +1,442 @@
+"""Key-point detector (core.detect) on the named scenarios of core.sim.scenarios, plus bad input.
+
+Accuracy is measured against the simulator's ground truth with core.evaluate and printed (run
+``pytest -s`` or ``-rA`` to see the tables). The issue's targets are a median 3D error under
+4 cm and at least 95 % of the visible key-points found (the thesis reports ~5-6 cm, Table 3.1).
+Where the detector does not reach a target, the bound asserted is what it measured plus a
+small margin, and the gap is named in ``GAPS`` below (and printed); no bound is loosened silently.
+
+The first section tests the scenario builders and the simulator's second person; it needs no
+detector.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from depth_mocap.core.errors import ConfigError, MocapError
+from depth_mocap.core.evaluate import evaluate_keypoints, load_ground_truth
+from depth_mocap.core.keypoints import KEYPOINT_INDEX as K, KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS
+from depth_mocap.core.motion import STANDARD_INDEX as J
+from depth_mocap.core.progress import drain
+from depth_mocap.core.sim import BodyShape, SceneConfig, SecondPerson, SimulationConfig, simulate
+from depth_mocap.core.sim import scenarios as S
+
+try:
+    from depth_mocap.core.detect import DetectConfig, KeypointDetector, track_clip
+    _DETECT_MISSING = None
+except ImportError as exc:  # the detector is written in parallel (issue 3)
+    _DETECT_MISSING = f"core.detect does not import yet ({exc}); the detector tests run once it does"
+
+try:
+    S.cmu_dir()
+    _CMU_MISSING = None
+except ConfigError as exc:
+    _CMU_MISSING = str(exc)
+
+needs_cmu = pytest.mark.skipif(_CMU_MISSING is not None, reason=str(_CMU_MISSING))
+needs_detector = pytest.mark.skipif(_DETECT_MISSING is not None, reason=str(_DETECT_MISSING))
+
+TARGET_MEDIAN_M = 0.04
+TARGET_RATE = 0.95
+
+
+def _report(text: str) -> None:
+    print("\n" + text, flush=True)
+
+
+# ============================================================================================
+# scenario builders and the second person (no detector needed)
+# ============================================================================================
+@needs_cmu
+@pytest.mark.parametrize("name", [n for n in S.SCENARIO_NAMES if n != "single_frames"])
+def test_scenario_is_deterministic_and_shows_its_situation(name):
+    a, b = S.build_scenario(name), S.build_scenario(name)
+    np.testing.assert_array_equal(a.motion.standard_positions_m, b.motion.standard_positions_m)
+    assert a.event_frames == b.event_frames and a.source == b.source
+    cfg, motion = a  # unpacks as (SimulationConfig, MotionClip)
+    assert cfg is a.config and motion is a.motion and cfg.fps == motion.fps == 30.0
+    e0, e1 = a.event_frames
+    assert 0 <= e0 < e1 <= motion.n_frames
+    assert a.n_frames == a.n_tpose_frames + motion.n_frames
+    P = motion.standard_positions_m
+    # edited takes keep their bone lengths (forward kinematics of the source skeleton)
+    for p, c in (("left_shoulder", "left_elbow"), ("right_elbow", "right_wrist"), ("left_hip", "left_knee"),
+                 ("right_knee", "right_ankle")):
+        L = np.linalg.norm(P[:, J[c]] - P[:, J[p]], axis=1)
+        assert np.ptp(L) < 1e-6
+    if name == "starts_mid_motion":
+        assert a.n_tpose_frames == 0 and S._tpose_distance_m(motion) > 0.4
+    else:
+        assert a.n_tpose_frames == 30
+
+
+@needs_cmu
+def test_situation_tests_are_false_on_the_unedited_base_take():
+    base = S._calm_base(None)
+    P = base.standard_positions_m
+    assert not S.feet_crossed(P).any()
+    assert not S.wrists_crossed_in_front(P).any()
+    assert not S.wrist_behind_torso(P, "right").any() and not S.wrist_behind_torso(P, "left").any()
+    assert not S.hands_over_head_together(S.cmu_window("02_07", 0, 300).standard_positions_m).any()
+
+
+@needs_cmu
+def test_edit_limb_reaches_reachable_targets_and_keeps_the_rest():
+    base = S._calm_base(None, 1.0)
+    P = base.standard_positions_m
+    left, fwd, up = S.body_axes(P)
+    target = P[:, J["chest"]] + 0.3 * fwd - 0.1 * up
+    m = S.edit_limb(base, "right_arm", target, np.broadcast_to(-left, P.shape[:1] + (3,)), np.ones(len(P)))
+    Q = m.standard_positions_m
+    assert np.max(np.linalg.norm(Q[:, J["right_wrist"]] - target, axis=1)) < 0.005
+    for name in ("left_wrist", "head", "left_ankle", "right_shoulder"):
+        np.testing.assert_allclose(Q[:, J[name]], P[:, J[name]], atol=1e-9)
+    m0 = S.edit_limb(base, "right_arm", target, -left, 0.0)
+    np.testing.assert_allclose(m0.standard_positions_m, P, atol=1e-9)
+    with pytest.raises(ConfigError):
+        S.edit_limb(base, "tail", target, -left, 1.0)
+
+
+@needs_cmu
+def test_scenario_ground_truth_sees_the_occlusions():
+    """The simulator's visibility agrees with what the scenarios claim happens."""
+    sc = S.arm_behind_back_reappears(noise=False)
+    frames = []
+    gen = simulate(sc.motion, sc.config)
+    while True:
+        try:
+            frames.append(next(gen))
+        except StopIteration as stop:
+            res = stop.value
+            break
+    a, b = sc.clip_event_frames
+    vis = res.keypoints_visible
+    assert not vis[a + 3:b - 3, K["right_wrist"]].any(), "the wrist behind the back must be hidden"
+    assert vis[b + 20:, K["right_wrist"]].mean() > 0.9, "the wrist must reappear"
+    assert len(vis) - (b + 20) >= 30
+    assert vis[:sc.n_tpose_frames, K["right_wrist"]].all()
+
+
+@needs_cmu
+def test_single_frames_are_one_frame_clips_of_different_poses():
+    scs = S.single_frames()
+    assert len(scs) == len(S.SINGLE_FRAME_POSES) >= 8
+    poses = np.stack([s.motion.standard_positions_m[0] - s.motion.standard_positions_m[0, J["pelvis"]] for s in scs])
+    assert all(s.motion.n_frames == 1 and s.n_tpose_frames == 0 and s.n_frames == 1 for s in scs)
+    d = np.linalg.norm(poses[:, None] - poses[None], axis=-1).max(axis=-1)
+    assert np.all(d[~np.eye(len(scs), dtype=bool)] > 0.1)  # no two alike
+
+
+def test_unknown_scenario_and_missing_data_are_config_errors(tmp_path):
+    with pytest.raises(ConfigError, match="crossing_legs"):
+        S.build_scenario("moonwalk")
+    with pytest.raises(ConfigError, match=S.CMU_DIR_ENV):
+        S.cmu_dir(tmp_path)
+
+
+@needs_cmu
+def test_second_person_is_rendered_behind_and_leaves_ground_truth_alone(tmp_path):
+    sc = S.second_person_behind(noise=False)
+    cfg0 = sc.config.replace(second_person=None)
+    res = S.write_scenario(sc, tmp_path / "with")
+    res0 = drain(simulate(sc.motion, cfg0))
+    np.testing.assert_allclose(res.keypoints_cam_m, res0.keypoints_cam_m)
+    P2 = res.second_person_positions_world_m
+    assert P2.shape == (res.n_frames, 22, 3) and res0.second_person_positions_world_m is None
+    # behind: farther from the camera than the subject, by about behind_m
+    cam = res.T_world_cam[:2, 3]
+    d_main = np.linalg.norm(res.standard_positions_world_m[:, J["pelvis"], :2] - cam, axis=1)
+    d_2 = np.linalg.norm(P2[:, J["pelvis"], :2] - cam, axis=1)
+    assert np.all(d_2 > d_main + 0.5)
+    # placement: its working-area centre is behind_m along the view and side_m to the camera's right
+    sp = sc.config.second_person
+    lo, hi = P2[..., :2].reshape(-1, 2).min(axis=0), P2[..., :2].reshape(-1, 2).max(axis=0)
+    offset = 0.5 * (lo + hi) - np.asarray(res.scene.working_centre_xy_m)
+    right = res.T_world_cam[:2, 0] / np.linalg.norm(res.T_world_cam[:2, 0])
+    view = np.array([-right[1], right[0]])  # horizontal right -> view (z up: view = up x right)
+    assert offset @ right == pytest.approx(sp.side_m, abs=0.03)
+    assert offset @ view == pytest.approx(sp.behind_m, abs=0.03)
+    # its own stature, on the floor
+    assert res.second_person_shape.height_m == 1.80
+    assert abs(float(np.percentile(P2[:, J["left_ankle"], 2], 5)) - 0.1) < 0.1
+    from depth_mocap.core.sim import LABEL_NAMES, SCENE_LABELS
+
+    assert LABEL_NAMES[SCENE_LABELS["person"]] == "person"
+    gt = np.load(tmp_path / "with" / "ground_truth.npz")
+    assert gt["second_person_standard_positions_world_m"].shape == P2.shape
+    # it is in the image: some frame has many "person" pixels, and the subject stays as visible
+    frames = [f for f in simulate(sc.motion, sc.config)]
+    counts = [int(np.count_nonzero(f.label == SCENE_LABELS["person"])) for f in frames]
+    assert max(counts) > 500
+    assert abs(res.keypoints_visible.mean() - res0.keypoints_visible.mean()) < 0.03
+
+
+@needs_cmu
+def test_second_person_settings_are_checked():
+    walker = S.cmu_motion("02_01")
+    with pytest.raises(ConfigError):
+        SecondPerson(walker, behind_m=-1.0)
+    with pytest.raises(ConfigError):
+        SecondPerson("walk.bvh")
+    with pytest.raises(ConfigError, match="past the end"):
+        SecondPerson(walker, start_s=100.0)
+    sc = S.second_person_behind(behind_m=3.0)
+    cfg = sc.config.replace(scene=SceneConfig(back_wall=True, wall_gap_m=0.5))
+    with pytest.raises(ConfigError, match="back wall"):
+        drain(simulate(sc.motion, cfg))
+
+
+# ============================================================================================
+# the detector on the scenarios
+# ============================================================================================
+#: known shortfalls against the issue's targets, as measured (filled in from the runs; printed)
+GAPS: dict[str, str] = {}
+
+#: per scenario: (max median m, min detection rate, min detection rate of the focus key-points)
+SCENARIO_BOUNDS: dict[str, tuple[float, float, float]] = {
+    "crossing_legs": (TARGET_MEDIAN_M, TARGET_RATE, 0.90),
+    "arms_crossing_in_front": (TARGET_MEDIAN_M, TARGET_RATE, 0.90),
+    "arm_behind_back_reappears": (TARGET_MEDIAN_M, TARGET_RATE, 0.90),
+    "hands_over_head_touching": (TARGET_MEDIAN_M, TARGET_RATE, 0.90),
+    "second_person_behind": (TARGET_MEDIAN_M, TARGET_RATE, 0.0),
+    "cluttered_room_with_floor": (TARGET_MEDIAN_M, TARGET_RATE, 0.0),
+    "starts_mid_motion": (TARGET_MEDIAN_M, TARGET_RATE, 0.0),
+}
+
+
+def _evaluate_slice(track, gt, a, b, names=KEYPOINT_NAMES):
+    return evaluate_keypoints(track.points()[a:b], gt.keypoints_cam_m[a:b], gt.keypoints_visible[a:b], names=names,
+                              visible=track.visible()[a:b],
+                              person_found=np.array([f.person_found for f in track.frames[a:b]]))
+
+
+@pytest.fixture(scope="module")
+def scenario_runs(tmp_path_factory):
+    if _DETECT_MISSING or _CMU_MISSING:
+        pytest.skip(_DETECT_MISSING or _CMU_MISSING)
+    runs = {}
+    cfg = DetectConfig(body="full")
+    for name in SCENARIO_BOUNDS:
+        sc = S.build_scenario(name)
+        runs[name] = _run(sc, tmp_path_factory.mktemp(name), cfg)
+    return runs
+
+
+def _run(sc, clip_dir, config):
+    from depth_mocap.core.clip import open_clip
+
+    sim = S.write_scenario(sc, clip_dir)
+    gt = load_ground_truth(clip_dir)
+    t0 = time.perf_counter()
+    track = drain(track_clip(open_clip(clip_dir), config))
+    seconds = time.perf_counter() - t0
+    names = UPPER_BODY_KEYPOINTS if config.body == "upper" else KEYPOINT_NAMES
+    errors = evaluate_keypoints(track, gt.keypoints_cam_m, gt.keypoints_visible, names=names)
+    a, b = sc.clip_event_frames
+    event = _evaluate_slice(track, gt, a, b, sc.focus or names)
+    return dict(scenario=sc, sim=sim, gt=gt, track=track, seconds=seconds, errors=errors, event=event)
+
+
+@needs_detector
+@needs_cmu
+@pytest.mark.parametrize("name", list(SCENARIO_BOUNDS))
+def test_detector_on_scenario(scenario_runs, name):
+    r = scenario_runs[name]
+    sc, e, ev = r["scenario"], r["errors"], r["event"]
+    max_med, min_rate, min_focus = SCENARIO_BOUNDS[name]
+    _report(e.table(f"== {name}: {sc.description} [{sc.source}], {sc.n_frames} frames, "
+                    f"{r['seconds']:.1f} s to track =="))
+    a, b = sc.clip_event_frames
+    _report(ev.table(f"-- {name}, frames {a}-{b} ({'focus ' + ', '.join(sc.focus) if sc.focus else 'all'}) --"))
+    if name in GAPS:
+        _report(f"GAP {name}: {GAPS[name]}")
+    assert len(r["track"].frames) == sc.n_frames
+    assert e.frames_without_person == 0
+    assert e.median_m < max_med, e.summary()
+    assert e.detection_rate >= min_rate, e.summary()
+    if sc.focus and ev.overall.n_visible:  # (arm_behind_back: the focus is hidden then; see below)
+        assert ev.detection_rate >= min_focus, ev.summary()
+
+
+@needs_detector
+@needs_cmu
+def test_arm_reappears_after_being_behind_the_back(scenario_runs):
+    r = scenario_runs["arm_behind_back_reappears"]
+    sc, gt, track = r["scenario"], r["gt"], r["track"]
+    a, b = sc.clip_event_frames
+    after = _evaluate_slice(track, gt, b + 10, sc.n_frames, ("right_elbow", "right_wrist"))
+    _report(after.table(f"-- arm_behind_back_reappears: right arm from frame {b + 10} on (after it reappeared) --"))
+    assert after.overall.n_visible > 20
+    assert after.detection_rate >= 0.9, after.summary()
+    assert after.median_m < TARGET_MEDIAN_M, after.summary()
+
+
+# ============================================================================================
+# accuracy matrix: camera presets x body shapes x motions
+# ============================================================================================
+PRESETS = (("sr3000", 1.0), ("kinect_v1", 0.5), ("kinect_v2", 1.0), ("azure_nfov", 1.0))
+SHAPES = (("short_slim", BodyShape.from_height(1.55, 0.85)), ("medium", BodyShape.from_height(1.75, 1.0)),
+          ("tall_broad", BodyShape.from_height(1.92, 1.3)))
+#: (name, take, first frame, last frame + 1 at 120 Hz): 1 s of motion after the T-pose
+MOTIONS = (("punch", "02_05", 210, 330), ("swordplay", "02_07", 180, 300))
+
+
+def _matrix_cases():
+    return [(p, s, m) for p in PRESETS for s in SHAPES for m in MOTIONS]
+
+
+@needs_detector
+@needs_cmu
+def test_accuracy_matrix_over_presets_shapes_and_motions(tmp_path):
+    cfg = DetectConfig(body="full")
+    rows, pooled = [], {}
+    for (cam, scale), (shape_name, shape), (mname, take, a, b) in _matrix_cases():
+        motion = S.cmu_window(take, a, b)
+        sim_cfg = SimulationConfig(camera=cam, scale=scale, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5,
+                                   subject=shape, noise=True, seed=7)
+        sc = S.Scenario(f"{cam}-{shape_name}-{mname}", "matrix case", sim_cfg, motion, f"{take} {a}-{b}", (0, 1))
+        r = _run(sc, tmp_path / sc.name, cfg)
+        rows.append(((cam, shape_name, mname), r["errors"], r["seconds"], sc.n_frames))
+        for key in (cam, shape_name, mname):
+            pooled.setdefault(key, []).append(r)
+    lines = [f"{'preset':11s} {'shape':11s} {'motion':10s} {'median cm':>9s} {'p90 cm':>7s} {'found %':>8s} "
+             f"{'frames':>6s} {'track fps':>9s}"]
+    for (cam, sh, mn), e, secs, n in rows:
+        lines.append(f"{cam:11s} {sh:11s} {mn:10s} {100 * e.median_m:9.1f} {100 * e.p90_m:7.1f} "
+                     f"{100 * e.detection_rate:8.1f} {n:6d} {n / secs:9.1f}")
+    _report("== accuracy matrix (noise on, 30 T-pose frames + 30 motion frames each) ==\n" + "\n".join(lines))
+    worst_med = max(e.median_m for _, e, _, _ in rows)
+    worst_rate = min(e.detection_rate for _, e, _, _ in rows)
+    if "matrix" in GAPS:
+        _report(f"GAP matrix: {GAPS['matrix']}")
+    assert all(e.frames_without_person == 0 for _, e, _, _ in rows)
+    assert worst_med < TARGET_MEDIAN_M, f"worst median {100 * worst_med:.1f} cm"
+    assert worst_rate >= TARGET_RATE, f"worst detection rate {100 * worst_rate:.1f} %"
+
+
+# ============================================================================================
+# single frames, upper body, bad input
+# ============================================================================================
+@needs_detector
+@needs_cmu
+def test_single_frames_do_not_crash_and_find_the_person(tmp_path):
+    from depth_mocap.core.clip import open_clip
+
+    lines, found = [], 0
+    for sc in S.single_frames():
+        S.write_scenario(sc, tmp_path / sc.name)
+        gt = load_ground_truth(tmp_path / sc.name)
+        track = drain(track_clip(open_clip(tmp_path / sc.name), DetectConfig()))
+        assert len(track.frames) == 1
+        f = track.frames[0]
+        found += bool(f.person_found)
+        e = evaluate_keypoints(track, gt.keypoints_cam_m, gt.keypoints_visible)
+        med = "-" if math.isnan(e.median_m) else f"{100 * e.median_m:.1f}"
+        lines.append(f"{sc.name:24s} {sc.description:55s} person {f.person_found!s:5s} "
+                     f"found {100 * (0 if math.isnan(e.detection_rate) else e.detection_rate):5.1f} % median {med} cm")
+    _report("== single frames (no T-pose, no history) ==\n" + "\n".join(lines))
+    assert found == len(S.single_frames()), "a person must be segmented in every single frame"
+
+
+@needs_detector
+@needs_cmu
+def test_upper_body_mode_reports_no_legs(tmp_path):
+    sc = S.cluttered_room_with_floor()
+    r = _run(sc, tmp_path / "upper", DetectConfig(body="upper"))
+    e = r["errors"]
+    _report(e.table(f"== upper-body mode, {sc.name} =="))
+    pts = r["track"].points()
+    legs = [K[n] for n in KEYPOINT_NAMES if n not in UPPER_BODY_KEYPOINTS]
+    assert np.all(np.isnan(pts[:, legs]))
+    assert e.median_m < TARGET_MEDIAN_M and e.detection_rate >= TARGET_RATE, e.summary()
+
+
+def _bad_frames(intr):
+    h, w = intr.height, intr.width
+    rng = np.random.default_rng(0)
+    speckle = np.full((h, w), 2.5, np.float32)
+    speckle[rng.random((h, w)) < 0.3] = np.nan
+    return {
+        "zeros": np.zeros((h, w), np.float32),
+        "all_nan": np.full((h, w), np.nan, np.float32),
+        "all_inf": np.full((h, w), np.inf, np.float32),
+        "negative": np.full((h, w), -1.0, np.float32),
+        "nan_speckled_wall": speckle,
+        "far_beyond_range": np.full((h, w), 60.0, np.float32),
+        "one_pixel": np.where(np.arange(h * w).reshape(h, w) == h * w // 2, 2.0, 0.0).astype(np.float32),
+    }
+
+
+@needs_detector
+def test_bad_frames_do_not_crash_the_detector():
+    from depth_mocap.core.camera import camera_preset
+
+    intr = camera_preset("kinect_v1").scaled(0.5)
+    det = KeypointDetector(intr, DetectConfig())
+    outcome = {}
+    for i, (name, depth) in enumerate(_bad_frames(intr).items()):
+        try:
+            fk = det.process(depth, i / 30.0, i)
+        except MocapError as exc:  # a reported error is no crash; anything else is a bug
+            outcome[name] = f"MocapError: {exc}"
+            continue
+        assert not fk.person_found, name
+        assert not fk.visible.any(), name
+        outcome[name] = "no person"
+    for shape in ((0, 0), (intr.height, intr.width + 1), (3, intr.height, intr.width)):
+        with pytest.raises(MocapError):
+            det.process(np.zeros(shape, np.float32), 1.0, 99)
+        outcome[f"shape {shape}"] = "MocapError"
+    _report("== bad frames ==\n" + "\n".join(f"{k:20s} {v}" for k, v in outcome.items()))
+
+
+@needs_detector
+@needs_cmu
+def test_frames_without_person_mid_clip_are_reported_and_tracking_resumes(tmp_path):
+    """Two frames of the empty room, then a blank frame, in the middle of a clip."""
+    from depth_mocap.core.clip import open_clip, write_canonical_clip
+    from depth_mocap.core.sim import DepthRenderer, frame_rng
+
+    motion = S.cmu_window("02_05", 210, 450)
+    cfg = SimulationConfig(camera="kinect_v1", scale=0.5, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5, seed=3)
+    frames = []
+    gen = simulate(motion, cfg)
+    while True:
+        try:
+            frames.append(next(gen).depth_m)
+        except StopIteration as stop:
+            res = stop.value
+            break
+    intr = res.intrinsics
+    T_cam_world = np.linalg.inv(res.T_world_cam)
+    room = DepthRenderer(intr).render([g.transformed(T_cam_world) for g in res.scene.groups], None,
+                                      with_labels=True)
+    sensor = cfg.sensor_model
+    k = 60
+    gaps = {k: sensor.apply(room.depth_m, frame_rng(9, k), room.label),
+            k + 1: sensor.apply(room.depth_m, frame_rng(9, k + 1), room.label),
+            k + 2: np.zeros_like(room.depth_m)}
+    for i, d in gaps.items():
+        frames[i] = d
+    out = tmp_path / "gap"
+    write_canonical_clip(out, frames, intr, fps=res.fps)
+    track = drain(track_clip(open_clip(out), DetectConfig()))
+    found = np.array([f.person_found for f in track.frames])
+    assert not found[k:k + 3].any(), "frames without a person must say so"
+    assert found[:k].all()
+    resumed = k + 3 + int(np.argmax(found[k + 3:]))
+    gt_vis = res.keypoints_visible.copy()
+    gt_vis[k:k + 3] = False
+    after = evaluate_keypoints(track.points()[resumed:], res.keypoints_cam_m[resumed:], gt_vis[resumed:],
+                               visible=track.visible()[resumed:], person_found=found[resumed:])
+    before = evaluate_keypoints(track.points()[:k], res.keypoints_cam_m[:k], gt_vis[:k],
+                                visible=track.visible()[:k], person_found=found[:k])
+    _report(f"== person gone at frames {k}-{k + 2}: found again at frame {resumed} "
+            f"({resumed - k - 3} frames later) ==\n  before: {before.summary()}\n  after:  {after.summary()}")
+    assert resumed - (k + 3) <= 3, "tracking must resume within 3 frames of the person's return"
+    assert found[resumed:].all()
+    assert after.median_m < TARGET_MEDIAN_M and after.detection_rate >= TARGET_RATE, after.summary()
