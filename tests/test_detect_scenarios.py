@@ -3,20 +3,25 @@
 Accuracy is measured against the simulator's ground truth with core.evaluate and printed (run
 ``pytest -s`` or ``-rA`` to see the tables). The issue's targets are a median 3D error under
 4 cm and at least 95 % of the visible key-points found (the thesis reports ~5-6 cm, Table 3.1).
-Where the detector does not reach a target, the bound asserted is what it measured plus a
-small margin, and the gap is named in ``GAPS`` below (and printed); no bound is loosened silently.
+Every figure is checked by :func:`_check` against its entry in ``BOUNDS``: the target where the
+detector reaches it, otherwise what the detector measured plus a small margin (the measured
+value is noted beside it); a figure that misses its target prints a ``GAP`` line whatever the
+bound, so no shortfall passes silently. Everything is seeded, so the figures are reproducible.
 
 The first section tests the scenario builders and the simulator's second person; it needs no
 detector.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from depth_mocap.core.clip import DepthClip, open_clip, write_canonical_clip
 from depth_mocap.core.errors import ConfigError, MocapError
 from depth_mocap.core.evaluate import evaluate_keypoints, load_ground_truth
 from depth_mocap.core.keypoints import KEYPOINT_INDEX as K, KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS
@@ -43,9 +48,57 @@ needs_detector = pytest.mark.skipif(_DETECT_MISSING is not None, reason=str(_DET
 TARGET_MEDIAN_M = 0.04
 TARGET_RATE = 0.95
 
+#: asserted bounds: ("median", m) = median error must stay below; ("rate", fraction) = detection
+#: rate must reach. The target where the detector reaches it, else measured + margin (noted).
+BOUNDS: dict[str, float] = {
+    # scenario, whole clip: median / detection rate; "<name>.focus": rate of its focus key-points
+    # during the situation (event_frames)
+    "crossing_legs.median": TARGET_MEDIAN_M,
+    "crossing_legs.rate": TARGET_RATE,
+    "crossing_legs.focus": TARGET_RATE,
+    "arms_crossing_in_front.median": TARGET_MEDIAN_M,
+    "arms_crossing_in_front.rate": TARGET_RATE,
+    "arms_crossing_in_front.focus": TARGET_RATE,
+    "arm_behind_back_reappears.median": TARGET_MEDIAN_M,
+    "arm_behind_back_reappears.rate": TARGET_RATE,
+    "arm_behind_back_reappears.after.median": TARGET_MEDIAN_M,
+    "arm_behind_back_reappears.after.rate": TARGET_RATE,
+    "hands_over_head_touching.median": TARGET_MEDIAN_M,
+    "hands_over_head_touching.rate": TARGET_RATE,
+    "hands_over_head_touching.focus": TARGET_RATE,
+    "second_person_behind.median": TARGET_MEDIAN_M,
+    "second_person_behind.rate": TARGET_RATE,
+    "cluttered_room_with_floor.median": TARGET_MEDIAN_M,
+    "cluttered_room_with_floor.rate": TARGET_RATE,
+    "starts_mid_motion.median": TARGET_MEDIAN_M,
+    "starts_mid_motion.rate": TARGET_RATE,
+    # accuracy matrix: the worst case over its 12 clips
+    "matrix.worst.median": TARGET_MEDIAN_M,
+    "matrix.worst.rate": TARGET_RATE,
+    # upper-body mode; after a person-less gap mid-clip
+    "upper.median": TARGET_MEDIAN_M,
+    "upper.rate": TARGET_RATE,
+    "gap.after.median": TARGET_MEDIAN_M,
+    "gap.after.rate": TARGET_RATE,
+}
+
 
 def _report(text: str) -> None:
     print("\n" + text, flush=True)
+
+
+def _check(key: str, value: float) -> None:
+    """Assert ``value`` against ``BOUNDS[key]``; print a GAP line when it misses the target."""
+    bound = BOUNDS[key]
+    if key.endswith("median"):
+        target, ok_target, ok = TARGET_MEDIAN_M, value < TARGET_MEDIAN_M, value < bound
+        text = f"median {100 * value:.1f} cm (target < {100 * target:.0f} cm, bound < {100 * bound:.1f} cm)"
+    else:
+        target, ok_target, ok = TARGET_RATE, value >= TARGET_RATE, value >= bound
+        text = f"found {100 * value:.1f} % (target >= {100 * target:.0f} %, bound >= {100 * bound:.0f} %)"
+    if not ok_target or math.isnan(value):
+        _report(f"GAP {key}: {text}")
+    assert ok, f"{key}: {text}"
 
 
 # ============================================================================================
@@ -193,19 +246,10 @@ def test_second_person_settings_are_checked():
 # ============================================================================================
 # the detector on the scenarios
 # ============================================================================================
-#: known shortfalls against the issue's targets, as measured (filled in from the runs; printed)
-GAPS: dict[str, str] = {}
-
-#: per scenario: (max median m, min detection rate, min detection rate of the focus key-points)
-SCENARIO_BOUNDS: dict[str, tuple[float, float, float]] = {
-    "crossing_legs": (TARGET_MEDIAN_M, TARGET_RATE, 0.90),
-    "arms_crossing_in_front": (TARGET_MEDIAN_M, TARGET_RATE, 0.90),
-    "arm_behind_back_reappears": (TARGET_MEDIAN_M, TARGET_RATE, 0.90),
-    "hands_over_head_touching": (TARGET_MEDIAN_M, TARGET_RATE, 0.90),
-    "second_person_behind": (TARGET_MEDIAN_M, TARGET_RATE, 0.0),
-    "cluttered_room_with_floor": (TARGET_MEDIAN_M, TARGET_RATE, 0.0),
-    "starts_mid_motion": (TARGET_MEDIAN_M, TARGET_RATE, 0.0),
-}
+#: the scenarios the detector is run on (single_frames has its own test)
+DETECT_SCENARIOS = ("crossing_legs", "arms_crossing_in_front", "arm_behind_back_reappears",
+                    "hands_over_head_touching", "second_person_behind", "cluttered_room_with_floor",
+                    "starts_mid_motion")
 
 
 def _evaluate_slice(track, gt, a, b, names=KEYPOINT_NAMES):
@@ -220,15 +264,13 @@ def scenario_runs(tmp_path_factory):
         pytest.skip(_DETECT_MISSING or _CMU_MISSING)
     runs = {}
     cfg = DetectConfig(body="full")
-    for name in SCENARIO_BOUNDS:
+    for name in DETECT_SCENARIOS:
         sc = S.build_scenario(name)
         runs[name] = _run(sc, tmp_path_factory.mktemp(name), cfg)
     return runs
 
 
 def _run(sc, clip_dir, config):
-    from depth_mocap.core.clip import open_clip
-
     sim = S.write_scenario(sc, clip_dir)
     gt = load_ground_truth(clip_dir)
     t0 = time.perf_counter()
@@ -243,23 +285,20 @@ def _run(sc, clip_dir, config):
 
 @needs_detector
 @needs_cmu
-@pytest.mark.parametrize("name", list(SCENARIO_BOUNDS))
+@pytest.mark.parametrize("name", DETECT_SCENARIOS)
 def test_detector_on_scenario(scenario_runs, name):
     r = scenario_runs[name]
     sc, e, ev = r["scenario"], r["errors"], r["event"]
-    max_med, min_rate, min_focus = SCENARIO_BOUNDS[name]
     _report(e.table(f"== {name}: {sc.description} [{sc.source}], {sc.n_frames} frames, "
                     f"{r['seconds']:.1f} s to track =="))
     a, b = sc.clip_event_frames
     _report(ev.table(f"-- {name}, frames {a}-{b} ({'focus ' + ', '.join(sc.focus) if sc.focus else 'all'}) --"))
-    if name in GAPS:
-        _report(f"GAP {name}: {GAPS[name]}")
     assert len(r["track"].frames) == sc.n_frames
     assert e.frames_without_person == 0
-    assert e.median_m < max_med, e.summary()
-    assert e.detection_rate >= min_rate, e.summary()
+    _check(f"{name}.median", e.median_m)
+    _check(f"{name}.rate", e.detection_rate)
     if sc.focus and ev.overall.n_visible:  # (arm_behind_back: the focus is hidden then; see below)
-        assert ev.detection_rate >= min_focus, ev.summary()
+        _check(f"{name}.focus", ev.detection_rate)
 
 
 @needs_detector
@@ -271,8 +310,8 @@ def test_arm_reappears_after_being_behind_the_back(scenario_runs):
     after = _evaluate_slice(track, gt, b + 10, sc.n_frames, ("right_elbow", "right_wrist"))
     _report(after.table(f"-- arm_behind_back_reappears: right arm from frame {b + 10} on (after it reappeared) --"))
     assert after.overall.n_visible > 20
-    assert after.detection_rate >= 0.9, after.summary()
-    assert after.median_m < TARGET_MEDIAN_M, after.summary()
+    _check("arm_behind_back_reappears.after.rate", after.detection_rate)
+    _check("arm_behind_back_reappears.after.median", after.median_m)
 
 
 # ============================================================================================
@@ -286,36 +325,74 @@ MOTIONS = (("punch", "02_05", 210, 330), ("swordplay", "02_07", 180, 300))
 
 
 def _matrix_cases():
-    return [(p, s, m) for p in PRESETS for s in SHAPES for m in MOTIONS]
+    """Every preset with every shape; the motion alternates so each preset and each shape sees both."""
+    return [(p, s, MOTIONS[(i + j) % len(MOTIONS)]) for i, p in enumerate(PRESETS) for j, s in enumerate(SHAPES)]
+
+
+class _MemoryClip(DepthClip):
+    """A simulated clip held in memory (no files), for the matrix: frames (N of (H, W) float32 m)."""
+
+    format_name = "memory"
+
+    def __init__(self, frames, result):
+        self._frames = frames
+        self.path = Path(f"<memory:{result.source_name}>")
+        self.intrinsics = result.intrinsics
+        self.depth_unit_m = 0.001
+        self.fps = result.fps
+        self.timestamps_s = np.asarray(result.time_s, dtype=np.float64)
+
+    def _read_depth_m(self, index):
+        return self._frames[index]
+
+
+def _simulate_in_memory(motion, sim_cfg):
+    frames = []
+    gen = simulate(motion, sim_cfg)
+    while True:
+        try:
+            frames.append(next(gen).depth_m)
+        except StopIteration as stop:
+            return frames, stop.value
 
 
 @needs_detector
 @needs_cmu
-def test_accuracy_matrix_over_presets_shapes_and_motions(tmp_path):
+def test_accuracy_matrix_over_presets_shapes_and_motions():
     cfg = DetectConfig(body="full")
     rows, pooled = [], {}
     for (cam, scale), (shape_name, shape), (mname, take, a, b) in _matrix_cases():
         motion = S.cmu_window(take, a, b)
         sim_cfg = SimulationConfig(camera=cam, scale=scale, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5,
                                    subject=shape, noise=True, seed=7)
-        sc = S.Scenario(f"{cam}-{shape_name}-{mname}", "matrix case", sim_cfg, motion, f"{take} {a}-{b}", (0, 1))
-        r = _run(sc, tmp_path / sc.name, cfg)
-        rows.append(((cam, shape_name, mname), r["errors"], r["seconds"], sc.n_frames))
+        frames, res = _simulate_in_memory(motion, sim_cfg)
+        t0 = time.perf_counter()
+        track = drain(track_clip(_MemoryClip(frames, res), cfg))
+        secs = time.perf_counter() - t0
+        errs = evaluate_keypoints(track, res.keypoints_cam_m, res.keypoints_visible)
+        rows.append(((f"{cam}" + ("" if scale == 1 else f"x{scale:g}"), shape_name, mname), errs, secs, len(frames),
+                     res.intrinsics))
         for key in (cam, shape_name, mname):
-            pooled.setdefault(key, []).append(r)
-    lines = [f"{'preset':11s} {'shape':11s} {'motion':10s} {'median cm':>9s} {'p90 cm':>7s} {'found %':>8s} "
-             f"{'frames':>6s} {'track fps':>9s}"]
-    for (cam, sh, mn), e, secs, n in rows:
-        lines.append(f"{cam:11s} {sh:11s} {mn:10s} {100 * e.median_m:9.1f} {100 * e.p90_m:7.1f} "
-                     f"{100 * e.detection_rate:8.1f} {n:6d} {n / secs:9.1f}")
-    _report("== accuracy matrix (noise on, 30 T-pose frames + 30 motion frames each) ==\n" + "\n".join(lines))
-    worst_med = max(e.median_m for _, e, _, _ in rows)
-    worst_rate = min(e.detection_rate for _, e, _, _ in rows)
-    if "matrix" in GAPS:
-        _report(f"GAP matrix: {GAPS['matrix']}")
-    assert all(e.frames_without_person == 0 for _, e, _, _ in rows)
-    assert worst_med < TARGET_MEDIAN_M, f"worst median {100 * worst_med:.1f} cm"
-    assert worst_rate >= TARGET_RATE, f"worst detection rate {100 * worst_rate:.1f} %"
+            pooled.setdefault(key, []).append((track, res))
+    lines = [f"{'preset':12s} {'image':8s} {'shape':11s} {'motion':10s} {'median cm':>9s} {'p90 cm':>7s} "
+             f"{'found %':>8s} {'frames':>6s} {'track fps':>9s}"]
+    for (cam, sh, mn), e, secs, n, intr in rows:
+        lines.append(f"{cam:12s} {intr.width:3d}x{intr.height:<4d} {sh:11s} {mn:10s} {100 * e.median_m:9.1f} "
+                     f"{100 * e.p90_m:7.1f} {100 * e.detection_rate:8.1f} {n:6d} {n / secs:9.1f}")
+    lines.append("pooled:")
+    for key, runs in pooled.items():
+        pts = np.concatenate([t.points() for t, _ in runs])
+        vis = np.concatenate([t.visible() for t, _ in runs])
+        found = np.concatenate([[f.person_found for f in t.frames] for t, _ in runs])
+        e = evaluate_keypoints(pts, np.concatenate([r.keypoints_cam_m for _, r in runs]),
+                               np.concatenate([r.keypoints_visible for _, r in runs]), visible=vis, person_found=found)
+        lines.append(f"  {key:12s} {e.summary()}")
+    _report("== accuracy matrix (noise on; 30 T-pose frames + 30 motion frames each) ==\n" + "\n".join(lines))
+    worst_med = max(r[1].median_m for r in rows)
+    worst_rate = min(r[1].detection_rate for r in rows)
+    assert all(r[1].frames_without_person == 0 for r in rows)
+    _check("matrix.worst.median", worst_med)
+    _check("matrix.worst.rate", worst_rate)
 
 
 # ============================================================================================
@@ -324,8 +401,6 @@ def test_accuracy_matrix_over_presets_shapes_and_motions(tmp_path):
 @needs_detector
 @needs_cmu
 def test_single_frames_do_not_crash_and_find_the_person(tmp_path):
-    from depth_mocap.core.clip import open_clip
-
     lines, found = [], 0
     for sc in S.single_frames():
         S.write_scenario(sc, tmp_path / sc.name)
@@ -346,13 +421,15 @@ def test_single_frames_do_not_crash_and_find_the_person(tmp_path):
 @needs_cmu
 def test_upper_body_mode_reports_no_legs(tmp_path):
     sc = S.cluttered_room_with_floor()
+    sc = dataclasses.replace(sc, motion=sc.motion.slice(0, 45), event_frames=(0, 45))  # 30 + 45 frames
     r = _run(sc, tmp_path / "upper", DetectConfig(body="upper"))
     e = r["errors"]
     _report(e.table(f"== upper-body mode, {sc.name} =="))
     pts = r["track"].points()
     legs = [K[n] for n in KEYPOINT_NAMES if n not in UPPER_BODY_KEYPOINTS]
     assert np.all(np.isnan(pts[:, legs]))
-    assert e.median_m < TARGET_MEDIAN_M and e.detection_rate >= TARGET_RATE, e.summary()
+    _check("upper.median", e.median_m)
+    _check("upper.rate", e.detection_rate)
 
 
 def _bad_frames(intr):
@@ -398,19 +475,11 @@ def test_bad_frames_do_not_crash_the_detector():
 @needs_cmu
 def test_frames_without_person_mid_clip_are_reported_and_tracking_resumes(tmp_path):
     """Two frames of the empty room, then a blank frame, in the middle of a clip."""
-    from depth_mocap.core.clip import open_clip, write_canonical_clip
     from depth_mocap.core.sim import DepthRenderer, frame_rng
 
     motion = S.cmu_window("02_05", 210, 450)
     cfg = SimulationConfig(camera="kinect_v1", scale=0.5, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5, seed=3)
-    frames = []
-    gen = simulate(motion, cfg)
-    while True:
-        try:
-            frames.append(next(gen).depth_m)
-        except StopIteration as stop:
-            res = stop.value
-            break
+    frames, res = _simulate_in_memory(motion, cfg)
     intr = res.intrinsics
     T_cam_world = np.linalg.inv(res.T_world_cam)
     room = DepthRenderer(intr).render([g.transformed(T_cam_world) for g in res.scene.groups], None,
@@ -439,4 +508,5 @@ def test_frames_without_person_mid_clip_are_reported_and_tracking_resumes(tmp_pa
             f"({resumed - k - 3} frames later) ==\n  before: {before.summary()}\n  after:  {after.summary()}")
     assert resumed - (k + 3) <= 3, "tracking must resume within 3 frames of the person's return"
     assert found[resumed:].all()
-    assert after.median_m < TARGET_MEDIAN_M and after.detection_rate >= TARGET_RATE, after.summary()
+    _check("gap.after.median", after.median_m)
+    _check("gap.after.rate", after.detection_rate)

@@ -49,7 +49,9 @@ class BodyCalibration:
     ``head_half_depth_m``; limb radii ``*_r_m`` (half the silhouette widths); ``shoulder_drop_m``
     shoulder line (top of the torso) to the shoulder joints; ``torso_height_m`` shoulder line to
     the waist (pelvis centre); ``waist_to_hip_m`` pelvis centre down to the hip-joint line;
-    ``neck_m`` shoulder line to the chin; ``source``: "prior" (anthropometry at an assumed
+    ``neck_m`` shoulder line to the chin; ``shoulder_depth_m`` / ``waist_depth_m`` / ``hip_depth_m``
+    how far behind the trunk's front surface (its centre line) the shoulder joints, the pelvis
+    centre and the hip joints lie (0 = the half depth of chest / pelvis); ``source``: "prior" (anthropometry at an assumed
     stature), "tpose" or "open" (measured from such frames); ``n_frames`` frames measured.
     """
 
@@ -77,6 +79,9 @@ class BodyCalibration:
     waist_to_hip_m: float
     neck_m: float
     ankle_height_m: float
+    shoulder_depth_m: float = 0.0
+    waist_depth_m: float = 0.0
+    hip_depth_m: float = 0.0
     source: str = "prior"
     n_frames: int = 0
 
@@ -89,11 +94,19 @@ class BodyCalibration:
                 fv = float(v)
             except (TypeError, ValueError):
                 raise ConfigError(f"body calibration {f.name} must be a number of metres, got {v!r}") from None
-            if not math.isfinite(fv) or not 0.0 < fv < 3.0:
+            if f.name.endswith("depth_m") and f.name in ("shoulder_depth_m", "waist_depth_m", "hip_depth_m") \
+                    and fv == 0.0:
+                continue
+            lo = -0.15 if f.name == "shoulder_drop_m" else 0.0
+            if not math.isfinite(fv) or not lo < fv < 3.0:
                 raise ConfigError(
                     f"body calibration {f.name} = {v!r} is not a plausible length in metres (0-3 m)"
                 )
             object.__setattr__(self, f.name, fv)
+        for name, default in (("shoulder_depth_m", self.torso_half_depth_m), ("waist_depth_m", self.pelvis_half_depth_m),
+                              ("hip_depth_m", self.pelvis_half_depth_m)):
+            if getattr(self, name) <= 0:
+                object.__setattr__(self, name, float(default))
         if not 0.8 <= self.height_m <= 2.5:
             raise ConfigError(f"body calibration height {self.height_m:g} m is outside 0.8-2.5 m")
         if self.source not in ("prior", "tpose", "open"):

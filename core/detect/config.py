@@ -42,7 +42,6 @@ _RANGES: dict[str, tuple[float, float]] = {
     "max_arm_area_m2": (0.005, 0.5),
     "label_gamma_per_m": (0.1, 1000.0),
     "visible_fraction": (0.0, 1.0),
-    "depth_patch_m": (0.005, 0.2),
     "predict_decay": (0.0, 1.0),
     "predict_max_s": (0.0, 10.0),
     "lost_after_s": (0.0, 10.0),
@@ -80,10 +79,10 @@ class DetectConfig:
     distance at the subject's depth); a limb is visible when at least ``visible_fraction`` of its
     predicted area is labelled (Eq. 3.22-3.23).
 
-    Export: 3D positions are medians of the valid depths within ``depth_patch_m`` of a
-    key-point on its body part; unobserved key-points are predicted at constant velocity
-    decaying by ``predict_decay`` per frame for at most ``predict_max_s``; after
-    ``lost_after_s`` without a person the tracker re-initialises.
+    Export (:mod:`.export`): 3D positions come from many depths on the key-point's body part (never
+    one pixel) pushed into the body; unobserved key-points are predicted at constant velocity
+    decaying by ``predict_decay`` per frame for at most ``predict_max_s``; after ``lost_after_s``
+    without a person the tracker re-initialises.
     """
 
     body: str = "full"
@@ -109,7 +108,6 @@ class DetectConfig:
     max_arm_area_m2: float = 0.07
     label_gamma_per_m: float = 25.0
     visible_fraction: float = 0.25
-    depth_patch_m: float = 0.04
     predict_decay: float = 0.85
     predict_max_s: float = 1.0
     lost_after_s: float = 0.5
@@ -128,7 +126,8 @@ class DetectConfig:
             if not math.isfinite(fv) or not lo <= fv <= hi:
                 unit = "m" if f.name.endswith("_m") else ""
                 raise ConfigError(
-                    f"detect setting {f.name} = {v!r} is out of range; use a value in {lo:g}-{hi:g}{' ' + unit if unit else ''}"
+                    f"detect setting {f.name} = {v!r} is out of range; use a value in "
+                    f"{lo:g}-{hi:g}{' ' + unit if unit else ''}"
                     + (" (metres, not pixels)" if f.name.endswith("_m") else "")
                 )
             object.__setattr__(self, f.name, fv)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..camera import Intrinsics
 
-__all__ = ["WorkGrid", "reduce_factor", "sanitize_depth"]
+__all__ = ["WorkGrid", "GridCamera", "reduce_factor", "sanitize_depth"]
 
 
 def sanitize_depth(depth_m: np.ndarray, min_depth_m: float, max_depth_m: float) -> np.ndarray:
@@ -55,35 +55,57 @@ def _block_reduce(d: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class GridCamera:
+    """Pinhole parameters of the working grid (pixels of the grid, not of the sensor)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+
 @dataclass(frozen=True, eq=False)
 class WorkGrid:
     """Depth on the working grid and what is needed to go back and forth to 3D.
 
-    k: reduction factor; depth_m: (h, w) float32 metres (0 = invalid); intr: grid intrinsics;
-    ray_x / ray_y: (w,) / (h,) ray slopes x/z and y/z of the grid pixel centres;
-    full: the sanitised full-resolution depth (H, W) float32; full_intr: its intrinsics.
+    k: reduction factor; origin: (x0, y0) full-resolution pixel where the grid starts (a region of
+    interest while tracking, else (0, 0)); depth_m: (h, w) float32 metres (0 = invalid); intr:
+    :class:`GridCamera`; ray_x / ray_y: (w,) / (h,) ray slopes x/z and y/z of the grid pixel
+    centres; full: the sanitised full-resolution depth (H, W) float32 of the whole image;
+    full_intr: its intrinsics.
     """
 
     k: int
     depth_m: np.ndarray
-    intr: Intrinsics
+    intr: GridCamera
     ray_x: np.ndarray
     ray_y: np.ndarray
     full: np.ndarray
     full_intr: Intrinsics
+    origin: tuple[int, int] = (0, 0)
 
     @classmethod
-    def build(cls, depth_full_m: np.ndarray, intr: Intrinsics, k: int) -> "WorkGrid":
-        if k <= 1:
-            g, gi = depth_full_m, intr
-            k = 1
-        else:
-            g = _block_reduce(depth_full_m, k)
-            h, w = g.shape
-            gi = Intrinsics(w, h, intr.fx / k, intr.fy / k, (intr.cx + 0.5) / k - 0.5, (intr.cy + 0.5) / k - 0.5)
-        rx = ((np.arange(gi.width, dtype=np.float32) - np.float32(gi.cx)) / np.float32(gi.fx)).astype(np.float32)
-        ry = ((np.arange(gi.height, dtype=np.float32) - np.float32(gi.cy)) / np.float32(gi.fy)).astype(np.float32)
-        return cls(k, g, gi, rx, ry, depth_full_m, intr)
+    def build(cls, depth_full_m: np.ndarray, intr: Intrinsics, k: int,
+              roi: tuple[int, int, int, int] | None = None) -> "WorkGrid":
+        """Grid of ``depth_full_m`` reduced by ``k``; ``roi`` = (x0, y0, x1, y1) full-resolution pixels
+        (snapped to the k-grid) restricts it to a region of interest."""
+        k = max(1, int(k))
+        H, W = depth_full_m.shape
+        x0, y0, x1, y1 = (0, 0, W, H) if roi is None else roi
+        x0, y0 = max(0, (int(x0) // k) * k), max(0, (int(y0) // k) * k)
+        x1, y1 = min(W, int(x1)), min(H, int(y1))
+        x1 = x0 + max(k, ((x1 - x0) // k) * k)
+        y1 = y0 + max(k, ((y1 - y0) // k) * k)
+        sub = depth_full_m[y0:y1, x0:x1]
+        g = sub if k == 1 else _block_reduce(sub, k)
+        h, w = g.shape
+        gi = GridCamera(w, h, intr.fx / k, intr.fy / k, (intr.cx - x0 + 0.5) / k - 0.5, (intr.cy - y0 + 0.5) / k - 0.5)
+        rx = ((np.arange(w, dtype=np.float32) - np.float32(gi.cx)) / np.float32(gi.fx)).astype(np.float32)
+        ry = ((np.arange(h, dtype=np.float32) - np.float32(gi.cy)) / np.float32(gi.fy)).astype(np.float32)
+        return cls(k, np.ascontiguousarray(g), gi, rx, ry, depth_full_m, intr, (x0, y0))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -109,10 +131,10 @@ class WorkGrid:
 
     def to_full_px(self, uv: np.ndarray) -> np.ndarray:
         """Grid pixel coordinates (..., 2) to full-resolution pixel coordinates."""
-        return np.asarray(uv, dtype=np.float64) * self.k + 0.5 * (self.k - 1)
+        return np.asarray(uv, dtype=np.float64) * self.k + 0.5 * (self.k - 1) + np.asarray(self.origin, np.float64)
 
     def to_grid_px(self, uv_full: np.ndarray) -> np.ndarray:
-        return (np.asarray(uv_full, dtype=np.float64) - 0.5 * (self.k - 1)) / self.k
+        return (np.asarray(uv_full, dtype=np.float64) - np.asarray(self.origin, np.float64) - 0.5 * (self.k - 1)) / self.k
 
     def project(self, p_cam: np.ndarray) -> np.ndarray:
         """(..., 3) camera points -> (..., 2) grid pixel coordinates (NaN for z <= 0)."""

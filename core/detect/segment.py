@@ -26,6 +26,7 @@ from .grid import WorkGrid
 __all__ = ["FloorPlane", "Segmentation", "surface_normals", "estimate_floor", "segment_person"]
 
 _K3 = np.ones((3, 3), np.uint8)
+_K5 = np.ones((5, 5), np.uint8)
 _UP_GUESS = np.array([0.0, -1.0, 0.0])  # OpenCV camera: +y points down
 
 
@@ -52,9 +53,10 @@ class Segmentation:
     mask: (h, w) bool person pixels; found: whether a person was chosen; bbox: (u0, v0, u1, v1)
     grid pixels, exclusive end; centroid_cam_m: (3,) mean person point; depth_median_m;
     depth_lo_m / depth_hi_m: 2nd / 98th percentile of the person's depths; area_m2; height_m:
-    extent along the up vector; floor: the fitted plane (or None); normals_ok / floorlike: grid
-    masks used (overlay, tests); n_candidates: person-like blobs seen; reason: why nobody was
-    found ("" when found).
+    extent along the up vector; top_above_floor_m: height of the person's top above the floor (NaN
+    without a floor), bottom_above_floor_m likewise of its lowest point; floor: the fitted plane
+    (or None); floor_mask: the grid pixels removed as floor; n_candidates: person-like blobs seen;
+    reason: why nobody was found ("" when found).
     """
 
     mask: np.ndarray
@@ -66,6 +68,8 @@ class Segmentation:
     depth_hi_m: float = float("nan")
     area_m2: float = 0.0
     height_m: float = 0.0
+    top_above_floor_m: float = float("nan")
+    bottom_above_floor_m: float = float("nan")
     floor: FloorPlane | None = None
     floor_mask: np.ndarray | None = None
     n_candidates: int = 0
@@ -93,6 +97,22 @@ def surface_normals(P: np.ndarray, valid: np.ndarray, step: int) -> tuple[np.nda
     n[s:-s, s:-s] = c / np.maximum(norm, 1e-12)[..., None]  # Eq. 3.8
     ok[s:-s, s:-s] = okc
     return n, ok
+
+
+def normals_at(P: np.ndarray, valid: np.ndarray, vs: np.ndarray, us: np.ndarray,
+               step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 3.7-3.8 normals (N, 3) and validity (N,) at the pixels (vs, us) only."""
+    h, w = valid.shape
+    s = max(1, int(step))
+    ok = (vs >= s) & (vs < h - s) & (us >= s) & (us < w - s)
+    v, u = np.where(ok, vs, s), np.where(ok, us, s)
+    ok &= valid[v + s, u] & valid[v - s, u] & valid[v, u + s] & valid[v, u - s]
+    dv = P[v + s, u] - P[v - s, u]
+    du = P[v, u + s] - P[v, u - s]
+    c = np.cross(dv, du)
+    n = np.linalg.norm(c, axis=1)
+    ok &= n > 1e-12
+    return c / np.maximum(n, 1e-12)[:, None], ok
 
 
 def _fit_plane(pts: np.ndarray, up_hint: np.ndarray) -> tuple[np.ndarray, float]:
@@ -155,9 +175,11 @@ def estimate_floor(P: np.ndarray, normals: np.ndarray, normals_ok: np.ndarray, f
 
 
 def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | None = None,
-                   person_prior_cam_m: np.ndarray | None = None) -> Segmentation:
+                   person_prior_cam_m: np.ndarray | None = None, refit_floor: bool = True) -> Segmentation:
     """Segment the main person on ``grid`` (module notes). Never raises on empty input.
 
+    floor_prior: last frame's floor; with ``refit_floor`` False it is only refined from its own
+    inliers (fast path for a static camera), else searched afresh.
     person_prior_cam_m: (3,) where the person's centroid was in the last frame (or None).
     """
     z = grid.depth_m
@@ -168,18 +190,46 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         return Segmentation(empty, False, floor=floor_prior, reason="no valid depth")
     P = grid.points()
     f = grid.focal_px
-    zref = float(np.median(z[valid])) if person_prior_cam_m is None else float(person_prior_cam_m[2])
+    zref = float(np.median(z[valid][::5])) if person_prior_cam_m is None else float(person_prior_cam_m[2])
     px_m = zref / f
     step = max(1, int(round(0.5 * cfg.normal_baseline_m / px_m)))
-    normals, nok = surface_normals(P, valid, step)
-    floor = estimate_floor(P, normals, nok, f, cfg, floor_prior)
+    cos_a = math.cos(math.radians(cfg.floor_angle_deg))
     fg = valid.copy()
     floor_mask = empty
-    if floor is not None:
-        hgt = floor.height(P)
-        flat = nok & (normals @ floor.up_cam.astype(np.float32) > math.cos(math.radians(cfg.floor_angle_deg)))
-        floor_mask = valid & ((hgt < cfg.floor_band_m) | (flat & (hgt < cfg.floor_normal_band_m)))  # Eq. 3.9
+    floor = None
+    hgt = None
+    if floor_prior is not None and not refit_floor:
+        # the camera rarely moves: refine last frame's plane from its own inliers (every third
+        # pixel), Eq. 3.7-3.9 normals only where the height alone does not decide
+        up0 = floor_prior.up_cam.astype(np.float32)
+        hgt = P @ up0 + np.float32(floor_prior.offset_m)
+        inl = valid & (np.abs(hgt) < 0.05)
+        pv, pu = np.nonzero(inl)
+        pts = P[pv[::3], pu[::3]].astype(np.float64)
+        area = float(np.sum((pts[:, 2] / f) ** 2)) * 3
+        floor = floor_prior
+        if len(pts) >= 30 and area >= 0.25:
+            n_new, d_new = _fit_plane(pts, floor_prior.up_cam)
+            if n_new @ floor_prior.up_cam > math.cos(math.radians(8.0)):
+                up = 0.8 * floor_prior.up_cam + 0.2 * n_new
+                up /= np.linalg.norm(up)
+                floor = FloorPlane(up, float(0.8 * floor_prior.offset_m + 0.2 * d_new), area)
+                hgt = P @ up.astype(np.float32) + np.float32(floor.offset_m)
+        mid = valid & (hgt >= cfg.floor_band_m) & (hgt < cfg.floor_normal_band_m)
+        mv, mu_ = np.nonzero(mid)
+        nrm, nok_m = normals_at(P, valid, mv, mu_, step)
+        flat = nok_m & (nrm @ floor.up_cam > cos_a)  # Eq. 3.9
+        floor_mask = valid & (hgt < cfg.floor_band_m)
+        floor_mask[mv[flat], mu_[flat]] = True
         fg &= ~floor_mask
+    else:
+        normals, nok = surface_normals(P, valid, step)
+        floor = estimate_floor(P, normals, nok, f, cfg, floor_prior)
+        if floor is not None:
+            hgt = floor.height(P)
+            flat = nok & (normals @ floor.up_cam.astype(np.float32) > cos_a)
+            floor_mask = valid & ((hgt < cfg.floor_band_m) | (flat & (hgt < cfg.floor_normal_band_m)))  # Eq. 3.9
+            fg &= ~floor_mask
     up = floor.up_cam if floor is not None else _UP_GUESS
     # depth jumps: a pixel with a much nearer 8-neighbour is cut off from it (the far side only)
     zinf = np.where(fg, z, np.float32(1e6)).astype(np.float32)
@@ -189,25 +239,65 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     n_lab, labels, cc, _ = cv2.connectedComponentsWithStats(core.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     if n_lab <= 1:
         return Segmentation(empty, False, floor=floor, floor_mask=floor_mask, reason="no foreground")
-    area_all = np.bincount(labels.ravel(), weights=((z / f) ** 2).ravel(), minlength=n_lab)
-    area_all[0] = 0.0
-    hgt_img = P @ up.astype(np.float32)
+    lab_flat = labels.ravel()
+    zf = z.ravel().astype(np.float64)
+    area = np.bincount(lab_flat, weights=(zf / f) ** 2, minlength=n_lab)
+    cnt = np.maximum(cc[:, cv2.CC_STAT_AREA], 1).astype(np.float64)
+    cen = np.stack([np.bincount(lab_flat, weights=P[..., i].ravel().astype(np.float64), minlength=n_lab) / cnt
+                    for i in range(3)], axis=1)
+    area[0] = 0.0
+    hgt_img = (hgt - np.float32(floor.offset_m)) if hgt is not None else P @ up.astype(np.float32)
+    # group the pieces depth jumps cut a body into (an arm across the trunk cuts the trunk behind
+    # it): adjacent components of similar depth, not wall-sized, close in 3D
+    Lf = labels.astype(np.float32)
+    l_max = cv2.dilate(Lf, _K5)
+    l_min = cv2.erode(np.where(labels > 0, Lf, np.float32(1e9)), _K5)
+    two = (l_min < l_max) & (l_min < 1e8)
+    parent = np.arange(n_lab)
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    if two.any():
+        codes = np.unique(l_min[two].astype(np.int64) * n_lab + l_max[two].astype(np.int64))
+        pa, pb = codes // n_lab, codes % n_lab
+        ok = ((area[pa] < 1.5) & (area[pb] < 1.5) & (np.abs(cen[pa, 2] - cen[pb, 2]) < 0.45)
+              & (np.linalg.norm(cen[pa] - cen[pb], axis=1) < 1.2))
+        for i, j in zip(pa[ok], pb[ok]):
+            ri, rj = find(int(i)), find(int(j))
+            if ri != rj:
+                parent[max(ri, rj)] = min(ri, rj)
+    roots = np.array([find(i) for i in range(n_lab)])
+    roots[0] = 0
+    g_area = np.bincount(roots, weights=area, minlength=n_lab)
+    g_cnt = np.bincount(roots, weights=cnt * (np.arange(n_lab) > 0), minlength=n_lab)
+    g_cen = np.stack([np.bincount(roots, weights=cen[:, i] * cnt * (np.arange(n_lab) > 0), minlength=n_lab)
+                      for i in range(3)], axis=1) / np.maximum(g_cnt, 1)[:, None]
     scored = []
     n_cand = 0
-    for i in np.nonzero(area_all >= cfg.min_person_area_m2)[0]:
-        a = float(area_all[i])
+    for g in np.nonzero(g_area >= cfg.min_person_area_m2)[0]:
+        if g == 0:
+            continue
+        a = float(g_area[g])
         n_cand += 1
         if a > 2.5:  # walls, big furniture
             continue
-        x0, y0, ww, hh = cc[i, :4]
-        sub = labels[y0:y0 + hh, x0:x0 + ww] == i
-        pts = P[y0:y0 + hh, x0:x0 + ww][sub]
-        hs = hgt_img[y0:y0 + hh, x0:x0 + ww][sub]
-        c = pts.mean(axis=0).astype(np.float64)
+        members = np.nonzero(roots == g)[0]
+        x0 = int(cc[members, 0].min())
+        y0 = int(cc[members, 1].min())
+        x1 = int((cc[members, 0] + cc[members, 2]).max())
+        y1 = int((cc[members, 1] + cc[members, 3]).max())
+        sub = np.isin(labels[y0:y1, x0:x1], members)
+        pts = P[y0:y1, x0:x1][sub]
+        hs = hgt_img[y0:y1, x0:x1][sub]
+        c = g_cen[g].astype(np.float64)
         x_lo, x_hi = np.percentile(pts[:, 0], [2, 98])
         h_lo, h_hi = np.percentile(hs, [1, 99])
         width, height = float(x_hi - x_lo), float(h_hi - h_lo)
-        at_border = y0 == 0 or y0 + hh >= h
+        at_border = y0 == 0 or y1 >= h
         if width > cfg.max_person_width_m or height > cfg.max_person_height_m:
             continue
         if height < cfg.min_person_height_m and not at_border:
@@ -216,28 +306,13 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         s = -0.35 * c[2] - 2.5 * ang - 1.0 * abs(height - 1.7) - 1.5 * abs(a - 0.45)
         if person_prior_cam_m is not None:
             s -= 4.0 * float(np.linalg.norm(c - person_prior_cam_m))
-        scored.append((s, i, a, c, height))
+        scored.append((s, g, a, c, height))
     if not scored:
         return Segmentation(empty, False, floor=floor, floor_mask=floor_mask, n_candidates=n_cand,
                             reason="no blob of a person's size")
     scored.sort(key=lambda t: -t[0])
-    _, best, area, cen, height = scored[0]
-    person = labels == best
-    # pieces a depth jump split off the body (an arm pointing at the camera): touching, not behind
-    near = cv2.dilate(person.view(np.uint8), _K3, iterations=2).astype(bool)
-    touching = np.unique(labels[near & core & ~person])
-    zmed = float(np.median(z[person]))
-    for j in touching:
-        if j == 0 or j == best:
-            continue
-        if area_all[j] > 0.15:
-            continue
-        x0, y0, ww, hh = cc[j, :4]
-        sub = labels[y0:y0 + hh, x0:x0 + ww] == j
-        cj = P[y0:y0 + hh, x0:x0 + ww][sub].mean(axis=0)
-        if cj[2] > zmed + 0.3 or np.linalg.norm(cj - cen) > 1.2:
-            continue
-        person[y0:y0 + hh, x0:x0 + ww] |= sub
+    _, best, area_p, cen_p, height_p = scored[0]
+    person = (roots == best)[labels]
     zs = z[person]
     z_lo, z_hi = np.percentile(zs, [2, 98])
     # cut pixels of the body itself (next to a nearer arm) come back
@@ -255,20 +330,26 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     if cfg.hole_area_m2 > 0:
         crop = ~person[v0:v1, u0:u1]
         nh, hl, hst, _ = cv2.connectedComponentsWithStats(crop.view(np.uint8), connectivity=4)
-        max_px = cfg.hole_area_m2 / (px_m * px_m)
-        bw, bh = u1 - u0, v1 - v0
-        for j in range(1, nh):
-            x, y, ww, hh, a = hst[j]
-            if a <= max_px and x > 0 and y > 0 and x + ww < bw and y + hh < bh:
-                sub = hl[y:y + hh, x:x + ww] == j
-                person[v0 + y:v0 + y + hh, u0 + x:u0 + x + ww] |= sub
-    zs = z[person & valid]
-    pts = P[person & valid]
-    hh = pts @ up.astype(np.float32)
-    z_lo, z_med, z_hi = np.percentile(zs, [2, 50, 98])
+        if nh > 1:
+            max_px = cfg.hole_area_m2 / (px_m * px_m)
+            bw, bh = u1 - u0, v1 - v0
+            x, y, ww, hh_, a = hst[:, 0], hst[:, 1], hst[:, 2], hst[:, 3], hst[:, 4]
+            fill = (a <= max_px) & (x > 0) & (y > 0) & (x + ww < bw) & (y + hh_ < bh)
+            fill[0] = False
+            if fill.any():
+                person[v0:v1, u0:u1] |= fill[hl]
+    sel = person & valid
+    zs = z[sel]
+    pts = P[sel]
+    hh = hgt_img[sel]
+    sub = max(1, zs.size // 3000)
+    z_lo, z_med, z_hi = np.percentile(zs[::sub], [2, 50, 98])
+    h_lo, h_bot, h_top, h_hi = np.percentile(hh, [0.5, 0.3, 99.7, 99.5])
     return Segmentation(
         mask=person, found=True, bbox=(u0, v0, u1, v1), centroid_cam_m=pts.mean(axis=0).astype(np.float64),
         depth_median_m=float(z_med), depth_lo_m=float(z_lo), depth_hi_m=float(z_hi),
-        area_m2=float(np.sum((zs / f) ** 2)), height_m=float(np.percentile(hh, 99.5) - np.percentile(hh, 0.5)),
+        area_m2=float(np.sum((zs / f) ** 2)), height_m=float(h_hi - h_lo),
+        top_above_floor_m=float(h_top + floor.offset_m) if floor is not None else float("nan"),
+        bottom_above_floor_m=float(h_bot + floor.offset_m) if floor is not None else float("nan"),
         floor=floor, floor_mask=floor_mask, n_candidates=n_cand,
     )

@@ -9,6 +9,7 @@
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -16,7 +17,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-__all__ = ["thin", "SkeletonGraph", "geodesic_distance"]
+__all__ = ["thin", "SkeletonGraph", "geodesic_distance", "LimbBranch", "SkeletonAnalysis", "analyse_skeleton"]
 
 # neighbour order P2..P9 (Zhang & Suen 1984): N, NE, E, SE, S, SW, W, NW as (dv, du)
 _NB = ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))
@@ -63,48 +64,55 @@ def thin(mask: np.ndarray, max_iter: int = 100) -> np.ndarray:
 
 
 def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3d: np.ndarray | None = None,
-                max_step_m: float = np.inf) -> csr_matrix:
+                max_step_m: float = np.inf, labels: np.ndarray | None = None) -> csr_matrix:
     """Sparse 8-neighbour graph over pixels (vs, us); edge lengths in pixels or, with ``weights3d``
-    ((N, 3) points of the nodes), in metres (edges longer than ``max_step_m`` dropped)."""
+    ((N, 3) points of the nodes), in metres (edges longer than ``max_step_m`` dropped); with
+    ``labels`` ((N,) ints) only pixels of the same label are joined."""
     n = vs.size
-    index = -np.ones(shape, np.int64)
+    index = np.full(shape, -1, np.int64)
     index[vs, us] = np.arange(n)
-    rows, cols, ws = [], [], []
     h, w = shape
+    rows, cols, ws = [], [], []
     for dv, du, length in ((0, 1, 1.0), (1, 0, 1.0), (1, 1, np.sqrt(2.0)), (1, -1, np.sqrt(2.0))):
-        v2, u2 = vs + dv, us + du
-        ok = (v2 >= 0) & (v2 < h) & (u2 >= 0) & (u2 < w)
-        j = np.full(n, -1, np.int64)
-        j[ok] = index[v2[ok], u2[ok]]
-        ok = j >= 0
-        a, b = np.nonzero(ok)[0], j[ok]
+        # pairs (v, u) - (v + dv, u + du) by slicing the index image
+        a_sl = index[0:h - dv, max(0, -du):w - max(0, du)]
+        b_sl = index[dv:h, max(0, du):w - max(0, -du) if du < 0 else w]
+        if du < 0:
+            b_sl = index[dv:h, 0:w + du]
+            a_sl = index[0:h - dv, -du:w]
+        ok = (a_sl >= 0) & (b_sl >= 0)
+        a, b = a_sl[ok], b_sl[ok]
+        if labels is not None:
+            same = labels[a] == labels[b]
+            a, b = a[same], b[same]
         if weights3d is None:
             wt = np.full(a.size, length)
         else:
-            wt = np.linalg.norm(weights3d[a] - weights3d[b], axis=1)
+            d = weights3d[a] - weights3d[b]
+            wt = np.sqrt(np.einsum("ij,ij->i", d, d))
             keep = wt <= max_step_m
             a, b, wt = a[keep], b[keep], np.maximum(wt[keep], 1e-6)
         rows += [a, b]
         cols += [b, a]
         ws += [wt, wt]
-    if not rows:
-        return csr_matrix((n, n))
     return csr_matrix((np.concatenate(ws), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
 
 
 def geodesic_distance(mask: np.ndarray, sources: np.ndarray, points: np.ndarray | None = None,
-                      max_step_m: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                      max_step_m: float = np.inf, labels: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Geodesic distance inside ``mask`` from the ``sources`` (bool mask) to every mask pixel.
 
     points: (h, w, 3) 3D points: edge lengths in metres (steps over ``max_step_m``, depth jumps,
-    are not edges); otherwise pixels. Returns (vs, us, dist) for the mask pixels (inf =
-    unreachable).
+    are not edges); otherwise pixels. labels: (h, w) ints; paths stay within one label (several
+    regions at once). Returns (vs, us, dist) for the mask pixels (inf = unreachable).
     """
     vs, us = np.nonzero(mask)
     if vs.size == 0:
         return vs, us, np.zeros(0)
     P = None if points is None else points[vs, us].astype(np.float64)
-    G = _grid_graph(vs, us, mask.shape, P, max_step_m)
+    lab = None if labels is None else labels[vs, us]
+    G = _grid_graph(vs, us, mask.shape, P, max_step_m, lab)
     src = np.nonzero(sources[vs, us])[0]
     if src.size == 0:
         return vs, us, np.full(vs.size, np.inf)
@@ -153,3 +161,137 @@ class SkeletonGraph:
 
     def uv(self, nodes: np.ndarray) -> np.ndarray:
         return np.stack((self.us[nodes], self.vs[nodes]), axis=-1).astype(np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class LimbBranch:
+    """A skeleton branch from an end-point ``p_i`` to its entry point ``q_i`` into the trunk.
+
+    kind: "arm" or "leg"; side: +1 on the image right of the torso axis, -1 left; path_uv: (n, 2)
+    crop pixels from the entry point to the end-point; length_m: 2D length of the path (metres at
+    the subject's depth); direction: (2,) unit vector entry -> end-point.
+    """
+
+    kind: str
+    side: int
+    path_uv: np.ndarray
+    length_m: float
+    direction: np.ndarray
+
+    @property
+    def end_uv(self) -> np.ndarray:
+        return self.path_uv[-1]
+
+    @property
+    def entry_uv(self) -> np.ndarray:
+        return self.path_uv[0]
+
+
+@dataclass(frozen=True, eq=False)
+class SkeletonAnalysis:
+    """Sec. 3.2.4-3.2.5: skeleton ``I_S`` (bool crop), its graph, the limb branches found and the
+    verdicts: ``noc`` (non-occluded configuration), ``tpose``; ``arms`` / ``legs``: branches per
+    side (+1 image right, -1 left) or None."""
+
+    skeleton: np.ndarray
+    graph: SkeletonGraph | None
+    branches: tuple[LimbBranch, ...]
+    arms: dict
+    legs: dict
+    noc: bool
+    tpose: bool
+    reason: str = ""
+
+
+def analyse_skeleton(mask: np.ndarray, parts: dict[str, np.ndarray], template, calib, px_per_m: float,
+                     need_legs: bool, tpose_angle_deg: float) -> SkeletonAnalysis:
+    """Limb detection from the skeleton and the test for self-occlusions (Sec. 3.2.4-3.2.5).
+
+    mask: foreground crop; parts: rasterised template (:meth:`HNTTemplate.rasterize`); template:
+    the fitted :class:`HNTTemplate`. An end-point is kept when its distance along the skeleton from
+    ``p_S`` exceeds an anthropometric minimum; its branch enters the trunk at ``q_i``; a branch is an
+    arm when ``q_i`` lies in the shoulder region, a leg when it enters through the waist.
+    The configuration is non-occluded when both arms (and legs) are found, each longer than an
+    anthropometric minimum; a T-pose when moreover both arms point sideways within
+    ``tpose_angle_deg`` of the shoulder line.
+    """
+    s = px_per_m
+    skel = thin(mask)
+    vs, us = np.nonzero(mask)
+    empty = SkeletonAnalysis(skel, None, (), {}, {}, False, False)
+    if vs.size < 20:
+        return empty
+    cog = np.array([us.mean(), vs.mean()])
+    g = SkeletonGraph.build(skel, cog)
+    if g is None:
+        return empty
+    ends = g.endpoints(0.18 * calib.height_m * s)
+    axis, side = template.axis, template.side
+    sm = template.shoulder_mid
+    hT = template.params[4]
+    trunk = parts["torso"] | parts["waist"] | parts["neck"] | parts["head"]
+    h, w = mask.shape
+    branches = []
+    hc = template.head_centre
+    for e in ends:
+        path = g.path_to_start(int(e))  # end-point ... start
+        uv = g.uv(path)
+        inside = trunk[g.vs[path], g.us[path]]
+        if inside[0]:
+            continue  # the end-point itself lies in the trunk (head end-point, spurs)
+        k = int(np.argmax(inside)) if inside.any() else len(path) - 1
+        if np.hypot(*(uv[0] - hc)) < 2.2 * template.head_radius and parts["head"][g.vs[path[k]], g.us[path[k]]]:
+            continue  # hair / head top end-point
+        q = uv[k]
+        seg = uv[: k + 1][::-1]  # entry -> end
+        if len(seg) < 3:
+            continue
+        length_px = float(np.sum(np.hypot(*np.diff(seg, axis=0).T)))
+        rel = q - sm
+        t_up = float(rel @ axis)  # height above the shoulder line (px, negative below)
+        lat = float(rel @ side)
+        in_waist = bool(parts["waist"][int(q[1]), int(q[0])])
+        d = seg[-1] - seg[0]
+        dn = d / max(np.hypot(*d), 1e-9)
+        end_t = float((seg[-1] - sm) @ axis)
+        if in_waist or (t_up < -0.8 * hT and end_t < -hT):
+            kind = "leg"
+            sd = 1 if float((q - template.waist) @ side) >= 0 else -1
+        elif t_up > -0.6 * hT:
+            kind = "arm"
+            sd = 1 if lat >= 0 else -1
+        else:
+            continue
+        branches.append(LimbBranch(kind, sd, seg, length_px / s, dn))
+    arms: dict = {}
+    legs: dict = {}
+    for kind, dct in (("arm", arms), ("leg", legs)):
+        cands = sorted((b for b in branches if b.kind == kind), key=lambda b: -b.length_m)
+        if len(cands) >= 2:
+            a, b = cands[0], cands[1]
+            if a.side == b.side:
+                # both enter through one point (legs touching below the waist): by end-point order
+                la = float((a.end_uv - template.waist) @ side)
+                lb = float((b.end_uv - template.waist) @ side)
+                a = LimbBranch(a.kind, 1 if la >= lb else -1, a.path_uv, a.length_m, a.direction)
+                b = LimbBranch(b.kind, -a.side, b.path_uv, b.length_m, b.direction)
+            dct[a.side] = a
+            dct[b.side] = b
+        elif cands:
+            dct[cands[0].side] = cands[0]
+    min_arm = 0.42 * calib.arm_m
+    min_leg = 0.5 * calib.leg_m
+    ok_arms = len(arms) == 2 and all(b.length_m >= min_arm for b in arms.values())
+    ok_legs = (not need_legs) or (len(legs) == 2 and all(b.length_m >= min_leg for b in legs.values()))
+    noc = ok_arms and ok_legs
+    tpose = False
+    reason = ""
+    if noc:
+        cos_t = math.cos(math.radians(tpose_angle_deg))
+        tpose = all(abs(float(b.direction @ side)) >= cos_t and b.length_m >= 0.7 * calib.arm_m
+                    for b in arms.values())
+        if tpose and need_legs:
+            tpose = all(float(-b.direction @ axis) >= math.cos(math.radians(30)) for b in legs.values())
+    else:
+        reason = f"{len(arms)} arm / {len(legs)} leg branches"
+    return SkeletonAnalysis(skel, g, tuple(branches), arms, legs, noc, tpose, reason)

@@ -11,7 +11,7 @@ A configuration ``L`` is scored by the posterior of Eq. 3.11: the image likeliho
 ``P(I|H) = exp(-l1 N10H - l2 N01H)``, ``P(I|N) = exp(-l3 N10N - l4 N01N)``,
 ``P(I|T) = exp(-l5 N10T)``, ``P(I|W) = exp(-l6 N10W - l7 N01W)`` (``N10`` background pixels inside a
 part, ``N01`` foreground pixels in its buffer region; counted on sample points and expressed as a
-fraction of the torso area so the weights do not depend on resolution), times the Gaussian priors
+fraction of each part's area so the weights do not depend on resolution), times the Gaussian priors
 of Eq. 3.13 on ``r_0``, ``w_T``, ``h_T`` and ``c``. It is accepted when the log posterior exceeds
 ``DetectConfig.template_accept_logp`` (Eq. 3.14).
 
@@ -33,11 +33,12 @@ from .body import BodyCalibration
 __all__ = ["HNTTemplate", "fit_template", "thesis_initial_params", "PARAM_NAMES"]
 
 #: template parameter vector (grid pixels / radians)
-PARAM_NAMES = ("x_T", "y_T", "alpha", "w_T", "h_T", "phi", "c", "r_0", "beta")
-_X, _Y, _AL, _WT, _HT, _PHI, _C, _R0, _BE = range(9)
+PARAM_NAMES = ("x_T", "y_T", "alpha", "w_T", "h_T", "phi", "c", "r_0", "beta", "h_N")
+_X, _Y, _AL, _WT, _HT, _PHI, _C, _R0, _BE, _HN = range(10)
+_NP = len(PARAM_NAMES)
 
-# Eq. 3.12 weights lambda_1..7 (per unit of torso area)
-_LAMBDA = np.array([14.0, 10.0, 10.0, 6.0, 18.0, 10.0, 2.0])
+# Eq. 3.12 weights lambda_1..7 (per unit fraction of each part's area)
+_LAMBDA = np.array([6.0, 6.0, 3.0, 3.0, 8.0, 4.0, 1.5])
 
 
 def _grid01(nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
@@ -45,10 +46,11 @@ def _grid01(nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
     return sx.ravel(), sy.ravel()
 
 
-_TS, _TT = _grid01(6, 7)          # torso box
+_TS, _TT = _grid01(5, 6)          # torso box (inset: the trunk's outline is rounded)
+_TS = 0.5 + 0.84 * (_TS - 0.5)
 _NS, _NT = _grid01(3, 4)          # neck trapezoid
-_WS, _WT_ = _grid01(5, 4)         # waist trapezoid
-_BS, _BT = _grid01(2, 4)          # side buffers
+_WS, _WT_ = _grid01(4, 3)         # waist trapezoid
+_BS, _BT = _grid01(2, 3)          # side buffers
 _HR = np.r_[0.0, np.repeat([0.45, 0.85], 8)]
 _HA = np.r_[0.0, np.tile(np.arange(8) * (2 * np.pi / 8), 1), np.arange(8) * (2 * np.pi / 8) + np.pi / 8]
 _HBA = np.linspace(-1.1, 1.1, 7)  # head buffer: angles about the head axis
@@ -64,7 +66,7 @@ _SPLITS = np.r_[0, np.cumsum(_COUNTS)[:-1]].astype(np.intp)
 class HNTTemplate:
     """A fitted HNT configuration in grid-crop pixel coordinates (see module notes).
 
-    params: (9,) in :data:`PARAM_NAMES` order; logp: log posterior (Eq. 3.11); accepted: Eq. 3.14;
+    params: (10,) in :data:`PARAM_NAMES` order; logp: log posterior (Eq. 3.11); accepted: Eq. 3.14;
     axis: (2,) unit torso axis pointing up (waist -> neck); side: (2,) unit vector to the image
     right of the axis; px_per_m: grid pixels per metre used; points (2,) each: head centre,
     neck_top, shoulder_mid (top edge midpoint), waist (bottom-edge midpoint = waist key-point),
@@ -78,6 +80,7 @@ class HNTTemplate:
     px_per_m: float
     calib: BodyCalibration
     facing: int = 1
+    fore: float = 1.0
 
     @property
     def axis(self) -> np.ndarray:
@@ -110,17 +113,24 @@ class HNTTemplate:
         return self.shoulder_mid - self.axis * self.params[_HT]
 
     @property
+    def waist_joint(self) -> np.ndarray:
+        """The waist key-point (pelvis centre): the calibrated trunk length below the shoulder line
+        (foreshortened by the trunk's lean); steadier than the fitted box height."""
+        return self.shoulder_mid - self.axis * (self.calib.torso_height_m * self.px_per_m * self.fore)
+
+    @property
     def waist_axis(self) -> np.ndarray:
         return _rot(self.axis, self.params[_BE])
 
     def _neck_h(self) -> float:
-        return float(self.calib.neck_m * self.px_per_m * 0.55)
+        return float(self.params[_HN])
 
-    def shoulders(self) -> tuple[np.ndarray, np.ndarray]:
-        """(left, right) shoulder joints in the image (2,) each (calibrated width and drop)."""
+    def shoulders(self, yaw_cos: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """(left, right) shoulder joints in the image (2,) each (calibrated width and drop; the width
+        foreshortened by ``yaw_cos``, the cosine of the trunk's turn away from the camera)."""
         s = self.px_per_m
         base = self.shoulder_mid - self.axis * (self.calib.shoulder_drop_m * s)
-        half = 0.5 * self.calib.shoulder_width_m * s
+        half = 0.5 * self.calib.shoulder_width_m * s * yaw_cos
         return base + self.facing * self.side * half, base - self.facing * self.side * half
 
     def hips(self) -> tuple[np.ndarray, np.ndarray]:
@@ -128,7 +138,7 @@ class HNTTemplate:
         s = self.px_per_m
         aw = self.waist_axis
         sw = np.array([-aw[1], aw[0]])
-        base = self.waist - aw * (self.calib.waist_to_hip_m * s)
+        base = self.waist_joint - aw * (self.calib.waist_to_hip_m * s * self.fore)
         half = 0.5 * self.calib.hip_width_m * s
         return base + self.facing * sw * half, base - self.facing * sw * half
 
@@ -145,7 +155,7 @@ class HNTTemplate:
         W = self.waist
         aw = self.waist_axis
         bw = np.array([-aw[1], aw[0]])
-        ww1, ww2, hw = _waist_dims(wT, self.calib, self.px_per_m)
+        ww1, ww2, hw = _waist_dims(wT, self.calib, self.px_per_m, self.fore)
         waist = np.array([W - bw * ww1 / 2, W + bw * ww1 / 2, W + bw * ww2 / 2 - aw * hw, W - bw * ww2 / 2 - aw * hw])
         hc = self.head_centre
         return {"torso": torso, "neck": neck, "waist": waist, "head": np.array([hc[0], hc[1], p[_R0]])}
@@ -170,7 +180,7 @@ class HNTTemplate:
         return {k: v.astype(bool) for k, v in out.items()}
 
     def with_facing(self, facing: int) -> "HNTTemplate":
-        return HNTTemplate(self.params, self.logp, self.accepted, self.px_per_m, self.calib, facing)
+        return HNTTemplate(self.params, self.logp, self.accepted, self.px_per_m, self.calib, facing, self.fore)
 
     def to_dict(self) -> dict:
         return {"params": {n: round(float(v), 3) for n, v in zip(PARAM_NAMES, self.params)},
@@ -188,8 +198,8 @@ def _neck_widths(wT, calib: BodyCalibration):
     return 0.75 * k * wT, 0.95 * k * wT
 
 
-def _waist_dims(wT, calib: BodyCalibration, s: float):
-    hw = (calib.waist_to_hip_m + 0.45 * calib.thigh_r_m * 2) * s
+def _waist_dims(wT, calib: BodyCalibration, s: float, fore: float = 1.0):
+    hw = (calib.waist_to_hip_m + 0.45 * calib.thigh_r_m * 2) * s * fore
     ratio = calib.pelvis_width_m / calib.torso_width_m
     return ratio * wT, 0.95 * ratio * wT, hw
 
@@ -204,22 +214,30 @@ def _lookup(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
-def _priors(calib: BodyCalibration, s: float, measured: bool):
-    """Means and standard deviations (grid px) of r_0, w_T, h_T, c (Eq. 3.13)."""
+def _priors(calib: BodyCalibration, s: float, measured: bool, fore: float = 1.0):
+    """Means and standard deviations (grid px) of r_0, w_T, h_T, c (Eq. 3.13); ``fore`` is the
+    foreshortening of the trunk's height (cosine of its lean towards / away from the camera)."""
     rel = 0.08 if measured else 0.18
-    mu = np.array([calib.head_radius_m, calib.torso_width_m, calib.torso_height_m,
-                   calib.head_half_height_m + 0.45 * calib.neck_m]) * s
-    sig = mu * np.array([rel * 1.2, rel, rel * 0.8, rel * 1.5]) + 0.7
+    c_mu = calib.head_half_height_m + 0.45 * calib.neck_m
+    hn_mu = 0.55 * calib.neck_m
+    # the head-to-waist length (c + h_N + h_T) stays constant when the shoulders rise or drop: a
+    # tight prior on it, looser ones on its parts
+    mu = np.array([calib.head_radius_m, calib.torso_width_m, calib.torso_height_m * fore, c_mu, hn_mu,
+                   c_mu + hn_mu + calib.torso_height_m * fore]) * s
+    sig = mu * np.array([rel * 1.2, rel, rel * 1.6, rel * 1.5, 0.6, rel * 0.5]) + 0.7
     return mu, sig
 
 
 def score_params(P: np.ndarray, mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float,
-                 measured: bool, predicted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Log posterior (Eq. 3.11) of each row of ``P`` (n, 9) on ``mask``; also the (n, 7) counts.
+                 measured: bool, predicted: np.ndarray | None = None, fore: float = 1.0,
+                 with_temporal: bool = False) -> tuple:
+    """Log posterior (Eq. 3.11) of each row of ``P`` (n, 10) on ``mask``; also the (n, 7) counts.
 
     up_angle: image angle of "up" (radians, 0 = towards -v); alpha is measured from it.
+    fore: foreshortening of the trunk height (cos of its lean out of the image plane).
     predicted: the configuration predicted from the last frame (relative alpha), which adds the
     temporal prior p(x_t | x_t-1) of Eq. 3.4-3.5 (a Gaussian of 4 cm / 0.15 rad).
+    with_temporal: also return the temporal prior term (n,) on its own.
     """
     x, y = P[:, _X:_X + 1], P[:, _Y:_Y + 1]
     al = P[:, _AL:_AL + 1] + up_angle
@@ -227,9 +245,9 @@ def score_params(P: np.ndarray, mask: np.ndarray, calib: BodyCalibration, s: flo
     bx_, by_ = -ay_, ax_                        # image right of the axis
     wT, hT = P[:, _WT:_WT + 1], P[:, _HT:_HT + 1]
     r0, c = P[:, _R0:_R0 + 1], P[:, _C:_C + 1]
-    nh = calib.neck_m * s * 0.55
+    nh = P[:, _HN:_HN + 1]
     wn1, wn2 = _neck_widths(wT, calib)
-    ww1, ww2, hw = _waist_dims(wT, calib, s)
+    ww1, ww2, hw = _waist_dims(wT, calib, s, fore)
     # local (s, t) coordinates of every sample of the torso, neck and neck buffers
     gap, bwid = 0.12 * wT, 0.22 * wT
     half_n = 0.5 * (wn2 + (wn1 - wn2) * _NT[None])
@@ -267,32 +285,32 @@ def score_params(P: np.ndarray, mask: np.ndarray, calib: BodyCalibration, s: flo
     f_t, f_n, f_nb1, f_nb2, f_h, f_hb, f_w, f_wb1, f_wb2 = f.T
     f_nb = 0.5 * (f_nb1 + f_nb2)
     f_wb = 0.5 * (f_wb1 + f_wb2)
-    A0 = (calib.torso_width_m * calib.torso_height_m) * s * s
-    area_h = math.pi * r0[:, 0] ** 2 / A0
-    area_n = (0.5 * (wn1 + wn2) * nh)[:, 0] / A0
-    area_t = (wT * hT)[:, 0] / A0
-    area_w = (0.5 * (ww1 + ww2) * hw)[:, 0] / A0
+    # Eq. 3.12's counts N10 / N01 as fractions of each part's area, so that every part has its say
+    # at any resolution (the head and neck would otherwise vanish next to the torso)
     N = np.stack((
-        (1 - f_h) * area_h,              # N10H
-        f_hb * area_h * 0.8,             # N01H
-        (1 - f_n) * area_n,              # N10N
-        f_nb * area_n * 1.5,             # N01N
-        (1 - f_t) * area_t,              # N10T
-        (1 - f_w) * area_w,              # N10W
-        f_wb * area_w,                   # N01W
+        1 - f_h,                         # N10H
+        f_hb,                            # N01H
+        1 - f_n,                         # N10N
+        f_nb,                            # N01N
+        1 - f_t,                         # N10T
+        1 - f_w,                         # N10W
+        f_wb,                            # N01W
     ), axis=1)
     loglik = -(N * _LAMBDA[None]).sum(axis=1)  # Eq. 3.12
-    mu, sig = _priors(calib, s, measured)
-    q = np.concatenate((r0, wT, hT, c), axis=1)
-    logprior = -0.5 * (((q - mu[None]) / sig[None]) ** 2).sum(axis=1)  # Eq. 3.13
+    mu, sig = _priors(calib, s, measured, fore)
+    q = np.concatenate((r0, wT, hT, c, nh, c + nh + hT), axis=1)
+    logprior = -0.5 * (((q - mu[None]) / sig[None]) ** 2).sum(axis=1)  # Eq. 3.13 (+ h_N, trunk length)
     # tilt priors: the head rarely bends far from the trunk, the waist hinge is limited
     logprior -= 0.5 * ((P[:, _PHI] / 0.45) ** 2 + (P[:, _BE] / 0.5) ** 2)
+    temporal = np.zeros(len(P))
     if predicted is not None:  # Eq. 3.4-3.5: temporal prior around the predicted configuration
         d_pos = np.hypot(x[:, 0] - predicted[_X], y[:, 0] - predicted[_Y]) / (0.04 * s)
-        d_head = np.hypot(hx[:, 0] - predicted[9], hy[:, 0] - predicted[10]) / (0.05 * s)
+        d_head = np.hypot(hx[:, 0] - predicted[_NP], hy[:, 0] - predicted[_NP + 1]) / (0.05 * s)
         d_al = (P[:, _AL] - predicted[_AL]) / 0.15
-        logprior -= 0.5 * (d_pos ** 2 + d_head ** 2 + d_al ** 2)
-    return loglik + logprior, N
+        temporal = -0.5 * (d_pos ** 2 + d_head ** 2 + d_al ** 2)
+    if with_temporal:
+        return loglik + logprior + temporal, N, temporal
+    return loglik + logprior + temporal, N
 
 
 def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float) -> np.ndarray | None:
@@ -354,12 +372,14 @@ def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up
     alpha = (alpha + math.pi) % (2 * math.pi) - math.pi
     mu, _ = _priors(calib, s, False)
     wT = min(width, mu[1] * 1.15) if width > 0.5 * mu[1] else mu[1]
-    return np.array([shoulder_mid[0], shoulder_mid[1], alpha, wT, mu[2], 0.0, mu[3], mu[0], 0.0])
+    return np.array([shoulder_mid[0], shoulder_mid[1], alpha, wT, mu[2], 0.0, mu[3], mu[0], 0.0, mu[4]])
 
 
-def dt_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float) -> np.ndarray | None:
+def dt_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float,
+                      dt: np.ndarray | None = None) -> np.ndarray | None:
     """Initial parameters from the distance transform: the torso is the thickest part."""
-    dt = cv2.distanceTransform(mask.view(np.uint8), cv2.DIST_L2, 3)
+    if dt is None:
+        dt = cv2.distanceTransform(mask.view(np.uint8), cv2.DIST_L2, 3)
     mx = float(dt.max())
     if mx < 1.0:
         return None
@@ -370,10 +390,37 @@ def dt_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_ang
     up = np.array([math.sin(up_angle), -math.cos(up_angle)])
     # torso centre sits about 45 % of the torso height below the shoulder line
     sm = c + up * 0.5 * mu[2]
-    return np.array([sm[0], sm[1], 0.0, min(2 * mx * 1.05, mu[1] * 1.15), mu[2], 0.0, mu[3], mu[0], 0.0])
+    return np.array([sm[0], sm[1], 0.0, min(2 * mx * 1.05, mu[1] * 1.15), mu[2], 0.0, mu[3], mu[0], 0.0, mu[4]])
 
 
-_STEP = np.array([1.0, 1.0, 0.08, 0.05, 0.05, 0.12, 0.08, 0.06, 0.12])  # relative / absolute step scales
+def top_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float,
+                       dt: np.ndarray | None = None) -> np.ndarray | None:
+    """Initial parameters hung from the top of the head: the highest foreground pixel above the
+    trunk (a band of half the torso width around the distance-transform centre) is the top of the
+    head; the head, neck and torso follow below it with their prior sizes."""
+    if dt is None:
+        dt = cv2.distanceTransform(mask.view(np.uint8), cv2.DIST_L2, 3)
+    mx = float(dt.max())
+    if mx < 1.0:
+        return None
+    vs, us = np.nonzero(dt > 0.65 * mx)
+    c = np.array([us.mean(), vs.mean()])
+    up = np.array([math.sin(up_angle), -math.cos(up_angle)])
+    side = np.array([-up[1], up[0]])
+    mv, mu_ = np.nonzero(mask)
+    rel = np.stack((mu_ - c[0], mv - c[1]), axis=1)
+    lat = rel @ side
+    hgt = rel @ up
+    mu, _ = _priors(calib, s, False)
+    band = np.abs(lat) <= 0.25 * mu[1]
+    if not band.any():
+        return None
+    top = float(np.max(hgt[band])) + 0.5
+    sm = c + up * (top - mu[0] - mu[3] - mu[4])
+    return np.array([sm[0], sm[1], 0.0, mu[1], mu[2], 0.0, mu[3], mu[0], 0.0, mu[4]])
+
+
+_STEP = np.array([1.0, 1.0, 0.08, 0.05, 0.05, 0.12, 0.08, 0.06, 0.12, 0.15])  # relative / absolute step scales
 
 
 def _perturb(rng: np.random.Generator, base: np.ndarray, n: int, scale: float, s_unit: float) -> np.ndarray:
@@ -383,43 +430,121 @@ def _perturb(rng: np.random.Generator, base: np.ndarray, n: int, scale: float, s
     step[_HT] *= base[_HT]
     step[_C] *= base[_C]
     step[_R0] *= base[_R0]
-    return base[None] + rng.standard_normal((n, 9)) * step[None] * scale
+    step[_HN] *= max(base[_HN], 1.0)
+    out = base[None] + rng.standard_normal((n, _NP)) * step[None] * scale
+    out[:, _HN] = np.maximum(out[:, _HN], 0.5)
+    return out
 
 
 def fit_template(mask: np.ndarray, calib: BodyCalibration, px_per_m: float, up_angle: float,
                  previous: np.ndarray | None, measured: bool, accept_logp: float,
-                 rng: np.random.Generator, n_iter: int = 3, n_samples: int = 48) -> HNTTemplate | None:
+                 rng: np.random.Generator, n_iter: int = 2, n_samples: int = 72, fore: float = 1.0,
+                 start: np.ndarray | None = None, detect: bool = True) -> HNTTemplate | None:
     """Best HNT configuration for ``mask`` (grid crop, bool) or None when nothing fits at all.
 
     previous: last frame's parameters (absolute alpha) in this crop's coordinates: a tracking
-    hypothesis with local samples around it and the temporal prior (Sec. 3.2.3, Eq. 3.4).
+    hypothesis with local samples around it and the temporal prior (Sec. 3.2.3, Eq. 3.4); when
+    they explain the image well the search stays local, else the detection hypotheses (thesis
+    initialisation, distance transform, top of the head) are added.
+    start: another hypothesis (absolute alpha) without a temporal prior (a refit).
+    detect: also generate the detection hypotheses (always when there is nothing to track).
     """
     s = px_per_m
+    unit = 0.03 * s  # 3 cm
     predicted = None
-    starts = []
+    local = []
     if previous is not None:
         prev = np.array(previous, dtype=np.float64)
         prev[_AL] -= up_angle
         tmp = HNTTemplate(np.asarray(previous, dtype=np.float64), 0.0, True, s, calib)
         predicted = np.r_[prev, tmp.head_centre]
-        starts.append(prev)
-    for p0 in (thesis_initial_params(mask, calib, s, up_angle), dt_initial_params(mask, calib, s, up_angle)):
-        if p0 is not None and np.all(np.isfinite(p0)):
-            starts.append(np.asarray(p0, dtype=np.float64))
-    if not starts:
+        local.append(prev)
+    if start is not None:
+        st = np.array(start, dtype=np.float64)
+        st[_AL] -= up_angle
+        local.append(st)
+
+    def search(starts: list, n_first: int, iters: int):
+        S0 = np.stack(starts)
+        P = np.concatenate([S0] + [_perturb(rng, p0, max(8, n_first // len(starts)), 1.0, unit) for p0 in starts])
+        lp, _ = score_params(P, mask, calib, s, up_angle, measured, predicted, fore)
+        order = np.argsort(-lp)[:2]
+        best, best_lp = P[order], lp[order]
+        for it in range(iters):
+            scale = 0.5 ** (it + 1)
+            Q = np.concatenate([best] + [_perturb(rng, b, n_samples // 3, scale, unit) for b in best])
+            lq, _ = score_params(Q, mask, calib, s, up_angle, measured, predicted, fore)
+            order = np.argsort(-lq)[:2]
+            best, best_lp = Q[order], lq[order]
+        return best, best_lp
+
+    def refine(p0: np.ndarray, lp0: float, iters: int):
+        """Coordinate search: every parameter one step up and down (one vectorised evaluation),
+        all improving steps taken together; steps halve each round."""
+        cur, cur_lp = p0.copy(), lp0
+        for it in range(iters):
+            step = _STEP.copy() * (0.5 ** it) * 0.6
+            step[[_X, _Y]] *= unit
+            for i in (_WT, _HT, _C, _R0):
+                step[i] *= cur[i]
+            step[_HN] *= max(cur[_HN], 1.0)
+            D = np.concatenate((np.diag(step), -np.diag(step)))
+            Q = cur[None] + D
+            Q[:, _HN] = np.maximum(Q[:, _HN], 0.5)
+            lq, _ = score_params(Q, mask, calib, s, up_angle, measured, predicted, fore)
+            gain = np.maximum(lq[:_NP], lq[_NP:]) - cur_lp
+            move = np.where(lq[:_NP] >= lq[_NP:], step, -step) * (gain > 0)
+            if not np.any(gain > 0):
+                continue
+            cand = np.stack((cur + move, Q[int(np.argmax(lq))]))
+            lc, _ = score_params(cand, mask, calib, s, up_angle, measured, predicted, fore)
+            j = int(np.argmax(lc))
+            if lc[j] > cur_lp:
+                cur, cur_lp = cand[j], float(lc[j])
+        return cur, cur_lp
+
+    # Sec. 3.2.3: "During the tracking, we generate the HNT hypotheses both from the above described
+    # method and locally sampled HNT configurations based on the tracked configuration"
+    inits = []
+    if detect or not local:
+        dt = cv2.distanceTransform(mask.view(np.uint8), cv2.DIST_L2, 3)
+        cands = (thesis_initial_params(mask, calib, s, up_angle), dt_initial_params(mask, calib, s, up_angle, dt),
+                 top_initial_params(mask, calib, s, up_angle, dt))
+        inits = [p0 for p0 in cands if p0 is not None and np.all(np.isfinite(p0))]
+    best = best_lp = None
+    if local:
+        # one evaluation: the tracked configuration, samples around it and the detection hypotheses
+        S0 = np.stack(local)
+        Pl = np.concatenate([S0] + [_perturb(rng, p0, max(8, (n_samples // 2) // len(local)), 1.0, unit) for p0 in local]
+                            + ([np.stack(inits)] if inits else []))
+        lp, _, tmp_lp = score_params(Pl, mask, calib, s, up_angle, measured, predicted, fore, with_temporal=True)
+        n_inits = len(inits)
+        static = lp - tmp_lp  # the image evidence and the body priors, without the tracking prior
+        li = static[len(lp) - n_inits:] if n_inits else np.zeros(0)
+        lp_loc = lp[: len(lp) - n_inits]
+        order = np.argsort(-lp_loc)[:2]
+        best, best_lp = Pl[order], lp_loc[order]
+        best_static = float(static[order[0]])
+        # an initialisation that explains the image better than the tracked configuration (a
+        # tracking trap) triggers the full search
+        need_full = best_lp[0] < accept_logp * 0.35 or (n_inits and li.max() > best_static - 0.5)
+    else:
+        need_full = True
+        best_static = -np.inf
+    if need_full and inits:
+        starts = ([best[0]] if best is not None else []) + inits
+        best2, lp2 = search(starts, n_samples, n_iter)
+        if best is None or lp2[0] > best_lp[0]:
+            best, best_lp = best2, lp2
+        else:
+            _, _, t2 = score_params(best2[:1], mask, calib, s, up_angle, measured, predicted, fore, with_temporal=True)
+            if float(lp2[0] - t2[0]) > best_static + 2.0:  # much better evidence: leave the trap
+                predicted = None
+                best, best_lp = best2, lp2 - t2
+    if best is None:
         return None
-    unit = 0.03 * s  # 3 cm
-    P = np.concatenate([np.stack(starts)] + [_perturb(rng, p0, n_samples // len(starts), 1.0, unit) for p0 in starts])
-    lp, _ = score_params(P, mask, calib, s, up_angle, measured, predicted)
-    order = np.argsort(-lp)[:2]
-    best, best_lp = P[order], lp[order]
-    for it in range(n_iter):
-        scale = 0.6 ** (it + 1)
-        Q = np.concatenate([best] + [_perturb(rng, b, n_samples // 2, scale, unit) for b in best])
-        lq, _ = score_params(Q, mask, calib, s, up_angle, measured, predicted)
-        order = np.argsort(-lq)[:2]
-        best, best_lp = Q[order], lq[order]
-    p = best[0].copy()
+    p, lp_final = refine(best[0], float(best_lp[0]), 1)
+    p = p.copy()
     p[_AL] = (p[_AL] + math.pi) % (2 * math.pi) - math.pi
     p[_AL] += up_angle  # store the absolute image angle
-    return HNTTemplate(p, float(best_lp[0]), bool(best_lp[0] > accept_logp), s, calib)
+    return HNTTemplate(p, lp_final, bool(lp_final > accept_logp), s, calib, fore=fore)

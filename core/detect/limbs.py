@@ -1,0 +1,524 @@
+"""Limb detection, labeling and fitting for self-occluded configurations (thesis Sec. 3.2.6-3.2.7).
+
+All arrays are on the working-grid crop of the subject (see :mod:`.grid`).
+
+- :func:`trunk_depth_model`: the trunk's surface depth ``z(u, v)``, a least-squares plane plus a
+  curvature term across the body, refitted without the pixels in front of it; it gives the
+  trunk depth behind an arm and the depth of the joint plane;
+- :func:`depth_slices`: Sec. 3.2.7 step 3: a slicing plane moves from the camera towards the
+  trunk; connected blobs in front of it are limb candidates until a blob grows too large to be
+  an arm (``R_5``, ``R_6``);
+- :func:`candidate_regions`: limb pixels beside the trunk (open arms / legs, ``R_1``, ``R_2``:
+  the foreground outside the HNT template) and in front of it, split into upper and lower body
+  at the crotch line of the waist template (Sec. 3.2.6);
+- :func:`label_limbs`: the two-slice Bayesian labeling of Eq. 3.16-3.21 (temporal: distance to
+  the predicted limb and depth histogram, Eq. 3.17-3.18; spatial: share of a region over the
+  left / right half of the torso, Eq. 3.19-3.20; hybrid, Eq. 3.21) and the occlusion states of
+  Eq. 3.22-3.23;
+- :func:`fit_limbs` / :func:`fit_limb_geodesic`: the per-limb fit of Eq. 3.24-3.25, here in 3D:
+  the labelled pixels are ordered by their geodesic distance (metres, over the 3D points) from the
+  limb's root into a medial polyline (surface points pushed back by the limb radius along their
+  rays), and the articulated limb (root -> elbow / knee -> wrist / ankle, lengths from the body
+  calibration) is laid along it, so foreshortened limbs keep their true segment lengths; the
+  thesis's 2D criterion ``E = N01 + N10 + w |l1 - l2|`` becomes "the joints lie on the medial line
+  at the calibrated lengths", with the elbow of an arm pointing at the camera from two-link
+  inverse kinematics; joints that are only guessed (tip, extrapolation, inverse kinematics) are
+  flagged not ``reliable`` and reported as predicted.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .skeleton import geodesic_distance
+
+__all__ = ["LIMBS", "LIMB_KEYPOINTS", "TrunkModel", "trunk_depth_model", "depth_slices", "LimbFit",
+           "fit_limbs", "fit_limb_geodesic", "limb_sources", "label_limbs", "capsule_distance", "LimbPrediction",
+           "depth_histogram"]
+
+#: limb names in label order (label id = 3 + index; 1 = head, 2 = trunk)
+LIMBS = ("left_arm", "right_arm", "left_leg", "right_leg")
+#: key-point indices (KEYPOINT_NAMES) of each limb's root, middle and end joint
+LIMB_KEYPOINTS = {"left_arm": (2, 4, 6), "right_arm": (3, 5, 7), "left_leg": (8, 10, 12), "right_leg": (9, 11, 13)}
+LABEL_HEAD, LABEL_TRUNK = 1, 2
+
+
+@dataclass(frozen=True, eq=False)
+class TrunkModel:
+    """Trunk front-surface depth ``z = c0 + c1 (u - u0) + c2 (v - v0) + c3 s^2`` (metres; ``s`` the
+    lateral grid-pixel offset from the torso axis); ``rms_m`` fit residual; ``n`` pixels used."""
+
+    coef: np.ndarray
+    origin: np.ndarray
+    side: np.ndarray
+    rms_m: float
+    n: int
+
+    def depth(self, u: np.ndarray, v: np.ndarray, lateral: bool = True) -> np.ndarray:
+        du, dv = u - self.origin[0], v - self.origin[1]
+        z = self.coef[0] + self.coef[1] * du + self.coef[2] * dv
+        if lateral:
+            s = du * self.side[0] + dv * self.side[1]
+            z = z + self.coef[3] * s * s
+        return z
+
+
+def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, side: np.ndarray,
+                      px_per_m: float) -> TrunkModel | None:
+    """Fit :class:`TrunkModel` to the valid depths ``z`` (crop) inside ``region`` (bool)."""
+    vs, us = np.nonzero(region & (z > 0))
+    if vs.size < 12:
+        return None
+    zz = z[vs, us].astype(np.float64)
+    du, dv = us - origin[0], vs - origin[1]
+    s = du * side[0] + dv * side[1]
+    A = np.stack((np.ones_like(du, dtype=np.float64), du, dv, s * s), axis=1)
+    keep = np.abs(zz - np.median(zz)) < 0.25
+    coef = np.array([np.median(zz), 0, 0, 0], dtype=np.float64)
+    for _ in range(3):
+        if np.count_nonzero(keep) < 8:
+            break
+        coef, *_ = np.linalg.lstsq(A[keep], zz[keep], rcond=None)
+        # curvature of a human trunk: the sides recede, never bulge towards the camera
+        coef[3] = min(max(coef[3], 0.0), 0.25 / max(px_per_m, 1e-6) ** 2 * 4)
+        r = zz - A @ coef
+        mad = 1.4826 * np.median(np.abs(r[keep])) + 0.01
+        keep = (r > -2.5 * mad) & (r < 3.0 * mad)  # arms in front (negative residual) drop out
+    r = zz - A @ coef
+    rms = float(np.sqrt(np.mean(r[keep] ** 2))) if np.any(keep) else float("nan")
+    return TrunkModel(coef, np.asarray(origin, np.float64), np.asarray(side, np.float64), rms,
+                      int(np.count_nonzero(keep)))
+
+
+def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: TrunkModel, min_front_m: float,
+                 step_m: float, max_blob_px: float) -> tuple[np.ndarray, float]:
+    """Depth slicing (Sec. 3.2.7 step 3): foreground pixels of ``region`` in front of the trunk.
+
+    The slicing plane starts 0.6 m in front of the trunk surface and moves back in ``step_m``
+    steps down to ``min_front_m``; the blobs in front of it are kept until one of them grows over
+    ``max_blob_px`` pixels (then it is the trunk itself showing through). Returns the blob mask and
+    the slice depth reached (metres in front of the trunk; inf when nothing is in front).
+    """
+    vs, us = np.nonzero(region & mask & (z > 0))
+    out = np.zeros(mask.shape, bool)
+    if vs.size == 0:
+        return out, math.inf
+    front = model.depth(us.astype(np.float64), vs.astype(np.float64)) - z[vs, us]
+    if not np.any(front > min_front_m):
+        return out, math.inf
+    levels = np.arange(min(0.6, float(front.max())), min_front_m - 1e-9, -step_m)
+    if levels.size == 0 or levels[-1] > min_front_m + 1e-9:
+        levels = np.r_[levels, min_front_m]
+    reached = math.inf
+    img = np.zeros(mask.shape, np.uint8)
+    for lev in levels:
+        sel = front > lev
+        if not sel.any():
+            continue
+        img[:] = 0
+        img[vs[sel], us[sel]] = 1
+        n, lab, st, _ = cv2.connectedComponentsWithStats(img, connectivity=8)
+        if n > 1 and st[1:, cv2.CC_STAT_AREA].max() > max_blob_px:
+            break
+        out = img.astype(bool)
+        reached = float(lev)
+    return out, reached
+
+
+def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Distance (grid px) of pixels (u, v) to the edge of a 2D capsule chain (Eq. 3.18): 0 inside.
+
+    pts: (K, 2) chain vertices; radii: (K - 1,) segment half widths (px).
+    """
+    best = np.full(u.shape, np.inf)
+    for a, b, r in zip(pts[:-1], pts[1:], radii):
+        ab = b - a
+        L2 = float(ab @ ab)
+        if L2 < 1e-9:
+            t = np.zeros(u.shape)
+        else:
+            t = np.clip(((u - a[0]) * ab[0] + (v - a[1]) * ab[1]) / L2, 0.0, 1.0)
+        d = np.hypot(u - (a[0] + t * ab[0]), v - (a[1] + t * ab[1])) - r
+        best = np.minimum(best, d)
+    return np.maximum(best, 0.0)
+
+
+@dataclass(eq=False)
+class LimbPrediction:
+    """What the tracker expects of one limb in this frame (grid-crop pixels / metres).
+
+    chain_uv: (4, 2) root, middle joint, end joint, tip; radii_px: (3,); depth_hist: (B,)
+    histogram of the limb's depths relative to its root (bins of ``hist_bin_m`` from
+    ``hist_lo_m``); tracked: the limb was visible in the last frame (``O^{t-1} = 0``);
+    area_px: predicted projected area ``A`` of Eq. 3.22-3.23; root_depth_m: root depth.
+    """
+
+    chain_uv: np.ndarray
+    radii_px: np.ndarray
+    depth_hist: np.ndarray | None
+    tracked: bool
+    area_px: float
+    root_depth_m: float
+
+
+HIST_LO_M, HIST_BIN_M, HIST_N = -0.9, 0.03, 50
+
+
+def depth_histogram(dz: np.ndarray) -> np.ndarray:
+    """Smoothed, normalised histogram (HIST_N,) of depths relative to the limb root (H of Eq. 3.17)."""
+    idx = np.clip(((dz - HIST_LO_M) / HIST_BIN_M).astype(int), 0, HIST_N - 1)
+    h = np.bincount(idx, minlength=HIST_N).astype(np.float64)
+    h = np.convolve(h, np.array([0.25, 0.5, 1.0, 0.5, 0.25]), mode="same")
+    h /= max(h.max(), 1e-9)
+    return 0.05 + 0.95 * h
+
+
+def _hist_lookup(hist: np.ndarray | None, dz: np.ndarray) -> np.ndarray:
+    if hist is None:
+        return np.ones(dz.shape)
+    idx = np.clip(((dz - HIST_LO_M) / HIST_BIN_M).astype(int), 0, HIST_N - 1)
+    return hist[idx]
+
+
+def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], preds: dict[str, LimbPrediction | None],
+                side_sign: dict[str, np.ndarray], px_per_m: float, gamma_per_m: float,
+                min_region_px: float, max_dist_px: float) -> dict[str, np.ndarray]:
+    """Assign candidate pixels to limbs (Eq. 3.16-3.21); returns a bool mask per limb.
+
+    cand: (h, w) bool candidate pixels; groups: ``"arms"`` / ``"legs"`` -> bool mask of the pixels
+    that may belong to that group (upper / lower body); preds: per limb its prediction (tracked,
+    or a neutral-pose guess with ``tracked=False``) or None; side_sign: per limb a (h, w) float,
+    positive on the limb's side of the trunk axis / hip midline (grid px).
+
+    Each pixel ``x`` of a group goes to the limb with the larger weight
+    ``w_k(x) = T_k(x) S_k(x)``: the temporal term ``T_k = exp(-gamma d_k(x)) H_k(I_x)`` of
+    Eq. 3.17-3.18 for a limb tracked in the last frame, and the spatial context ``S_k``, the side of
+    the trunk the pixel lies on (Eq. 3.19-3.20, a soft step across the axis). When both limbs are
+    tracked the temporal term dominates (case P1 of Eq. 3.16), when neither is the spatial one
+    (P2), and a region that does not overlap the enlarged tracked limb goes to the untracked one
+    (P3 / P4, Eq. 3.21), which is how a limb reappears.
+    """
+    out = {k: np.zeros(cand.shape, bool) for k in LIMBS}
+    gamma_px = gamma_per_m / px_per_m
+    soft_px = 0.04 * px_per_m
+    for gname, (ka, kb) in (("arms", ("left_arm", "right_arm")), ("legs", ("left_leg", "right_leg"))):
+        gmask = groups.get(gname)
+        if gmask is None:
+            continue
+        region_mask = cand & gmask
+        n, lab, st, _ = cv2.connectedComponentsWithStats(region_mask.view(np.uint8), connectivity=8)
+        keep = np.zeros(n, bool)
+        keep[1:] = st[1:, cv2.CC_STAT_AREA] >= min_region_px
+        if not keep.any():
+            continue
+        sel = keep[lab]
+        vs, us = np.nonzero(sel)
+        labs = lab[vs, us]
+        uf, vf = us.astype(np.float64), vs.astype(np.float64)
+        zz = z[vs, us].astype(np.float64)
+        w = {}
+        dist = {}
+        for k in (ka, kb):
+            pr = preds.get(k)
+            sk = 0.5 + 0.5 * np.tanh(side_sign[k][vs, us] / soft_px)  # spatial context (Eq. 3.19-3.20)
+            if pr is None:
+                w[k] = 0.05 * sk
+                dist[k] = np.full(vs.shape, np.inf)
+                continue
+            d = capsule_distance(uf, vf, pr.chain_uv, pr.radii_px)
+            dist[k] = d
+            if pr.tracked:  # Eq. 3.17-3.18
+                w[k] = np.exp(-gamma_px * d) * _hist_lookup(pr.depth_hist, zz - pr.root_depth_m) * (0.35 + 0.65 * sk)
+            else:
+                w[k] = np.exp(-0.3 * gamma_px * d) * sk * 0.5
+        is_a = w[ka] >= w[kb]
+        ta = preds.get(ka) is not None and preds[ka].tracked
+        tb = preds.get(kb) is not None and preds[kb].tracked
+        if ta != tb:
+            # Eq. 3.21: a region clear of the enlarged tracked limb belongs to the other limb
+            kt = ka if ta else kb
+            d_t = dist[kt]
+            near_t = d_t <= 0.5 * max_dist_px
+            ov = np.bincount(labs, weights=near_t.astype(np.float64), minlength=n) \
+                / np.maximum(np.bincount(labs, minlength=n), 1)
+            clear = ov[labs] < 0.3
+            if ta:
+                is_a &= ~clear
+            else:
+                is_a |= clear
+        out[ka][vs[is_a], us[is_a]] = True
+        out[kb][vs[~is_a], us[~is_a]] = True
+    return out
+
+
+@dataclass(eq=False)
+class LimbFit:
+    """Result of :func:`fit_limb_geodesic` (camera frame metres; NaN rows where not found).
+
+    joints: (3, 3) root, middle (elbow / knee), end (wrist / ankle) joint centres; tip: (3,)
+    found: (3,) bool which joints were observed; polyline: (n, 3) medial axis points;
+    polyline_uv: (n, 2) their grid-crop pixels; reach_m: 3D distance from the root to the tip;
+    n_px: labelled pixels used; coverage: length of the medial line over the two segments' (<= 1);
+    reliable: (3,) bool, joints found by the lengths along a medial line that reaches them (the
+    others, placed at the tip, extrapolated or by inverse kinematics, are kept for tracking but
+    not reported as observed: measured on simulated clips they are wrong by over 15 cm in 40-100 %
+    of the frames).
+    """
+
+    joints: np.ndarray
+    tip: np.ndarray
+    found: np.ndarray
+    polyline: np.ndarray
+    polyline_uv: np.ndarray
+    reach_m: float
+    n_px: int
+    coverage: float
+    depth_hist: np.ndarray | None = None
+    bend: float = 0.0
+    notes: list = field(default_factory=list)
+    reliable: np.ndarray = field(default_factory=lambda: np.ones(3, bool))
+
+
+def _point_at_distance(poly: np.ndarray, centre: np.ndarray, dist: float, start: int) -> tuple[np.ndarray | None, int]:
+    """First point along ``poly`` (from index ``start``) at 3D distance ``dist`` from ``centre``
+    (linear interpolation between the polyline vertices); (None, -1) when never reached."""
+    d = np.linalg.norm(poly - centre[None], axis=1)
+    idx = np.nonzero(d[start:] >= dist)[0]
+    if idx.size == 0:
+        return None, -1
+    j = start + int(idx[0])
+    if j == 0:
+        return poly[0].copy(), 0
+    d0, d1 = d[j - 1], d[j]
+    t = 0.0 if d1 - d0 < 1e-9 else float(np.clip((dist - d0) / (d1 - d0), 0.0, 1.0))
+    return poly[j - 1] + t * (poly[j] - poly[j - 1]), j
+
+
+def _along_segment(poly: np.ndarray, start: np.ndarray, length: float, lo: float, hi: float, fallback: np.ndarray,
+                   allowed: np.ndarray | None = None) -> np.ndarray:
+    """``start + length * d`` with ``d`` the mean direction from ``start`` to the polyline vertices
+    lying ``lo``-``hi`` of ``length`` away (the segment's own axis); ``fallback`` when too few."""
+    d = np.linalg.norm(poly - start[None], axis=1)
+    sel = (d >= lo * length) & (d <= hi * length)
+    if allowed is not None:
+        sel &= allowed
+    if np.count_nonzero(sel) < 2:
+        return fallback
+    u = (poly[sel] - start[None]) / d[sel, None]
+    m = u.mean(axis=0)
+    n = float(np.linalg.norm(m))
+    if n < 0.5:
+        return fallback
+    return start + length * m / n
+
+
+def limb_sources(limb_mask: np.ndarray, P: np.ndarray, root_uv: np.ndarray) -> np.ndarray | None:
+    """Start pixels of a limb's geodesic distance: its pixels nearest to the root joint whose depth
+    agrees with the limb near the root (a stray pixel of another depth never starts it)."""
+    vs, us = np.nonzero(limb_mask & (P[..., 2] > 0))
+    if vs.size < 4:
+        return None
+    zl = P[vs, us, 2].astype(np.float64)
+    dd = (us - root_uv[0]) ** 2 + (vs - root_uv[1]) ** 2
+    near_root = dd <= np.partition(dd, int(0.15 * (dd.size - 1)))[int(0.15 * (dd.size - 1))] + 1.0
+    z_ref = float(np.median(zl[near_root]))
+    okz = np.abs(zl - z_ref) < 0.15
+    if not okz.any():
+        return None
+    dmin = float(dd[okz].min())
+    close = okz & (dd <= (math.sqrt(dmin) + 1.5) ** 2)
+    src = np.zeros(limb_mask.shape, bool)
+    src[vs[close], us[close]] = True
+    return src
+
+
+def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths: dict, radii: dict,
+              grid_px_m: float, depth_jump_m: float, end_lengths: dict | None = None) -> dict[str, "LimbFit | None"]:
+    """:func:`fit_limb_geodesic` for several limbs with one geodesic-distance computation (disjoint
+    masks): masks, roots ((uv, cam) per limb), lengths, radii and end_lengths are keyed by limb."""
+    lab = np.zeros(P.shape[:2], np.int32)
+    src = np.zeros(P.shape[:2], bool)
+    names = [k for k in masks if masks[k].any() and np.all(np.isfinite(roots[k][1]))]
+    for i, k in enumerate(names):
+        sk = limb_sources(masks[k], P, roots[k][0])
+        if sk is None:
+            continue
+        lab[masks[k] & (P[..., 2] > 0)] = i + 1
+        src |= sk
+    out: dict = {k: None for k in masks}
+    if not src.any():
+        return out
+    gv, gu, g = geodesic_distance(lab > 0, src, P, max_step_m=depth_jump_m, labels=lab)
+    lv = lab[gv, gu]
+    for i, k in enumerate(names):
+        sel = (lv == i + 1) & np.isfinite(g)
+        if np.count_nonzero(sel) < 4:
+            continue
+        out[k] = fit_limb_geodesic(gv[sel], gu[sel], g[sel], P, roots[k][1], lengths[k], radii[k], grid_px_m,
+                                   None if end_lengths is None else end_lengths.get(k))
+    return out
+
+
+def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarray) -> np.ndarray | None:
+    """Two-link inverse kinematics: the elbow on the circle |E - S| = l1, |E - W| = l2 nearest to the
+    limb's medial line (or, with nothing near, the lowest and farthest point: hidden below / behind)."""
+    d_vec = W - S
+    d = float(np.linalg.norm(d_vec))
+    if d < 1e-6:
+        return None
+    n = d_vec / d
+    if d >= l1 + l2:
+        return S + n * l1 * d / (l1 + l2)
+    if d <= abs(l1 - l2):
+        return None
+    a = (l1 * l1 - l2 * l2 + d * d) / (2 * d)
+    rho = math.sqrt(max(l1 * l1 - a * a, 0.0))
+    c = S + n * a
+    ref = np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    u = np.cross(n, ref)
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    th = np.linspace(0, 2 * np.pi, 36, endpoint=False)
+    C = c[None] + rho * (np.cos(th)[:, None] * u[None] + np.sin(th)[:, None] * v[None])
+    dist = np.min(np.linalg.norm(C[:, None, :] - poly[None], axis=2), axis=1)
+    if dist.min() < 0.08:
+        return C[int(np.argmin(dist))]
+    return C[int(np.argmax(C[:, 1] + 0.5 * C[:, 2]))]
+
+
+def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, root_cam: np.ndarray,
+                      lengths_m: tuple[float, float], radii_m: tuple[float, float], grid_px_m: float,
+                      end_m: float | None = None) -> "LimbFit | None":
+    """Articulated fit of one limb (Eq. 3.24-3.25 in 3D, see module notes).
+
+    gv, gu, g: the limb's pixels (crop rows / columns) and their geodesic distance (metres) from
+    the limb's root end; P: (h, w, 3) crop points; root_cam: the root joint (shoulder / hip) in the
+    camera frame; lengths_m: (upper, lower) segment lengths; radii_m: their radii; grid_px_m: grid
+    pixel size at the limb; end_m: hand length (arms: the wrist also from the finger tips).
+    """
+    n_px = int(gv.size)
+    pts = P[gv, gu].astype(np.float64)
+    # geodesic bins -> medial polyline (the data of Eq. 3.24 on the limb's own pixels); each bin's
+    # point is the mean of its pixels within 8 cm of the bin's median depth (no single pixel decides)
+    bw = max(0.025, 1.3 * grid_px_m)
+    b = (g / bw).astype(np.int64)
+    nb = int(b.max()) + 1
+    order = np.lexsort((pts[:, 2], b))
+    bs = b[order]
+    starts = np.searchsorted(bs, np.arange(nb))
+    ends = np.searchsorted(bs, np.arange(nb), side="right")
+    cnt_all = ends - starts
+    has = cnt_all > 0
+    zmed = np.zeros(nb)
+    zmed[has] = pts[order[(starts[has] + ends[has] - 1) // 2], 2]
+    inl = np.abs(pts[:, 2] - zmed[b]) < 0.08
+    cnt = np.bincount(b[inl], minlength=nb).astype(np.float64)
+    keep = cnt > 0
+    if np.count_nonzero(keep) < 2:
+        return None
+    mean = np.stack([np.bincount(b[inl], weights=pts[inl, i], minlength=nb) for i in range(3)], axis=1)[keep] \
+        / cnt[keep, None]
+    uvm = np.stack((np.bincount(b[inl], weights=gu[inl], minlength=nb),
+                    np.bincount(b[inl], weights=gv[inl], minlength=nb)), axis=1)[keep] / cnt[keep, None]
+    # surface points -> axis: push back along the viewing ray by ~pi/4 of the radius (the mean
+    # depth of a cylinder's visible half lies pi/4 r in front of its axis)
+    r_axis = np.full(len(mean), radii_m[0])
+    gm = (np.arange(nb)[keep] + 0.5) * bw
+    r_axis[gm > lengths_m[0] * 0.9] = radii_m[1]
+    ray = mean / np.linalg.norm(mean, axis=1, keepdims=True)
+    poly = mean + ray * (0.785 * r_axis)[:, None]
+    weight = cnt[keep]
+    # a vertex far off the depth of both neighbours is an outlier (flying pixels, a crossing limb)
+    if len(poly) >= 3:
+        zp = poly[:, 2]
+        med3 = np.median(np.stack((np.r_[zp[0], zp[:-1]], zp, np.r_[zp[1:], zp[-1]])), axis=0)
+        good = np.abs(zp - med3) < 0.1
+        poly, uvm, weight = poly[good], uvm[good], weight[good]
+    # drop a bin holding a single stray pixel at the far end
+    if len(poly) > 3 and weight[-1] <= 1:
+        poly, uvm, weight = poly[:-1], uvm[:-1], weight[:-1]
+    if len(poly) < 2:
+        return None
+    l1, l2 = lengths_m
+    joints = np.full((3, 3), np.nan)
+    found = np.zeros(3, bool)
+    joints[0] = root_cam
+    found[0] = True
+    tip = poly[-1].copy()
+    reach = float(np.linalg.norm(tip - root_cam))
+    notes = []
+    # (a) by lengths from the root: the elbow / knee where the medial line is l1 from the root,
+    # along the upper segment's own axis; the end joint l2 further along the lower segment's axis
+    E, j = _point_at_distance(poly, root_cam, l1, 0)
+    if E is None:
+        if reach >= 0.75 * l1:
+            E, j = poly[-1].copy(), len(poly) - 1  # the lower segment is hidden or folded back
+            notes.append("mid at tip")
+    else:
+        E = _along_segment(poly, root_cam, l1, 0.4, 0.95, E)
+    W = None
+    if E is not None:
+        W, _ = _point_at_distance(poly, E, l2, max(j, 0))
+        beyond = np.zeros(len(poly), bool)
+        beyond[max(j, 0):] = True
+        if W is None:
+            far = float(np.linalg.norm(poly[-1] - E))
+            if far >= 0.6 * l2:
+                W = _along_segment(poly, E, l2, 0.15, min(0.75, 0.85 * far / l2), poly[-1].copy(), beyond)
+                notes.append("end extrapolated")
+        else:
+            # the lower segment's direction from 15-75 % of its length: hands and feet, which bend
+            # away from the segment, do not pull the end joint
+            W = _along_segment(poly, E, l2, 0.15, 0.75, W, beyond)
+    # (b) arms: the wrist a hand's length back from the finger tips along the medial line; when the
+    # hand is seen (the line reaches far enough) it decides, and the elbow follows from the two
+    # segment lengths (the elbow of an arm pointing at the camera is hidden behind its hand)
+    if end_m is not None and len(poly) >= 2:
+        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(poly[::-1], axis=0), axis=1))]
+        back = end_m - 0.5 * bw
+        if arc[-1] > back:
+            k = int(np.searchsorted(arc, back))
+            t = (back - arc[k - 1]) / max(arc[k] - arc[k - 1], 1e-9)
+            rp = poly[::-1]
+            Wb = rp[k - 1] + t * (rp[k] - rp[k - 1])
+            hand_seen = reach >= l1 + 0.6 * l2
+            if W is None or (hand_seen and np.linalg.norm(Wb - W) > 0.06):
+                W = Wb
+                notes.append("end from tip")
+            elif np.linalg.norm(Wb - W) <= 0.06:
+                W = 0.5 * (W + Wb)
+        if W is not None:
+            Ei = _elbow_ik(root_cam, W, l1, l2, poly)
+            if Ei is not None and (E is None or abs(np.linalg.norm(W - E) - l2) > 0.06):
+                E = Ei
+                notes.append("mid by IK")
+    bend = 0.0
+    if E is not None:
+        joints[1] = E
+        found[1] = True
+    if W is not None and E is not None:
+        joints[2] = W
+        found[2] = True
+        u1, u2 = E - root_cam, W - E
+        den = np.linalg.norm(u1) * np.linalg.norm(u2)
+        if den > 1e-9:
+            bend = float(math.degrees(math.acos(np.clip(u1 @ u2 / den, -1, 1))))
+    # coverage: how much of the two segments the medial line spans (a crude stand-in for N01 + N10)
+    coverage = float(min(1.0, len(poly) * bw / max(l1 + l2, 1e-6)))
+    reliable = found.copy()
+    if end_m is None:  # legs: the feet make the extrapolated ankle reliable
+        notes_checked = [n for n in notes if n != "end extrapolated"]
+    else:
+        notes_checked = notes
+    if "mid at tip" in notes_checked:
+        reliable[1:] = False
+    if "mid by IK" in notes:
+        reliable[1] = False
+        if "end from tip" in notes and reach < l1 + 0.8 * l2:
+            reliable[2] = False
+    if "end extrapolated" in notes_checked:
+        reliable[2] = False
+    return LimbFit(joints, tip, found, poly, uvm, reach, n_px, coverage, bend=bend, notes=notes, reliable=reliable)

@@ -1,0 +1,710 @@
+"""The key-point detector and tracker: thesis Fig. 3.1, steps 2-11, frame by frame.
+
+:class:`KeypointDetector` keeps the state between frames (floor plane, the subject's position,
+the HNT configuration, each limb's configuration, depth histogram and occlusion state, the body
+calibration, key-point histories) and turns one depth frame into a
+:class:`~depth_mocap.core.keypoints.FrameKeypoints`. :func:`track_clip` runs it over a clip.
+
+Per frame: segmentation (Sec. 3.2.2) -> HNT template (Sec. 3.2.3) -> skeleton analysis and the
+non-occluded-configuration / T-pose test (Sec. 3.2.4-3.2.5; a T-pose or any non-occluded frame
+also calibrates the body dimensions and (re-)initialises the limbs) -> otherwise upper / lower body
+separation, open-arm regions, depth slicing and two-slice Bayesian labeling with occlusion states
+(Sec. 3.2.6-3.2.7) -> per-limb fit (Eq. 3.24-3.25) -> 3D key-points (:mod:`.export`).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..camera import Intrinsics
+from ..errors import ClipFormatError, ConfigError
+from ..keypoints import KEYPOINT_NAMES, FrameKeypoints, KeypointTrack
+from ..progress import Progress
+from .body import STATURE_RATIOS, BodyCalibration
+from .calibrate import combine, measure_frame
+from .config import DetectConfig
+from .export import SOURCE_CONFIDENCE, KeypointHistory
+from .grid import WorkGrid, reduce_factor, sanitize_depth
+from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, depth_histogram, depth_slices, fit_limbs,
+                    label_limbs, trunk_depth_model)
+from .segment import FloorPlane, Segmentation, segment_person
+from .skeleton import SkeletonAnalysis, analyse_skeleton
+from .template import HNTTemplate, fit_template
+
+__all__ = ["KeypointDetector", "track_clip", "STAGES"]
+
+#: timed stages (``diagnostics["timing_s"]``)
+STAGES = ("segment", "template", "skeleton", "occlusion", "export")
+N_KP = len(KEYPOINT_NAMES)
+_HEAD, _WAIST, _LSH, _RSH, _LHIP, _RHIP = 0, 1, 2, 3, 8, 9
+_ARMS = ("left_arm", "right_arm")
+_LEGS = ("left_leg", "right_leg")
+
+
+@dataclass
+class _LimbState:
+    """Last frame's configuration of one limb (camera metres)."""
+
+    chain_cam: np.ndarray | None = None   # (4, 3) root, middle, end, tip
+    visible: bool = False                 # O^{t-1} = 0
+    hist: np.ndarray | None = None        # depth histogram relative to the root (Eq. 3.17)
+    last_seen_s: float = -math.inf
+
+
+@dataclass
+class _Calibrator:
+    """Measurements collected from calibration frames (median over frames)."""
+
+    frames: list
+    n_tpose: int = 0
+    n_open: int = 0
+
+
+class KeypointDetector:
+    """Frame-by-frame key-point detection and tracking (module notes).
+
+    intrinsics: the depth camera; config: :class:`DetectConfig`. Call :meth:`process` on the
+    frames in order; :attr:`calibration` holds the body dimensions once measured; :meth:`overlay`
+    draws the last frame's analysis.
+    """
+
+    def __init__(self, intrinsics: Intrinsics, config: DetectConfig | None = None) -> None:
+        if not isinstance(intrinsics, Intrinsics):
+            raise ConfigError(f"intrinsics must be a core.camera.Intrinsics, got {type(intrinsics).__name__}")
+        cfg = DetectConfig() if config is None else config
+        if not isinstance(cfg, DetectConfig):
+            raise ConfigError(f"config must be a DetectConfig, got {type(cfg).__name__}")
+        self.intrinsics = intrinsics
+        self.config = cfg
+        self.calibration: BodyCalibration | None = None
+        self._rng = np.random.default_rng(0)
+        self.reset()
+
+    # -- state ----------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the subject (tracking restarts; the floor and the calibration are kept)."""
+        self._floor: FloorPlane | None = getattr(self, "_floor", None)
+        self._person_c: np.ndarray | None = None
+        self._roi: tuple[int, int, int, int] | None = None
+        self._k: int | None = None
+        self._tpl_full: np.ndarray | None = None  # template params in full-image pixels (abs alpha)
+        self._limbs = {k: _LimbState() for k in LIMBS}
+        self._hist = KeypointHistory()
+        self._last_person_s = -math.inf
+        self._stature_guess: float | None = None
+        self._heights: list = []
+        self._fore = 1.0
+        self._steady = 0
+        self._last_config = ""
+        self._n_frames = getattr(self, "_n_frames", 0)
+        self._axis_cache: np.ndarray | None = None
+        if not hasattr(self, "_cal"):
+            self._cal = _Calibrator([])
+        self._last: dict = {}
+
+    def overlay(self) -> np.ndarray:
+        """(H, W, 3) uint8 BGR debug image of the last processed frame (:mod:`.overlay`)."""
+        from .overlay import draw_overlay
+
+        return draw_overlay(self._last, self.intrinsics)
+
+    def _body(self) -> BodyCalibration:
+        if self.calibration is not None:
+            return self.calibration
+        h = self._stature_guess if self._stature_guess is not None else self.config.default_height_m
+        return BodyCalibration.from_height(h)
+
+    # -- the per-frame pipeline --------------------------------------------------------------
+    def process(self, depth_m: np.ndarray, time_s: float = 0.0, index: int = 0) -> FrameKeypoints:
+        """Key-points of one depth frame (H, W) float metres (0 / NaN = invalid); see module notes."""
+        cfg = self.config
+        intr = self.intrinsics
+        timing = {s: 0.0 for s in STAGES}
+        t0 = time.perf_counter()
+        arr = np.asarray(depth_m) if depth_m is not None else np.zeros((intr.height, intr.width), np.float32)
+        if arr.ndim != 2 or arr.shape != (intr.height, intr.width):
+            raise ClipFormatError(
+                f"depth frame {index} has shape {arr.shape} but the camera is {intr.width}x{intr.height}; "
+                "pass frames of the clip the detector was built for"
+            )
+        if not np.issubdtype(arr.dtype, np.number):
+            raise ClipFormatError(f"depth frame {index} must hold numbers (metres), got dtype {arr.dtype}")
+        try:
+            time_s = float(time_s)
+        except (TypeError, ValueError):
+            raise ConfigError(f"time_s must be a number of seconds, got {time_s!r}") from None
+        if not math.isfinite(time_s):
+            time_s = float(index)
+        d = sanitize_depth(arr, cfg.min_depth_m, cfg.max_depth_m)
+        valid = d > 0
+        if not valid.any():
+            timing["segment"] = time.perf_counter() - t0
+            return self._no_person(index, time_s, timing, "no valid depth", None)
+        zref = float(self._person_c[2]) if self._person_c is not None else float(np.median(d[valid][::7]))
+        k = reduce_factor(intr, zref, cfg.grid_m)
+        if self._k is not None and abs(k - self._k) <= 1:
+            kk = cfg.grid_m * 0.5 * (intr.fx + intr.fy) / max(zref, 0.3)
+            if abs(kk - self._k) < 0.75:
+                k = self._k  # hysteresis: keep the grid while the subject stays near
+        # while tracking, only a region of interest around the subject (0.4 m of margin)
+        roi = None
+        if self._roi is not None and self._k is not None and k == self._k:
+            roi = self._roi
+        grid = WorkGrid.build(d, intr, k, roi)
+        self._n_frames += 1
+        refit = self._floor is None or self._n_frames % 30 == 0
+        seg = segment_person(grid, cfg, self._floor, self._person_c, refit_floor=refit)
+        if roi is not None and (not seg.found or self._touches_border(seg, grid)):
+            grid = WorkGrid.build(d, intr, k)  # the subject left the region: the whole image
+            seg = segment_person(grid, cfg, self._floor, self._person_c, refit_floor=refit)
+        self._floor = seg.floor if seg.floor is not None else self._floor
+        self._roi = self._roi_from(seg, grid) if seg.found else None
+        timing["segment"] = time.perf_counter() - t0
+        if not seg.found:
+            return self._no_person(index, time_s, timing, seg.reason, grid, seg)
+        if time_s - self._last_person_s > cfg.lost_after_s and self._last_person_s > -math.inf:
+            self._restart_tracking()
+        self._last_person_s = time_s
+        self._k = k
+        self._person_c = seg.centroid_cam_m
+        return self._analyse(grid, seg, index, time_s, timing)
+
+    def _touches_border(self, seg: Segmentation, grid: WorkGrid) -> bool:
+        """The subject reaches the edge of a region of interest that is not the image's edge."""
+        u0, v0, u1, v1 = seg.bbox
+        h, w = grid.shape
+        x0, y0 = grid.origin
+        W, H = self.intrinsics.width, self.intrinsics.height
+        k = grid.k
+        return ((u0 <= 0 and x0 > 0) or (v0 <= 0 and y0 > 0) or (u1 >= w and x0 + w * k < W)
+                or (v1 >= h and y0 + h * k < H))
+
+    def _roi_from(self, seg: Segmentation, grid: WorkGrid) -> tuple[int, int, int, int]:
+        """Full-resolution box around the subject with 0.4 m of margin (at its depth)."""
+        u0, v0, u1, v1 = seg.bbox
+        m = grid.px_per_m(seg.depth_median_m) * 0.4
+        a = grid.to_full_px(np.array([u0 - m, v0 - m]))
+        b = grid.to_full_px(np.array([u1 + m, v1 + m]))
+        W, H = self.intrinsics.width, self.intrinsics.height
+        return (int(max(0, a[0])), int(max(0, a[1])), int(min(W, b[0] + 1)), int(min(H, b[1] + 1)))
+
+    def _restart_tracking(self) -> None:
+        self._tpl_full = None
+        self._limbs = {k: _LimbState() for k in LIMBS}
+        self._hist.reset()
+
+    def _no_person(self, index, time_s, timing, reason, grid, seg=None) -> FrameKeypoints:
+        self._roi = None
+        if time_s - self._last_person_s > self.config.lost_after_s:
+            self._person_c = None
+        self._last = {"grid": grid, "seg": seg, "config": "no_person"}
+        diag = {"config": "no_person", "reason": reason, "timing_s": timing}
+        return FrameKeypoints.empty(index, time_s, person_found=False, **diag)
+
+    # ------------------------------------------------------------------------------------------
+    def _analyse(self, grid: WorkGrid, seg: Segmentation, index: int, time_s: float, timing: dict) -> FrameKeypoints:
+        cfg = self.config
+        t0 = time.perf_counter()
+        s = grid.px_per_m(seg.depth_median_m)
+        px_m = 1.0 / s
+        if self._stature_guess is None and self.calibration is None:
+            h = seg.height_m + (cfg.floor_band_m if seg.floor is not None else 0.0)
+            self._stature_guess = float(np.clip(h, 1.4, 2.1)) if 0.9 < h < 2.4 else cfg.default_height_m
+        body = self._body()
+        # crop around the subject
+        margin = int(math.ceil(0.25 * s))
+        u0, v0, u1, v1 = seg.bbox
+        H, W = grid.shape
+        u0, v0, u1, v1 = max(0, u0 - margin), max(0, v0 - margin), min(W, u1 + margin), min(H, v1 + margin)
+        off = np.array([u0, v0], np.float64)
+        mask = np.ascontiguousarray(seg.mask[v0:v1, u0:u1])
+        z = np.where(mask, grid.depth_m[v0:v1, u0:u1], 0).astype(np.float32)
+        P = np.stack((z * grid.ray_x[None, u0:u1], z * grid.ray_y[v0:v1, None], z), axis=-1)
+        up_angle = self._up_angle(grid, seg)
+        # -- HNT template (Sec. 3.2.3) on the mask with its ragged edges and sensor holes closed
+        prev = self._template_to_crop(grid, off)
+        mask_t = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_CLOSE,
+                                  cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))).astype(bool)
+        # the detection hypotheses every frame until tracking is steady, then every third frame
+        steady = prev is not None and self._steady >= 5
+        tp = fit_template(mask_t, body, s, up_angle, prev, self.calibration is not None, cfg.template_accept_logp,
+                          self._rng, fore=self._fore, detect=not steady or index % 3 == 0)
+        self._steady = self._steady + 1 if tp is not None and tp.logp > 0.35 * cfg.template_accept_logp else 0
+        t1 = time.perf_counter()
+        timing["template"] = t1 - t0
+        if tp is None:
+            return self._lost(grid, seg, index, time_s, timing, "no template")
+        parts = tp.rasterize(mask.shape)
+        # -- skeleton analysis: non-occluded configuration and T-pose (Sec. 3.2.4-3.2.5)
+        # Sec. 3.2.4-3.2.5 each frame while calibrating; later, during a steady occluded stretch,
+        # every second frame (the other frames keep the occluded verdict)
+        if steady and self.calibration is not None and self._last_config == "occluded" and index % 2 == 1:
+            ana = SkeletonAnalysis(np.zeros(mask.shape, bool), None, (), {}, {}, False, False, "skipped")
+        else:
+            ana = analyse_skeleton(mask_t, parts, tp, body, s, not cfg.upper_only, cfg.tpose_arm_angle_deg)
+        t2 = time.perf_counter()
+        timing["skeleton"] = t2 - t1
+        if not tp.accepted and not ana.noc:
+            self._tpl_full = None
+            self._fore = 1.0
+            return self._lost(grid, seg, index, time_s, timing, f"template rejected (log p {tp.logp:.1f})", tp, mask, off)
+        self._tpl_full = self._template_to_full(grid, off, tp.params)
+        configuration = "tpose" if ana.tpose else ("open" if ana.noc else "occluded")
+        self._last_config = configuration
+        # -- trunk depth and the root joints
+        torso_region = parts["torso"] | parts["waist"]
+        model = trunk_depth_model(z, torso_region & mask, tp.shoulder_mid, tp.side, s)
+        if model is None:
+            return self._lost(grid, seg, index, time_s, timing, "no trunk depth", tp, mask, off)
+        # lean of the trunk out of the image plane, from the depth slope of the upper trunk (arms in
+        # front are outliers of the fit): the trunk's image height is foreshortened by its cosine;
+        # refit the template when the foreshortening changed much
+        fore = self._trunk_fore(z, mask, tp, s) if tp.accepted else None
+        if fore is not None:
+            # the lean changes slowly and its estimate is noisy (arms in front of the trunk): a
+            # smoothed value, used from the next frame on
+            step = float(np.clip(0.3 * (fore - self._fore), -0.05, 0.05))
+            self._fore = float(np.clip(self._fore + step, 0.3, 1.0))
+        self._update_stature(seg, tp, up_angle)
+        points = np.full((N_KP, 3), np.nan)
+        observed = np.zeros(N_KP, bool)
+        sources = ["none"] * N_KP
+        trunk_src = "tpose" if ana.tpose else ("skeleton" if ana.noc else "fit")
+        # the trunk's turn about its axis (the front surface's depth slope across the body): the
+        # shoulder and hip widths are foreshortened in the image by its cosine
+        lat_slope = float((model.coef[1] * tp.side[0] + model.coef[2] * tp.side[1]) * s)
+        yaw_cos = 1.0 / math.sqrt(1.0 + min(lat_slope * lat_slope, 10.0))
+        lsh, rsh = tp.shoulders(yaw_cos)
+        waist_uv = self._waist_from_head(mask, tp, body, s)
+        lhip, rhip = self._hips_from_waist(tp, waist_uv, body, s, yaw_cos)
+        uv_root = {_LSH: lsh, _RSH: rsh, _WAIST: waist_uv, _LHIP: lhip, _RHIP: rhip}
+        for j, uv in uv_root.items():
+            hd = body.shoulder_depth_m if j in (_LSH, _RSH) else (body.waist_depth_m if j == _WAIST else body.hip_depth_m)
+            zc = float(model.depth(np.array(uv[0]), np.array(uv[1]), lateral=False)) + hd
+            if cfg.upper_only and j in (_LHIP, _RHIP):
+                continue
+            points[j] = self._cam_point(grid, uv + off, zc)
+            observed[j] = True
+            sources[j] = trunk_src
+        # -- candidates: beside the trunk (open arms, legs) and in front of it (depth slicing)
+        trunk_all = parts["trunk"]
+        head_mask = parts["head"] & mask
+        dil = max(1, int(round(0.015 * s)))
+        kern = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dil + 1, 2 * dil + 1))
+        trunk_dil = cv2.dilate(trunk_all.view(np.uint8), kern).astype(bool)
+        outside = mask & ~trunk_dil
+        max_blob = cfg.max_arm_area_m2 * s * s
+        front, slice_m = depth_slices(z, mask, trunk_dil & ~head_mask, model, cfg.slice_min_m, cfg.slice_step_m, max_blob)
+        head_z = z[head_mask & (z > 0)]
+        head_front = np.zeros(mask.shape, bool)
+        z_head = float("nan")
+        if head_z.size >= 3:
+            z_head = float(np.percentile(head_z, 70))
+            head_front = head_mask & (z > 0) & (z < z_head - cfg.slice_min_m - 0.02)
+        front |= head_front
+        cand = outside | front
+        # upper / lower body separation at the crotch line (Sec. 3.2.6)
+        aw = tp.waist_axis
+        crotch = tp.waist - aw * (body.waist_to_hip_m + 0.7 * body.thigh_r_m) * s
+        vv, uu = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
+        below = ((uu - crotch[0]) * aw[0] + (vv - crotch[1]) * aw[1]) < 0
+        groups = {"arms": cand & (~below | front)}
+        if not cfg.upper_only:
+            groups["legs"] = cand & below & ~front
+        ax, sd = tp.axis, tp.side
+        lat_sh = (uu - tp.shoulder_mid[0]) * sd[0] + (vv - tp.shoulder_mid[1]) * sd[1]
+        sw = np.array([-aw[1], aw[0]])
+        lat_hip = (uu - tp.waist[0]) * sw[0] + (vv - tp.waist[1]) * sw[1]
+        f = tp.facing
+        side_sign = {"left_arm": f * lat_sh, "right_arm": -f * lat_sh, "left_leg": f * lat_hip, "right_leg": -f * lat_hip}
+        self._axis_cache = tp.axis if not cfg.upper_only else tp.axis
+        # predictions: skeleton branches in a non-occluded frame, else last frame's limbs
+        roots = {"left_arm": (lsh, points[_LSH]), "right_arm": (rsh, points[_RSH]),
+                 "left_leg": (lhip, points[_LHIP]), "right_leg": (rhip, points[_RHIP])}
+        preds = {}
+        for limb in LIMBS:
+            if cfg.upper_only and limb in _LEGS:
+                continue
+            preds[limb] = self._predict_limb(limb, grid, off, roots[limb], body, s, ana, f, time_s)
+        labels = label_limbs(cand, z, groups, preds, side_sign, s, cfg.label_gamma_per_m,
+                             min_region_px=0.004 * s * s, max_dist_px=0.25 * s)
+        # -- per-limb fit (Eq. 3.24-3.25) and occlusion states (Eq. 3.22-3.23)
+        fits = {}
+        limb_info = {}
+        lens = {k: (body.upper_arm_m, body.forearm_m) if k in _ARMS else (body.thigh_m, body.shin_m) for k in preds}
+        radii = {k: (body.upper_arm_r_m, body.forearm_r_m) if k in _ARMS else (body.thigh_r_m, body.shin_r_m)
+                 for k in preds}
+        raw_fits = fit_limbs({k: labels[k] for k in preds}, P, roots, lens, radii, px_m, cfg.depth_jump_m,
+                             {k: body.hand_m for k in preds if k in _ARMS})
+        for limb in preds:
+            lm = labels[limb]
+            root_uv, root_cam = roots[limb]
+            fit = raw_fits.get(limb)
+            pred = preds[limb]
+            area = max(pred.area_px if pred is not None else 0.0, 1.0)
+            frac = float(np.count_nonzero(lm)) / area
+            vis = fit is not None and frac >= cfg.visible_fraction  # Eq. 3.22-3.23
+            fits[limb] = fit if vis else None
+            from_front = float(np.count_nonzero(lm & front)) / max(np.count_nonzero(lm), 1)
+            limb_info[limb] = {"pixels": int(np.count_nonzero(lm)), "area_share": round(frac, 3), "visible": bool(vis),
+                               "from_slice": round(from_front, 3), "tracked": bool(pred is not None and pred.tracked),
+                               "fit": [] if fit is None else list(fit.notes)}
+            st = self._limbs[limb]
+            if vis:
+                src = trunk_src if ana.noc else ("slice" if from_front > 0.5 else "fit")
+                _, jm, je = LIMB_KEYPOINTS[limb]
+                for jj, row in ((jm, 1), (je, 2)):
+                    if fit.found[row] and fit.reliable[row]:
+                        points[jj] = fit.joints[row]
+                        observed[jj] = True
+                        sources[jj] = src
+
+                chain = np.stack((root_cam, fit.joints[1], fit.joints[2], fit.tip))
+                for r in range(1, 3):
+                    if not np.all(np.isfinite(chain[r])):
+                        chain[r] = chain[r - 1] + (fit.tip - chain[r - 1]) * 0.5
+                st.chain_cam = chain
+                st.visible = True
+                zz = z[lm & (z > 0)]
+                st.hist = depth_histogram(zz - root_cam[2]) if zz.size else None
+                st.last_seen_s = time_s
+            else:
+                st.visible = False
+        # head (Table 6.1 hd): the head's own pixels; its centre lies half a head height below the
+        # top of the head along the head axis; depth = median of the pixels + the head's half depth
+        hc = tp.head_centre
+        ah = hc - tp.neck_top
+        ah = ah / max(np.hypot(*ah), 1e-9)
+        rad = 1.6 * tp.head_radius
+        near_head = ((uu - hc[0]) ** 2 + (vv - hc[1]) ** 2 <= rad * rad) & mask & (z > 0) & ~front
+        for lm in labels.values():
+            near_head &= ~lm
+        lat = (uu - hc[0]) * ah[1] - (vv - hc[1]) * ah[0]
+        along = (uu - hc[0]) * ah[0] + (vv - hc[1]) * ah[1]
+        head_px = near_head & (np.abs(lat) <= 0.8 * tp.head_radius) & (along > -0.5 * tp.head_radius)
+        if np.count_nonzero(head_px) >= 4:
+            top = float(np.percentile(along[head_px], 97)) + 0.5
+            centre_uv = hc + ah * (top - body.head_half_height_m * s)
+            core_px = head_px & (np.abs(along - (top - body.head_half_height_m * s)) <= 0.6 * body.head_half_height_m * s)
+            zsel = z[core_px] if np.count_nonzero(core_px) >= 3 else z[head_px]
+            zh = float(np.median(zsel)) + 0.8 * body.head_half_depth_m
+            points[_HEAD] = self._cam_point(grid, centre_uv + off, zh)
+            observed[_HEAD] = True
+            sources[_HEAD] = trunk_src
+        else:  # the head is covered (an arm in front): its template and the trunk's depth
+            z_front = float(model.depth(np.array(hc[0]), np.array(hc[1]), lateral=False))
+            zh = (z_head if math.isfinite(z_head) else z_front) \
+                + body.head_half_depth_m
+            points[_HEAD] = self._cam_point(grid, hc + off, zh)
+            observed[_HEAD] = True
+            sources[_HEAD] = "fit"
+        t3 = time.perf_counter()
+        timing["occlusion"] = t3 - t2
+        # -- calibration from T-pose / open frames (Sec. 5.2 "body dimensions are measured")
+        if ana.noc:
+            self._calibrate(ana, tp, seg, grid, off, s, model, fits, mask, body)
+        # -- export with temporal prediction (module export)
+        if cfg.upper_only:
+            observed[8:] = False
+        gated = self._hist.gate(time_s, points, observed, 0.25)
+        if gated.any():
+            observed &= ~gated
+            points[gated] = np.nan
+        neutral = None if observed[: (8 if cfg.upper_only else N_KP)].all() else \
+            self._neutral_pose(points, tp, grid, off, body, model, s)
+        out, predicted, scale = self._hist.update(time_s, points, observed, cfg.predict_decay, cfg.predict_max_s, neutral)
+        if cfg.upper_only:
+            out[8:] = np.nan
+            predicted[8:] = False
+            scale[8:] = 0.0
+        conf = np.zeros(N_KP)
+        vis = observed.copy()
+        for j in range(N_KP):
+            if vis[j]:
+                conf[j] = SOURCE_CONFIDENCE.get(sources[j], 0.7) * (1.0 if tp.accepted else 0.6)
+            elif np.all(np.isfinite(out[j])):
+                sources[j] = "predicted"
+                conf[j] = float(np.clip(scale[j], 0.0, 1.0)) * 0.6
+            else:
+                sources[j] = "none"
+                out[j] = np.nan
+        timing["export"] = time.perf_counter() - t3
+        self._last = {"grid": grid, "seg": seg, "off": off, "mask": mask, "template": tp, "parts": parts,
+                      "analysis": ana, "labels": labels, "front": front, "fits": fits, "points": out,
+                      "visible": vis, "sources": tuple(sources), "config": configuration}
+        diag = {"config": configuration, "timing_s": timing, "template_logp": round(float(tp.logp), 3),
+                "template_accepted": bool(tp.accepted), "grid_factor": int(grid.k),
+                "slice_depth_m": None if not math.isfinite(slice_m) else round(slice_m, 3),
+                "limbs": limb_info, "trunk_yaw_deg": round(math.degrees(math.acos(min(1.0, yaw_cos))), 1),
+                "skeleton": ana.reason or ("tpose" if ana.tpose else "noc" if ana.noc else "")}
+        return FrameKeypoints(index, time_s, out, vis, conf, tuple(sources), True, diag)
+
+    def _lost(self, grid, seg, index, time_s, timing, reason, tp=None, mask=None, off=None) -> FrameKeypoints:
+        """A person is there but the trunk was not found: predictions only (config "lost")."""
+        cfg = self.config
+        t = time.perf_counter()
+        out, predicted, scale = self._hist.update(time_s, np.full((N_KP, 3), np.nan), np.zeros(N_KP, bool),
+                                                  cfg.predict_decay, cfg.predict_max_s, None)
+        if cfg.upper_only:
+            out[8:] = np.nan
+        ok = np.all(np.isfinite(out), axis=1)
+        conf = np.where(ok, np.clip(scale, 0, 1) * 0.5, 0.0)
+        sources = tuple("predicted" if o else "none" for o in ok)
+        for st in self._limbs.values():
+            st.visible = False
+        timing["export"] = time.perf_counter() - t
+        self._last = {"grid": grid, "seg": seg, "off": off, "mask": mask, "template": tp, "config": "lost",
+                      "points": out, "visible": np.zeros(N_KP, bool), "sources": sources}
+        diag = {"config": "lost", "reason": reason, "timing_s": timing}
+        return FrameKeypoints(index, time_s, np.where(ok[:, None], out, np.nan), np.zeros(N_KP, bool), conf, sources,
+                              True, diag)
+
+    # -- helpers --------------------------------------------------------------------------------
+    def _update_stature(self, seg: Segmentation, tp: HNTTemplate, up_angle: float) -> None:
+        """Until a T-pose measured it, the stature is the 90th percentile of the subject's height above
+        the floor (minus the soles' height when off the floor) over the frames where the trunk stands
+        upright (the head is the top, the legs carry the body; crouched frames fall below it)."""
+        if self.calibration is not None and self.calibration.source == "tpose":
+            return
+        if seg.floor is None or not math.isfinite(seg.top_above_floor_m) or not tp.accepted:
+            return
+        tilt = abs(((tp.params[2] - up_angle) + math.pi) % (2 * math.pi) - math.pi)
+        if tilt > 0.2 or self._fore < 0.93:
+            return
+        sole = seg.bottom_above_floor_m - 0.01 if seg.bottom_above_floor_m > 0.12 else 0.0
+        h = seg.top_above_floor_m - sole + 0.01
+        if not 1.0 < h < 2.4:
+            return
+        self._heights.append(h)
+        if len(self._heights) > 120:
+            self._heights.pop(0)
+        if len(self._heights) >= 3 and (len(self._heights) < 10 or len(self._heights) % 10 == 0):
+            self._stature_guess = float(np.clip(np.percentile(self._heights, 90), 1.0, 2.3))
+            if self.calibration is not None:  # "open" calibration: rescale with the better stature
+                self.calibration = combine(self._cal.frames, self._stature_guess, self._cal.n_tpose, self._cal.n_open)
+
+    def _waist_from_head(self, mask, tp: HNTTemplate, body: BodyCalibration, s: float) -> np.ndarray:
+        """The waist key-point (pelvis centre) hung from the top of the head: (1 - 0.585) of the
+        stature below it along the trunk axis, foreshortened by the trunk's lean [92]. The top of
+        the head is the highest foreground pixel within the head's width near the head template.
+        Once the body is calibrated, the mean of this and the calibrated trunk length below the
+        shoulder line; without a head top, the latter alone."""
+        hc, r = tp.head_centre, tp.head_radius
+        ah = hc - tp.neck_top
+        n = float(np.hypot(*ah))
+        if n < 1e-9:
+            return tp.waist_joint
+        ah = ah / n
+        y0, y1 = int(max(0, hc[1] - 2.5 * r)), int(min(mask.shape[0], hc[1] + 2.5 * r + 1))
+        x0, x1 = int(max(0, hc[0] - 2.5 * r)), int(min(mask.shape[1], hc[0] + 2.5 * r + 1))
+        vv, uu = np.nonzero(mask[y0:y1, x0:x1])
+        du, dv = uu + x0 - hc[0], vv + y0 - hc[1]
+        along = du * ah[0] + dv * ah[1]
+        lat = du * ah[1] - dv * ah[0]
+        sel = (np.abs(lat) <= 0.8 * r) & (along > -0.5 * r) & (along < 2.0 * r)
+        if np.count_nonzero(sel) < 4:
+            return tp.waist_joint
+        top_uv = hc + ah * (float(np.percentile(along[sel], 97)) + 0.5)
+        drop = (1.0 - STATURE_RATIOS["waist_h"]) * body.height_m * s * tp.fore
+        from_head = top_uv - tp.axis * drop
+        if self.calibration is None:
+            return from_head
+        # calibrated: both are measured; their mean halves the head's nodding and the shoulders' shrug
+        return 0.5 * (from_head + tp.waist_joint)
+
+    def _hips_from_waist(self, tp: HNTTemplate, waist_uv: np.ndarray, body: BodyCalibration, s: float,
+                         yaw_cos: float = 1.0):
+        aw = tp.waist_axis
+        sw = np.array([-aw[1], aw[0]])
+        base = waist_uv - aw * (body.waist_to_hip_m * s * tp.fore)
+        half = 0.5 * body.hip_width_m * s * yaw_cos
+        return base + tp.facing * sw * half, base - tp.facing * sw * half
+
+    def _trunk_fore(self, z, mask, tp: HNTTemplate, s: float) -> float | None:
+        """Cosine of the trunk's lean out of the image plane: the depth slope along the trunk axis of
+        the upper trunk's surface (per row across the axis the farthest central depth: arms in front
+        are nearer and drop out), by a robust line fit."""
+        vv, uu = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
+        rel_u, rel_v = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
+        t = -(rel_u * tp.axis[0] + rel_v * tp.axis[1])
+        lat = rel_u * tp.side[0] + rel_v * tp.side[1]
+        hT = tp.params[4]
+        band = mask & (z > 0) & (t > 0.08 * hT) & (t < 0.65 * hT) & (np.abs(lat) < 0.35 * tp.params[3])
+        tb = np.rint(t[band]).astype(np.int64)
+        if tb.size < 12:
+            return None
+        tb -= tb.min()
+        zmax = np.full(tb.max() + 1, -np.inf)
+        np.maximum.at(zmax, tb, z[band].astype(np.float64))
+        rows = np.nonzero(np.isfinite(zmax))[0]
+        if rows.size < 4:
+            return None
+        zr = zmax[rows]
+        A = np.stack((np.ones(rows.size), rows.astype(np.float64)), axis=1)
+        keep = np.ones(rows.size, bool)
+        for _ in range(2):
+            coef, *_ = np.linalg.lstsq(A[keep], zr[keep], rcond=None)
+            r = zr - A @ coef
+            keep = np.abs(r) < max(0.03, 2.5 * 1.4826 * np.median(np.abs(r)))
+            if np.count_nonzero(keep) < 4:
+                return None
+        tan = float(coef[1] * s)
+        return 1.0 / math.sqrt(1.0 + min(tan * tan, 8.0))
+
+    def _up_angle(self, grid: WorkGrid, seg: Segmentation) -> float:
+        """Image angle of "up" at the subject (0 = towards -v) from the floor normal."""
+        if seg.floor is None:
+            return 0.0
+        c = seg.centroid_cam_m
+        a = grid.project(c)
+        b = grid.project(c + 0.3 * seg.floor.up_cam)
+        d = b - a
+        if not np.all(np.isfinite(d)) or np.hypot(*d) < 1e-6:
+            return 0.0
+        return float(math.atan2(d[0], -d[1]))
+
+    def _cam_point(self, grid: WorkGrid, uv_grid: np.ndarray, z: float) -> np.ndarray:
+        r = grid.ray(np.asarray(uv_grid, np.float64))
+        return r * z
+
+    def _template_to_crop(self, grid: WorkGrid, off: np.ndarray) -> np.ndarray | None:
+        if self._tpl_full is None:
+            return None
+        p = self._tpl_full.copy()
+        k = grid.k
+        p[0:2] = grid.to_grid_px(p[0:2]) - off
+        p[[3, 4, 6, 7, 9]] /= k
+        return p
+
+    def _template_to_full(self, grid: WorkGrid, off: np.ndarray, params: np.ndarray) -> np.ndarray:
+        p = np.array(params, dtype=np.float64)
+        p[0:2] = grid.to_full_px(p[0:2] + off)
+        p[[3, 4, 6, 7, 9]] *= grid.k
+        return p
+
+    def _predict_limb(self, limb, grid, off, root, body, s, ana: SkeletonAnalysis, facing,
+                      time_s) -> LimbPrediction | None:
+        """The limb's expected 2D chain in the crop: the skeleton branch in a non-occluded frame,
+        else last frame's chain moved with its root (Eq. 3.16's X~^t)."""
+        root_uv, root_cam = root
+        is_arm = limb in _ARMS
+        r_px = np.array([body.upper_arm_r_m, body.forearm_r_m, body.forearm_r_m * 0.8] if is_arm
+                        else [body.thigh_r_m, body.shin_r_m, body.shin_r_m * 0.8]) * s
+        seg_len = (body.upper_arm_m + body.forearm_m + body.hand_m) if is_arm else body.leg_m
+        full_area = 2 * float(np.mean(r_px)) * seg_len * s
+        side = facing if limb in ("left_arm", "left_leg") else -facing
+        if ana.noc:
+            br = (ana.arms if is_arm else ana.legs).get(side)
+            if br is not None:
+                path = br.path_uv
+                idx = np.linspace(0, len(path) - 1, 4).round().astype(int)
+                chain = np.vstack((root_uv[None], path[idx[1:]]))
+                return LimbPrediction(chain, r_px, None, True, full_area, float(root_cam[2]))
+        st = self._limbs[limb]
+        if not np.all(np.isfinite(root_cam)):
+            return None
+        tracked = st.chain_cam is not None and st.visible and (time_s - st.last_seen_s) <= self.config.predict_max_s
+        if tracked:
+            chain = st.chain_cam - st.chain_cam[0] + root_cam  # moved with the root
+            uv = grid.project(chain) - off
+        else:
+            uv = None
+        if uv is None or not np.all(np.isfinite(uv)):
+            # neutral guess: hanging from the root along the trunk axis (spatial context only)
+            down = -self._axis_cache if self._axis_cache is not None else np.array([0.0, 1.0])
+            lens = np.array([0.0, body.upper_arm_m, body.upper_arm_m + body.forearm_m, body.arm_m] if is_arm
+                            else [0.0, body.thigh_m, body.thigh_m + body.shin_m, body.leg_m]) * s
+            uv = root_uv[None] + down[None] * lens[:, None]
+            return LimbPrediction(uv, r_px * 1.5, None, False, full_area, float(root_cam[2]))
+        seglen = np.hypot(*np.diff(uv, axis=0).T)
+        area = float(np.sum(2 * r_px * seglen))
+        return LimbPrediction(uv, r_px, st.hist, True, max(area, 0.25 * full_area), float(root_cam[2]))
+
+    def _neutral_pose(self, points, tp: HNTTemplate, grid, off, body: BodyCalibration, model: TrunkModel,
+                      s) -> np.ndarray:
+        """Arms and legs hanging along the trunk axis (3D), the fallback of unobserved limbs."""
+        out = np.full((N_KP, 3), np.nan)
+        a2 = tp.axis
+        # 3D "down" along the trunk: from the shoulder line to the waist
+        mid_sh = 0.5 * (points[_LSH] + points[_RSH])
+        down = points[_WAIST] - mid_sh
+        n = np.linalg.norm(down)
+        if not np.all(np.isfinite(down)) or n < 1e-6:
+            return out
+        down /= n
+        for limb, (jr, jm, je) in LIMB_KEYPOINTS.items():
+            root = points[jr]
+            if not np.all(np.isfinite(root)):
+                continue
+            l1, l2 = (body.upper_arm_m, body.forearm_m) if limb in _ARMS else (body.thigh_m, body.shin_m)
+            out[jr] = root
+            out[jm] = root + down * l1
+            out[je] = root + down * (l1 + l2)
+        out[_HEAD] = mid_sh - down * (body.neck_m + body.head_half_height_m + body.shoulder_drop_m)
+        out[_WAIST] = points[_WAIST]
+        return out
+
+    def _calibrate(self, ana: SkeletonAnalysis, tp: HNTTemplate, seg: Segmentation, grid, off, s, model, fits,
+                   mask, body) -> None:
+        """Measure body dimensions in T-pose / open frames; the calibration is their median (:mod:`.calibrate`)."""
+        c = self._cal
+        if len(c.frames) >= 90:
+            return
+        if ana.tpose:
+            c.n_tpose += 1
+        else:
+            c.n_open += 1
+        m = measure_frame(ana.tpose, tp, model, fits, seg.floor, seg, mask, s, lambda uv: grid.ray(uv + off), body,
+                          grid, off)
+        c.frames.append(m)
+        if c.n_tpose == 0 and c.n_open < 3:
+            return
+        prior_h = self._stature_guess if self._stature_guess is not None else self.config.default_height_m
+        self.calibration = combine(c.frames, prior_h, c.n_tpose, c.n_open)
+
+
+def track_clip(clip, config: DetectConfig | None = None, debug_dir=None):
+    """Detect key-points in every frame of ``clip`` (a :class:`~depth_mocap.core.clip.DepthClip`).
+
+    A generator: yields :class:`Progress` ("detect", frames done, total) and returns a
+    :class:`KeypointTrack` (camera frame metres) with ``diagnostics = {"timing_s": per-stage
+    totals, "frames_without_person": [...], "configs": counts, "calibration": ...}``. With
+    ``debug_dir`` an overlay PNG per frame (``000000.png`` ...) is written there.
+    """
+    cfg = DetectConfig() if config is None else config
+    if not isinstance(cfg, DetectConfig):
+        raise ConfigError(f"config must be a DetectConfig, got {type(cfg).__name__}")
+    det = KeypointDetector(clip.intrinsics, cfg)
+    n = len(clip)
+    out_dir = None
+    if debug_dir is not None:
+        out_dir = Path(debug_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+    frames = []
+    totals = {s: 0.0 for s in STAGES}
+    missing = []
+    configs: dict[str, int] = {}
+    ts = np.asarray(clip.timestamps_s, dtype=np.float64)
+    for i in range(n):
+        fk = det.process(clip.depth_m(i), float(ts[i]) if i < len(ts) else i / clip.fps, i)
+        frames.append(fk)
+        for st, v in fk.diagnostics.get("timing_s", {}).items():
+            totals[st] = totals.get(st, 0.0) + float(v)
+        if not fk.person_found:
+            missing.append(i)
+        c = fk.diagnostics.get("config", "?")
+        configs[c] = configs.get(c, 0) + 1
+        if out_dir is not None:
+            ok, enc = cv2.imencode(".png", det.overlay())
+            if ok:
+                enc.tofile(out_dir / f"{i:06d}.png")
+        yield Progress("detect", i + 1, n)
+    cal = det.calibration
+    diag = {"timing_s": totals, "frames_without_person": missing, "configs": configs,
+            "calibration": None if cal is None else cal.as_dict()}
+    return KeypointTrack(float(clip.fps), clip.intrinsics, tuple(frames), cfg.body, diagnostics=diag)
