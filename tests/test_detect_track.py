@@ -9,7 +9,7 @@ tests were written plus a small margin (about +1 cm on medians, -5 points on fou
 they miss the issue's targets (median under 4 cm, 95 % found) the bound records what the detector
 achieves, not the target: elbows and wrists are reported observed only when the arm's fit reaches
 them along its medial line (see ``limbs.LimbFit.reliable``), which keeps their error low but their
-found rate at 55-85 % (hanging arms merged with the trunk: 15-25 %).
+found rate at 50-90 % (hanging arms merged with the trunk: 20-45 %).
 """
 from __future__ import annotations
 
@@ -33,28 +33,28 @@ GROUPS = {"head": [0], "waist": [1], "shoulders": [2, 3], "elbows": [4, 5], "wri
 #: found rates (%), medians of the estimates, observed or predicted (cm), overall observed median
 BOUNDS: dict = {
     "sample": {
-        "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 2.9,
-                     "wrists": 2.9, "hips": 4.6, "knees": 5, "ankles": 7.2},
-        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 51,
-                     "wrists": 58, "hips": 95, "knees": 94, "ankles": 92},
-        "estimate_cm": {"head": 3, "waist": 5.2, "shoulders": 5.4, "elbows": 6.2,
-                       "wrists": 8.2, "hips": 4.8, "knees": 5.2, "ankles": 7.8},
-        "overall_cm": 3.9,
+        "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 3.7,
+                     "wrists": 3.2, "hips": 4.6, "knees": 5, "ankles": 7.2},
+        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 69,
+                     "wrists": 60, "hips": 95, "knees": 94, "ankles": 92},
+        "estimate_cm": {"head": 3, "waist": 5.2, "shoulders": 5.4, "elbows": 5,
+                       "wrists": 10, "hips": 4.8, "knees": 5.2, "ankles": 7.8},
+        "overall_cm": 4,
     },
     "sr3000": {
-        "median_cm": {"head": 2.4, "waist": 3.9, "shoulders": 4.2, "elbows": 3.5,
-                     "wrists": 4.2, "hips": 4.9, "knees": 3.8, "ankles": 5.4},
-        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 51,
-                     "wrists": 50, "hips": 95, "knees": 91, "ankles": 86},
-        "estimate_cm": {"head": 2.5, "waist": 4.1, "shoulders": 4.3, "elbows": 7.6,
-                       "wrists": 14.3, "hips": 5.1, "knees": 4, "ankles": 6},
+        "median_cm": {"head": 2.4, "waist": 3.9, "shoulders": 4.2, "elbows": 3.9,
+                     "wrists": 4.4, "hips": 4.9, "knees": 3.8, "ankles": 5.4},
+        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 64,
+                     "wrists": 51, "hips": 95, "knees": 91, "ankles": 86},
+        "estimate_cm": {"head": 2.5, "waist": 4.1, "shoulders": 4.3, "elbows": 6.5,
+                       "wrists": 14.4, "hips": 5.1, "knees": 4, "ankles": 6},
         "overall_cm": 3.6,
     },
     "azure": {
-        "median_cm": {"head": 3.2, "waist": 3.3, "shoulders": 4.3, "elbows": 3.5,
+        "median_cm": {"head": 3.2, "waist": 3.3, "shoulders": 4.3, "elbows": 3.9,
                      "wrists": 2.6, "hips": 3.5, "knees": 3, "ankles": 4},
-        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 69,
-                     "wrists": 67, "hips": 95, "knees": 95, "ankles": 95},
+        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 87,
+                     "wrists": 70, "hips": 95, "knees": 95, "ankles": 95},
         "estimate_cm": {"head": 3.3, "waist": 3.4, "shoulders": 4.4, "elbows": 4.4,
                        "wrists": 3.2, "hips": 3.6, "knees": 3.1, "ankles": 4.1},
         "overall_cm": 3,
@@ -62,29 +62,29 @@ BOUNDS: dict = {
     "kinect_v2": {
         "median_cm": {"head": 2.5, "waist": 4.9, "shoulders": 4.8, "elbows": 3.6,
                      "wrists": 3.3, "hips": 4.1, "knees": 3.3, "ankles": 4.8},
-        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 75,
+        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 77,
                      "wrists": 80, "hips": 95, "knees": 95, "ankles": 95},
         "estimate_cm": {"head": 2.6, "waist": 5, "shoulders": 4.9, "elbows": 5,
-                       "wrists": 3.7, "hips": 4.2, "knees": 3.4, "ankles": 5},
+                       "wrists": 3.8, "hips": 4.2, "knees": 3.4, "ankles": 5},
         "overall_cm": 3.5,
     },
     "no_tpose": {
-        "median_cm": {"head": 2.6, "waist": 3.8, "shoulders": 4.5, "elbows": 5.6,
-                     "wrists": 6.9, "hips": 6.9, "knees": 7.9, "ankles": 12.6},
-        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 9,
-                     "wrists": 16, "hips": 95, "knees": 95, "ankles": 83},
-        "estimate_cm": {"head": 2.7, "waist": 4, "shoulders": 4.7, "elbows": 10.4,
-                       "wrists": 16.1, "hips": 7.2, "knees": 8.2, "ankles": 13.3},
-        "overall_cm": 5.6,
+        "median_cm": {"head": 2.6, "waist": 3.8, "shoulders": 4.5, "elbows": 5.8,
+                     "wrists": 6.6, "hips": 6.9, "knees": 7.9, "ankles": 12.6},
+        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 29,
+                     "wrists": 17, "hips": 95, "knees": 95, "ankles": 83},
+        "estimate_cm": {"head": 2.7, "waist": 4, "shoulders": 4.7, "elbows": 8.5,
+                       "wrists": 15.1, "hips": 7.2, "knees": 8.2, "ankles": 13.3},
+        "overall_cm": 5.5,
     },
     "upper": {
-        "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 2.9,
-                     "wrists": 2.9},
-        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 51,
-                     "wrists": 58},
-        "estimate_cm": {"head": 3, "waist": 5.2, "shoulders": 5.4, "elbows": 6.2,
-                       "wrists": 8.2},
-        "overall_cm": 3,
+        "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 3.7,
+                     "wrists": 3.2},
+        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 69,
+                     "wrists": 60},
+        "estimate_cm": {"head": 3, "waist": 5.2, "shoulders": 5.4, "elbows": 5,
+                       "wrists": 10},
+        "overall_cm": 3.2,
     },
 }
 

@@ -336,9 +336,12 @@ def limb_sources(limb_mask: np.ndarray, P: np.ndarray, root_uv: np.ndarray) -> n
 
 
 def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths: dict, radii: dict,
-              grid_px_m: float, depth_jump_m: float, end_lengths: dict | None = None) -> dict[str, "LimbFit | None"]:
+              grid_px_m: float, depth_jump_m: float, end_lengths: dict | None = None,
+              barrier: np.ndarray | None = None) -> dict[str, "LimbFit | None"]:
     """:func:`fit_limb_geodesic` for several limbs with one geodesic-distance computation (disjoint
-    masks): masks, roots ((uv, cam) per limb), lengths, radii and end_lengths are keyed by limb."""
+    masks): masks, roots ((uv, cam) per limb), lengths, radii and end_lengths are keyed by limb.
+    barrier: (h, w) bool pixels where a limb region is cut off (the trunk template): a medial line
+    ending next to it ends there, not at the finger tips."""
     lab = np.zeros(P.shape[:2], np.int32)
     src = np.zeros(P.shape[:2], bool)
     names = [k for k in masks if masks[k].any() and np.all(np.isfinite(roots[k][1]))]
@@ -357,8 +360,9 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
         sel = (lv == i + 1) & np.isfinite(g)
         if np.count_nonzero(sel) < 4:
             continue
-        out[k] = fit_limb_geodesic(gv[sel], gu[sel], g[sel], P, roots[k][1], lengths[k], radii[k], grid_px_m,
-                                   None if end_lengths is None else end_lengths.get(k))
+        fit = fit_limb_geodesic(gv[sel], gu[sel], g[sel], P, roots[k][1], lengths[k], radii[k], grid_px_m,
+                                None if end_lengths is None else end_lengths.get(k), barrier)
+        out[k] = fit
     return out
 
 
@@ -391,13 +395,14 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
 
 def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, root_cam: np.ndarray,
                       lengths_m: tuple[float, float], radii_m: tuple[float, float], grid_px_m: float,
-                      end_m: float | None = None) -> "LimbFit | None":
+                      end_m: float | None = None, barrier: np.ndarray | None = None) -> "LimbFit | None":
     """Articulated fit of one limb (Eq. 3.24-3.25 in 3D, see module notes).
 
     gv, gu, g: the limb's pixels (crop rows / columns) and their geodesic distance (metres) from
     the limb's root end; P: (h, w, 3) crop points; root_cam: the root joint (shoulder / hip) in the
     camera frame; lengths_m: (upper, lower) segment lengths; radii_m: their radii; grid_px_m: grid
-    pixel size at the limb; end_m: hand length (arms: the wrist also from the finger tips).
+    pixel size at the limb; end_m: hand length (arms: the wrist also from the finger tips, unless
+    the medial line ends at the ``barrier``, where the limb region was cut off).
     """
     n_px = int(gv.size)
     pts = P[gv, gu].astype(np.float64)
@@ -476,7 +481,15 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     # (b) arms: the wrist a hand's length back from the finger tips along the medial line; when the
     # hand is seen (the line reaches far enough) it decides, and the elbow follows from the two
     # segment lengths (the elbow of an arm pointing at the camera is hidden behind its hand)
-    if end_m is not None and len(poly) >= 2:
+    truncated = False
+    if barrier is not None and len(uvm):
+        tu, tv = int(round(uvm[-1][0])), int(round(uvm[-1][1]))
+        h, w = barrier.shape
+        win = barrier[max(0, tv - 2):min(h, tv + 3), max(0, tu - 2):min(w, tu + 3)]
+        truncated = bool(win.any())
+        if truncated:
+            notes.append("tip at trunk")
+    if end_m is not None and len(poly) >= 2 and not truncated:
         arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(poly[::-1], axis=0), axis=1))]
         back = end_m - 0.5 * bw
         if arc[-1] > back:

@@ -340,7 +340,7 @@ class KeypointDetector:
         radii = {k: (body.upper_arm_r_m, body.forearm_r_m) if k in _ARMS else (body.thigh_r_m, body.shin_r_m)
                  for k in preds}
         raw_fits = fit_limbs({k: labels[k] for k in preds}, P, roots, lens, radii, px_m, cfg.depth_jump_m,
-                             {k: body.hand_m for k in preds if k in _ARMS})
+                             {k: body.hand_m for k in preds if k in _ARMS}, barrier=trunk_dil & ~front)
         for limb in preds:
             lm = labels[limb]
             root_uv, root_cam = roots[limb]
