@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Generator, TypeVar
 
-__all__ = ["Progress", "Job", "drain"]
+__all__ = ["Progress", "Job", "drain", "collect"]
 
 R = TypeVar("R")
 
@@ -38,3 +38,10 @@ def drain(job: "Job[R]", on_progress: Callable[[Progress], None] | None = None) 
             return stop.value
         if on_progress is not None:
             on_progress(p)
+
+
+def collect(job: "Job[R]") -> tuple[list, R]:
+    """Run ``job`` to completion; return (every item it yielded, its result)."""
+    items: list = []
+    result = drain(job, items.append)
+    return items, result

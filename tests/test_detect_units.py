@@ -6,6 +6,8 @@ import math
 import numpy as np
 import pytest
 
+from depth_mocap.core.progress import collect
+
 from depth_mocap.core.camera import Intrinsics, camera_preset
 from depth_mocap.core.clip import open_clip, write_canonical_clip
 from depth_mocap.core.detect import BodyCalibration, DetectConfig, KeypointDetector, track_clip
@@ -29,13 +31,7 @@ def _sim_frames(motion_name: str = "02_07", n: int = 3, start_s: float = 3.0, **
     motion = load_motion(CMU + motion_name + ".amc")
     kw = dict(camera="kinect_v1", scale=0.5, start_s=start_s, duration_s=n / 30.0, tpose_hold_s=0.0, seed=3)
     kw.update(cfg)
-    gen = simulate(motion, SimulationConfig(**kw))
-    frames = []
-    while True:
-        try:
-            frames.append(next(gen))
-        except StopIteration as stop:
-            return frames, stop.value
+    return collect(simulate(motion, SimulationConfig(**kw)))
 
 
 @pytest.fixture(scope="module")

@@ -12,6 +12,7 @@ import pytest
 from depth_mocap.core.camera import CAMERA_PRESETS
 from depth_mocap.core.clip import CanonicalClip, open_clip
 from depth_mocap.core.errors import CalibrationError, ClipFormatError, ConfigError, MocapError
+from depth_mocap.core.progress import collect as drain  # (yielded frames, result)
 from depth_mocap.core.keypoints import KEYPOINT_INDEX as K, KEYPOINT_NAMES, KEYPOINTS_FORMAT_ID
 from depth_mocap.core.motion import STANDARD_INDEX as J, STANDARD_JOINTS, STANDARD_PARENTS, MotionClip, load_motion
 from depth_mocap.core.sim import (
@@ -52,13 +53,6 @@ def synthetic_motion(n_still: int = 10, n_swing: int = 30, fps: float = 30.0) ->
                       local_quat_wxyz=quat, root_position_m=S[:, 0], positions_m=S, standard_positions_m=S)
 
 
-def drain(gen):
-    frames = []
-    while True:
-        try:
-            frames.append(next(gen))
-        except StopIteration as stop:
-            return frames, stop.value
 
 
 @pytest.fixture(scope="module")
