@@ -17,15 +17,16 @@ frame: the subject's left / forward / up axes at the heading of the motion's fir
   of the midline sideways (behind the back, hidden by the torso);
 - :func:`hands_over_head_together`: both wrists above the top of the head and under 12 cm apart.
 
-What the ten CMU takes in ``../shared/data/mocap/cmu`` contain (measured with these tests over
-every window of 1.5 s whose heading stays within 35 degrees of its start, so the camera keeps
-seeing the front): no window has crossed feet (walking 02_01 / 02_02 overlap the ankles by
-at most 4 cm; 02_05 / 02_07 / 02_08 cross them only inside 70-140 degree turns), crossed
-wrists in front (02_07 frames 1532-1599 and 1801-1850 at 120 Hz, only during 105-120 degree
-turns), a wrist behind the back (01_01 frames 1160-1188 graze it during a run) or both hands
-together over the head (02_07 frames 68-121 raise a sword with both wrists up to 7 cm above the
-head centre, 19 cm apart). Those four situations are therefore *synthesised* by editing a real
-take (:func:`edit_limb`): two-bone inverse kinematics gives the wanted elbow / knee and wrist /
+What the eleven CMU takes in ``../shared/data/mocap/cmu`` contain (measured with these tests over
+every window of 1.5-2 s whose heading stays within 35-40 degrees of its start, so the camera keeps
+seeing the front): crossed feet only as walking's mid-stride pass (02_01 / 02_02 put one ankle
+past the other by at most 4 cm; 02_05 / 02_07 / 02_08 cross them by up to 17 cm, but only inside
+70-140 degree turns); crossed wrists in front only during 105-120 degree turns (02_07 frames
+1532-1599 and 1801-1850 at 120 Hz); a wrist behind the back only in passing (28 frames of 01_01's
+window from frame 1160, while the subject moves at 0.7 m/s); both hands together over the head
+never (02_07 frames 68-121 raise a sword with both wrists up to 7 cm above the head centre, but
+19 cm apart). Those four situations are therefore *synthesised* by editing a real take
+(:func:`edit_limb`): two-bone inverse kinematics gives the wanted elbow / knee and wrist /
 ankle positions, the shoulder (hip) and elbow (knee) local rotations of the source skeleton
 are turned by the smallest rotations that aim the bones there, slerped with the original
 rotations by a smooth weight, and forward kinematics recomputes every joint, so bone lengths
@@ -34,13 +35,13 @@ and the rest of the body stay those of the real take.
 Take windows (frame numbers at the take's 120 Hz):
 
 - base for the synthesised limb edits: 02_10 ("wash self") frames 2190-2550, the calmest 3 s of
-  the ten takes (pelvis within 3 cm, heading within 16 degrees; left arm hanging, right hand
-  near the face);
+  the eleven takes (pelvis within 3 cm, heading within 16 degrees; left arm hanging, right hand
+  near the face; the arm-behind-the-back scenario runs on to frame 2610 to see the hand return);
 - hands over head: 02_07 ("swordplay") frames 0-300, edited while the real sword raise lifts
   the wrists (frames ~40-140);
-- second person: subject 02_05 ("punch / strike") frames 210-570 (pelvis within 5 cm),
-  second person 02_01 ("walk") from frame 0, turned to walk across the view behind;
-- cluttered room: 02_09 ("wash self") frames 240-600;
+- second person: subject 02_05 ("punch / strike") frames 210-570 (pelvis within 5 cm, turning
+  65 degrees), second person 02_01 ("walk") from frame 0, turned to walk across the view behind;
+- cluttered room: 02_09 ("wash self") frames 240-600 (pelvis within 15 cm, turning 50 degrees);
 - starts mid motion: 02_07 frames 180-450, starting mid-swing with the arms low in front, no T-pose;
 - single frames: :data:`SINGLE_FRAME_POSES`, nine frames of 02_01, 02_03, 02_04, 02_05, 02_06 (two),
   02_07, 02_09 and 01_01.
@@ -68,7 +69,7 @@ from .simulate import SimulationConfig, SimulationFrame, SimulationResult, simul
 
 __all__ = [
     "Scenario", "SCENARIO_NAMES", "CMU_DIR_ENV", "cmu_dir", "cmu_motion", "cmu_window", "build_scenario",
-    "write_scenario", "edit_limb", "body_axes", "feet_crossed", "wrists_crossed_in_front", "wrist_behind_torso",
+    "write_scenario", "SINGLE_FRAME_POSES", "edit_limb", "body_axes", "feet_crossed", "wrists_crossed_in_front", "wrist_behind_torso",
     "hands_over_head_together", "crossing_legs", "arms_crossing_in_front", "arm_behind_back_reappears",
     "hands_over_head_touching", "second_person_behind", "cluttered_room_with_floor", "starts_mid_motion",
     "single_frames",
@@ -344,7 +345,7 @@ def _config(*, camera="kinect_v1", scale=0.5, subject: BodyShape | None = None, 
                             scene=SceneConfig() if scene is None else scene, **more)
 
 
-_CALM = ("02_10", 2190, 2550)  # the calmest 3 s of the ten takes (module notes)
+_CALM = ("02_10", 2190, 2550)  # the calmest 3 s of the eleven takes (module notes)
 
 
 def _calm_base(cmu, seconds: float = 3.0) -> MotionClip:
@@ -497,9 +498,10 @@ def _tpose_distance_m(clip: MotionClip) -> float:
 def starts_mid_motion(cmu_dir: str | os.PathLike | None = None, **config) -> Scenario:
     """No T-pose: the clip starts mid sword-swing (02_07 frames 180-450), arms low in front.
 
-    ``tpose_hold_s = 0``. Of the windows whose heading stays within 45 degrees (02_05 has none),
-    this one starts farthest from the T-pose: frame 0's wrists / elbows / knees / ankles lie up
-    to 93 cm from where the T-pose puts them (stated in :attr:`Scenario.source`).
+    ``tpose_hold_s = 0``. Among the 2.5 s windows whose heading stays within 45 degrees (02_05,
+    the punching take, has none), one that starts far from the T-pose: frame 0's wrists / elbows
+    / knees / ankles lie up to 93 cm from where the T-pose puts them (stated in
+    :attr:`Scenario.source`).
     """
     take, a, b = "02_07", 180, 450
     m = cmu_window(take, a, b, cmu=cmu_dir)
