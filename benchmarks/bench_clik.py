@@ -5,9 +5,14 @@ Run: ``.venv/dev/bin/python benchmarks/bench_clik.py [--seconds S]``
 For whole-body (25 DOF) and upper-body (14 DOF), with and without self-collision avoidance, it
 tracks a synthetic 30 fps clip (the model's own key-points along a smooth random joint-space
 path, so limbs move near each other and the body) at the default 100 Hz solver rate, after an
-untimed initialisation, and prints solver steps per second, input frames per second, the mean
-number of collision pairs in the critical zone and the median key-point residual (so a fast but
-broken run shows). It also times the stages of one step (FK, Jacobian, capsule distances).
+untimed initialisation, and prints solver steps per second, input frames per second, the number
+of collision pairs tested, the key-point residual (so a fast but broken run shows) and the
+smallest capsule distance. Then the same for the whole ``depth-mocap track`` solve stage
+(:func:`core.human.solve.solve_keypoints`: resampling, confidence gains, extrapolation, outlier
+weights) on the sample clip's ground-truth key-points (``sample_depth/clip/
+ground_truth_keypoints.json``), timing the tracking part (not the dimension fit and the
+multi-start initialisation, reported separately). It also times the stages of one step (FK,
+Jacobian, capsule distances).
 """
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
 
 import argparse  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -25,6 +31,9 @@ from depth_mocap.core.human import HumanModel, HumanPose, forward_keypoints, for
     keypoint_jacobian  # noqa: E402
 from depth_mocap.core.human.clik import ClikConfig, ClikSolver  # noqa: E402
 from depth_mocap.core.human.collision import capsule_distances  # noqa: E402
+from depth_mocap.core.human.solve import SolveConfig, solve_keypoints  # noqa: E402
+from depth_mocap.core.keypoints import read_keypoints_json  # noqa: E402
+from depth_mocap.core.progress import drain  # noqa: E402
 
 
 def synthetic_clip(model: HumanModel, seconds: float, fps: float = 30.0, seed: int = 0):
@@ -72,6 +81,18 @@ def main(argv=None) -> int:
                   f"{len(model.collision_pairs):6d} {np.nanmedian(tr.residual_m) * 1000:12.2f} "
                   f"{np.nanpercentile(tr.residual_m, 90) * 1000:12.2f} "
                   f"{tr.min_distance_m.min() * 1000:11.1f}")
+    gt_path = Path(__file__).resolve().parents[1] / "sample_depth" / "clip" / "ground_truth_keypoints.json"
+    if gt_path.is_file():
+        track = read_keypoints_json(gt_path)
+        print(f"solve_keypoints on {gt_path.parent.name}/{gt_path.name} ({len(track.frames)} frames at {track.fps:g} fps)")
+        print(f"{'body':6s} {'collision':9s} {'steps/s':>9s} {'frames/s':>9s} {'init s':>7s} {'resid med mm':>12s} "
+              f"{'min dist mm':>11s}")
+        for body in ("full", "upper"):
+            for coll in (True, False):
+                r = drain(solve_keypoints(track, SolveConfig(clik=ClikConfig(body=body, collision=coll), body=body)))
+                print(f"{body:6s} {str(coll):9s} {r.steps / r.tracking_seconds:9.0f} "
+                      f"{(len(r) - 1 - r.start_frame) / r.tracking_seconds:9.1f} {r.seconds - r.tracking_seconds:7.2f} "
+                      f"{np.nanmedian(r.poses.residual_m) * 1000:12.2f} {r.poses.min_distance_m.min() * 1000:11.1f}")
     model = HumanModel.build()
     pose = model.random_pose(np.random.default_rng(1))
     st = forward_kinematics(model, pose)

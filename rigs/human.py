@@ -60,13 +60,17 @@ reproduced in D. A. Winter, "Biomechanics and Motor Control of Human Movement", 
 Fig. 4.1, fractions of stature H, with joint-centre widths as in the simulator
 (:mod:`depth_mocap.core.sim.body`, which documents their derivation): shoulder (gleno-humeral)
 centres 0.210 H apart, hip-joint centres 0.105 H apart, upper arm 0.186 H, forearm 0.146 H,
-hand 0.108 H, thigh 0.245 H, shin 0.246 H; torso = waist (hip-joint level) -> shoulder-line
-centre = (0.818 - 0.530 - 0.025) H = 0.263 H (the shoulder centres sit 0.025 H below the neck
-base); head = shoulder-line centre -> head centre = (0.025 + 0.052 + 0.130 / 2) H = 0.142 H.
+hand 0.108 H, thigh 0.245 H, shin 0.246 H; the waist key-point (pelvis centre, Table 6.1) sits
+0.585 H above the floor, the hip-joint centres 0.530 H, so the hips hang hip_drop = 0.055 H below
+the waist in the pelvis frame (the simulator's CMU skeletons measure 0.06 H); torso = waist ->
+shoulder-line centre = (0.818 - 0.585 - 0.025) H = 0.208 H (the shoulder centres sit 0.025 H below
+the neck base); head = shoulder-line centre -> head centre = (0.025 + 0.052 + 0.130 / 2) H = 0.142 H.
 
 Collision capsules: radii are fractions of H chosen slightly *inside* the skin (about 0.75-0.8
-of the simulator's mean girths, which follow ANSUR II means) so that a relaxed standing pose is
-free of contact; they are avoidance geometry, not a body surface.
+of the simulator's mean girths, which follow ANSUR II means; the leg capsules about 0.6, the
+girth near the knee and ankle, since one cylinder per segment would otherwise keep walking legs
+from passing each other) so that a relaxed standing pose is free of contact; they are avoidance
+geometry, not a body surface.
 """
 from __future__ import annotations
 
@@ -97,11 +101,11 @@ HINGES: tuple[tuple, ...] = (
     ("right_shoulder_rotation", "right_shoulder_flexion", (), (0.0, -1.0, 0.0), "right_upper_arm"),
     ("right_elbow_flexion", "right_upper_arm", (("upper_arm_m", (0.0, -1.0, 0.0)),), (-1.0, 0.0, 0.0),
      "right_forearm"),
-    ("left_hip_flexion", "pelvis", (("hip_width_m", (0.5, 0.0, 0.0)),), (-1.0, 0.0, 0.0), None),
+    ("left_hip_flexion", "pelvis", (("hip_width_m", (0.5, 0.0, 0.0)), ("hip_drop_m", (0.0, -1.0, 0.0))), (-1.0, 0.0, 0.0), None),
     ("left_hip_abduction", "left_hip_flexion", (), (0.0, 0.0, 1.0), None),
     ("left_hip_rotation", "left_hip_abduction", (), (0.0, 1.0, 0.0), "left_thigh"),
     ("left_knee_flexion", "left_thigh", (("thigh_m", (0.0, -1.0, 0.0)),), (1.0, 0.0, 0.0), "left_shin"),
-    ("right_hip_flexion", "pelvis", (("hip_width_m", (-0.5, 0.0, 0.0)),), (-1.0, 0.0, 0.0), None),
+    ("right_hip_flexion", "pelvis", (("hip_width_m", (-0.5, 0.0, 0.0)), ("hip_drop_m", (0.0, -1.0, 0.0))), (-1.0, 0.0, 0.0), None),
     ("right_hip_abduction", "right_hip_flexion", (), (0.0, 0.0, -1.0), None),
     ("right_hip_rotation", "right_hip_abduction", (), (0.0, -1.0, 0.0), "right_thigh"),
     ("right_knee_flexion", "right_thigh", (("thigh_m", (0.0, -1.0, 0.0)),), (1.0, 0.0, 0.0), "right_shin"),
@@ -143,7 +147,8 @@ KEYPOINT_SITES: tuple[tuple, ...] = (
 #: Collision capsules: (name, body, end 0, end 1, radius dimension). Ends as offsets in the body
 #: frame. The forearm capsule runs on past the wrist by half a hand (the palm).
 CAPSULES: tuple[tuple, ...] = (
-    ("pelvis", "pelvis", (("hip_width_m", (0.25, 0.0, 0.0)),), (("hip_width_m", (-0.25, 0.0, 0.0)),), "pelvis_r_m"),
+    ("pelvis", "pelvis", (("hip_width_m", (0.25, 0.0, 0.0)), ("hip_drop_m", (0.0, -0.5, 0.0))),
+     (("hip_width_m", (-0.25, 0.0, 0.0)), ("hip_drop_m", (0.0, -0.5, 0.0))), "pelvis_r_m"),
     ("torso", "torso", (("torso_m", (0.0, 0.25, 0.0)),), (("torso_m", (0.0, 0.75, 0.0)),), "torso_r_m"),
     ("head", "torso", (("torso_m", (0.0, 1.0, 0.0)), ("head_m", (0.0, 1.0, 0.0))),
      (("torso_m", (0.0, 1.0, 0.0)), ("head_m", (0.0, 1.0, 0.0))), "head_r_m"),
@@ -163,6 +168,9 @@ CAPSULES: tuple[tuple, ...] = (
 #: (parent/child): the torso and the thighs both hang on the pelvis and overlap at the hips.
 EXCLUDED_PAIRS: tuple[tuple[str, str], ...] = (
     ("torso", "left_thigh"), ("torso", "right_thigh"),
+    # a hanging arm's hand rests beside its own thigh (axes ~0.05 H apart, less than the summed radii
+    # plus the critical distance): avoidance there would only damp the arm swing of walking
+    ("left_forearm", "left_thigh"), ("right_forearm", "right_thigh"),
 )
 
 #: (lower, upper) degrees, see the module notes (AAOS 1965 / Greene & Heckman 1994).
@@ -192,11 +200,11 @@ LIMIT_SOURCE = ("AAOS (1965) 'Joint Motion: Method of Measuring and Recording', 
 
 #: Segment lengths as fractions of stature (Drillis & Contini via Winter, see module notes).
 LENGTH_RATIOS: dict[str, float] = {
-    "shoulder_width_m": 0.210, "hip_width_m": 0.105, "torso_m": 0.263, "head_m": 0.142,
+    "shoulder_width_m": 0.210, "hip_width_m": 0.105, "hip_drop_m": 0.055, "torso_m": 0.208, "head_m": 0.142,
     "upper_arm_m": 0.186, "forearm_m": 0.146, "hand_m": 0.108, "thigh_m": 0.245, "shin_m": 0.246,
 }
 #: Collision-capsule radii as fractions of stature (inside the skin, see module notes).
 RADIUS_RATIOS: dict[str, float] = {
     "pelvis_r_m": 0.050, "torso_r_m": 0.060, "head_r_m": 0.050, "upper_arm_r_m": 0.021,
-    "forearm_r_m": 0.017, "thigh_r_m": 0.034, "shin_r_m": 0.025,
+    "forearm_r_m": 0.017, "thigh_r_m": 0.027, "shin_r_m": 0.020,
 }

@@ -1,4 +1,5 @@
-"""depth-mocap track: the keypoints.json interface other tools rely on, exactly."""
+"""depth-mocap track: the keypoints.json interface other tools rely on, exactly, and the model
+outputs beside it (detections.json, poses.npz, animation.bvh)."""
 import json
 import subprocess
 import sys
@@ -7,6 +8,13 @@ from pathlib import Path
 import numpy as np
 
 from depth_mocap.core.keypoints import KEYPOINT_NAMES, read_keypoints_json
+from depth_mocap.core.motion.bvh import load_bvh
+
+#: documented keys of poses.npz (README "track outputs")
+POSES_KEYS = {"format", "fps", "time_s", "body", "joint_names", "joint_angles_rad", "joint_limits_rad", "root_pos_m",
+              "root_quat_wxyz", "frame", "segment_names", "segment_lengths_m", "dims_source", "keypoint_names",
+              "keypoints_m", "observed", "confidence", "pose_valid", "start_frame", "residual_m", "min_distance_m",
+              "limit_margin_rad", "solver_steps", "rate_hz"}
 
 BIN = Path(sys.executable).parent / "depth-mocap"
 
@@ -40,7 +48,31 @@ def test_track_writes_the_keypoints_file(sample_clip, tmp_path):
     assert track.frames[0].visible.all()
     # progress went to the terminal (stderr), the summary to stdout
     assert "track" in r.stderr or "detect" in r.stderr
-    assert "wrote" in r.stdout
+    assert "wrote" in r.stdout and "solve" in r.stderr
+    # the raw detections, same format; keypoints.json holds the model's points, detections' visibility
+    det = read_keypoints_json(out / "detections.json")
+    assert len(det.frames) == n
+    np.testing.assert_array_equal(det.visible(), track.visible())
+    np.testing.assert_array_equal(det.confidence(), track.confidence())
+    assert np.isfinite(track.points()).all()           # a model pose for every frame
+    obs = det.visible()
+    gap = np.linalg.norm(track.points() - det.points(), axis=2)[obs]
+    assert 0 < np.median(gap) < 0.05                   # model points, close to what was observed
+    # poses.npz: the documented keys and shapes
+    with np.load(out / "poses.npz", allow_pickle=False) as z:
+        assert set(z.files) == POSES_KEYS
+        assert str(z["format"]) == "depth_mocap.poses/1" and float(z["fps"]) == cam["fps"]
+        assert z["joint_angles_rad"].shape == (n, 19) and len(z["joint_names"]) == 19
+        assert z["root_pos_m"].shape == (n, 3) and z["root_quat_wxyz"].shape == (n, 4)
+        assert z["segment_lengths_m"].shape == z["segment_names"].shape
+        lim = z["joint_limits_rad"]
+        assert np.all(z["joint_angles_rad"] >= lim[:, 0]) and np.all(z["joint_angles_rad"] <= lim[:, 1])
+        assert z["residual_m"].shape == z["min_distance_m"].shape == (n,) and z["pose_valid"].all()
+        np.testing.assert_allclose(z["keypoints_m"], track.points(), atol=2e-5)   # json rounds to 10 um
+    # animation.bvh: the repo's reader loads it, one frame per clip frame, at the clip's rate
+    bvh = load_bvh(out / "animation.bvh", scale_m_per_unit=1.0)
+    assert bvh.n_frames == n and bvh.fps == cam["fps"]
+    assert not list(out.glob("*.part"))
 
 
 def test_track_upper_body_mode_has_no_legs(sample_clip, tmp_path):
@@ -62,3 +94,43 @@ def test_track_refuses_to_overwrite_and_reports_bad_clips(sample_clip, tmp_path)
     assert (out / "keypoints.json").read_text() == "mine"
     r = _track(tmp_path / "missing", tmp_path / "o2")
     assert r.returncode == 2 and r.stderr.startswith("error: ")
+
+
+def test_track_no_solve_writes_the_detections_only(sample_clip, tmp_path):
+    out = tmp_path / "det"
+    r = _track(sample_clip, out, "--no-solve", "--body", "upper")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["keypoints.json"]
+    assert "solve" not in r.stderr
+
+
+def test_track_failure_leaves_nothing_half_written(tiny_clip, tmp_path):
+    """A clip without a person: detection runs, the model fit has nothing to fit, no file appears."""
+    out = tmp_path / "none"
+    r = _track(tiny_clip, out)
+    assert r.returncode == 2 and r.stderr.splitlines()[-1].startswith("error: "), r.stderr
+    assert "waist and both shoulders" in r.stderr
+    assert list(out.iterdir()) == []
+    r = _track(tiny_clip, out, "--solver-rate", "0")
+    assert r.returncode == 2 and "rate_hz" in r.stderr
+
+
+def test_track_dense_method_writes_the_same_files_plus_its_diagnostics(sample_clip, tmp_path):
+    out = tmp_path / "lpicp"
+    r = _track(sample_clip, out, "--method", "lpicp")
+    assert r.returncode == 0, r.stderr
+    assert "lpicp fitted" in r.stdout and "LP integral" in r.stdout
+    with np.load(out / "poses.npz") as z:
+        assert POSES_KEYS <= set(z.files)
+        assert {"method", "fit_residual_m", "fit_iterations", "lp_integral", "n_hypotheses", "pose_source"} <= set(z.files)
+        assert str(z["method"]) == "lpicp"
+        n = len(z["time_s"])
+        assert z["lp_integral"].shape == (n,) and z["pose_valid"].all()
+        lo, hi = z["joint_limits_rad"][:, 0], z["joint_limits_rad"][:, 1]
+        assert np.all(z["joint_angles_rad"] >= lo - 1e-9) and np.all(z["joint_angles_rad"] <= hi + 1e-9)
+    track = read_keypoints_json(out / "keypoints.json")
+    assert len(track.frames) == n and np.isfinite(track.points()).all()
+    assert load_bvh(out / "animation.bvh", scale_m_per_unit=1.0).n_frames == n
+    # options that only the features method has are refused with a message
+    r = _track(sample_clip, tmp_path / "x", "--method", "fused", "--no-solve")
+    assert r.returncode == 2 and "--no-solve" in r.stderr

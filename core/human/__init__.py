@@ -6,7 +6,9 @@
 - :mod:`.limits`: joint-limit avoidance, weighted least norm (Eq. 4.6-4.7);
 - :mod:`.collision`: capsule-capsule distances between non-adjacent segments (App. A.1), with a
   python-fcl cross-check;
-- :mod:`.clik`: :class:`ClikConfig`, :class:`ClikSolver`, :class:`PoseTrack` (Eq. 4.2-4.5, A.2-A.7).
+- :mod:`.clik`: :class:`ClikConfig`, :class:`ClikSolver`, :class:`PoseTrack` (Eq. 4.2-4.5, A.2-A.7);
+- :mod:`.solve`: :func:`solve_keypoints` (a detector's :class:`~depth_mocap.core.keypoints.KeypointTrack`
+  -> :class:`SolveResult`, the model stage of ``depth-mocap track``), :class:`SolveConfig`.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from .kinematics import KinematicState, capsule_segments, forward_keypoints, for
 from .limits import clamp_to_limits, limit_criterion, limit_gradient, limit_margin_rad, wln_weights
 from .model import BODY_MODES, DOF_NAMES, JOINT_DOF_NAMES, N_DOF, R_CAM_BODY_FACING, BodyDimensions, HumanModel, \
     HumanPose, fit_body_dimensions
+from .solve import SolveConfig, SolveResult, choose_dimensions, dimensions_from_calibration, solve_keypoints
 
 __all__ = [
     "BodyDimensions", "HumanModel", "HumanPose", "BODY_MODES", "DOF_NAMES", "JOINT_DOF_NAMES", "N_DOF",
@@ -26,4 +29,5 @@ __all__ = [
     "limit_criterion", "limit_gradient", "wln_weights", "limit_margin_rad", "clamp_to_limits",
     "CollisionResult", "capsule_distances", "fcl_capsule_distances", "min_pair_distance",
     "ClikConfig", "ClikSolver", "PoseTrack", "StepInfo", "blend", "select_candidates",
+    "SolveConfig", "SolveResult", "solve_keypoints", "choose_dimensions", "dimensions_from_calibration",
 ]

@@ -3,8 +3,12 @@
 One solver step (rate ``ClikConfig.rate_hz``, 100 Hz by default, Sec. 4.1):
 
 1. Fig. 4.1 path 1: key-points with weight 0 (not observed) are *predicted* by the model's own
-   forward kinematics: their error is zero and they are held with a low row weight
-   (``missing_weight``), so they neither pull nor drift. Path 2: among several candidates for a
+   forward kinematics: their error is zero and their rows get the weight ``missing_weight``
+   (default 0: no row, so the damping keeps the joints that move only them still and the limb
+   is carried along by the body; a positive weight would hold the key-point still in the
+   observation frame, which makes a lost arm counter-rotate while the trunk turns). Joints that
+   move only key-points lost for longer than ``relax_after_s`` relax towards the rest pose with
+   the time constant ``relax_s`` (a prior: an unseen arm most likely hangs). Path 2: among several candidates for a
    key-point, the one nearest the prediction wins (:func:`select_candidates`).
 2. Feature augmentation (Eq. 4.4-4.5): the 14 key-point tasks stacked into a 42 x 25 Jacobian;
    desired velocities p_dot_d + K e (Eq. 4.2) with per-feature gains K = gain * confidence (the
@@ -60,7 +64,9 @@ class ClikConfig:
     rate_hz: float = 100.0               # solver rate between input frames (Sec. 4.1)
     gain: float = 40.0                   # K of a fully confident feature, 1/s (Eq. 4.2); K dt < 1
     damping: float = 0.02                # lambda of Eq. 4.3, metres
-    missing_weight: float = 0.05         # row weight of a predicted (unobserved) key-point
+    missing_weight: float = 0.0          # row weight of a predicted (unobserved) key-point (0: joints freeze)
+    relax_s: float = 1.0                 # joints moving only long-lost key-points relax to rest (time constant, 0 = off)
+    relax_after_s: float = 0.4           # ... once all those key-points have been lost this long
     feedforward: bool = True             # use p_dot_d from the resampled observations (Eq. 4.2)
     max_feedback_speed_mps: float = 2.5  # cap of |K e| per feature
     reacquire_s: float = 0.2             # gain ramp after a key-point reappears (no jumps)
@@ -92,7 +98,8 @@ class ClikConfig:
         if not 0.0 < self.gain / self.rate_hz <= 1.0:
             raise ConfigError(f"ClikConfig.gain must be positive and at most rate_hz ({self.rate_hz:g}) so that "
                               f"K dt <= 1 (discrete-time stability, Sec. 4.3); got {self.gain:g}")
-        for name in ("damping", "missing_weight", "max_feedback_speed_mps", "reacquire_s", "critical_distance_m",
+        for name in ("damping", "missing_weight", "relax_s", "relax_after_s", "max_feedback_speed_mps", "reacquire_s",
+                     "critical_distance_m",
                      "blend_alpha", "collision_damping", "separation_gain", "tolerance_m", "root_weight",
                      "candidate_gate_m"):
             if getattr(self, name) < 0:
@@ -206,6 +213,7 @@ class ClikSolver:
         self._base_w = base
         kp_rows = np.repeat(model.keypoint_active, 3)
         self._kp_rows = kp_rows
+        self._rest = model.clamp_joints(np.zeros(N_JOINTS))
         # features carried by each capsule's body (for the adaptive gain, Eq. A.5)
         self._pairs = model.collision_pairs
         ba, bb = model.capsule_body[self._pairs[:, 0]], model.capsule_body[self._pairs[:, 1]]
@@ -228,6 +236,7 @@ class ClikSolver:
         self._seen_for = np.full(N_KP, np.inf)   # seconds since it reappeared
         self._state = _fk(self.model, self._p, self._R, self._q)
         self._dist = self._distances(self._state)
+        self.last_step: StepInfo | None = None   # diagnostics of the latest :meth:`step`
 
     @property
     def pose(self) -> HumanPose:
@@ -256,7 +265,7 @@ class ClikSolver:
             has = idx >= 0
             t = np.where(has[:, None], chosen, t)
             w = np.where(has, np.where(w > 0, w, 1.0), np.where(np.isfinite(t).all(1), w, 0.0))
-        self._advance(t, w, v, self.dt if dt is None else float(dt))
+        self.last_step = self._advance(t, w, v, self.dt if dt is None else float(dt))
         return self.pose
 
     def _check(self, targets_m, weights, vel):
@@ -322,6 +331,14 @@ class ClikSolver:
 
         if active.size:                                                       # App. A redirection
             qd = self._redirect(st, dres, active, b, qd, Wdiag, dt)
+
+        if cfg.relax_s > 0:                                                   # long-lost limbs relax to rest
+            lost = ~obs & model.keypoint_active & (self._missing_for > cfg.relax_after_s)
+            if lost.any():
+                kd = model.keypoint_dof_mask[:, 6:]
+                free = ~np.any(kd[obs], axis=0) & np.any(kd[lost], axis=0) & model.active_dof[6:]
+                if free.any():
+                    qd[6:][free] = (self._rest[free] - self._q[free]) / cfg.relax_s
 
         if not np.all(np.isfinite(qd)):
             raise SolverError("C-CLIK produced non-finite joint velocities; check the targets and the "
@@ -391,9 +408,11 @@ class ClikSolver:
                 break
         return info if info is not None else StepInfo(float("nan"), float("inf"), float("inf"), 0, 0)
 
-    def initialize(self, targets_m: np.ndarray, visible: np.ndarray | None = None) -> HumanPose:
+    def initialize(self, targets_m: np.ndarray, visible: np.ndarray | None = None,
+                   joint_angles_rad: np.ndarray | None = None) -> HumanPose:
         """Place the model on one frame's key-points: root at the waist, facing from the shoulders /
-        hips, then :meth:`solve` (the thesis initialises from a T-pose held 1-2 s, Sec. 4.5)."""
+        hips, joints at ``joint_angles_rad`` (19,) (default 0), then :meth:`solve` (the thesis
+        initialises from a T-pose held 1-2 s, Sec. 4.5)."""
         t = np.asarray(targets_m, dtype=np.float64).reshape(N_KP, 3)
         vis = np.isfinite(t).all(1) if visible is None else (np.asarray(visible, bool) & np.isfinite(t).all(1))
         if not vis.any():
@@ -416,7 +435,8 @@ class ClikSolver:
             y = up - (up @ x) * x
             y /= np.linalg.norm(y)
             R = np.stack([x, y, np.cross(x, y)], axis=1)
-        self.reset(HumanPose(root, quat_wxyz_from_matrix(R), np.zeros(N_JOINTS)))
+        q0 = np.zeros(N_JOINTS) if joint_angles_rad is None else np.asarray(joint_angles_rad, float)
+        self.reset(HumanPose(root, quat_wxyz_from_matrix(R), q0))
         self.solve(t, vis.astype(float))
         return self.pose
 

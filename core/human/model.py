@@ -102,8 +102,8 @@ class BodyDimensions:
     """Segment lengths and collision radii of one subject, metres.
 
     Lengths between joint centres: ``shoulder_width_m`` / ``hip_width_m`` between the left and
-    right shoulder / hip centres; ``torso_m`` waist (pelvis centre, hip-joint level) -> middle of
-    the shoulder centres; ``head_m`` that middle -> head centre; ``upper_arm_m`` shoulder ->
+    right shoulder / hip centres; ``hip_drop_m`` how far the hip centres hang below the waist (pelvis
+    centre) in the pelvis frame; ``torso_m`` waist -> middle of the shoulder centres; ``head_m`` that middle -> head centre; ``upper_arm_m`` shoulder ->
     elbow, ``forearm_m`` elbow -> wrist, ``hand_m`` wrist -> finger tip (collision only),
     ``thigh_m`` hip -> knee, ``shin_m`` knee -> ankle. ``*_r_m``: collision-capsule radii.
     Build with :meth:`from_height` (Drillis & Contini ratios, :mod:`depth_mocap.rigs.human`),
@@ -112,6 +112,7 @@ class BodyDimensions:
 
     shoulder_width_m: float
     hip_width_m: float
+    hip_drop_m: float
     torso_m: float
     head_m: float
     upper_arm_m: float
@@ -149,8 +150,9 @@ class BodyDimensions:
     @property
     def implied_height_m(self) -> float:
         """Stature implied by the vertical chain (Winter's ratios: ankle 0.039 H, top 1.0 H)."""
-        chain = self.shin_m + self.thigh_m + self.torso_m + self.head_m
-        ratio = sum(rig.LENGTH_RATIOS[n] for n in ("shin_m", "thigh_m", "torso_m", "head_m"))
+        names = ("shin_m", "thigh_m", "hip_drop_m", "torso_m", "head_m")
+        chain = sum(getattr(self, n) for n in names)
+        ratio = sum(rig.LENGTH_RATIOS[n] for n in names)
         return chain / ratio
 
     @classmethod
@@ -227,6 +229,7 @@ def fit_body_dimensions(points_m: np.ndarray, visible: np.ndarray | None = None,
         "shoulder_width_m": dist("left_shoulder", "right_shoulder"),
         "hip_width_m": dist("left_hip", "right_hip"),
         "torso_m": mid_dist("waist", "left_shoulder", "right_shoulder"),
+        "hip_drop_m": mid_dist("waist", "left_hip", "right_hip"),
         "head_m": mid_dist("head", "left_shoulder", "right_shoulder"),
         "upper_arm_m": np.concatenate([dist("left_shoulder", "left_elbow"), dist("right_shoulder", "right_elbow")]),
         "forearm_m": np.concatenate([dist("left_elbow", "left_wrist"), dist("right_elbow", "right_wrist")]),

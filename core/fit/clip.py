@@ -1,0 +1,130 @@
+"""Dense tracking of a whole clip (``depth-mocap track --method lpicp|icp|fused``).
+
+:func:`dense_track_clip` runs :class:`~.track.DenseTracker` over every frame and returns a
+:class:`DenseResult`: the detector's key-point track, the poses in the same
+:class:`~depth_mocap.core.human.solve.SolveResult` form as the key-point solver (so every writer of
+``track`` serves all methods), and the per-frame diagnostics of the dense methods (fitting
+residual, LP integrality, hypotheses, chosen source) that ``poses.npz`` also stores.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..human.clik import PoseTrack
+from ..human.limits import limit_margin_rad
+from ..human.model import HumanPose
+from ..human.solve import SolveResult
+from ..keypoints import KeypointTrack
+from ..progress import Progress
+from .track import DenseConfig, DenseTracker
+
+__all__ = ["DenseResult", "dense_track_clip"]
+
+
+@dataclass(frozen=True, eq=False)
+class DenseResult:
+    """detections: the detector's :class:`KeypointTrack`; solve: the poses as a
+    :class:`SolveResult`; method; per frame: fit_residual_m (RMS point-to-surface distance after
+    the fit, NaN where none), fit_iterations, lp_integral (1 integral, 0 rounded, -1 no LP),
+    n_hypotheses (fused), source (str: 'init', 'fit', 'none' or the winning fused hypothesis);
+    timing_s per stage (totals)."""
+
+    detections: KeypointTrack
+    solve: SolveResult
+    method: str
+    fit_residual_m: np.ndarray
+    fit_iterations: np.ndarray
+    lp_integral: np.ndarray
+    n_hypotheses: np.ndarray
+    source: tuple[str, ...]
+    timing_s: dict
+
+    def arrays(self) -> dict:
+        """``poses.npz`` content: :meth:`SolveResult.arrays` plus the dense diagnostics."""
+        a = self.solve.arrays()
+        a.update({"method": np.array(self.method), "fit_residual_m": self.fit_residual_m,
+                  "fit_iterations": self.fit_iterations, "lp_integral": self.lp_integral,
+                  "n_hypotheses": self.n_hypotheses, "pose_source": np.array(self.source)})
+        return a
+
+    def summary_dict(self) -> dict:
+        s = self.solve.summary_dict()
+        lp = self.lp_integral[self.lp_integral >= 0]
+        r = self.fit_residual_m[np.isfinite(self.fit_residual_m)]
+        s.update({"method": self.method, "lp_integral_fraction": float(lp.mean()) if lp.size else float("nan"),
+                  "fit_residual_median_m": float(np.median(r)) if r.size else float("nan"),
+                  "frames_per_second": len(self.source) / max(sum(self.timing_s.values()), 1e-9)})
+        return s
+
+
+def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None):
+    """Track ``clip`` (a :class:`~depth_mocap.core.clip.DepthClip`) with LP-ICP, plain ICP or the
+    fusion. A generator: yields :class:`Progress` ("track", frames done, total), returns a
+    :class:`DenseResult`. Raises :class:`ConfigError` if the subject is never found well enough to
+    initialise the model (a frame with head, shoulders and most key-points visible)."""
+    cfg = DenseConfig() if config is None else config
+    tr = DenseTracker(clip.intrinsics, cfg, detect_config)
+    n = len(clip)
+    ts = np.asarray(clip.timestamps_s, dtype=np.float64)
+    frames, poses, fits, labs, hyps, srcs = [], [], [], [], [], []
+    timing: dict[str, float] = {}
+    t_start = time.perf_counter()
+    for i in range(n):
+        t = float(ts[i]) if i < len(ts) else i / clip.fps
+        f = tr.process(clip.depth_m(i), t, i)
+        frames.append(f.detection)
+        poses.append(f.pose)
+        fits.append(f.fit)
+        labs.append(f.labeling)
+        hyps.append(len(f.hypotheses))
+        srcs.append(f.source)
+        for k, v in f.timing_s.items():
+            timing[k] = timing.get(k, 0.0) + v
+        yield Progress("track", i + 1, n)
+    seconds = time.perf_counter() - t_start
+    valid = np.array([p is not None for p in poses])
+    if not valid.any():
+        raise ConfigError("the dense tracker never initialised: no frame showed the subject's head, shoulders "
+                          "and most key-points; start the clip with the subject in full view (a T-pose is best)")
+    cal = tr.detector.calibration
+    det_track = KeypointTrack(float(clip.fps), clip.intrinsics, tuple(frames), cfg.body,
+                              diagnostics={"calibration": None if cal is None else cal.as_dict()})
+    model = tr.model
+    first = int(np.flatnonzero(valid)[0])
+    # frames without a pose hold the nearest earlier pose (the first valid one before it)
+    filled: list[HumanPose] = []
+    last = poses[first]
+    for p in poses:
+        last = p if p is not None else last
+        filled.append(last)
+    from ..human.kinematics import forward_kinematics
+    from ..human.collision import capsule_distances
+
+    kp = np.empty((n, 14, 3))
+    dmin, margin = np.empty(n), np.empty(n)
+    for i, p in enumerate(filled):
+        st = forward_kinematics(model, p)
+        kp[i] = st.keypoints_m
+        dmin[i] = float(capsule_distances(model, st).distance_m.min()) if len(model.collision_pairs) else np.inf
+        margin[i] = limit_margin_rad(p.joint_angles_rad, model.limits_rad, model.active_dof[6:])
+    resid = np.array([f.rms_m if f is not None else np.nan for f in fits])
+    iters = np.array([f.iterations if f is not None else 0 for f in fits], dtype=np.int64)
+    track = PoseTrack(
+        times_s=np.array([fr.time_s for fr in frames]), root_pos_m=np.stack([p.root_pos_m for p in filled]),
+        root_quat_wxyz=np.stack([p.root_quat_wxyz for p in filled]),
+        joint_angles_rad=np.stack([p.joint_angles_rad for p in filled]), keypoints_m=kp, min_distance_m=dmin,
+        limit_margin_rad=margin, solver_steps=iters, residual_m=resid, dims=model.dims, body=cfg.body,
+        diagnostics={"rate_hz": float("nan"), "fps": float(clip.fps), "method": cfg.method})
+    obs = np.stack([fr.visible for fr in frames])
+    conf = np.stack([fr.confidence for fr in frames])
+    solve = SolveResult(poses=track, model=model, dims_source="calibration" if cal is not None else "height",
+                        start_frame=first, pose_valid=valid, observed=obs, confidence=conf,
+                        init_residual_m=float("nan"), seconds=seconds, steps=int(iters.sum()),
+                        tracking_seconds=seconds)
+    lp = np.array([-1 if L is None else int(L.integral) for L in labs], dtype=np.int64)
+    return DenseResult(det_track, solve, cfg.method, resid, iters, lp, np.array(hyps, dtype=np.int64), tuple(srcs),
+                       timing)

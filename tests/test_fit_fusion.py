@@ -1,0 +1,84 @@
+"""Recovery from tracking failure (thesis Sec. 5.3 / Ch. 6), measured on one simulated clip for
+plain ICP, LP-ICP and the Bayesian fusion: the depth stream breaks down for 3 s (a burst of
+corrupt frames: every pixel invalid) while the subject keeps moving, so when it comes back the
+subject's pose is far from the last one tracked. Plain ICP restarts from that stale pose and stays
+in a wrong local minimum; the fusion's key-point IK hypotheses (Table 6.2) re-acquire the subject
+within a few frames (figures printed with ``pytest -s``)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from depth_mocap.core.errors import ConfigError
+from depth_mocap.core.fit import DenseConfig, DenseTracker
+from depth_mocap.core.sim import SimulationConfig, simulate
+from depth_mocap.core.sim import scenarios as S
+
+try:
+    S.cmu_dir()
+    _CMU_MISSING = None
+except ConfigError as exc:
+    _CMU_MISSING = str(exc)
+
+BURST = (40, 130)          # frames [40, 130) are corrupt: 3 s at 30 fps
+
+
+@pytest.fixture(scope="module")
+def swordplay_with_burst():
+    """CMU 02_07 (swordplay) from frame 180, 6 s after a 0.5 s T-pose hold + 0.5 s blend, at the
+    SR3000's 176x144 with its noise model and a floor, seeded; frames BURST replaced by all-invalid
+    depth."""
+    if _CMU_MISSING:
+        pytest.skip(_CMU_MISSING)
+    motion = S.cmu_window("02_07", 180, 180 + 720)
+    cfg = SimulationConfig(camera="sr3000", fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5, seed=0)
+    gen = simulate(motion, cfg)
+    frames = []
+    while True:
+        try:
+            f = next(gen)
+        except StopIteration as stop:
+            res = stop.value
+            break
+        depth = np.zeros_like(f.depth_m) if BURST[0] <= f.index < BURST[1] else f.depth_m
+        frames.append((f.index, f.time_s, depth))
+    return frames, res
+
+
+def _run(frames, res, method):
+    tr = DenseTracker(res.intrinsics, DenseConfig(method=method))
+    med = np.full(len(frames), np.nan)
+    for index, time_s, depth in frames:
+        f = tr.process(depth, time_s, index)
+        if BURST[0] <= index < BURST[1]:
+            assert not f.detection.person_found        # reported as frames without a person
+        if f.pose is not None and not BURST[0] <= index < BURST[1]:
+            assert np.all(np.isfinite(f.keypoints_m))
+            med[index] = np.median(np.linalg.norm(f.keypoints_m - res.keypoints_cam_m[index], axis=1))
+    return med
+
+
+def test_fused_recovers_after_a_burst_of_corrupt_frames_where_icp_and_lpicp_do_not(swordplay_with_burst):
+    frames, res = swordplay_with_burst
+    a, b = BURST
+    out = {m: _run(frames, res, m) for m in ("icp", "lpicp", "fused")}
+    for m, e in out.items():
+        after = e[b:]
+        back = np.flatnonzero(after < 0.05)
+        print(f"\n{m:6s} per-frame median error: before the burst {100 * np.nanmedian(e[:a]):.1f} cm; after it: "
+              f"first 3 frames {np.round(100 * after[:3], 1).tolist()} cm, last 20 frames "
+              f"{100 * np.nanmedian(after[-20:]):.1f} cm, frames over 10 cm {int(np.sum(after > 0.10))}/{len(after)}, "
+              f"first frame under 5 cm: {int(back[0]) if back.size else None}")
+    # measured 13 Dec: before the burst all 2.1-2.2 cm; after it plain ICP never gets under 5 cm again
+    # (last 20 frames 15.6 cm), LP-ICP 17.4 cm (or back under 5 cm after 72 frames with the previous
+    # detector), fused under 5 cm from the 3rd-5th frame on (last 20 frames 2.6-2.9 cm)
+    for m in ("icp", "lpicp", "fused"):
+        assert np.nanmedian(out[m][:a]) < 0.04, f"{m} does not even track before the burst"
+    fused = out["fused"][b:]
+    # plain ICP stays lost (the test bites); LP-ICP, whose labeling also takes the detected limbs,
+    # comes back after 2-3 s with one detector version and not with another: reported, not asserted
+    assert np.nanmedian(out["icp"][-20:]) > max(0.08, 3 * np.nanmedian(fused[-20:])), "plain ICP recovered"
+    assert not np.any(out["icp"][b:] < 0.05)
+    assert np.nanmedian(fused[-20:]) < 0.05
+    assert np.flatnonzero(fused < 0.05)[0] <= 10             # back on track within 10 frames
+    assert np.nanmedian(fused[10:]) < 0.05
