@@ -290,3 +290,23 @@ def test_fused_runs_every_hypothesis_and_stays_on_the_sample_clip(sample_clip):
     assert {"features", "no_elbows", "rest", "temporal", "sample"} <= names
     # measured 13 Dec: median 2.1 cm, p90 3.3 cm over these frames
     assert np.median(e) < 0.03
+
+
+def test_girth_from_calibration_reads_the_measured_widths():
+    from types import SimpleNamespace
+
+    from depth_mocap.core.fit import girth_from_calibration
+    from depth_mocap.core.fit.skin import _SKIN_RATIOS as R
+
+    h = 1.8
+    cal = SimpleNamespace(height_m=h, torso_width_m=1.2 * 2 * R["chest_half_width"] * h,
+                          pelvis_width_m=1.2 * 2 * R["pelvis_half_width"] * h, upper_arm_r_m=1.2 * R["upper_arm_r"] * h,
+                          forearm_r_m=1.2 * R["forearm_r"] * h, thigh_r_m=1.1 * R["thigh_r"] * h,
+                          shin_r_m=float("nan"))
+    assert girth_from_calibration(cal) == pytest.approx(1.2)
+    assert girth_from_calibration(SimpleNamespace(height_m=float("nan"))) is None
+    model = HumanModel.build()
+    slim, broad = SkinModel.build(model, 0.8), SkinModel.build(model, 1.3)
+    assert np.all(broad.radius_m >= slim.radius_m) and broad.radius_m.sum() > slim.radius_m.sum()
+    with pytest.raises(ConfigError):
+        SkinModel.build(model, float("nan"))

@@ -22,11 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..human.kinematics import KinematicState
 from ..human.model import HumanModel
 from ...rigs import human as rig
 
-__all__ = ["PART_NAMES", "UPPER_PART_NAMES", "SkinModel", "SurfaceMatch"]
+__all__ = ["PART_NAMES", "UPPER_PART_NAMES", "SkinModel", "SurfaceMatch", "girth_from_calibration"]
 
 PART_NAMES: tuple[str, ...] = ("head", "torso", "left_arm", "right_arm", "left_leg", "right_leg")
 UPPER_PART_NAMES: tuple[str, ...] = PART_NAMES[:4]
@@ -38,6 +39,22 @@ _SKIN_RATIOS = {
     "pelvis_half_width": 0.100, "pelvis_half_depth": 0.070,
     "upper_arm_r": 0.027, "forearm_r": 0.021, "thigh_r": 0.043, "shin_r": 0.031, "foot_r": 0.021,
 }
+
+
+def girth_from_calibration(cal) -> float | None:
+    """The subject's build (1 = average) from the detector's ``BodyCalibration``: the median over
+    the silhouette widths it measured (chest, pelvis, limb radii) of each against its stature
+    ratio; None when nothing usable is there."""
+    h = float(getattr(cal, "height_m", float("nan")))
+    if not np.isfinite(h) or h <= 0:
+        return None
+    pairs = (("torso_width_m", 2 * _SKIN_RATIOS["chest_half_width"]),
+             ("pelvis_width_m", 2 * _SKIN_RATIOS["pelvis_half_width"]),
+             ("upper_arm_r_m", _SKIN_RATIOS["upper_arm_r"]), ("forearm_r_m", _SKIN_RATIOS["forearm_r"]),
+             ("thigh_r_m", _SKIN_RATIOS["thigh_r"]), ("shin_r_m", _SKIN_RATIOS["shin_r"]))
+    vals = [float(getattr(cal, n)) / (r * h) for n, r in pairs if np.isfinite(getattr(cal, n, np.nan))]
+    vals = [v for v in vals if 0.3 < v < 3.0]
+    return float(np.median(vals)) if vals else None
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,12 +94,18 @@ class SkinModel:
     names: tuple[str, ...]
 
     @classmethod
-    def build(cls, model: HumanModel) -> "SkinModel":
-        """The skin of ``model``, scaled to its dimensions."""
+    def build(cls, model: HumanModel, girth: float | None = None) -> "SkinModel":
+        """The skin of ``model``, scaled to its dimensions; ``girth`` (1 = average build, e.g. from
+        :func:`girth_from_calibration`) scales every radius and half width except the skull's
+        (default: the model's collision radii against their stature ratios)."""
         d = model.dims
         h = d.implied_height_m
-        # girth scale: measured collision radii against their stature ratios (1 = average build)
-        g = float(np.median([getattr(d, n) / (r * h) for n, r in rig.RADIUS_RATIOS.items()]))
+        if girth is None:
+            g = float(np.median([getattr(d, n) / (r * h) for n, r in rig.RADIUS_RATIOS.items()]))
+        else:
+            g = float(girth)
+            if not np.isfinite(g):
+                raise ConfigError(f"girth must be a finite scale (1 = average build), got {girth!r}")
         g = float(np.clip(g, 0.6, 1.8))
         s = {k: v * h * g for k, v in _SKIN_RATIOS.items()}
         s["head_r"] = _SKIN_RATIOS["head_r"] * h  # skulls do not follow girth

@@ -26,7 +26,7 @@ from ..keypoints import KEYPOINT_INDEX as K, FrameKeypoints
 from .icp import FitConfig, FitResult, fit_pose, nearest_part_labels
 from .labeling import LabelingConfig, LabelingResult, label_segments, segment_costs, segment_samples
 from .segments import PersonCloud, segment_cloud
-from .skin import SkinModel
+from .skin import SkinModel, girth_from_calibration
 
 __all__ = ["DenseConfig", "DenseFrame", "DenseTracker", "person_cloud", "labeling_constraints", "feature_part_distances",
            "METHODS"]
@@ -243,7 +243,8 @@ class DenseTracker:
                 not vis[[K["head"], K["left_shoulder"], K["right_shoulder"]]].all():
             return None
         self.model = HumanModel.build(self._dims(det), self.config.body)
-        self.skin = SkinModel.build(self.model)
+        cal = self.detector.calibration
+        self.skin = SkinModel.build(self.model, None if cal is None else girth_from_calibration(cal))
         solver = ClikSolver(self.model, self.clik_config)
         return solver.initialize(det.points_cam_m, vis)
 

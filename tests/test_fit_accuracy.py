@@ -1,0 +1,99 @@
+"""Accuracy of the three tracking methods on simulator clips (noise on): features (Ch. 3 + 4),
+LP-ICP (Ch. 5) and the fusion (Ch. 6), model key-points against the ground truth. The thesis:
+~9 cm for features, ~5 cm for LP-ICP, 7-8 cm fused; the issue aims at a fused median under 3 cm.
+Figures are printed (``pytest -s``); the bounds are what was measured plus a margin."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from depth_mocap.core.clip import DepthClip
+from depth_mocap.core.errors import ConfigError
+from depth_mocap.core.fit import DenseConfig, dense_track_clip
+from depth_mocap.core.progress import drain
+from depth_mocap.core.sim import BodyShape, SimulationConfig, simulate
+from depth_mocap.core.sim import scenarios as S
+
+try:
+    S.cmu_dir()
+    _CMU_MISSING = None
+except ConfigError as exc:
+    _CMU_MISSING = str(exc)
+
+#: (name, camera, scale, body, take, first, last frame at 120 Hz): 2 s of motion after 1 s of T-pose
+CASES = (
+    ("swordplay medium kinect_v1/2", "kinect_v1", 0.5, BodyShape.from_height(1.75, 1.0), "02_07", 180, 420),
+    ("punch short_slim kinect_v2", "kinect_v2", 1.0, BodyShape.from_height(1.55, 0.85), "02_05", 210, 450),
+    ("swordplay tall_broad sr3000", "sr3000", 1.0, BodyShape.from_height(1.92, 1.3), "02_07", 300, 540),
+)
+
+
+class _MemoryClip(DepthClip):
+    format_name = "memory"
+
+    def __init__(self, frames, result):
+        self._frames = frames
+        self.path = Path(f"<memory:{result.source_name}>")
+        self.intrinsics = result.intrinsics
+        self.depth_unit_m = 0.001
+        self.fps = result.fps
+        self.timestamps_s = np.asarray(result.time_s, dtype=np.float64)
+
+    def _read_depth_m(self, index):
+        return self._frames[index]
+
+
+@pytest.fixture(scope="module")
+def results():
+    if _CMU_MISSING:
+        pytest.skip(_CMU_MISSING)
+    from depth_mocap.core.detect import DetectConfig, track_clip
+    from depth_mocap.core.human.solve import solve_keypoints
+
+    out = {}
+    for name, cam, scale, body, take, a, b in CASES:
+        motion = S.cmu_window(take, a, b)
+        cfg = SimulationConfig(camera=cam, scale=scale, subject=body, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5,
+                               seed=1)
+        frames = []
+        gen = simulate(motion, cfg)
+        while True:
+            try:
+                frames.append(next(gen).depth_m)
+            except StopIteration as stop:
+                res = stop.value
+                break
+        clip = _MemoryClip(frames, res)
+        gt = res.keypoints_cam_m
+        errs = {}
+        track = drain(track_clip(clip, DetectConfig()))
+        errs["features"] = drain(solve_keypoints(track)).keypoints_m - gt
+        for method in ("lpicp", "fused"):
+            errs[method] = drain(dense_track_clip(clip, DenseConfig(method=method))).solve.keypoints_m - gt
+        out[name] = {m: np.linalg.norm(e, axis=2) for m, e in errs.items()}
+    return out
+
+
+def test_dense_methods_against_features_on_simulated_clips(results):
+    lines = [f"{'clip':30s} " + " ".join(f"{m + ' med/p90 cm':>20s}" for m in ("features", "lpicp", "fused"))]
+    for name, errs in results.items():
+        cells = []
+        for m in ("features", "lpicp", "fused"):
+            e = errs[m]
+            cells.append(f"{100 * np.nanmedian(e):9.1f} / {100 * np.nanpercentile(e, 90):5.1f}")
+        lines.append(f"{name:30s} " + " ".join(f"{c:>20s}" for c in cells))
+    print("\n" + "\n".join(lines))
+    fused = np.concatenate([r["fused"].ravel() for r in results.values()])
+    feats = np.concatenate([r["features"].ravel() for r in results.values()])
+    # every method gives a pose in every frame after the first
+    for r in results.values():
+        assert np.isfinite(r["fused"][1:]).all() and np.isfinite(r["lpicp"][1:]).all()
+    # measured 13 Dec (median / p90 cm; features, lpicp, fused): swordplay medium 4.5/13.0, 2.4/6.9,
+    # 2.3/5.3; punch short_slim 3.0/7.3, 3.8/7.6, 3.6/6.6; swordplay tall_broad sr3000 5.2/15.1,
+    # 4.7/15.4, 4.1/10.7 (the dense fits carry a ~3 cm upward bias of the legs on the slim subject)
+    assert np.nanmedian(fused) < 0.035
+    assert np.nanmedian(fused) < np.nanmedian(feats)
+    for name, r in results.items():
+        assert np.nanmedian(r["fused"]) < 0.05, name
