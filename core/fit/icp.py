@@ -36,7 +36,7 @@ __all__ = ["FitConfig", "FitResult", "fit_pose", "nearest_part_labels", "normal_
 class FitConfig:
     """Settings of :func:`fit_pose`."""
 
-    iterations: int = 10                 # at most, per frame
+    iterations: int = 6                  # at most, per frame (warm-started from the prediction)
     damping: float = 0.003               # lambda of Fig. 5.7 on the normalised (mean-row) problem
     huber_m: float = 0.02                # residuals beyond this are down-weighted
     outlier_m: float = 0.15              # points farther than this from their part are ignored

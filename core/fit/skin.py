@@ -215,21 +215,43 @@ class SkinModel:
                 out[:, j] = sd[:, sel].min(axis=1)
         return out
 
+    def _part_primitives(self) -> np.ndarray:
+        """(n_parts, K) primitive indices of each part, padded by repeating its first one."""
+        cached = self.__dict__.get("_pp")
+        if cached is None:
+            K = max(int((self.part == j).sum()) for j in range(self.n_parts))
+            cached = np.zeros((self.n_parts, K), dtype=np.int64)
+            for j in range(self.n_parts):
+                idx = np.flatnonzero(self.part == j)
+                cached[j] = np.concatenate([idx, np.full(K - len(idx), idx[0])])
+            object.__setattr__(self, "_pp", cached)
+        return cached
+
     def match(self, state: KinematicState, points_m: np.ndarray, labels: np.ndarray) -> SurfaceMatch:
         """Closest surface point of each data point on the part ``labels`` (N,) names (Sec. 5.2.3:
-        correspondences restricted to the labelled body part)."""
+        correspondences restricted to the labelled body part); only the primitives of each point's
+        own part are evaluated."""
         p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
         lab = np.asarray(labels, dtype=np.int64).reshape(-1)
-        q, dist = self._closest_all(state, p)
-        sd = dist - self.radius_m[None]
-        cost = np.where(self.part[None, :] == lab[:, None], np.abs(sd), np.inf)
-        k = np.argmin(cost, axis=1)
+        c, u, v = self.world(state)
+        idx = self._part_primitives()[lab]                                 # (N, K)
+        cI, uI, vI = c[idx], u[idx], v[idx]
+        hu, hv = self.half_u_m[idx], self.half_v_m[idx]
+        d = p[:, None, :] - cI
+        su = np.minimum(np.maximum(np.einsum("nkc,nkc->nk", d, uI), -hu), hu)
+        sv = np.minimum(np.maximum(np.einsum("nkc,nkc->nk", d, vI), -hv), hv)
+        q = cI + su[..., None] * uI + sv[..., None] * vI
+        r = p[:, None, :] - q
+        dist = np.sqrt(np.einsum("nkc,nkc->nk", r, r))
+        sd = dist - self.radius_m[idx]
+        j = np.argmin(np.abs(sd), axis=1)
         n_idx = np.arange(len(p))
-        qk, dk = q[n_idx, k], dist[n_idx, k]
+        k = idx[n_idx, j]
+        qk, dk = q[n_idx, j], dist[n_idx, j]
         nrm = (p - qk) / np.maximum(dk, 1e-9)[:, None]
         # a data point on the rectangle itself: take the direction towards the camera
         deg = dk < 1e-9
         if deg.any():
             nrm[deg] = -p[deg] / np.maximum(np.linalg.norm(p[deg], axis=1, keepdims=True), 1e-12)
         surf = qk + self.radius_m[k][:, None] * nrm
-        return SurfaceMatch(surf, nrm, sd[n_idx, k], self.body[k], k)
+        return SurfaceMatch(surf, nrm, sd[n_idx, j], self.body[k], k)
