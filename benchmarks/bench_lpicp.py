@@ -29,7 +29,7 @@ import scipy  # noqa: E402
 cv2.setNumThreads(1)
 
 from depth_mocap.core.fit import DenseConfig, DenseTracker  # noqa: E402
-from depth_mocap.core.sim import SimulationConfig, simulate  # noqa: E402
+from depth_mocap.core.sim import SimulationConfig, simulate_in_memory  # noqa: E402
 from depth_mocap.core.sim.scenarios import cmu_window  # noqa: E402
 
 STAGES = ("detect", "segments", "labeling", "hypotheses", "fit")
@@ -38,14 +38,8 @@ CAMERAS = (("176x144", "sr3000", 1.0), ("320x240", "kinect_v1", 0.5))
 
 def _simulate(motion, camera: str, scale: float):
     cfg = SimulationConfig(camera=camera, scale=scale, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5, seed=0)
-    frames = []
-    gen = simulate(motion, cfg)
-    while True:
-        try:
-            f = next(gen)
-        except StopIteration as stop:
-            return frames, stop.value
-        frames.append((f.index, f.time_s, f.depth_m))
+    clip, res = simulate_in_memory(motion, cfg)
+    return [(i, float(clip.timestamps_s[i]), clip.depth_m(i)) for i in range(len(clip))], res
 
 
 def main(argv=None) -> int:

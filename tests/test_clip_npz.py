@@ -225,3 +225,24 @@ def test_corrupt_deflate_stream_fails_on_the_frame(tmp_path):
 def test_open_clip_detects_npz(tmp_path):
     path = _save(tmp_path / "s.npz", depth=_raw(2), **CAM)
     assert isinstance(open_clip(path), NpzClip)
+
+
+def test_memory_clip_validates_frames_and_times():
+    from depth_mocap.core.camera import Intrinsics
+    from depth_mocap.core.clip import MemoryClip
+
+    intr = Intrinsics(width=4, height=3, fx=3.0, fy=3.0, cx=1.5, cy=1.0)
+    part_nan = np.full((3, 4), 2.0, np.float32)
+    part_nan[0] = np.nan
+    frames = [np.full((3, 4), 2.0, np.float32), part_nan, np.full((3, 4), np.nan, np.float32)]
+    clip = MemoryClip(frames, intr, fps=10.0)
+    assert len(clip) == 3 and np.allclose(clip.timestamps_s, [0.0, 0.1, 0.2])
+    assert np.all(clip.depth_m(1)[0] == 0.0) and np.all(clip.depth_m(1)[1:] == 2.0)  # NaN = no measurement
+    with pytest.raises(ClipFormatError, match="corrupt"):
+        clip.depth_m(2)                                         # an all-NaN frame is corrupt, as in every reader
+    with pytest.raises(ClipFormatError):
+        MemoryClip([], intr)
+    with pytest.raises(ClipFormatError):
+        MemoryClip(frames, intr, timestamps_s=[0.0, 0.0, 0.1])
+    with pytest.raises(ClipFormatError):
+        MemoryClip([np.zeros((2, 2))], intr).depth_m(0)

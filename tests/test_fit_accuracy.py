@@ -4,16 +4,13 @@ LP-ICP (Ch. 5) and the fusion (Ch. 6), model key-points against the ground truth
 Figures are printed (``pytest -s``); the bounds are what was measured plus a margin."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from depth_mocap.core.clip import DepthClip
 from depth_mocap.core.errors import ConfigError
 from depth_mocap.core.fit import DenseConfig, dense_track_clip
 from depth_mocap.core.progress import drain
-from depth_mocap.core.sim import BodyShape, SimulationConfig, simulate
+from depth_mocap.core.sim import BodyShape, SimulationConfig, simulate_in_memory
 from depth_mocap.core.sim import scenarios as S
 
 try:
@@ -30,21 +27,6 @@ CASES = (
 )
 
 
-class _MemoryClip(DepthClip):
-    format_name = "memory"
-
-    def __init__(self, frames, result):
-        self._frames = frames
-        self.path = Path(f"<memory:{result.source_name}>")
-        self.intrinsics = result.intrinsics
-        self.depth_unit_m = 0.001
-        self.fps = result.fps
-        self.timestamps_s = np.asarray(result.time_s, dtype=np.float64)
-
-    def _read_depth_m(self, index):
-        return self._frames[index]
-
-
 @pytest.fixture(scope="module")
 def results():
     if _CMU_MISSING:
@@ -57,15 +39,7 @@ def results():
         motion = S.cmu_window(take, a, b)
         cfg = SimulationConfig(camera=cam, scale=scale, subject=body, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5,
                                seed=1)
-        frames = []
-        gen = simulate(motion, cfg)
-        while True:
-            try:
-                frames.append(next(gen).depth_m)
-            except StopIteration as stop:
-                res = stop.value
-                break
-        clip = _MemoryClip(frames, res)
+        clip, res = simulate_in_memory(motion, cfg)
         gt = res.keypoints_cam_m
         errs = {}
         track = drain(track_clip(clip, DetectConfig()))

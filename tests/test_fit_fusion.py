@@ -11,7 +11,7 @@ import pytest
 
 from depth_mocap.core.errors import ConfigError
 from depth_mocap.core.fit import DenseConfig, DenseTracker
-from depth_mocap.core.sim import SimulationConfig, simulate
+from depth_mocap.core.sim import SimulationConfig, simulate_in_memory
 from depth_mocap.core.sim import scenarios as S
 
 try:
@@ -32,17 +32,8 @@ def swordplay_with_burst():
         pytest.skip(_CMU_MISSING)
     motion = S.cmu_window("02_07", 180, 180 + 720)
     cfg = SimulationConfig(camera="sr3000", fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5, seed=0)
-    gen = simulate(motion, cfg)
-    frames = []
-    while True:
-        try:
-            f = next(gen)
-        except StopIteration as stop:
-            res = stop.value
-            break
-        depth = np.zeros_like(f.depth_m) if BURST[0] <= f.index < BURST[1] else f.depth_m
-        frames.append((f.index, f.time_s, depth))
-    return frames, res
+    clip, res = simulate_in_memory(motion, cfg, lambda i, d: np.zeros_like(d) if BURST[0] <= i < BURST[1] else d)
+    return [(i, float(clip.timestamps_s[i]), clip.depth_m(i)) for i in range(len(clip))], res
 
 
 def _run(frames, res, method):

@@ -7,6 +7,7 @@ from __future__ import annotations
 from .base import DepthClip, DepthFrame, rate_from_timestamps, validate_depth
 from .canonical import CanonicalClip, CanonicalClipWriter, write_canonical_clip
 from .detect import FORMATS, detect_format, open_clip
+from .memory import MemoryClip
 from .mkv import MkvClip, azure_depth_intrinsics
 from .npz import NpzClip
 from .rosbag import RosbagClip
@@ -21,6 +22,7 @@ __all__ = [
     "CanonicalClipWriter",
     "write_canonical_clip",
     "TumClip",
+    "MemoryClip",
     "NpzClip",
     "MkvClip",
     "azure_depth_intrinsics",

@@ -19,7 +19,7 @@ from .render import BACKGROUND_LABEL, Boxes, Capsules, Cylinders, DepthRenderer,
 from .scene import LABEL_NAMES, SCENE_LABELS, ClutterObject, SceneConfig, SceneLayout, SecondPerson, build_scene
 from .sensor import SENSOR_PRESETS, SensorModel, frame_rng, sensor_preset
 from .simulate import KEYPOINT_CARRIERS, KEYPOINT_JOINTS, SimulationConfig, SimulationFrame, SimulationResult, \
-    keypoint_depth_allowance_m, keypoint_visibility, simulate, simulate_cli, simulate_to_clip
+    keypoint_depth_allowance_m, keypoint_visibility, simulate, simulate_cli, simulate_in_memory, simulate_to_clip
 
 __all__ = [
     "BodyShape", "BodyGeometry", "BODY_PART_NAMES", "body_geometry", "retarget_positions",
@@ -28,6 +28,6 @@ __all__ = [
     "Boxes", "Planes", "BACKGROUND_LABEL",
     "SceneConfig", "SceneLayout", "ClutterObject", "SecondPerson", "build_scene", "LABEL_NAMES", "SCENE_LABELS",
     "SensorModel", "SENSOR_PRESETS", "sensor_preset", "frame_rng",
-    "SimulationConfig", "SimulationFrame", "SimulationResult", "simulate", "simulate_to_clip", "simulate_cli",
+    "SimulationConfig", "SimulationFrame", "SimulationResult", "simulate", "simulate_in_memory", "simulate_to_clip", "simulate_cli",
     "KEYPOINT_JOINTS", "KEYPOINT_CARRIERS", "keypoint_depth_allowance_m", "keypoint_visibility",
 ]

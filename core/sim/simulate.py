@@ -593,6 +593,25 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
     )
 
 
+def simulate_in_memory(motion, config: SimulationConfig | None = None, depth_edit=None):
+    """Run :func:`simulate` to the end and return ``(clip, result)``: the frames as a
+    :class:`~depth_mocap.core.clip.MemoryClip` (no files) and the :class:`SimulationResult` with the
+    ground truth. ``depth_edit(index, depth_m) -> depth_m`` may alter frames (e.g. corrupt a burst)."""
+    from ..clip.memory import MemoryClip
+
+    frames = []
+    gen = simulate(motion, config)
+    while True:
+        try:
+            f = next(gen)
+        except StopIteration as stop:
+            res = stop.value
+            break
+        frames.append(f.depth_m if depth_edit is None else depth_edit(f.index, f.depth_m))
+    return MemoryClip(frames, res.intrinsics, res.fps, np.asarray(res.time_s, dtype=np.float64),
+                      name=f"simulated {res.source_name}"), res
+
+
 def simulate_to_clip(motion, out_dir: str | os.PathLike, config: SimulationConfig | None = None,
                      overwrite: bool = False, write_labels: bool = False
                      ) -> Generator[SimulationFrame, None, SimulationResult]:
