@@ -52,41 +52,43 @@ TARGET_RATE = 0.95
 #: rate must reach. The target where the detector reaches it, else what it measured (noted
 #: "measured") minus 3 points on rates / plus 0.5 cm on medians; each such entry is a gap against
 #: the issue's targets and prints a GAP line when the test runs. Measured on the core/detect of
-#: 13 Dec 14:12 (the figures are seeded and reproducible; re-measure when the detector changes).
+#: 13 Dec 16:15 (arm strips along the trunk, forearm depth slope, geodesic leg labels, 3 cm depth
+#: slices, legs' spatial floor; the figures are seeded and reproducible; re-measure when the
+#: detector changes).
 CM = 0.01
 BOUNDS: dict[str, float] = {
     # scenario, whole clip: median / detection rate; "<name>.focus": rate of its focus key-points
     # during the situation (Scenario.event_frames)
-    "crossing_legs.median": 4.8 * CM,             # measured 4.31 cm
-    "crossing_legs.rate": 0.75,                   # measured 77.8 %
-    "crossing_legs.focus": 0.46,                  # measured 49.1 % of knees / ankles while crossed
-    "arms_crossing_in_front.median": TARGET_MEDIAN_M,  # measured 3.17 cm
-    "arms_crossing_in_front.rate": 0.84,          # measured 87.3 %
-    "arms_crossing_in_front.focus": 0.47,         # measured 50.0 % of elbows / wrists while crossed
-    "arm_behind_back_reappears.median": TARGET_MEDIAN_M,  # measured 2.98 cm
-    "arm_behind_back_reappears.rate": 0.81,       # measured 84.3 %
-    "arm_behind_back_reappears.after.median": TARGET_MEDIAN_M,  # measured 3.83 cm
-    "arm_behind_back_reappears.after.rate": 0.26,  # measured 29.3 % of the right arm after it is back
-    "hands_over_head_touching.median": TARGET_MEDIAN_M,  # measured 3.64 cm
-    "hands_over_head_touching.rate": 0.86,        # measured 89.6 %
-    "hands_over_head_touching.focus": 0.08,       # measured 11.5 % of elbows / wrists over the head
-    "second_person_behind.median": TARGET_MEDIAN_M,  # measured 3.20 cm
-    "second_person_behind.rate": 0.89,            # measured 92.1 %
-    "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.44 cm
-    "cluttered_room_with_floor.rate": 0.90,       # measured 93.5 %
-    "starts_mid_motion.median": 9.5 * CM,         # measured 8.98 cm
-    "starts_mid_motion.rate": 0.81,               # measured 84.6 %
+    "crossing_legs.median": 4.8 * CM,             # measured 4.26 cm
+    "crossing_legs.rate": 0.78,                   # measured 81.9 %
+    "crossing_legs.focus": 0.51,                  # measured 54.1 % of knees / ankles while crossed
+    "arms_crossing_in_front.median": TARGET_MEDIAN_M,  # measured 3.13 cm
+    "arms_crossing_in_front.rate": 0.85,          # measured 88.9 %
+    "arms_crossing_in_front.focus": 0.55,         # measured 58.1 % of elbows / wrists while crossed
+    "arm_behind_back_reappears.median": TARGET_MEDIAN_M,  # measured 2.99 cm
+    "arm_behind_back_reappears.rate": 0.84,       # measured 87.3 %
+    "arm_behind_back_reappears.after.median": TARGET_MEDIAN_M,  # measured 2.82 cm
+    "arm_behind_back_reappears.after.rate": 0.45,  # measured 48.8 % of the right arm after it is back
+    "hands_over_head_touching.median": TARGET_MEDIAN_M,  # measured 3.63 cm
+    "hands_over_head_touching.rate": 0.87,        # measured 90.6 %
+    "hands_over_head_touching.focus": 0.11,       # measured 14.8 % of elbows / wrists over the head
+    "second_person_behind.median": TARGET_MEDIAN_M,  # measured 3.22 cm
+    "second_person_behind.rate": 0.91,            # measured 94.0 %
+    "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.50 cm
+    "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %
+    "starts_mid_motion.median": 9.5 * CM,         # measured 8.94 cm
+    "starts_mid_motion.rate": 0.83,               # measured 86.6 %
     # accuracy matrix: the worst case over its 12 clips
-    "matrix.worst.median": 4.8 * CM,              # measured 4.34 cm (tall_broad body; 1.92 m, girth 1.3)
-    "matrix.worst.rate": 0.85,                    # measured 87.9 % (kinect_v1 x0.5, tall_broad, swordplay)
+    "matrix.worst.median": 4.8 * CM,              # measured 4.56 cm (azure_nfov, tall_broad, swordplay)
+    "matrix.worst.rate": 0.88,                    # measured 91.1 % (sr3000, tall_broad, punch)
     # the nine one-frame clips pooled (no T-pose, no history)
     "single.median": 7.6 * CM,                    # measured 7.10 cm
-    "single.rate": 0.79,                          # measured 82.6 %
+    "single.rate": 0.83,                          # measured 86.2 %
     # upper-body mode; after a person-less gap mid-clip
     "upper.median": TARGET_MEDIAN_M,              # measured 2.23 cm
-    "upper.rate": 0.91,                           # measured 94.2 %
-    "gap.after.median": TARGET_MEDIAN_M,          # measured 3.27 cm
-    "gap.after.rate": 0.88,                       # measured 91.4 %
+    "upper.rate": TARGET_RATE,                    # measured 95.6 %
+    "gap.after.median": TARGET_MEDIAN_M,          # measured 3.25 cm
+    "gap.after.rate": 0.89,                       # measured 92.3 %
 }
 
 

@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from .body import STATURE_RATIOS, BodyCalibration
+from .robust import median
 
 __all__ = ["measure_frame", "combine", "run_length"]
 
@@ -61,7 +62,7 @@ def head_top_above_floor(grid, off: np.ndarray, tp, floor, z_head: float) -> flo
     p = np.stack(((uu + u0 - fi.cx) / fi.fx * zz, (vv + v0 - fi.cy) / fi.fy * zz, zz), axis=1)
     h = p @ floor.up_cam + floor.offset_m
     top = float(np.sort(h)[-3]) if h.size >= 3 else float(h.max())
-    return top + 0.5 * float(np.median(zz)) / fi.fy
+    return top + 0.5 * float(median(zz)) / fi.fy
 
 
 def measure_frame(tpose: bool, tp, model, fits: dict, floor, seg, mask: np.ndarray, px_per_m: float,
@@ -93,11 +94,11 @@ def measure_frame(tpose: bool, tp, model, fits: dict, floor, seg, mask: np.ndarr
     if floor is not None:
         H = seg.top_above_floor_m
         if grid is not None:
-            vv, uu = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
+            vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]
             zh = mask & ((uu - tp.head_centre[0]) ** 2 + (vv - tp.head_centre[1]) ** 2 < tp.head_radius ** 2)
             v0, u0 = int(off[1]), int(off[0])
             zs = grid.depth_m[v0:v0 + mask.shape[0], u0:u0 + mask.shape[1]][zh]
-            z_head = float(np.median(zs)) if zs.size else float("nan")
+            z_head = float(median(zs)) if zs.size else float("nan")
             if math.isfinite(z_head):
                 H2 = head_top_above_floor(grid, off, tp, floor, z_head)
                 if math.isfinite(H2):
@@ -126,13 +127,13 @@ def measure_frame(tpose: bool, tp, model, fits: dict, floor, seg, mask: np.ndarr
         if len(upper) >= 2 and up is not None:
             pT = front_point(T)
             h_line = float(pT @ up)
-            h_arm = float(np.median(upper @ up))
+            h_arm = float(median(upper @ up))
             drop = h_line - h_arm
             if -0.05 < drop < 0.15:
                 m.setdefault("shoulder_drop_list", []).append(drop)
         if len(upper) >= 2:
             # the axis depth at the shoulder: extrapolate the upper-arm axis back to the joint's ray
-            z_axis = float(np.median(upper[:, 2]))
+            z_axis = float(median(upper[:, 2]))
             root_uv = tp.shoulders()[0] if limb == "left_arm" else tp.shoulders()[1]
             if tp.facing < 0:
                 root_uv = tp.shoulders()[1] if limb == "left_arm" else tp.shoulders()[0]
@@ -168,13 +169,13 @@ def measure_frame(tpose: bool, tp, model, fits: dict, floor, seg, mask: np.ndarr
             hips = tp.hips()
             root_uv = hips[0] if (limb == "left_leg") == (tp.facing > 0) else hips[1]
             z_front = float(model.depth(np.array(root_uv[0]), np.array(root_uv[1]), lateral=False))
-            dep = float(np.median(thigh[:, 2])) - z_front
+            dep = float(median(thigh[:, 2])) - z_front
             if -0.05 < dep < 0.25:
                 m.setdefault("hip_depth_list", []).append(dep)
     for key in ("arm_m", "shoulder_drop", "shoulder_depth", "hip_depth"):
         lst = m.pop(key + "_list" if key != "arm_m" else "arm_m_list", None)
         if lst:
-            m[key if key == "arm_m" else key + "_m"] = float(np.median(lst))
+            m[key if key == "arm_m" else key + "_m"] = float(median(lst))
     return m
 
 
@@ -182,7 +183,7 @@ def combine(frames: list[dict], prior_height_m: float, n_tpose: int, n_open: int
     """:class:`BodyCalibration` from the per-frame measurements (median of each quantity)."""
     def med(key):
         vals = [f[key] for f in frames if key in f]
-        return float(np.median(vals)) if vals else None
+        return float(median(vals)) if vals else None
 
     H = med("height_m") or prior_height_m
     cal = BodyCalibration.from_height(H, source="tpose" if n_tpose else "open", n_frames=n_tpose + n_open)

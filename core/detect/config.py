@@ -103,7 +103,7 @@ class DetectConfig:
     default_height_m: float = 1.70
     template_accept_logp: float = -14.0
     tpose_arm_angle_deg: float = 25.0
-    slice_min_m: float = 0.06
+    slice_min_m: float = 0.03
     slice_step_m: float = 0.03
     max_arm_area_m2: float = 0.07
     label_gamma_per_m: float = 25.0

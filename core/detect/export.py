@@ -14,6 +14,8 @@ estimate available, with ``visible=False``, source ``"predicted"`` and a lower c
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..keypoints import KEYPOINT_NAMES
@@ -23,8 +25,13 @@ __all__ = ["KeypointHistory", "ROOT_OF", "SOURCE_CONFIDENCE"]
 N_KP = len(KEYPOINT_NAMES)
 #: root key-point of each key-point for relative prediction (-1 = absolute)
 ROOT_OF = np.array([-1, -1, -1, -1, 2, 3, 2, 3, -1, -1, 8, 9, 8, 9])
+_ROOTS = ROOT_OF.tolist()
 #: confidence of an observed key-point by how it was found
 SOURCE_CONFIDENCE = {"tpose": 0.95, "skeleton": 0.9, "fit": 0.8, "slice": 0.7}
+
+
+def _finite3(p) -> bool:
+    return math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])
 
 
 class KeypointHistory:
@@ -75,47 +82,59 @@ class KeypointHistory:
         constant-velocity estimate, or the neutral pose when there is no history.
         """
         dt = 0.0 if self.last_t is None else float(np.clip(t - self.last_t, 0.0, 1.0))
-        out = np.array(points, dtype=np.float64)
-        predicted = np.zeros(N_KP, bool)
-        conf_scale = np.ones(N_KP)
+        # 14 rows of 3: plain Python floats are much faster here than numpy's per-call overhead
+        # (same IEEE operations, same results)
+        out = np.array(points, dtype=np.float64).tolist()
+        obs = [bool(o) for o in observed]
+        nrm = None if neutral is None else np.asarray(neutral, dtype=np.float64).tolist()
+        off, vel = self.offset.tolist(), self.vel.tolist()
+        seen, missed = self.last_seen_s.tolist(), self.n_missed.tolist()
+        predicted = [False] * N_KP
+        conf_scale = [1.0] * N_KP
+        fin = _finite3
         # absolute key-points first, then the ones relative to them
         for pass_roots in (True, False):
             for j in range(N_KP):
-                root = ROOT_OF[j]
+                root = _ROOTS[j]
                 if (root < 0) != pass_roots:
                     continue
                 root_now = None if root < 0 else out[root]
-                if observed[j]:
-                    new_off = out[j] if root < 0 else out[j] - root_now
-                    if np.all(np.isfinite(new_off)) and np.all(np.isfinite(self.offset[j])) and dt > 0 \
-                            and self.n_missed[j] == 0:
-                        v = (new_off - self.offset[j]) / dt
-                        self.vel[j] = 0.5 * self.vel[j] + 0.5 * v
-                    elif self.n_missed[j] > 0:
-                        self.vel[j] = 0.0
-                    self.offset[j] = new_off
-                    self.last_seen_s[j] = t
-                    self.n_missed[j] = 0
+                if obs[j]:
+                    new_off = out[j] if root < 0 else [a - b for a, b in zip(out[j], root_now)]
+                    if fin(new_off) and fin(off[j]) and dt > 0 and missed[j] == 0:
+                        vel[j] = [0.5 * w + 0.5 * ((a - b) / dt) for w, a, b in zip(vel[j], new_off, off[j])]
+                    elif missed[j] > 0:
+                        vel[j] = [0.0, 0.0, 0.0]
+                    off[j] = list(new_off)
+                    seen[j] = t
+                    missed[j] = 0
                     continue
                 predicted[j] = True
-                self.n_missed[j] += 1
-                have = np.all(np.isfinite(self.offset[j])) and (t - self.last_seen_s[j]) <= max_predict_s + 1e-9
-                if have and (root < 0 or np.all(np.isfinite(root_now))):
-                    self.vel[j] *= decay
-                    self.offset[j] = self.offset[j] + self.vel[j] * dt
-                    out[j] = self.offset[j] if root < 0 else root_now + self.offset[j]
-                    conf_scale[j] = 0.5 * decay ** min(self.n_missed[j], 30)
-                elif neutral is not None and np.all(np.isfinite(neutral[j])):
-                    out[j] = neutral[j]
-                    if root >= 0 and np.all(np.isfinite(root_now)) and np.all(np.isfinite(neutral[root])):
-                        out[j] = root_now + (neutral[j] - neutral[root])
+                missed[j] += 1
+                have = fin(off[j]) and (t - seen[j]) <= max_predict_s + 1e-9
+                if have and (root < 0 or fin(root_now)):
+                    vel[j] = [w * decay for w in vel[j]]
+                    off[j] = [o + w * dt for o, w in zip(off[j], vel[j])]
+                    out[j] = list(off[j]) if root < 0 else [r + o for r, o in zip(root_now, off[j])]
+                    conf_scale[j] = float(0.5 * decay ** np.int64(min(missed[j], 30)))  # numpy's power, as before
+                elif nrm is not None and fin(nrm[j]):
+                    out[j] = list(nrm[j])
+                    if root >= 0 and fin(root_now) and fin(nrm[root]):
+                        out[j] = [r + (a - b) for r, a, b in zip(root_now, nrm[j], nrm[root])]
                     conf_scale[j] = 0.1
-                elif np.all(np.isfinite(self.offset[j])) and (root < 0 or np.all(np.isfinite(root_now))):
-                    out[j] = self.offset[j] if root < 0 else root_now + self.offset[j]  # hold
+                elif fin(off[j]) and (root < 0 or fin(root_now)):
+                    out[j] = list(off[j]) if root < 0 else [r + o for r, o in zip(root_now, off[j])]  # hold
                     conf_scale[j] = 0.05
                 else:
-                    out[j] = np.nan
+                    out[j] = [math.nan, math.nan, math.nan]
                     conf_scale[j] = 0.0
+        self.offset = np.array(off, dtype=np.float64)
+        self.vel = np.array(vel, dtype=np.float64)
+        self.last_seen_s = np.array(seen, dtype=np.float64)
+        self.n_missed = np.array(missed, dtype=np.int64)
+        out = np.array(out, dtype=np.float64)
+        predicted = np.array(predicted)
+        conf_scale = np.array(conf_scale)
         self.pos = out.copy()
         self.last_t = t
         return out, predicted, conf_scale

@@ -21,10 +21,8 @@ __all__ = ["WorkGrid", "GridCamera", "reduce_factor", "sanitize_depth"]
 def sanitize_depth(depth_m: np.ndarray, min_depth_m: float, max_depth_m: float) -> np.ndarray:
     """(H, W) float32 copy with NaN / inf / negative / out-of-volume values set to 0 (Sec. 3.2.2)."""
     d = np.array(depth_m, dtype=np.float32, copy=True)
-    bad = ~np.isfinite(d)
-    if bad.any():
-        d[bad] = 0.0
-    d[(d < min_depth_m) | (d > max_depth_m)] = 0.0
+    # one test for everything: NaN fails both comparisons, +-inf one of them
+    d[~((d >= min_depth_m) & (d <= max_depth_m))] = 0.0
     return d
 
 
@@ -139,6 +137,11 @@ class WorkGrid:
     def project(self, p_cam: np.ndarray) -> np.ndarray:
         """(..., 3) camera points -> (..., 2) grid pixel coordinates (NaN for z <= 0)."""
         p = np.asarray(p_cam, dtype=np.float64)
+        if p.shape == (3,):  # one point: plain floats (same values)
+            x, y, z = p.tolist()
+            if z > 0:
+                return np.array([self.intr.fx * x / z + self.intr.cx, self.intr.fy * y / z + self.intr.cy])
+            return np.array([np.nan, np.nan])
         z = p[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             u = np.where(z > 0, self.intr.fx * p[..., 0] / z + self.intr.cx, np.nan)
@@ -148,6 +151,9 @@ class WorkGrid:
     def ray(self, uv: np.ndarray) -> np.ndarray:
         """(..., 2) grid pixel coordinates -> (..., 3) ray directions with z = 1."""
         uv = np.asarray(uv, dtype=np.float64)
+        if uv.shape == (2,):  # one pixel: plain floats (same values)
+            u, v = uv.tolist()
+            return np.array([(u - self.intr.cx) / self.intr.fx, (v - self.intr.cy) / self.intr.fy, 1.0])
         x = (uv[..., 0] - self.intr.cx) / self.intr.fx
         y = (uv[..., 1] - self.intr.cy) / self.intr.fy
         return np.stack((x, y, np.ones_like(x)), axis=-1)

@@ -14,7 +14,10 @@ All arrays are on the working-grid crop of the subject (see :mod:`.grid`).
 - :func:`label_limbs`: the two-slice Bayesian labeling of Eq. 3.16-3.21 (temporal: distance to
   the predicted limb and depth histogram, Eq. 3.17-3.18; spatial: share of a region over the
   left / right half of the torso, Eq. 3.19-3.20; hybrid, Eq. 3.21) and the occlusion states of
-  Eq. 3.22-3.23;
+  Eq. 3.22-3.23; beyond the thesis two more cues: :func:`front_depth_slope`, the side a limb in
+  front of the trunk recedes to (a forearm recedes towards its elbow, so crossed forearms keep
+  their labels), and :func:`geodesic_split`, connectivity from each root over the depth-continuous
+  limb pixels (legs);
 - :func:`fit_limbs` / :func:`fit_limb_geodesic`: the per-limb fit of Eq. 3.24-3.25, here in 3D:
   the labelled pixels are ordered by their geodesic distance (metres, over the 3D points) from the
   limb's root into a medial polyline (surface points pushed back by the limb radius along their
@@ -32,12 +35,14 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy.sparse.csgraph import dijkstra
 
-from .skeleton import geodesic_distance
+from .robust import median, median3
+from .skeleton import _grid_graph, geodesic_distance
 
 __all__ = ["LIMBS", "LIMB_KEYPOINTS", "TrunkModel", "trunk_depth_model", "depth_slices", "LimbFit",
-           "fit_limbs", "fit_limb_geodesic", "limb_sources", "label_limbs", "capsule_distance", "LimbPrediction",
-           "depth_histogram"]
+           "fit_limbs", "fit_limb_geodesic", "limb_sources", "label_limbs", "geodesic_split", "front_depth_slope",
+           "capsule_distance", "LimbPrediction", "depth_histogram"]
 
 #: limb names in label order (label id = 3 + index; 1 = head, 2 = trunk)
 LIMBS = ("left_arm", "right_arm", "left_leg", "right_leg")
@@ -76,8 +81,9 @@ def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, sid
     du, dv = us - origin[0], vs - origin[1]
     s = du * side[0] + dv * side[1]
     A = np.stack((np.ones_like(du, dtype=np.float64), du, dv, s * s), axis=1)
-    keep = np.abs(zz - np.median(zz)) < 0.25
-    coef = np.array([np.median(zz), 0, 0, 0], dtype=np.float64)
+    zz_med = median(zz)
+    keep = np.abs(zz - zz_med) < 0.25
+    coef = np.array([zz_med, 0, 0, 0], dtype=np.float64)
     for _ in range(3):
         if np.count_nonzero(keep) < 8:
             break
@@ -85,7 +91,7 @@ def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, sid
         # curvature of a human trunk: the sides recede, never bulge towards the camera
         coef[3] = min(max(coef[3], 0.0), 0.25 / max(px_per_m, 1e-6) ** 2 * 4)
         r = zz - A @ coef
-        mad = 1.4826 * np.median(np.abs(r[keep])) + 0.01
+        mad = 1.4826 * median(np.abs(r[keep])) + 0.01
         keep = (r > -2.5 * mad) & (r < 3.0 * mad)  # arms in front (negative residual) drop out
     r = zz - A @ coef
     rms = float(np.sqrt(np.mean(r[keep] ** 2))) if np.any(keep) else float("nan")
@@ -113,18 +119,20 @@ def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: Tru
     if levels.size == 0 or levels[-1] > min_front_m + 1e-9:
         levels = np.r_[levels, min_front_m]
     reached = math.inf
-    img = np.zeros(mask.shape, np.uint8)
+    front_img = np.full(mask.shape, -np.inf)  # metres in front of the trunk; -inf off the region
+    front_img[vs, us] = front
+    kept = None
     for lev in levels:
-        sel = front > lev
-        if not sel.any():
+        img = front_img > lev  # in front of the slicing plane
+        if not img.any():
             continue
-        img[:] = 0
-        img[vs[sel], us[sel]] = 1
-        n, lab, st, _ = cv2.connectedComponentsWithStats(img, connectivity=8)
+        n, lab, st, _ = cv2.connectedComponentsWithStats(img.view(np.uint8), connectivity=8)
         if n > 1 and st[1:, cv2.CC_STAT_AREA].max() > max_blob_px:
             break
-        out = img.astype(bool)
+        kept = img
         reached = float(lev)
+    if kept is not None:
+        out = kept
     return out, reached
 
 
@@ -183,9 +191,97 @@ def _hist_lookup(hist: np.ndarray | None, dz: np.ndarray) -> np.ndarray:
     return hist[idx]
 
 
+def geodesic_split(region: np.ndarray, P: np.ndarray, seeds: dict[str, np.ndarray], max_step_m: float
+                   ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Geodesic distance (metres over the depth-connected 3D points of ``region``) from each limb's
+    seed pixels: the limb a pixel is geodesically nearest to is the one it hangs from.
+
+    region: (h, w) bool pixels; P: (h, w, 3) their camera points; seeds: limb -> (h, w) bool start
+    pixels (inside ``region``); max_step_m: neighbours farther apart in 3D are not joined (a forearm
+    crossing in front of the other one, a hand in front of the body). Returns (vs, us, dist) with
+    the region pixels and per limb their distance (inf = not reachable from its seeds). One graph
+    for all limbs (:func:`.skeleton._grid_graph`), one Dijkstra per limb.
+    """
+    vs, us = np.nonzero(region)
+    out: dict[str, np.ndarray] = {}
+    if vs.size == 0:
+        return vs, us, {k: np.zeros(0) for k in seeds}
+    G = _grid_graph(vs, us, region.shape, P[vs, us].astype(np.float64), max_step_m)
+    for k, sd in seeds.items():
+        src = np.nonzero(sd[vs, us])[0]
+        # G is symmetric: directed=True gives the same distances without scipy transposing it
+        out[k] = np.full(vs.size, np.inf) if src.size == 0 else dijkstra(G, directed=True, indices=src, min_only=True)
+    return vs, us, out
+
+
+#: geodesic labeling: 3D step that still joins two neighbouring pixels of one limb (m), and the
+#: margin by which one limb's geodesic distance must beat the other's to decide a pixel (m)
+GEO_STEP_M, GEO_MARGIN_M = 0.05, 0.03
+#: the limb groups labelled geodesically: on the simulated scenarios the legs gain by it; on the arms
+#: the front slope and the Bayesian weights did as well without it (arms crossing in front: 63 % of
+#: the forearm key-points found with it off, 56 % on; an arm returning to the side: 40 % / 48 %)
+GEO_GROUPS = ("legs",)
+#: share of a tracked limb's temporal weight (Eq. 3.17-3.18) kept on the far side of the trunk axis /
+#: hip midline (the spatial term's floor): a leg crossing in front of the other lies on the wrong side
+#: of the midline, so the legs lean on the temporal term more (crossing legs: 54 % of the knees and
+#: ankles found with 0.7, 49 % with the arms' 0.35)
+SPATIAL_FLOOR = {"arms": 0.35, "legs": 0.7}
+
+
+def _geodesic_seeds(region: np.ndarray, seed_ok: np.ndarray, root_uv: np.ndarray, side: np.ndarray,
+                    px_per_m: float) -> np.ndarray:
+    """Seed pixels of one limb for :func:`geodesic_split`: the region's pixels allowed by
+    ``seed_ok``, on the limb's own side of the axis (``side`` > 2 cm), nearest to its root joint
+    (within 5 cm of the nearest one, and that one at most 0.35 m from the root)."""
+    ok = region & seed_ok & (side > 0.02 * px_per_m)
+    vs, us = np.nonzero(ok)
+    out = np.zeros(region.shape, bool)
+    if vs.size == 0:
+        return out
+    dd = np.hypot(us - root_uv[0], vs - root_uv[1])
+    dmin = float(dd.min())
+    if dmin > 0.35 * px_per_m:
+        return out
+    near = dd <= dmin + 0.05 * px_per_m
+    out[vs[near], us[near]] = True
+    return out
+
+
+def front_depth_slope(z: np.ndarray, front: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Depth slope (metres per grid pixel) along the image direction ``direction`` ((2,) unit
+    vector) of the limb pixels in front of the trunk (``front``, (h, w) bool; ``z`` (h, w) depth):
+    a forearm held in front of the body recedes towards its elbow, so the slope's sign across the
+    trunk axis tells the side of the arm it hangs from, even where the forearms cross (measured on
+    the simulated arms-crossing and washing clips: 90-100 % of a forearm's pixels have the sign of
+    its own side). Smoothed by a normalised Gaussian over the front pixels only; 0 elsewhere and
+    where the depth changes more along the perpendicular of ``direction`` than along it.
+    Returns (h, w) float32.
+    """
+    wgt = (front & (z > 0)).astype(np.float32)
+    if not wgt.any():
+        return np.zeros(z.shape, np.float32)
+    zs = cv2.GaussianBlur(z.astype(np.float32) * wgt, (5, 5), 1.0) \
+        / np.maximum(cv2.GaussianBlur(wgt, (5, 5), 1.0), 1e-6)
+    gx = cv2.Sobel(zs, cv2.CV_32F, 1, 0, ksize=3) * 0.125  # Sobel 3x3 = 8 x the slope
+    gy = cv2.Sobel(zs, cv2.CV_32F, 0, 1, ksize=3) * 0.125
+    dx, dy = np.float32(direction[0]), np.float32(direction[1])
+    g = gx * dx + gy * dy
+    across = gy * dx - gx * dy
+    # only where the limb recedes mostly across the trunk axis (a forearm swinging in the sagittal
+    # plane recedes along it: its small lateral slope is noise)
+    return np.where((wgt > 0) & (np.abs(g) > np.abs(across)), g, 0).astype(np.float32)
+
+
+#: least depth slope (m per grid pixel) across the trunk axis that assigns a pixel in front of the
+#: trunk to the arm on the side it recedes to (:func:`front_depth_slope`)
+FRONT_SLOPE_MIN = 0.002
+
+
 def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], preds: dict[str, LimbPrediction | None],
                 side_sign: dict[str, np.ndarray], px_per_m: float, gamma_per_m: float,
-                min_region_px: float, max_dist_px: float) -> dict[str, np.ndarray]:
+                min_region_px: float, max_dist_px: float, points: np.ndarray | None = None,
+                seed_ok: np.ndarray | None = None, front_slope: dict[str, np.ndarray] | None = None
+                ) -> dict[str, np.ndarray]:
     """Assign candidate pixels to limbs (Eq. 3.16-3.21); returns a bool mask per limb.
 
     cand: (h, w) bool candidate pixels; groups: ``"arms"`` / ``"legs"`` -> bool mask of the pixels
@@ -200,6 +296,17 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
     tracked the temporal term dominates (case P1 of Eq. 3.16), when neither is the spatial one
     (P2), and a region that does not overlap the enlarged tracked limb goes to the untracked one
     (P3 / P4, Eq. 3.21), which is how a limb reappears.
+
+    Beyond the thesis, with ``points`` ((h, w, 3) camera points) and ``seed_ok`` ((h, w) bool, the
+    pixels a limb's geodesic may start from), connectivity decides before the weights do in the
+    groups of ``GEO_GROUPS``: a pixel reached from one limb's root over depth-continuous limb
+    pixels (:func:`geodesic_split`) clearly sooner than from the other's belongs to it (a shin
+    crossing the midline stays with its own thigh); pixels neither root reaches keep the
+    Bayesian label. With ``front_slope`` (limb -> (h, w) depth slope
+    towards that limb's side, :func:`front_depth_slope`, nonzero on the pixels in front of the
+    trunk), a pixel in front of the trunk receding clearly (``FRONT_SLOPE_MIN``) towards one arm's
+    side belongs to that arm: the direction to its elbow, the spatial context of Eq. 3.19-3.20 for
+    limbs in front of the trunk, where the side of the axis a pixel lies on says nothing.
     """
     out = {k: np.zeros(cand.shape, bool) for k in LIMBS}
     gamma_px = gamma_per_m / px_per_m
@@ -231,7 +338,8 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
             d = capsule_distance(uf, vf, pr.chain_uv, pr.radii_px)
             dist[k] = d
             if pr.tracked:  # Eq. 3.17-3.18
-                w[k] = np.exp(-gamma_px * d) * _hist_lookup(pr.depth_hist, zz - pr.root_depth_m) * (0.35 + 0.65 * sk)
+                w[k] = np.exp(-gamma_px * d) * _hist_lookup(pr.depth_hist, zz - pr.root_depth_m) \
+                    * (SPATIAL_FLOOR[gname] + (1.0 - SPATIAL_FLOOR[gname]) * sk)
             else:
                 w[k] = np.exp(-0.3 * gamma_px * d) * sk * 0.5
         is_a = w[ka] >= w[kb]
@@ -249,6 +357,17 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
                 is_a &= ~clear
             else:
                 is_a |= clear
+        if points is not None and seed_ok is not None and gname in GEO_GROUPS and preds.get(ka) is not None \
+                and preds.get(kb) is not None:
+            seeds = {k: _geodesic_seeds(sel, seed_ok, preds[k].chain_uv[0], side_sign[k], px_per_m) for k in (ka, kb)}
+            if seeds[ka].any() and seeds[kb].any():
+                _, _, gd = geodesic_split(sel, points, seeds, GEO_STEP_M)
+                # geodesic_split lists the pixels in the same (row-major) order as vs, us above
+                da, db = gd[ka], gd[kb]
+                is_a = np.where(da + GEO_MARGIN_M < db, True, np.where(db + GEO_MARGIN_M < da, False, is_a))
+        if front_slope is not None and ka in front_slope and kb in front_slope:
+            ga = front_slope[ka][vs, us] - front_slope[kb][vs, us]
+            is_a = np.where(ga > 2 * FRONT_SLOPE_MIN, True, np.where(ga < -2 * FRONT_SLOPE_MIN, False, is_a))
         out[ka][vs[is_a], us[is_a]] = True
         out[kb][vs[~is_a], us[~is_a]] = True
     return out
@@ -282,10 +401,15 @@ class LimbFit:
     reliable: np.ndarray = field(default_factory=lambda: np.ones(3, bool))
 
 
+def _row_norms(x: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(x, axis=1)`` of a real (n, k) array (the same sums) without its overhead."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
+
+
 def _point_at_distance(poly: np.ndarray, centre: np.ndarray, dist: float, start: int) -> tuple[np.ndarray | None, int]:
     """First point along ``poly`` (from index ``start``) at 3D distance ``dist`` from ``centre``
     (linear interpolation between the polyline vertices); (None, -1) when never reached."""
-    d = np.linalg.norm(poly - centre[None], axis=1)
+    d = _row_norms(poly - centre[None])
     idx = np.nonzero(d[start:] >= dist)[0]
     if idx.size == 0:
         return None, -1
@@ -301,30 +425,32 @@ def _along_segment(poly: np.ndarray, start: np.ndarray, length: float, lo: float
                    allowed: np.ndarray | None = None) -> np.ndarray:
     """``start + length * d`` with ``d`` the mean direction from ``start`` to the polyline vertices
     lying ``lo``-``hi`` of ``length`` away (the segment's own axis); ``fallback`` when too few."""
-    d = np.linalg.norm(poly - start[None], axis=1)
+    d = _row_norms(poly - start[None])
     sel = (d >= lo * length) & (d <= hi * length)
     if allowed is not None:
         sel &= allowed
     if np.count_nonzero(sel) < 2:
         return fallback
     u = (poly[sel] - start[None]) / d[sel, None]
-    m = u.mean(axis=0)
-    n = float(np.linalg.norm(m))
+    m = np.add.reduce(u, axis=0) / len(u)  # = u.mean(axis=0)
+    n = math.sqrt(m.dot(m))  # = np.linalg.norm(m)
     if n < 0.5:
         return fallback
     return start + length * m / n
 
 
-def limb_sources(limb_mask: np.ndarray, P: np.ndarray, root_uv: np.ndarray) -> np.ndarray | None:
+def limb_sources(limb_mask: np.ndarray, P: np.ndarray, root_uv: np.ndarray,
+                 has_depth: np.ndarray | None = None) -> np.ndarray | None:
     """Start pixels of a limb's geodesic distance: its pixels nearest to the root joint whose depth
-    agrees with the limb near the root (a stray pixel of another depth never starts it)."""
-    vs, us = np.nonzero(limb_mask & (P[..., 2] > 0))
+    agrees with the limb near the root (a stray pixel of another depth never starts it).
+    has_depth: ``P[..., 2] > 0`` when the caller has it already."""
+    vs, us = np.nonzero(limb_mask & (P[..., 2] > 0 if has_depth is None else has_depth))
     if vs.size < 4:
         return None
     zl = P[vs, us, 2].astype(np.float64)
     dd = (us - root_uv[0]) ** 2 + (vs - root_uv[1]) ** 2
     near_root = dd <= np.partition(dd, int(0.15 * (dd.size - 1)))[int(0.15 * (dd.size - 1))] + 1.0
-    z_ref = float(np.median(zl[near_root]))
+    z_ref = float(median(zl[near_root]))
     okz = np.abs(zl - z_ref) < 0.15
     if not okz.any():
         return None
@@ -345,11 +471,12 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     lab = np.zeros(P.shape[:2], np.int32)
     src = np.zeros(P.shape[:2], bool)
     names = [k for k in masks if masks[k].any() and np.all(np.isfinite(roots[k][1]))]
+    has_depth = P[..., 2] > 0
     for i, k in enumerate(names):
-        sk = limb_sources(masks[k], P, roots[k][0])
+        sk = limb_sources(masks[k], P, roots[k][0], has_depth)
         if sk is None:
             continue
-        lab[masks[k] & (P[..., 2] > 0)] = i + 1
+        lab[masks[k] & has_depth] = i + 1
         src |= sk
     out: dict = {k: None for k in masks}
     if not src.any():
@@ -420,14 +547,16 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     zmed = np.zeros(nb)
     zmed[has] = pts[order[(starts[has] + ends[has] - 1) // 2], 2]
     inl = np.abs(pts[:, 2] - zmed[b]) < 0.08
-    cnt = np.bincount(b[inl], minlength=nb).astype(np.float64)
+    b_in = b[inl]
+    cnt = np.bincount(b_in, minlength=nb).astype(np.float64)
     keep = cnt > 0
     if np.count_nonzero(keep) < 2:
         return None
-    mean = np.stack([np.bincount(b[inl], weights=pts[inl, i], minlength=nb) for i in range(3)], axis=1)[keep] \
+    p_in = pts[inl]
+    mean = np.stack([np.bincount(b_in, weights=p_in[:, i], minlength=nb) for i in range(3)], axis=1)[keep] \
         / cnt[keep, None]
-    uvm = np.stack((np.bincount(b[inl], weights=gu[inl], minlength=nb),
-                    np.bincount(b[inl], weights=gv[inl], minlength=nb)), axis=1)[keep] / cnt[keep, None]
+    uvm = np.stack((np.bincount(b_in, weights=gu[inl], minlength=nb),
+                    np.bincount(b_in, weights=gv[inl], minlength=nb)), axis=1)[keep] / cnt[keep, None]
     # surface points -> axis: push back along the viewing ray by ~pi/4 of the radius (the mean
     # depth of a cylinder's visible half lies pi/4 r in front of its axis)
     r_axis = np.full(len(mean), radii_m[0])
@@ -439,7 +568,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     # a vertex far off the depth of both neighbours is an outlier (flying pixels, a crossing limb)
     if len(poly) >= 3:
         zp = poly[:, 2]
-        med3 = np.median(np.stack((np.r_[zp[0], zp[:-1]], zp, np.r_[zp[1:], zp[-1]])), axis=0)
+        med3 = median3(zp)
         good = np.abs(zp - med3) < 0.1
         poly, uvm, weight = poly[good], uvm[good], weight[good]
     # drop a bin holding a single stray pixel at the far end

@@ -22,6 +22,7 @@ import numpy as np
 
 from .config import DetectConfig
 from .grid import WorkGrid
+from .robust import median, percentile
 
 __all__ = ["FloorPlane", "Segmentation", "surface_normals", "estimate_floor", "segment_person"]
 
@@ -190,7 +191,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         return Segmentation(empty, False, floor=floor_prior, reason="no valid depth")
     P = grid.points()
     f = grid.focal_px
-    zref = float(np.median(z[valid][::5])) if person_prior_cam_m is None else float(person_prior_cam_m[2])
+    zref = float(median(z[valid][::5])) if person_prior_cam_m is None else float(person_prior_cam_m[2])
     px_m = zref / f
     step = max(1, int(round(0.5 * cfg.normal_baseline_m / px_m)))
     cos_a = math.cos(math.radians(cfg.floor_angle_deg))
@@ -290,12 +291,14 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         y0 = int(cc[members, 1].min())
         x1 = int((cc[members, 0] + cc[members, 2]).max())
         y1 = int((cc[members, 1] + cc[members, 3]).max())
-        sub = np.isin(labels[y0:y1, x0:x1], members)
+        member = np.zeros(n_lab, bool)
+        member[members] = True
+        sub = member[labels[y0:y1, x0:x1]]
         pts = P[y0:y1, x0:x1][sub]
         hs = hgt_img[y0:y1, x0:x1][sub]
         c = g_cen[g].astype(np.float64)
-        x_lo, x_hi = np.percentile(pts[:, 0], [2, 98])
-        h_lo, h_hi = np.percentile(hs, [1, 99])
+        x_lo, x_hi = percentile(pts[:, 0], [2, 98])
+        h_lo, h_hi = percentile(hs, [1, 99])
         width, height = float(x_hi - x_lo), float(h_hi - h_lo)
         at_border = y0 == 0 or y1 >= h
         if width > cfg.max_person_width_m or height > cfg.max_person_height_m:
@@ -314,7 +317,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     _, best, area_p, cen_p, height_p = scored[0]
     person = (roots == best)[labels]
     zs = z[person]
-    z_lo, z_hi = np.percentile(zs, [2, 98])
+    z_lo, z_hi = percentile(zs, [2, 98])
     # cut pixels of the body itself (next to a nearer arm) come back
     grow = cv2.dilate(person.view(np.uint8), _K3, iterations=2).astype(bool)
     person |= cut & grow & (z <= z_hi + 0.05) & (z >= z_lo - 0.3)
@@ -343,8 +346,8 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     pts = P[sel]
     hh = hgt_img[sel]
     sub = max(1, zs.size // 3000)
-    z_lo, z_med, z_hi = np.percentile(zs[::sub], [2, 50, 98])
-    h_lo, h_bot, h_top, h_hi = np.percentile(hh, [0.5, 0.3, 99.7, 99.5])
+    z_lo, z_med, z_hi = percentile(zs[::sub], [2, 50, 98])
+    h_lo, h_bot, h_top, h_hi = percentile(hh, [0.5, 0.3, 99.7, 99.5])
     return Segmentation(
         mask=person, found=True, bbox=(u0, v0, u1, v1), centroid_cam_m=pts.mean(axis=0).astype(np.float64),
         depth_median_m=float(z_med), depth_lo_m=float(z_lo), depth_hi_m=float(z_hi),

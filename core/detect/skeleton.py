@@ -43,8 +43,13 @@ def _zs_tables() -> tuple[np.ndarray, np.ndarray]:
 _ZS1, _ZS2 = _zs_tables()
 
 
+_ZS1_LUT = _ZS1.astype(np.uint8)
+_ZS2_LUT = _ZS2.astype(np.uint8)
+
+
 def _codes(img: np.ndarray) -> np.ndarray:
-    return cv2.filter2D(img, cv2.CV_32F, _CODE_KERNEL, borderType=cv2.BORDER_CONSTANT).astype(np.uint8)
+    """(h, w) uint8 neighbour code of every pixel of the 0/1 image ``img`` (exact: at most 255)."""
+    return cv2.filter2D(img, cv2.CV_8U, _CODE_KERNEL, borderType=cv2.BORDER_CONSTANT)
 
 
 def thin(mask: np.ndarray, max_iter: int = 100) -> np.ndarray:
@@ -52,50 +57,59 @@ def thin(mask: np.ndarray, max_iter: int = 100) -> np.ndarray:
     img = np.ascontiguousarray(mask, dtype=np.uint8)
     for _ in range(max_iter):
         changed = False
-        for table in (_ZS1, _ZS2):
-            code = _codes(img)
-            kill = table[code] & (img > 0)
-            if kill.any():
-                img[kill] = 0
+        for lut in (_ZS1_LUT, _ZS2_LUT):
+            kill = cv2.LUT(_codes(img), lut)  # the deletion rule looked up per pixel
+            cv2.bitwise_and(kill, img, dst=kill)
+            if cv2.countNonZero(kill):
+                cv2.subtract(img, kill, dst=img)
                 changed = True
         if not changed:
             break
     return img.astype(bool)
 
 
+# the 8 neighbours (dv, du) in raster order, so each node's CSR columns come out sorted
+_NB8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+_NB8_LEN = np.array([math.sqrt(2.0) if dv and du else 1.0 for dv, du in _NB8])
+_BACK_COL = np.array([3, 2, 1, 0])  # backward neighbour k's edge is its forward column 7 - k (of 4..7)
+
+
 def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3d: np.ndarray | None = None,
                 max_step_m: float = np.inf, labels: np.ndarray | None = None) -> csr_matrix:
-    """Sparse 8-neighbour graph over pixels (vs, us); edge lengths in pixels or, with ``weights3d``
-    ((N, 3) points of the nodes), in metres (edges longer than ``max_step_m`` dropped); with
-    ``labels`` ((N,) ints) only pixels of the same label are joined."""
+    """Sparse symmetric 8-neighbour graph over pixels (vs, us) (canonical CSR: sorted columns, no
+    duplicates); edge lengths in pixels or, with ``weights3d`` ((N, 3) points of the nodes), in
+    metres (edges longer than ``max_step_m`` dropped); with ``labels`` ((N,) ints) only pixels of
+    the same label are joined. Built directly as CSR from one (N, 8) neighbour gather."""
     n = vs.size
-    index = np.full(shape, -1, np.int64)
-    index[vs, us] = np.arange(n)
     h, w = shape
-    rows, cols, ws = [], [], []
-    for dv, du, length in ((0, 1, 1.0), (1, 0, 1.0), (1, 1, np.sqrt(2.0)), (1, -1, np.sqrt(2.0))):
-        # pairs (v, u) - (v + dv, u + du) by slicing the index image
-        a_sl = index[0:h - dv, max(0, -du):w - max(0, du)]
-        b_sl = index[dv:h, max(0, du):w - max(0, -du) if du < 0 else w]
-        if du < 0:
-            b_sl = index[dv:h, 0:w + du]
-            a_sl = index[0:h - dv, -du:w]
-        ok = (a_sl >= 0) & (b_sl >= 0)
-        a, b = a_sl[ok], b_sl[ok]
-        if labels is not None:
-            same = labels[a] == labels[b]
-            a, b = a[same], b[same]
-        if weights3d is None:
-            wt = np.full(a.size, length)
-        else:
-            d = weights3d[a] - weights3d[b]
-            wt = np.sqrt(np.einsum("ij,ij->i", d, d))
-            keep = wt <= max_step_m
-            a, b, wt = a[keep], b[keep], np.maximum(wt[keep], 1e-6)
-        rows += [a, b]
-        cols += [b, a]
-        ws += [wt, wt]
-    return csr_matrix((np.concatenate(ws), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+    W2 = w + 2
+    index = np.full((h + 2) * W2, -1, np.int32)  # node index image with a one-pixel border of -1
+    flat = (vs.astype(np.intp) + 1) * W2 + (us.astype(np.intp) + 1)
+    index[flat] = np.arange(n, dtype=np.int32)
+    offs = np.array([dv * W2 + du for dv, du in _NB8], np.intp)
+    nb = index[flat[:, None] + offs[None, :]]  # (n, 8) neighbour node or -1
+    # edges are tested and weighed once, towards the 4 forward neighbours (columns 4-7); a backward
+    # edge (column k < 4) is the forward edge 7 - k of that neighbour
+    fwd = nb[:, 4:]
+    ok_f = fwd >= 0
+    safe_f = np.maximum(fwd, 0)
+    if labels is not None:
+        ok_f &= np.take(labels, safe_f) == labels[:, None]
+    if weights3d is None:
+        wt_f = np.broadcast_to(_NB8_LEN[4:], fwd.shape)
+    else:
+        d = np.take(weights3d, safe_f, axis=0)  # (n, 4, 3); np.take is much faster than [] here
+        d -= weights3d[:, None, :]
+        wt_f = np.sqrt(np.einsum("ijk,ijk->ij", d, d))
+        ok_f &= wt_f <= max_step_m
+        wt_f = np.maximum(wt_f, 1e-6)
+    back = nb[:, :4]
+    mirror = np.maximum(back, 0) * 4 + _BACK_COL  # flat index of the neighbour's forward entry
+    ok = np.concatenate((np.take(ok_f, mirror) & (back >= 0), ok_f), axis=1)
+    wt = np.concatenate((np.take(wt_f, mirror), wt_f), axis=1)
+    indptr = np.zeros(n + 1, np.int32)
+    np.cumsum(np.count_nonzero(ok, axis=1), out=indptr[1:])
+    return csr_matrix((wt[ok], nb[ok], indptr), shape=(n, n))
 
 
 def geodesic_distance(mask: np.ndarray, sources: np.ndarray, points: np.ndarray | None = None,
@@ -116,7 +130,7 @@ def geodesic_distance(mask: np.ndarray, sources: np.ndarray, points: np.ndarray 
     src = np.nonzero(sources[vs, us])[0]
     if src.size == 0:
         return vs, us, np.full(vs.size, np.inf)
-    d = dijkstra(G, directed=False, indices=src, min_only=True)
+    d = dijkstra(G, directed=True, indices=src, min_only=True)  # G is symmetric
     return vs, us, d
 
 
@@ -140,7 +154,7 @@ class SkeletonGraph:
         G = _grid_graph(vs, us, skel.shape)
         deg = np.diff(G.indptr)
         start = int(np.argmin((us - start_uv[0]) ** 2 + (vs - start_uv[1]) ** 2))
-        dist, pred = dijkstra(G, directed=False, indices=start, return_predecessors=True)
+        dist, pred = dijkstra(G, directed=True, indices=start, return_predecessors=True)  # symmetric
         return cls(vs, us, deg, dist, pred, start)
 
     def endpoints(self, min_dist_px: float) -> np.ndarray:
@@ -150,12 +164,16 @@ class SkeletonGraph:
 
     def path_to_start(self, node: int) -> np.ndarray:
         """Node indices from ``node`` back to the start (inclusive)."""
+        pred = self.__dict__.get("_pred_list")
+        if pred is None:  # a Python list walks much faster than numpy scalars
+            pred = self.pred.tolist()
+            object.__setattr__(self, "_pred_list", pred)
         out = [node]
-        p = int(self.pred[node])
+        p = pred[node]
         guard = self.vs.size + 1
         while p >= 0 and guard > 0:
             out.append(p)
-            p = int(self.pred[p])
+            p = pred[p]
             guard -= 1
         return np.array(out, dtype=np.int64)
 

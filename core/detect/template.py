@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -62,6 +63,18 @@ _COUNTS = np.array([_TS.size, _NS.size, _BS.size, _BS.size, _HR.size, _HBA.size 
 _SPLITS = np.r_[0, np.cumsum(_COUNTS)[:-1]].astype(np.intp)
 
 
+def _cached_vector(fn):
+    """A derived (2,) vector of an :class:`HNTTemplate`, computed once (the template is immutable)
+    and returned read-only."""
+    def get(self):
+        v = fn(self)
+        v.setflags(write=False)
+        return v
+
+    get.__name__, get.__doc__ = fn.__name__, fn.__doc__
+    return cached_property(get)
+
+
 @dataclass(frozen=True, eq=False)
 class HNTTemplate:
     """A fitted HNT configuration in grid-crop pixel coordinates (see module notes).
@@ -82,25 +95,25 @@ class HNTTemplate:
     facing: int = 1
     fore: float = 1.0
 
-    @property
+    @_cached_vector
     def axis(self) -> np.ndarray:
         a = self.params[_AL]
         return np.array([math.sin(a), -math.cos(a)])
 
-    @property
+    @_cached_vector
     def side(self) -> np.ndarray:
         ax = self.axis
         return np.array([-ax[1], ax[0]])
 
-    @property
+    @_cached_vector
     def shoulder_mid(self) -> np.ndarray:
         return self.params[[_X, _Y]].astype(np.float64)
 
-    @property
+    @_cached_vector
     def neck_top(self) -> np.ndarray:
         return self.shoulder_mid + self.axis * self._neck_h()
 
-    @property
+    @_cached_vector
     def head_centre(self) -> np.ndarray:
         return self.neck_top + _rot(self.axis, self.params[_PHI]) * self.params[_C]
 
@@ -108,17 +121,17 @@ class HNTTemplate:
     def head_radius(self) -> float:
         return float(self.params[_R0])
 
-    @property
+    @_cached_vector
     def waist(self) -> np.ndarray:
         return self.shoulder_mid - self.axis * self.params[_HT]
 
-    @property
+    @_cached_vector
     def waist_joint(self) -> np.ndarray:
         """The waist key-point (pelvis centre): the calibrated trunk length below the shoulder line
         (foreshortened by the trunk's lean); steadier than the fitted box height."""
         return self.shoulder_mid - self.axis * (self.calib.torso_height_m * self.px_per_m * self.fore)
 
-    @property
+    @_cached_vector
     def waist_axis(self) -> np.ndarray:
         return _rot(self.axis, self.params[_BE])
 
@@ -188,6 +201,11 @@ class HNTTemplate:
 
 
 def _rot(v: np.ndarray, ang) -> np.ndarray:
+    """``v`` (..., 2) rotated by ``ang`` radians (counter-clockwise in the image's u/v frame)."""
+    if np.ndim(v) == 1 and np.ndim(ang) == 0:  # one vector: plain floats (same values, no numpy overhead)
+        c, s = math.cos(ang), math.sin(ang)
+        x, y = float(v[0]), float(v[1])
+        return np.array([c * x - s * y, s * x + c * y])
     c, s = np.cos(ang), np.sin(ang)
     return np.stack((c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]), axis=-1)
 
@@ -204,14 +222,45 @@ def _waist_dims(wT, calib: BodyCalibration, s: float, fore: float = 1.0):
     return ratio * wT, 0.95 * ratio * wT, hw
 
 
+# score_params' sample layout, fixed per part: offsets (s, t) of the torso / neck samples in units
+# of the part's size, and the head's fixed angles (the buffer's angles follow the head axis)
+_TS_OFF = _TS - 0.5
+_NS_OFF = 2 * _NS - 1
+_BT_NECK = 0.35 + 0.65 * _BT
+_BT_WAIST = -(0.3 + 0.7 * _BT)
+_WS_OFF = 2 * _WS - 1
+_BS_WAIST = _BS * 0.2
+_HA_COS, _HA_SIN = np.cos(_HA), np.sin(_HA)
+_HB_ANG = np.tile(_HBA, len(_HBR))
+_HB_RAD = np.repeat(_HBR, len(_HBA))
+_N_TORSO, _N_NECK, _N_BUF = _TS.size, _NS.size, _BS.size
+_N_HEAD, _N_HBUF, _N_WAIST = _HR.size, _HBA.size * _HBR.size, _WS.size
+_N_SAMPLES = int(_COUNTS.sum())
+
+
 def _lookup(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``mask`` at the nearest pixels of (u, v) (any shape; False outside the image or for NaN)."""
     h, w = mask.shape
-    ui = np.rint(u).astype(np.int32)
-    vi = np.rint(v).astype(np.int32)
-    ok = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-    out = np.zeros(u.shape, bool)
-    out[ok] = mask[vi[ok], ui[ok]]
-    return out
+    ui = np.rint(u).astype(np.int64)
+    vi = np.rint(v).astype(np.int64)
+    # negative (and NaN's INT64_MIN) wrap to huge unsigned values: one comparison per axis
+    ok = (ui.view(np.uint64) < w) & (vi.view(np.uint64) < h)
+    flat = vi * w
+    flat += ui
+    flat[~ok] = h * w  # a False sentinel after the last pixel
+    return np.take(np.append(mask.ravel(), False), flat)
+
+
+def _lookup_uv(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """:func:`_lookup` of ``uv`` = (2, ...) stacked u and v (one rounding and one bounds test for both)."""
+    h, w = mask.shape
+    ij = np.rint(uv).astype(np.int64)
+    inside = ij.view(np.uint64) < np.array([w, h], np.uint64).reshape((2,) + (1,) * (uv.ndim - 1))
+    ok = inside[0] & inside[1]
+    flat = ij[1] * w
+    flat += ij[0]
+    flat[~ok] = h * w  # a False sentinel after the last pixel
+    return np.take(np.append(mask.ravel(), False), flat)
 
 
 def _priors(calib: BodyCalibration, s: float, measured: bool, fore: float = 1.0):
@@ -238,7 +287,11 @@ def score_params(P: np.ndarray, mask: np.ndarray, calib: BodyCalibration, s: flo
     predicted: the configuration predicted from the last frame (relative alpha), which adds the
     temporal prior p(x_t | x_t-1) of Eq. 3.4-3.5 (a Gaussian of 4 cm / 0.15 rad).
     with_temporal: also return the temporal prior term (n,) on its own.
+
+    All hypotheses at once: the image coordinates of every part's samples are written into one
+    (n, samples) pair of arrays in the order of ``_COUNTS`` and looked up in the mask together.
     """
+    n = len(P)
     x, y = P[:, _X:_X + 1], P[:, _Y:_Y + 1]
     al = P[:, _AL:_AL + 1] + up_angle
     ax_, ay_ = np.sin(al), -np.cos(al)          # torso axis (up)
@@ -248,39 +301,62 @@ def score_params(P: np.ndarray, mask: np.ndarray, calib: BodyCalibration, s: flo
     nh = P[:, _HN:_HN + 1]
     wn1, wn2 = _neck_widths(wT, calib)
     ww1, ww2, hw = _waist_dims(wT, calib, s, fore)
-    # local (s, t) coordinates of every sample of the torso, neck and neck buffers
+    UV = np.empty((2, n, _N_SAMPLES))  # u and v of every sample, looked up in one go
+    U, V = UV[0], UV[1]
+    # torso, neck and neck buffers: local (s, t) coordinates along the side / axis vectors
+    i1 = _N_TORSO + _N_NECK + 2 * _N_BUF
+    S1 = np.empty((n, i1))
+    T1 = np.empty((n, i1))
+    a, b = _N_TORSO, _N_TORSO + _N_NECK
+    np.multiply(_TS_OFF, wT, out=S1[:, :a])
+    np.multiply(-_TT, hT, out=T1[:, :a])
+    half_n = 0.5 * (wn2 + (wn1 - wn2) * _NT)
+    np.multiply(_NS_OFF, half_n, out=S1[:, a:b])
+    np.multiply(_NT, nh, out=T1[:, a:b])
     gap, bwid = 0.12 * wT, 0.22 * wT
-    half_n = 0.5 * (wn2 + (wn1 - wn2) * _NT[None])
-    sb = wn2 / 2 + gap + _BS[None] * bwid
-    tb = (0.35 + 0.65 * _BT[None]) * nh + 0.04 * hT
-    S1 = np.concatenate(((_TS[None] - 0.5) * wT, (2 * _NS[None] - 1) * half_n, sb, -sb), axis=1)
-    T1 = np.concatenate((-_TT[None] * hT + 0 * wT, _NT[None] * nh + 0 * wT, tb, tb), axis=1)
-    U1 = x + S1 * bx_ + T1 * ax_
-    V1 = y + S1 * by_ + T1 * ay_
-    # head circle and the buffer above it
+    sb = wn2 / 2 + gap + _BS * bwid
+    tb = _BT_NECK * nh + 0.04 * hT
+    S1[:, b:b + _N_BUF] = sb
+    np.negative(sb, out=S1[:, b + _N_BUF:i1])
+    T1[:, b:b + _N_BUF] = tb
+    T1[:, b + _N_BUF:i1] = tb
+    u1, v1 = U[:, :i1], V[:, :i1]
+    np.add(x, S1 * bx_, out=u1)
+    u1 += T1 * ax_
+    np.add(y, S1 * by_, out=v1)
+    v1 += T1 * ay_
+    # head circle (fixed angles) and the buffer above it (angles about the head axis)
     phi = P[:, _PHI:_PHI + 1]
-    ahx, ahy = np.cos(phi) * ax_ - np.sin(phi) * ay_, np.sin(phi) * ax_ + np.cos(phi) * ay_
+    cph, sph = np.cos(phi), np.sin(phi)
+    ahx, ahy = cph * ax_ - sph * ay_, sph * ax_ + cph * ay_
     hx = x + ax_ * nh + ahx * c
     hy = y + ay_ * nh + ahy * c
-    ang0 = np.arctan2(ahy, ahx)
-    angs = np.concatenate((np.broadcast_to(_HA[None], (len(P), len(_HA))),
-                           ang0 + np.tile(_HBA, len(_HBR))[None]), axis=1)
-    rads = np.concatenate((r0 * _HR[None], r0 * np.repeat(_HBR, len(_HBA))[None]), axis=1)
-    U2 = hx + rads * np.cos(angs)
-    V2 = hy + rads * np.sin(angs)
+    i2 = i1 + _N_HEAD
+    i3 = i2 + _N_HBUF
+    rh = r0 * _HR
+    np.add(hx, rh * _HA_COS, out=U[:, i1:i2])
+    np.add(hy, rh * _HA_SIN, out=V[:, i1:i2])
+    angb = np.arctan2(ahy, ahx) + _HB_ANG
+    rb = r0 * _HB_RAD
+    np.add(hx, rb * np.cos(angb), out=U[:, i2:i3])
+    np.add(hy, rb * np.sin(angb), out=V[:, i2:i3])
     # waist trapezoid hinged at the torso's bottom midpoint, and its side buffers
     be = P[:, _BE:_BE + 1]
-    awx, awy = np.cos(be) * ax_ - np.sin(be) * ay_, np.sin(be) * ax_ + np.cos(be) * ay_
+    cbe, sbe = np.cos(be), np.sin(be)
+    awx, awy = cbe * ax_ - sbe * ay_, sbe * ax_ + cbe * ay_
     bwx, bwy = -awy, awx
     wx, wy = x - ax_ * hT, y - ay_ * hT
-    halfw = 0.5 * (ww1 + (ww2 - ww1) * _WT_[None])
-    sbw = ww1 / 2 + 0.08 * wT + _BS[None] * 0.2 * wT
-    tbw = -(0.3 + 0.7 * _BT[None]) * hw + 0 * wT
-    S3 = np.concatenate(((2 * _WS[None] - 1) * halfw, sbw, -sbw), axis=1)
-    T3 = np.concatenate((-_WT_[None] * hw + 0 * wT, tbw, tbw), axis=1)
-    U3 = wx + S3 * bwx + T3 * awx
-    V3 = wy + S3 * bwy + T3 * awy
-    fg = _lookup(mask, np.concatenate((U1, U2, U3), axis=1), np.concatenate((V1, V2, V3), axis=1))
+    halfw = 0.5 * (ww1 + (ww2 - ww1) * _WT_)
+    sbw = ww1 / 2 + 0.08 * wT + _BS_WAIST * wT
+    tbw = _BT_WAIST * hw
+    S3 = np.concatenate((_WS_OFF * halfw, sbw, -sbw), axis=1)
+    T3 = np.concatenate((-_WT_ * hw, tbw, tbw))  # the same for every hypothesis
+    u3, v3 = U[:, i3:], V[:, i3:]
+    np.add(wx, S3 * bwx, out=u3)
+    u3 += T3 * awx
+    np.add(wy, S3 * bwy, out=v3)
+    v3 += T3 * awy
+    fg = _lookup_uv(mask, UV)
     f = np.add.reduceat(fg, _SPLITS, axis=1, dtype=np.float64) / _COUNTS[None]
     f_t, f_n, f_nb1, f_nb2, f_h, f_hb, f_w, f_wb1, f_wb2 = f.T
     f_nb = 0.5 * (f_nb1 + f_nb2)
@@ -457,7 +533,7 @@ def fit_template(mask: np.ndarray, calib: BodyCalibration, px_per_m: float, up_a
         prev = np.array(previous, dtype=np.float64)
         prev[_AL] -= up_angle
         tmp = HNTTemplate(np.asarray(previous, dtype=np.float64), 0.0, True, s, calib)
-        predicted = np.r_[prev, tmp.head_centre]
+        predicted = np.concatenate((prev, tmp.head_centre))
         local.append(prev)
     if start is not None:
         st = np.array(start, dtype=np.float64)

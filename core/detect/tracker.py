@@ -31,7 +31,8 @@ from .config import DetectConfig
 from .export import SOURCE_CONFIDENCE, KeypointHistory
 from .grid import WorkGrid, reduce_factor, sanitize_depth
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, depth_histogram, depth_slices, fit_limbs,
-                    label_limbs, trunk_depth_model)
+                    front_depth_slope, label_limbs, trunk_depth_model)
+from .robust import median, percentile
 from .segment import FloorPlane, Segmentation, segment_person
 from .skeleton import SkeletonAnalysis, analyse_skeleton
 from .template import HNTTemplate, fit_template
@@ -43,6 +44,8 @@ STAGES = ("segment", "template", "skeleton", "occlusion", "export")
 N_KP = len(KEYPOINT_NAMES)
 _HEAD, _WAIST, _LSH, _RSH, _LHIP, _RHIP = 0, 1, 2, 3, 8, 9
 _ARMS = ("left_arm", "right_arm")
+#: how far beyond half the calibrated chest width an arm alongside the trunk starts (m; :meth:`_side_strips`)
+_STRIP_MARGIN_M = 0.015
 _LEGS = ("left_leg", "right_leg")
 
 
@@ -106,6 +109,12 @@ class KeypointDetector:
         if not hasattr(self, "_cal"):
             self._cal = _Calibrator([])
         self._last: dict = {}
+
+    def last_segmentation(self):
+        """``(grid, segmentation)`` of the last processed frame: the working grid (``grid.WorkGrid``:
+        depth, ray slopes) and the subject's mask on it (``segment.Segmentation``), or ``(None, None)``
+        before the first frame. The dense fitting (``core.fit``) takes the subject's points from here."""
+        return self._last.get("grid"), self._last.get("seg")
 
     def overlay(self) -> np.ndarray:
         """(H, W, 3) uint8 BGR debug image of the last processed frame (:mod:`.overlay`)."""
@@ -298,20 +307,23 @@ class KeypointDetector:
         kern = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dil + 1, 2 * dil + 1))
         trunk_dil = cv2.dilate(trunk_all.view(np.uint8), kern).astype(bool)
         outside = mask & ~trunk_dil
+        # arms hanging along the trunk inside the template box: its strips beyond the calibrated chest
+        strips = self._side_strips(mask, trunk_dil & ~head_mask, tp, body, s, yaw_cos)
+        outside |= strips
         max_blob = cfg.max_arm_area_m2 * s * s
         front, slice_m = depth_slices(z, mask, trunk_dil & ~head_mask, model, cfg.slice_min_m, cfg.slice_step_m, max_blob)
         head_z = z[head_mask & (z > 0)]
         head_front = np.zeros(mask.shape, bool)
         z_head = float("nan")
         if head_z.size >= 3:
-            z_head = float(np.percentile(head_z, 70))
+            z_head = float(percentile(head_z, 70))
             head_front = head_mask & (z > 0) & (z < z_head - cfg.slice_min_m - 0.02)
         front |= head_front
         cand = outside | front
         # upper / lower body separation at the crotch line (Sec. 3.2.6)
         aw = tp.waist_axis
         crotch = tp.waist - aw * (body.waist_to_hip_m + 0.7 * body.thigh_r_m) * s
-        vv, uu = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
+        vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]  # (h, 1), (1, w): broadcast below
         below = ((uu - crotch[0]) * aw[0] + (vv - crotch[1]) * aw[1]) < 0
         groups = {"arms": cand & (~below | front)}
         if not cfg.upper_only:
@@ -331,16 +343,22 @@ class KeypointDetector:
             if cfg.upper_only and limb in _LEGS:
                 continue
             preds[limb] = self._predict_limb(limb, grid, off, roots[limb], body, s, ana, f, time_s)
+        # in front of the trunk and 15 cm below the shoulders (a forearm held in front, not a hand
+        # raised to the face, which recedes towards the face): the side it recedes to, its elbow's
+        below_sh = -((uu - tp.shoulder_mid[0]) * ax[0] + (vv - tp.shoulder_mid[1]) * ax[1]) > 0.15 * s
+        slope = front_depth_slope(z, front & below_sh, f * tp.side)
         labels = label_limbs(cand, z, groups, preds, side_sign, s, cfg.label_gamma_per_m,
-                             min_region_px=0.004 * s * s, max_dist_px=0.25 * s)
+                             min_region_px=0.004 * s * s, max_dist_px=0.25 * s, points=P, seed_ok=mask,
+                             front_slope={"left_arm": slope, "right_arm": -slope})
         # -- per-limb fit (Eq. 3.24-3.25) and occlusion states (Eq. 3.22-3.23)
         fits = {}
         limb_info = {}
         lens = {k: (body.upper_arm_m, body.forearm_m) if k in _ARMS else (body.thigh_m, body.shin_m) for k in preds}
         radii = {k: (body.upper_arm_r_m, body.forearm_r_m) if k in _ARMS else (body.thigh_r_m, body.shin_r_m)
                  for k in preds}
+        barrier = trunk_dil & ~front & ~strips  # a medial line ending in a strip is not cut off
         raw_fits = fit_limbs({k: labels[k] for k in preds}, P, roots, lens, radii, px_m, cfg.depth_jump_m,
-                             {k: body.hand_m for k in preds if k in _ARMS}, barrier=trunk_dil & ~front)
+                             {k: body.hand_m for k in preds if k in _ARMS}, barrier=barrier)
         for limb in preds:
             lm = labels[limb]
             root_uv, root_cam = roots[limb]
@@ -388,11 +406,11 @@ class KeypointDetector:
         along = (uu - hc[0]) * ah[0] + (vv - hc[1]) * ah[1]
         head_px = near_head & (np.abs(lat) <= 0.8 * tp.head_radius) & (along > -0.5 * tp.head_radius)
         if np.count_nonzero(head_px) >= 4:
-            top = float(np.percentile(along[head_px], 97)) + 0.5
+            top = float(percentile(along[head_px], 97)) + 0.5
             centre_uv = hc + ah * (top - body.head_half_height_m * s)
             core_px = head_px & (np.abs(along - (top - body.head_half_height_m * s)) <= 0.6 * body.head_half_height_m * s)
             zsel = z[core_px] if np.count_nonzero(core_px) >= 3 else z[head_px]
-            zh = float(np.median(zsel)) + 0.8 * body.head_half_depth_m
+            zh = float(median(zsel)) + 0.8 * body.head_half_depth_m
             points[_HEAD] = self._cam_point(grid, centre_uv + off, zh)
             observed[_HEAD] = True
             sources[_HEAD] = trunk_src
@@ -509,7 +527,7 @@ class KeypointDetector:
         sel = (np.abs(lat) <= 0.8 * r) & (along > -0.5 * r) & (along < 2.0 * r)
         if np.count_nonzero(sel) < 4:
             return tp.waist_joint
-        top_uv = hc + ah * (float(np.percentile(along[sel], 97)) + 0.5)
+        top_uv = hc + ah * (float(percentile(along[sel], 97)) + 0.5)
         drop = (1.0 - STATURE_RATIOS["waist_h"]) * body.height_m * s * tp.fore
         from_head = top_uv - tp.axis * drop
         if self.calibration is None:
@@ -525,11 +543,27 @@ class KeypointDetector:
         half = 0.5 * body.hip_width_m * s * yaw_cos
         return base + tp.facing * sw * half, base - tp.facing * sw * half
 
+    @staticmethod
+    def _side_strips(mask: np.ndarray, trunk: np.ndarray, tp: HNTTemplate, body: BodyCalibration, s: float,
+                     yaw_cos: float) -> np.ndarray:
+        """Pixels of the trunk region (``trunk``, bool, crop) farther from the trunk axis than half
+        the calibrated chest width (foreshortened by the trunk's turn, ``yaw_cos``) plus
+        ``_STRIP_MARGIN_M``, between the shoulder line and the waist: an arm hanging against the side
+        of the trunk that the template box swallowed (the thesis's open-arm step, Sec. 3.2.7, sees
+        only arms beside the box). Returns (h, w) bool."""
+        h, w = mask.shape
+        vv, uu = np.mgrid[0:h, 0:w]
+        ru, rv = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
+        lat = np.abs(ru * tp.side[0] + rv * tp.side[1])
+        along = -(ru * tp.axis[0] + rv * tp.axis[1])
+        half = (0.5 * body.torso_width_m * max(yaw_cos, 0.5) + _STRIP_MARGIN_M) * s
+        return trunk & mask & (lat > half) & (along > 0.05 * s) & (along < tp.params[4])
+
     def _trunk_fore(self, z, mask, tp: HNTTemplate, s: float) -> float | None:
         """Cosine of the trunk's lean out of the image plane: the depth slope along the trunk axis of
         the upper trunk's surface (per row across the axis the farthest central depth: arms in front
         are nearer and drop out), by a robust line fit."""
-        vv, uu = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
+        vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]
         rel_u, rel_v = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
         t = -(rel_u * tp.axis[0] + rel_v * tp.axis[1])
         lat = rel_u * tp.side[0] + rel_v * tp.side[1]
@@ -550,7 +584,7 @@ class KeypointDetector:
         for _ in range(2):
             coef, *_ = np.linalg.lstsq(A[keep], zr[keep], rcond=None)
             r = zr - A @ coef
-            keep = np.abs(r) < max(0.03, 2.5 * 1.4826 * np.median(np.abs(r)))
+            keep = np.abs(r) < max(0.03, 2.5 * 1.4826 * median(np.abs(r)))
             if np.count_nonzero(keep) < 4:
                 return None
         tan = float(coef[1] * s)

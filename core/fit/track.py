@@ -318,8 +318,7 @@ class DenseTracker:
             self.pose, self._prev_pose = pose, None
             kp = forward_kinematics(self.model, pose).keypoints_m
             return DenseFrame(pose, kp, det, None, None, "init", timing)
-        last = self.detector._last
-        cloud = person_cloud(last.get("grid"), last.get("seg"), self.config.max_points)
+        cloud = person_cloud(*self.detector.last_segmentation(), self.config.max_points)
         if cloud is None or len(cloud) < 30:
             kp = forward_kinematics(self.model, self.pose).keypoints_m
             return DenseFrame(self.pose, kp, det, None, None, "none", timing)

@@ -1,0 +1,163 @@
+"""Unit tests of the limb labelling beyond the thesis (core/detect/limbs.py, tracker.py): geodesic
+splitting of touching limbs, the depth slope of forearms in front of the trunk, and the arm strips
+along the trunk's sides. Synthetic depth images on a 60 x 60 grid at 2 cm per pixel."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from depth_mocap.core.detect.limbs import (FRONT_SLOPE_MIN, LIMBS, LimbPrediction, front_depth_slope,
+                                           geodesic_split, label_limbs)
+from depth_mocap.core.detect.tracker import KeypointDetector
+
+PX_M = 0.02           # metres per grid pixel at the subject
+S = 1.0 / PX_M        # grid pixels per metre
+Z0 = 2.0              # trunk depth (m)
+
+
+def _points(z: np.ndarray) -> np.ndarray:
+    """(h, w, 3) camera points of a depth image seen by an orthographic 2 cm grid (enough here)."""
+    h, w = z.shape
+    vv, uu = np.mgrid[0:h, 0:w]
+    return np.stack((uu * PX_M, vv * PX_M, z), axis=-1).astype(np.float64)
+
+
+def _bar(shape, a, b, half_width_px):
+    """Bool mask of a straight bar from a to b ((u, v) px) of half width ``half_width_px``."""
+    h, w = shape
+    vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ab = b - a
+    t = np.clip(((uu - a[0]) * ab[0] + (vv - a[1]) * ab[1]) / (ab @ ab), 0, 1)
+    d = np.hypot(uu - (a[0] + t * ab[0]), vv - (a[1] + t * ab[1]))
+    return d <= half_width_px, t
+
+
+def _crossed_forearms(shape=(60, 60)):
+    """Two forearms crossing in front of a trunk (X), each receding towards its elbow: the left
+    one from the elbow at u = 50 (deep) to the wrist at u = 10 (near), the right one the mirror
+    image, 8 cm nearer the camera than the left one where they cross. Returns (z, masks)."""
+    left, tl = _bar(shape, (50, 15), (10, 45), 2.5)
+    right, tr = _bar(shape, (10, 15), (50, 45), 2.5)
+    z = np.zeros(shape)
+    z_left = Z0 - 0.06 - 0.24 * tl           # 6 cm in front at the elbow, 30 cm at the wrist
+    z_right = Z0 - 0.14 - 0.24 * tr          # 8 cm nearer
+    z[left] = z_left[left]
+    z[right] = np.where(left[right], np.minimum(z_left, z_right)[right], z_right[right])
+    own_left = left & ~(right & (z_right < z_left))
+    own_right = right & ~own_left
+    return z, own_left, own_right
+
+
+# -- geodesic_split ------------------------------------------------------------------------------
+def test_geodesic_split_follows_each_limb_through_a_crossing():
+    z, own_l, own_r = _crossed_forearms()
+    region = own_l | own_r
+    seeds = {"left_arm": own_l & (np.arange(60)[None, :] >= 47) & (np.arange(60)[:, None] <= 18),
+             "right_arm": own_r & (np.arange(60)[None, :] <= 12) & (np.arange(60)[:, None] <= 18)}
+    assert seeds["left_arm"].any() and seeds["right_arm"].any()
+    vs, us, d = geodesic_split(region, _points(z), seeds, max_step_m=0.05)
+    assert set(d) == {"left_arm", "right_arm"} and all(x.shape == vs.shape for x in d.values())
+    # the 8 cm depth step at the crossing is not an edge: the right arm (in front, unbroken) is
+    # reached from its own root only; the left arm up to the crossing from its own root, and its
+    # part beyond the crossing from neither
+    truth_left = own_l[vs, us]
+    dl, dr = d["left_arm"], d["right_arm"]
+    assert np.all(np.isfinite(dr[~truth_left])) and np.all(np.isinf(dl[~truth_left]))
+    near_part = truth_left & (us > 36)
+    far_part = truth_left & (us < 24)
+    assert np.all(np.isfinite(dl[near_part])) and np.all(np.isinf(dr[near_part]))
+    assert np.all(np.isinf(dl[far_part]) & np.isinf(dr[far_part]))
+
+
+def test_geodesic_split_of_touching_hands_splits_where_the_arms_meet():
+    """A U-shaped pair of arms joined at one depth (hands touching over the head): each pixel goes
+    to the root it is geodesically nearer to, so the split lies at the middle of the U."""
+    shape = (40, 60)
+    u_mask = np.zeros(shape, bool)
+    u_mask[5:35, 8:13] = True     # left column
+    u_mask[5:35, 47:52] = True    # right column
+    u_mask[5:10, 8:52] = True     # joined on top
+    z = np.where(u_mask, Z0, 0.0)
+    seeds = {"a": np.zeros(shape, bool), "b": np.zeros(shape, bool)}
+    seeds["a"][33:35, 8:13] = True
+    seeds["b"][33:35, 47:52] = True
+    vs, us, d = geodesic_split(u_mask, _points(z), seeds, max_step_m=0.05)
+    a_side = d["a"] < d["b"]
+    assert np.all(a_side[us <= 20]) and not np.any(a_side[us >= 40])
+    assert np.all(np.isfinite(d["a"])) and np.all(np.isfinite(d["b"]))
+
+
+def test_geodesic_split_handles_empty_region_and_missing_seeds():
+    z = np.full((10, 10), Z0)
+    vs, us, d = geodesic_split(np.zeros((10, 10), bool), _points(z), {"a": np.zeros((10, 10), bool)}, 0.05)
+    assert vs.size == 0 and d["a"].size == 0
+    region = np.ones((10, 10), bool)
+    vs, us, d = geodesic_split(region, _points(z), {"a": np.zeros((10, 10), bool)}, 0.05)
+    assert vs.size == 100 and np.all(np.isinf(d["a"]))
+
+
+# -- front_depth_slope -----------------------------------------------------------------------------
+def test_front_depth_slope_sign_gives_the_elbow_side_of_crossed_forearms():
+    z, own_l, own_r = _crossed_forearms()
+    front = own_l | own_r
+    g = front_depth_slope(z, front, np.array([1.0, 0.0]))  # +u: towards the left arm's elbow
+    assert g.dtype == np.float32 and g.shape == z.shape
+    assert np.all(g[~front] == 0)
+    # the left forearm recedes towards +u, the right one towards -u (the crossing itself is mixed)
+    core_l = own_l & ((np.arange(60)[None, :] < 24) | (np.arange(60)[None, :] > 36))
+    core_r = own_r & ((np.arange(60)[None, :] < 24) | (np.arange(60)[None, :] > 36))
+    assert np.mean(g[core_l] > 0) > 0.95 and np.mean(g[core_l] > FRONT_SLOPE_MIN) > 0.8
+    assert np.mean(g[core_r] < 0) > 0.95 and np.mean(g[core_r] < -FRONT_SLOPE_MIN) > 0.8
+    # about 0.24 m over 40 px along u: 6 mm per pixel
+    assert 0.003 < float(np.median(g[core_l])) < 0.009
+    assert not front_depth_slope(z, np.zeros(z.shape, bool), np.array([1.0, 0.0])).any()
+
+
+def test_label_limbs_keeps_crossed_forearms_apart_with_the_front_slope():
+    """The side of the trunk axis says the opposite of the truth for the crossed halves; the depth
+    slope (the elbow's side) labels them right."""
+    z, own_l, own_r = _crossed_forearms()
+    cand = own_l | own_r
+    h, w = z.shape
+    uu = np.mgrid[0:h, 0:w][1].astype(np.float64)
+    lat = uu - 30.0  # +: the subject's left (image right here)
+    side_sign = {"left_arm": lat, "right_arm": -lat, "left_leg": lat, "right_leg": -lat}
+    preds = {k: LimbPrediction(np.array([[30.0, 0], [30, 10], [30, 20], [30, 25]]), np.full(3, 3.0), None, False,
+                               200.0, Z0) for k in ("left_arm", "right_arm")}
+    groups = {"arms": cand}
+    kw = dict(px_per_m=S, gamma_per_m=25.0, min_region_px=4, max_dist_px=0.25 * S)
+    plain = label_limbs(cand, z, groups, preds, side_sign, **kw)
+    sloped = label_limbs(cand, z, groups, preds, side_sign, **kw,
+                         front_slope={"left_arm": front_depth_slope(z, cand, np.array([1.0, 0.0])),
+                                      "right_arm": -front_depth_slope(z, cand, np.array([1.0, 0.0]))})
+    assert set(sloped) == set(LIMBS)
+    def accuracy(lab):
+        return (np.count_nonzero(lab["left_arm"] & own_l) + np.count_nonzero(lab["right_arm"] & own_r)) / cand.sum()
+
+    acc_plain, acc_slope = accuracy(plain), accuracy(sloped)
+    assert acc_plain < 0.75      # side of the axis alone: the crossed halves go to the wrong arm
+    assert acc_slope > 0.85
+    assert not np.any(sloped["left_arm"] & sloped["right_arm"])
+
+
+# -- side strips ---------------------------------------------------------------------------------------
+def test_side_strips_are_the_trunk_box_beyond_the_calibrated_chest():
+    shape = (60, 60)
+    mask = np.zeros(shape, bool)
+    mask[10:50, 15:46] = True                       # a box 31 px = 0.62 m wide, shoulder line at v = 10
+    tp = SimpleNamespace(shoulder_mid=np.array([30.0, 10.0]), side=np.array([1.0, 0.0]),
+                         axis=np.array([0.0, -1.0]), params=np.array([0, 0, 0, 31.0, 30.0, 0, 0, 0, 0, 0]))
+    body = SimpleNamespace(torso_width_m=0.30)      # 15 px: the chest spans u = 22.5 .. 37.5
+    both = KeypointDetector._side_strips(mask, mask, tp, body, S, 1.0)
+    half = (0.15 + 0.015) * S
+    uu = np.mgrid[0:60, 0:60][1]
+    assert both.any() and np.all(np.abs(uu[both] - 30.0) > half)
+    vv = np.mgrid[0:60, 0:60][0]
+    assert vv[both].min() > 10 and vv[both].max() < 40     # between the shoulders and the waist
+    assert np.any(uu[both] > 30) and np.any(uu[both] < 30)  # both sides
+    # a turned trunk (cos 0.6) is narrower in the image: wider strips
+    turned = KeypointDetector._side_strips(mask, mask, tp, body, S, 0.6)
+    assert turned.sum() > both.sum()
+    assert not KeypointDetector._side_strips(mask, np.zeros(shape, bool), tp, body, S, 1.0).any()

@@ -1,0 +1,269 @@
+"""The detector's fast paths give the same numbers as the plain implementations they replace.
+
+Issue 3's speed work swapped numpy's generic reductions and per-pixel graph building for cheaper
+equivalents (:mod:`core.detect.robust`, :func:`core.detect.skeleton._grid_graph`, ``thin``, the
+template's mask look-up, the key-point history). Each test compares one of them with a direct,
+slow reference on random input, exactly (equal floats), so a speed-up can never shift a result.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from scipy.sparse.csgraph import dijkstra
+
+from depth_mocap.core.camera import Intrinsics
+from depth_mocap.core.detect.export import ROOT_OF, KeypointHistory
+from depth_mocap.core.detect.grid import WorkGrid, sanitize_depth
+from depth_mocap.core.detect.robust import median, median3, percentile
+from depth_mocap.core.detect.skeleton import SkeletonGraph, _grid_graph, geodesic_distance, thin
+from depth_mocap.core.detect.template import _lookup, _rot
+
+
+def _blobs(rng, h, w, sigma=3.0, level=0.5):
+    return cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), sigma) > level
+
+
+# -- order statistics ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.int64])
+def test_percentile_and_median_equal_numpy(dtype):
+    rng = np.random.default_rng(1)
+    qs = [0, 100, 50, 97, 70, [2, 98], [1, 99], [2, 50, 98], [0.5, 0.3, 99.7, 99.5]]
+    for trial in range(600):
+        n = int(rng.integers(1, 300))
+        a = (rng.normal(2.0, 0.5, n) * (100 if dtype is np.int64 else 1)).astype(dtype)
+        if trial % 5 == 0:
+            a = np.round(a, 1).astype(dtype)  # ties
+        before = a.copy()
+        q = qs[trial % len(qs)]
+        want, got = np.percentile(a, q), percentile(a, q)
+        assert np.array_equal(np.asarray(want), np.asarray(got)), (n, q)
+        m0, m1 = np.median(a), median(a)
+        assert m0 == m1 and np.asarray(m0).dtype == np.asarray(m1).dtype, n
+        assert np.array_equal(a, before)  # inputs are not modified
+    with pytest.raises(ValueError):
+        percentile(np.zeros(0), 50)
+    with pytest.raises(ValueError):
+        median(np.zeros(0))
+
+
+def test_median3_is_the_running_median_of_three():
+    rng = np.random.default_rng(2)
+    for n in list(range(1, 8)) + [40, 101]:
+        x = np.round(rng.normal(size=n), 1)
+        want = np.median(np.stack((np.r_[x[0], x[:-1]], x, np.r_[x[1:], x[-1]])), axis=0)
+        assert np.array_equal(median3(x), want)
+
+
+# -- graphs on the pixel grid --------------------------------------------------------------------------
+def _reference_graph(vs, us, shape, pts=None, max_step=np.inf, labels=None):
+    """Dense reference: every 8-neighbour pair, lengths in px or metres."""
+    n = vs.size
+    index = {(int(v), int(u)): i for i, (v, u) in enumerate(zip(vs, us))}
+    dense = np.zeros((n, n))
+    for i, (v, u) in enumerate(zip(vs, us)):
+        for dv in (-1, 0, 1):
+            for du in (-1, 0, 1):
+                j = index.get((int(v) + dv, int(u) + du))
+                if j is None or j == i or (labels is not None and labels[i] != labels[j]):
+                    continue
+                if pts is None:
+                    wt = math.sqrt(2.0) if dv and du else 1.0
+                else:
+                    d = pts[j] - pts[i]
+                    wt = float(np.sqrt(d @ d))
+                    if not wt <= max_step:
+                        continue
+                    wt = max(wt, 1e-6)
+                dense[i, j] = wt
+    return dense
+
+
+def test_grid_graph_matches_a_dense_reference_and_is_canonical():
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        h, w = (int(x) for x in rng.integers(4, 30, 2))
+        m = _blobs(rng, h, w, 1.5, 0.45)
+        vs, us = np.nonzero(m)
+        if vs.size < 2:
+            continue
+        pts = rng.random((vs.size, 3)) * 0.1
+        labels = rng.integers(0, 3, vs.size)
+        for args in ((), (pts, 0.07), (pts, 0.07, labels), (None, np.inf, labels)):
+            G = _grid_graph(vs, us, m.shape, *args)
+            ref = _reference_graph(vs, us, m.shape, *args)
+            assert np.array_equal(G.toarray(), ref)
+            assert G.has_canonical_format  # sorted columns, no duplicates
+            assert (abs(G - G.T)).nnz == 0  # symmetric: directed Dijkstra on it is the undirected one
+
+
+def test_geodesic_distance_equals_undirected_dijkstra_on_the_reference():
+    rng = np.random.default_rng(4)
+    m = _blobs(rng, 40, 30)
+    P = np.dstack((rng.random((40, 30)), rng.random((40, 30)), 1 + rng.random((40, 30)))).astype(np.float32) * 0.05
+    src = np.zeros(m.shape, bool)
+    vs0, us0 = np.nonzero(m)
+    src[vs0[0], us0[0]] = True
+    vs, us, d = geodesic_distance(m, src, P, max_step_m=0.06)
+    ref = _reference_graph(vs, us, m.shape, P[vs, us].astype(np.float64), 0.06)
+    want = dijkstra(ref, directed=False, indices=np.nonzero(src[vs, us])[0], min_only=True)
+    assert np.allclose(d, want, rtol=0, atol=1e-12, equal_nan=True)
+    assert np.array_equal(np.isinf(d), np.isinf(want))
+
+
+def test_skeleton_graph_paths_follow_the_predecessors():
+    rng = np.random.default_rng(5)
+    sk = thin(_blobs(rng, 60, 50))
+    g = SkeletonGraph.build(sk, np.array([25.0, 30.0]))
+    assert g is not None
+    for node in np.nonzero(np.isfinite(g.dist))[0][:50]:
+        path = g.path_to_start(int(node))
+        assert path[0] == node and path[-1] == g.start
+        for a, b in zip(path[:-1], path[1:]):
+            assert g.pred[a] == b
+
+
+# -- thinning ------------------------------------------------------------------------------------------
+def _reference_thin(mask):
+    """Zhang & Suen (1984), pixel by pixel."""
+    img = np.pad(mask.astype(np.uint8), 1)
+    changed = True
+    while changed:
+        changed = False
+        for step in (0, 1):
+            kill = []
+            for v in range(1, img.shape[0] - 1):
+                for u in range(1, img.shape[1] - 1):
+                    if not img[v, u]:
+                        continue
+                    p = [img[v - 1, u], img[v - 1, u + 1], img[v, u + 1], img[v + 1, u + 1], img[v + 1, u],
+                         img[v + 1, u - 1], img[v, u - 1], img[v - 1, u - 1]]
+                    b = sum(p)
+                    a = sum(p[k] == 0 and p[(k + 1) % 8] == 1 for k in range(8))
+                    if not (2 <= b <= 6 and a == 1):
+                        continue
+                    P2, P3, P4, P5, P6, P7, P8, P9 = p
+                    if step == 0 and P2 * P4 * P6 == 0 and P4 * P6 * P8 == 0:
+                        kill.append((v, u))
+                    if step == 1 and P2 * P4 * P8 == 0 and P2 * P6 * P8 == 0:
+                        kill.append((v, u))
+            for v, u in kill:
+                img[v, u] = 0
+            changed |= bool(kill)
+    return img[1:-1, 1:-1].astype(bool)
+
+
+def test_thin_equals_pixelwise_zhang_suen():
+    rng = np.random.default_rng(6)
+    for trial in range(12):
+        m = _blobs(rng, int(rng.integers(8, 40)), int(rng.integers(8, 40)), float(rng.uniform(1, 3)), 0.5)
+        before = m.copy()
+        assert np.array_equal(thin(m), _reference_thin(m))
+        assert np.array_equal(m, before)
+
+
+# -- template helpers, grid, history -------------------------------------------------------------------
+def test_mask_lookup_is_nearest_pixel_and_false_outside():
+    rng = np.random.default_rng(7)
+    m = _blobs(rng, 30, 20)
+    u = rng.uniform(-5, 25, (6, 40))
+    v = rng.uniform(-5, 35, (6, 40))
+    u[0, :3] = [np.nan, np.inf, -np.inf]
+    got = _lookup(m, u, v)
+    for i in range(u.shape[0]):
+        for j in range(u.shape[1]):
+            ok = np.isfinite(u[i, j]) and np.isfinite(v[i, j])
+            ui, vi = (int(np.rint(u[i, j])), int(np.rint(v[i, j]))) if ok else (-1, -1)
+            want = ok and 0 <= ui < 20 and 0 <= vi < 30 and bool(m[vi, ui])
+            assert got[i, j] == want
+
+
+def test_rotation_of_one_vector_matches_the_batched_form():
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        v, a = rng.normal(size=2), float(rng.uniform(-7, 7))
+        batched = _rot(np.stack([v, v]), np.array([a, a]))
+        assert np.array_equal(_rot(v, a), batched[0])
+
+
+def test_grid_projection_of_one_point_matches_the_batched_form():
+    intr = Intrinsics(320, 240, 262.5, 263.1, 159.3, 121.7)
+    grid = WorkGrid.build(np.full((240, 320), 2.0, np.float32), intr, 2, (40, 30, 250, 200))
+    rng = np.random.default_rng(9)
+    for i in range(300):
+        p = rng.normal(0, 1, 3)
+        p[2] = (rng.uniform(-1, 5), 0.0, np.nan)[i % 3]
+        assert np.array_equal(grid.project(p), grid.project(p[None])[0], equal_nan=True)
+        uv = rng.uniform(-50, 200, 2)
+        assert np.array_equal(grid.ray(uv), grid.ray(uv[None])[0])
+
+
+def test_sanitize_depth_zeroes_invalid_and_out_of_volume_values():
+    d = np.array([[np.nan, np.inf, -np.inf, -1.0], [0.0, 0.3, 7.0, 7.5], [0.29, 2.0, 6.99, 1e9]])
+    out = sanitize_depth(d, 0.3, 7.0)
+    want = np.array([[0, 0, 0, 0], [0, 0.3, 7.0, 0], [0, 2.0, 6.99, 0]], np.float32)
+    assert out.dtype == np.float32 and np.array_equal(out, want)
+    assert np.isnan(d[0, 0])  # the input is left alone
+
+
+def _reference_history_step(state, t, points, observed, decay, max_s, neutral):
+    """The history update written with numpy rows, as before the speed work."""
+    off, vel, seen, missed, last_t = state
+    dt = 0.0 if last_t is None else float(np.clip(t - last_t, 0.0, 1.0))
+    out = np.array(points, dtype=np.float64)
+    scale = np.ones(14)
+    for pass_roots in (True, False):
+        for j in range(14):
+            root = ROOT_OF[j]
+            if (root < 0) != pass_roots:
+                continue
+            rn = None if root < 0 else out[root]
+            if observed[j]:
+                new = out[j] if root < 0 else out[j] - rn
+                if np.all(np.isfinite(new)) and np.all(np.isfinite(off[j])) and dt > 0 and missed[j] == 0:
+                    vel[j] = 0.5 * vel[j] + 0.5 * ((new - off[j]) / dt)
+                elif missed[j] > 0:
+                    vel[j] = 0.0
+                off[j] = new
+                seen[j] = t
+                missed[j] = 0
+                continue
+            missed[j] += 1
+            have = np.all(np.isfinite(off[j])) and (t - seen[j]) <= max_s + 1e-9
+            if have and (root < 0 or np.all(np.isfinite(rn))):
+                vel[j] *= decay
+                off[j] = off[j] + vel[j] * dt
+                out[j] = off[j] if root < 0 else rn + off[j]
+                scale[j] = 0.5 * decay ** min(missed[j], 30)
+            elif neutral is not None and np.all(np.isfinite(neutral[j])):
+                out[j] = neutral[j]
+                if root >= 0 and np.all(np.isfinite(rn)) and np.all(np.isfinite(neutral[root])):
+                    out[j] = rn + (neutral[j] - neutral[root])
+                scale[j] = 0.1
+            elif np.all(np.isfinite(off[j])) and (root < 0 or np.all(np.isfinite(rn))):
+                out[j] = off[j] if root < 0 else rn + off[j]
+                scale[j] = 0.05
+            else:
+                out[j] = np.nan
+                scale[j] = 0.0
+    return out, scale, (off, vel, seen, missed, t)
+
+
+def test_keypoint_history_matches_the_row_by_row_reference():
+    rng = np.random.default_rng(10)
+    hist = KeypointHistory()
+    state = (np.full((14, 3), np.nan), np.zeros((14, 3)), np.full(14, -np.inf), np.zeros(14, np.int64), None)
+    for f in range(60):
+        t = f / 30.0
+        pts = rng.normal(0, 0.5, (14, 3)) + np.array([0, 0, 2.5])
+        obs = rng.random(14) > (0.7 if 20 <= f < 35 else 0.2)
+        pts[~obs] = np.nan
+        neutral = None if f % 4 else pts + 0.01
+        out, pred, scale = hist.update(t, pts, obs, 0.85, 1.0, neutral)
+        want, want_scale, state = _reference_history_step(state, t, pts, obs, 0.85, 1.0, neutral)
+        assert np.array_equal(out, want, equal_nan=True), f
+        assert np.array_equal(scale, want_scale), f
+        assert np.array_equal(pred, ~obs)
+        assert np.array_equal(hist.offset, state[0], equal_nan=True) and np.array_equal(hist.vel, state[1])
