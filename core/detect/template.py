@@ -241,8 +241,9 @@ _N_SAMPLES = int(_COUNTS.sum())
 def _lookup(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``mask`` at the nearest pixels of (u, v) (any shape; False outside the image or for NaN)."""
     h, w = mask.shape
-    ui = np.rint(u).astype(np.int64)
-    vi = np.rint(v).astype(np.int64)
+    with np.errstate(invalid="ignore"):          # NaN casts to INT64_MIN, handled below
+        ui = np.rint(u).astype(np.int64)
+        vi = np.rint(v).astype(np.int64)
     # negative (and NaN's INT64_MIN) wrap to huge unsigned values: one comparison per axis
     ok = (ui.view(np.uint64) < w) & (vi.view(np.uint64) < h)
     flat = vi * w
@@ -254,7 +255,8 @@ def _lookup(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 def _lookup_uv(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """:func:`_lookup` of ``uv`` = (2, ...) stacked u and v (one rounding and one bounds test for both)."""
     h, w = mask.shape
-    ij = np.rint(uv).astype(np.int64)
+    with np.errstate(invalid="ignore"):          # NaN casts to INT64_MIN, handled below
+        ij = np.rint(uv).astype(np.int64)
     inside = ij.view(np.uint64) < np.array([w, h], np.uint64).reshape((2,) + (1,) * (uv.ndim - 1))
     ok = inside[0] & inside[1]
     flat = ij[1] * w
