@@ -117,27 +117,32 @@ def label_segments(seg: Segments, costs: np.ndarray, forbidden: np.ndarray | Non
         z = np.zeros(0, np.int64)
         return LabelingResult(z, np.zeros(len(seg.label), np.int64), True, 0, 0.0, 0, 0, np.zeros((0, M)), fb)
     E = len(seg.edges)
-    nA, nZ = n * M, E * M
+    nA = n * M
+    # Z_ej only where label j is allowed at one end at least: with A_pj = A_qj = 0 forced, |A_pj - A_qj|
+    # is 0 and its Z_ej would be 0 at the optimum (dropping it is exact and shrinks the LP)
+    if E:
+        p, q = seg.edges[:, 0], seg.edges[:, 1]
+        keep = ~(fb[p] & fb[q])                                       # (E, M)
+        ke, kj = np.nonzero(keep)
+    else:
+        ke = kj = np.zeros(0, dtype=np.int64)
+    nZ = len(ke)
     # objective: c for A, lambda w_e / 2 for every Z_ej (Eq. 5.3 substituted)
-    obj = np.concatenate([c.ravel(), np.repeat(cfg.smoothness_m2 * 0.5 * seg.edge_weight, M)])
+    obj = np.concatenate([c.ravel(), cfg.smoothness_m2 * 0.5 * seg.edge_weight[ke]])
     # Eq. 5.2
     rows = np.repeat(np.arange(n), M)
     A_eq = sparse.csr_matrix((np.ones(nA), (rows, np.arange(nA))), shape=(n, nA + nZ))
     b_eq = np.ones(n)
     # Eq. 5.4-5.5: +-(A_pj - A_qj) - Z_ej <= 0
-    if E:
-        p, q = seg.edges[:, 0], seg.edges[:, 1]
-        j = np.tile(np.arange(M), E)
-        ep, eq = np.repeat(p, M) * M + j, np.repeat(q, M) * M + j
+    if nZ:
+        ep, eq = p[ke] * M + kj, q[ke] * M + kj
         ez = nA + np.arange(nZ)
         r = np.arange(nZ)
-        data = np.concatenate([np.ones(nZ), -np.ones(nZ), -np.ones(nZ)])
-        rr = np.concatenate([r, r, r])
-        cc = np.concatenate([ep, eq, ez])
-        half = sparse.csr_matrix((data, (rr, cc)), shape=(nZ, nA + nZ))
-        data2 = np.concatenate([-np.ones(nZ), np.ones(nZ), -np.ones(nZ)])
-        half2 = sparse.csr_matrix((data2, (rr, cc)), shape=(nZ, nA + nZ))
-        A_ub = sparse.vstack([half, half2], format="csr")
+        rr = np.concatenate([r, r, r, r + nZ, r + nZ, r + nZ])
+        cc = np.concatenate([ep, eq, ez, ep, eq, ez])
+        one = np.ones(nZ)
+        data = np.concatenate([one, -one, -one, -one, one, -one])
+        A_ub = sparse.csr_matrix((data, (rr, cc)), shape=(2 * nZ, nA + nZ))
         b_ub = np.zeros(2 * nZ)
     else:
         A_ub, b_ub = None, None
