@@ -101,11 +101,14 @@ HINGES: tuple[tuple, ...] = (
     ("right_shoulder_rotation", "right_shoulder_flexion", (), (0.0, -1.0, 0.0), "right_upper_arm"),
     ("right_elbow_flexion", "right_upper_arm", (("upper_arm_m", (0.0, -1.0, 0.0)),), (-1.0, 0.0, 0.0),
      "right_forearm"),
-    ("left_hip_flexion", "pelvis", (("hip_width_m", (0.5, 0.0, 0.0)), ("hip_drop_m", (0.0, -1.0, 0.0))), (-1.0, 0.0, 0.0), None),
+    # the hip joints sit a third of the hip drop (~0.018 H) in front of the waist: the simulator's
+    # ground truth has them 2.9 cm ahead of the waist for a 1.62 m subject in T-pose, and a model with
+    # them on the trunk axis drew the dense fit's waist 4-5 cm back (measured 13 Dec)
+    ("left_hip_flexion", "pelvis", (("hip_width_m", (0.5, 0.0, 0.0)), ("hip_drop_m", (0.0, -1.0, 0.33))), (-1.0, 0.0, 0.0), None),
     ("left_hip_abduction", "left_hip_flexion", (), (0.0, 0.0, 1.0), None),
     ("left_hip_rotation", "left_hip_abduction", (), (0.0, 1.0, 0.0), "left_thigh"),
     ("left_knee_flexion", "left_thigh", (("thigh_m", (0.0, -1.0, 0.0)),), (1.0, 0.0, 0.0), "left_shin"),
-    ("right_hip_flexion", "pelvis", (("hip_width_m", (-0.5, 0.0, 0.0)), ("hip_drop_m", (0.0, -1.0, 0.0))), (-1.0, 0.0, 0.0), None),
+    ("right_hip_flexion", "pelvis", (("hip_width_m", (-0.5, 0.0, 0.0)), ("hip_drop_m", (0.0, -1.0, 0.33))), (-1.0, 0.0, 0.0), None),
     ("right_hip_abduction", "right_hip_flexion", (), (0.0, 0.0, -1.0), None),
     ("right_hip_rotation", "right_hip_abduction", (), (0.0, -1.0, 0.0), "right_thigh"),
     ("right_knee_flexion", "right_thigh", (("thigh_m", (0.0, -1.0, 0.0)),), (1.0, 0.0, 0.0), "right_shin"),

@@ -64,11 +64,9 @@ def test_dense_methods_against_features_on_simulated_clips(results):
     # every method gives a pose in every frame after the first
     for r in results.values():
         assert np.isfinite(r["fused"][1:]).all() and np.isfinite(r["lpicp"][1:]).all()
-    # measured 13 Dec (median / p90 cm; features, lpicp, fused): swordplay medium 4.5/13.0, 2.4/6.9,
-    # 2.3/5.3; punch short_slim 3.0/7.3, 3.8/7.6, 3.6/6.6; swordplay tall_broad sr3000 5.2/15.1,
-    # 4.7/15.4 (35.6/118 with 6 instead of 10 fit iterations: LP-ICP alone can lose the subject,
-    # Ch. 6's motivation), 4.1/10.7; the dense fits carry a ~3 cm upward bias of the legs on the
-    # slim subject
+    # measured 13 Dec (median / p90 cm; features, lpicp, fused): swordplay medium 4.6/13.2, 2.2/5.5,
+    # 2.1/4.9; punch short_slim 3.0/7.4, 3.4/6.1, 3.3/6.0; swordplay tall_broad sr3000 5.1/14.9,
+    # 5.2/62.5 (LP-ICP alone loses the subject for a while: Ch. 6's motivation), 3.8/9.1
     assert np.nanmedian(fused) < 0.035
     assert np.nanmedian(fused) < np.nanmedian(feats)
     for name, r in results.items():

@@ -60,9 +60,9 @@ def test_fused_recovers_after_a_burst_of_corrupt_frames_where_icp_and_lpicp_do_n
               f"first 3 frames {np.round(100 * after[:3], 1).tolist()} cm, last 20 frames "
               f"{100 * np.nanmedian(after[-20:]):.1f} cm, frames over 10 cm {int(np.sum(after > 0.10))}/{len(after)}, "
               f"first frame under 5 cm: {int(back[0]) if back.size else None}")
-    # measured 13 Dec: before the burst all 2.1-2.2 cm; after it plain ICP never gets under 5 cm again
-    # (last 20 frames 15.6 cm), LP-ICP 17.4 cm (or back under 5 cm after 72 frames with the previous
-    # detector), fused under 5 cm from the 3rd-5th frame on (last 20 frames 2.6-2.9 cm)
+    # measured 13 Dec: before the burst all 1.9 cm; after it plain ICP never gets under 5 cm again
+    # (last 20 frames 58 cm); LP-ICP is back under 5 cm after 8 frames with the rig of 17:00 (lost for
+    # good with earlier rigs and detectors); fused under 5 cm from the 4th frame on (last 20: 2.4 cm)
     for m in ("icp", "lpicp", "fused"):
         assert np.nanmedian(out[m][:a]) < 0.04, f"{m} does not even track before the burst"
     fused = out["fused"][b:]

@@ -258,10 +258,10 @@ def test_lpicp_tracks_the_sample_clip(sample_clip):
           f"p90 {100 * np.percentile(e, 90):.1f} cm; LP integral in {sum(integral)}/{len(integral)} frames; "
           f"plain ICP median {100 * np.median(e_icp):.1f} cm, p90 {100 * np.percentile(e_icp, 90):.1f} cm")
     assert fits >= len(clip) - 2
-    # measured 13 Dec: median 2.3-2.4 cm, p90 4.6 cm (the thesis: ~5 cm for LP-ICP, Fig. 5.4; the
-    # features method on this clip: ~4.2 cm)
+    # measured 13 Dec: median 2.2 cm, p90 3.9 cm (the thesis: ~5 cm for LP-ICP, Fig. 5.4; the
+    # features method on this clip: ~3.9 cm)
     assert np.median(e) < 0.03
-    assert np.percentile(e, 90) < 0.06
+    assert np.percentile(e, 90) < 0.05
     assert sum(integral) >= 0.9 * len(integral)
 
 
@@ -288,7 +288,7 @@ def test_fused_runs_every_hypothesis_and_stays_on_the_sample_clip(sample_clip):
     print(f"\nfused, first 40 frames: median {100 * np.median(e):.1f} cm, p90 {100 * np.percentile(e, 90):.1f} cm, "
           f"hypotheses seen {sorted(names)}")
     assert {"features", "no_elbows", "rest", "temporal", "sample"} <= names
-    # measured 13 Dec: median 2.1 cm, p90 3.3 cm over these frames
+    # measured 13 Dec: median 2.0 cm, p90 2.9 cm over these frames
     assert np.median(e) < 0.03
 
 

@@ -25,9 +25,13 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ...rigs import human as rig
 from ..errors import ConfigError
 
 __all__ = ["HUMAN_BVH_JOINTS", "human_bvh_text", "write_human_bvh"]
+
+#: the rig's own offsets where a BVH joint sits exactly on a model joint with the same parent (the hips)
+_HINGE_OFFSET = {h[0]: h[2] for h in rig.HINGES}
 
 #: (BVH joint, parent, model body whose rotation relative to the parent body it carries or None
 #: for a rigid joint, offset expression, end site expression or None). Expressions: sums of
@@ -46,11 +50,10 @@ HUMAN_BVH_JOINTS: tuple[tuple, ...] = (
     ("RightArm", "RightShoulder", "right_upper_arm", (("shoulder_width_m", (-0.5, 0.0, 0.0)),), None),
     ("RightForeArm", "RightArm", "right_forearm", (("upper_arm_m", (0.0, -1.0, 0.0)),), None),
     ("RightHand", "RightForeArm", None, (("forearm_m", (0.0, -1.0, 0.0)),), (("hand_m", (0.0, -1.0, 0.0)),)),
-    ("LeftUpLeg", "Hips", "left_thigh", (("hip_width_m", (0.5, 0.0, 0.0)), ("hip_drop_m", (0.0, -1.0, 0.0))), None),
+    ("LeftUpLeg", "Hips", "left_thigh", _HINGE_OFFSET["left_hip_flexion"], None),
     ("LeftLeg", "LeftUpLeg", "left_shin", (("thigh_m", (0.0, -1.0, 0.0)),), None),
     ("LeftFoot", "LeftLeg", None, (("shin_m", (0.0, -1.0, 0.0)),), (("H", (0.0, -0.039, 0.11)),)),
-    ("RightUpLeg", "Hips", "right_thigh", (("hip_width_m", (-0.5, 0.0, 0.0)), ("hip_drop_m", (0.0, -1.0, 0.0))),
-     None),
+    ("RightUpLeg", "Hips", "right_thigh", _HINGE_OFFSET["right_hip_flexion"], None),
     ("RightLeg", "RightUpLeg", "right_shin", (("thigh_m", (0.0, -1.0, 0.0)),), None),
     ("RightFoot", "RightLeg", None, (("shin_m", (0.0, -1.0, 0.0)),), (("H", (0.0, -0.039, 0.11)),)),
 )
