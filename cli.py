@@ -202,10 +202,7 @@ def cmd_track(args) -> int:
                             p.joint_angles_rad, track.fps)
             parts.append((out / "animation.bvh.part", out / "animation.bvh"))
     except BaseException:
-        for tmp, _ in parts:
-            if tmp.exists():
-                tmp.unlink()
-        for n in TRACK_OUTPUTS:
+        for n in TRACK_OUTPUTS:  # every temporary written so far
             if (out / f"{n}.part").exists():
                 (out / f"{n}.part").unlink()
         raise

@@ -44,7 +44,7 @@ cv2.setNumThreads(1)
 from depth_mocap.core.detect import DetectConfig, KeypointDetector  # noqa: E402
 from depth_mocap.core.evaluate import evaluate_keypoints  # noqa: E402
 from depth_mocap.core.keypoints import KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS  # noqa: E402
-from depth_mocap.core.sim import SimulationConfig, simulate  # noqa: E402
+from depth_mocap.core.sim import SimulationConfig, simulate_in_memory  # noqa: E402
 from depth_mocap.core.sim.scenarios import cmu_window  # noqa: E402
 
 STAGES = ("segment", "template", "skeleton", "occlusion", "export")
@@ -53,14 +53,8 @@ CAMERAS = (("176x144", "sr3000", 1.0), ("320x240", "kinect_v1", 0.5), ("640x480"
 
 def _simulate(motion, camera: str, scale: float):
     cfg = SimulationConfig(camera=camera, scale=scale, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5, seed=0)
-    frames = []
-    gen = simulate(motion, cfg)
-    while True:
-        try:
-            f = next(gen)
-        except StopIteration as stop:
-            return frames, stop.value
-        frames.append((f.index, f.time_s, f.depth_m))
+    clip, res = simulate_in_memory(motion, cfg)
+    return [(i, float(clip.timestamps_s[i]), clip.depth_m(i)) for i in range(len(clip))], res
 
 
 def _run(intr, cfg: DetectConfig, frames):

@@ -16,18 +16,17 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from depth_mocap.core.clip import DepthClip, open_clip, write_canonical_clip
+from depth_mocap.core.clip import open_clip, write_canonical_clip
 from depth_mocap.core.errors import ConfigError, MocapError
 from depth_mocap.core.evaluate import evaluate_keypoints, load_ground_truth
 from depth_mocap.core.keypoints import KEYPOINT_INDEX as K, KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS
 from depth_mocap.core.motion import STANDARD_INDEX as J
 from depth_mocap.core.progress import drain
-from depth_mocap.core.sim import BodyShape, SceneConfig, SecondPerson, SimulationConfig, simulate
+from depth_mocap.core.sim import BodyShape, SceneConfig, SecondPerson, SimulationConfig, simulate, simulate_in_memory
 from depth_mocap.core.sim import scenarios as S
 
 try:
@@ -167,14 +166,7 @@ def test_edit_limb_reaches_reachable_targets_and_keeps_the_rest():
 def test_scenario_ground_truth_sees_the_occlusions():
     """The simulator's visibility agrees with what the scenarios claim happens."""
     sc = S.arm_behind_back_reappears(noise=False)
-    frames = []
-    gen = simulate(sc.motion, sc.config)
-    while True:
-        try:
-            frames.append(next(gen))
-        except StopIteration as stop:
-            res = stop.value
-            break
+    res = drain(simulate(sc.motion, sc.config))
     a, b = sc.clip_event_frames
     vis = res.keypoints_visible
     assert not vis[a + 3:b - 3, K["right_wrist"]].any(), "the wrist behind the back must be hidden"
@@ -338,33 +330,6 @@ def _matrix_cases():
     return [(p, s, MOTIONS[(i + j) % len(MOTIONS)]) for i, p in enumerate(PRESETS) for j, s in enumerate(SHAPES)]
 
 
-class _MemoryClip(DepthClip):
-    """A simulated clip held in memory (no files), for the matrix: frames (N of (H, W) float32 m)."""
-
-    format_name = "memory"
-
-    def __init__(self, frames, result):
-        self._frames = frames
-        self.path = Path(f"<memory:{result.source_name}>")
-        self.intrinsics = result.intrinsics
-        self.depth_unit_m = 0.001
-        self.fps = result.fps
-        self.timestamps_s = np.asarray(result.time_s, dtype=np.float64)
-
-    def _read_depth_m(self, index):
-        return self._frames[index]
-
-
-def _simulate_in_memory(motion, sim_cfg):
-    frames = []
-    gen = simulate(motion, sim_cfg)
-    while True:
-        try:
-            frames.append(next(gen).depth_m)
-        except StopIteration as stop:
-            return frames, stop.value
-
-
 @needs_detector
 @needs_cmu
 def test_accuracy_matrix_over_presets_shapes_and_motions():
@@ -374,12 +339,12 @@ def test_accuracy_matrix_over_presets_shapes_and_motions():
         motion = S.cmu_window(take, a, b)
         sim_cfg = SimulationConfig(camera=cam, scale=scale, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5,
                                    subject=shape, noise=True, seed=7)
-        frames, res = _simulate_in_memory(motion, sim_cfg)
+        clip, res = simulate_in_memory(motion, sim_cfg)
         t0 = time.perf_counter()
-        track = drain(track_clip(_MemoryClip(frames, res), cfg))
+        track = drain(track_clip(clip, cfg))
         secs = time.perf_counter() - t0
         errs = evaluate_keypoints(track, res.keypoints_cam_m, res.keypoints_visible)
-        rows.append(((f"{cam}" + ("" if scale == 1 else f"x{scale:g}"), shape_name, mname), errs, secs, len(frames),
+        rows.append(((f"{cam}" + ("" if scale == 1 else f"x{scale:g}"), shape_name, mname), errs, secs, len(clip),
                      res.intrinsics))
         for key in (cam, shape_name, mname):
             pooled.setdefault(key, []).append((track, res))
@@ -496,7 +461,8 @@ def test_frames_without_person_mid_clip_are_reported_and_tracking_resumes(tmp_pa
 
     motion = S.cmu_window("02_05", 210, 450)
     cfg = SimulationConfig(camera="kinect_v1", scale=0.5, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5, seed=3)
-    frames, res = _simulate_in_memory(motion, cfg)
+    clip, res = simulate_in_memory(motion, cfg)
+    frames = [clip.depth_m(i) for i in range(len(clip))]
     intr = res.intrinsics
     T_cam_world = np.linalg.inv(res.T_world_cam)
     room = DepthRenderer(intr).render([g.transformed(T_cam_world) for g in res.scene.groups], None,

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from depth_mocap.core.progress import collect
+from depth_mocap.core.progress import collect, drain
 
 from depth_mocap.core.camera import Intrinsics, camera_preset
 from depth_mocap.core.clip import open_clip, write_canonical_clip
@@ -17,7 +17,6 @@ from depth_mocap.core.detect.skeleton import SkeletonGraph, thin
 from depth_mocap.core.detect.template import fit_template
 from depth_mocap.core.errors import ClipFormatError, ConfigError, MocapError
 from depth_mocap.core.keypoints import KEYPOINT_INDEX, FrameKeypoints, KeypointTrack
-from depth_mocap.core.progress import drain
 from depth_mocap.core.sim import BODY_PART_NAMES, SceneConfig, SimulationConfig, simulate
 
 CMU = "/work/shared/data/mocap/cmu/"
@@ -333,18 +332,15 @@ def test_resolution_independence(tpose_sim):
     motion = load_motion(CMU + "02_07.amc")
     results = []
     for cam, scale in (("sr3000", 1.0), ("kinect_v1", 1.0)):
-        gen = simulate(motion, SimulationConfig(camera=cam, scale=scale, duration_s=0.1, tpose_hold_s=0.5,
-                                                distance_m=3.0, seed=2))
-        det = None
-        while True:
-            try:
-                f = next(gen)
-            except StopIteration as stop:
-                res = stop.value
-                break
-            if det is None:
-                det = KeypointDetector(f.depth_m.shape and SimulationConfig(camera=cam, scale=scale).intrinsics)
-            fk = det.process(f.depth_m, f.time_s, f.index)
+        det = KeypointDetector(SimulationConfig(camera=cam, scale=scale).intrinsics)
+        last = []
+
+        def track(f):
+            last[:] = [det.process(f.depth_m, f.time_s, f.index)]
+
+        res = drain(simulate(motion, SimulationConfig(camera=cam, scale=scale, duration_s=0.1, tpose_hold_s=0.5,
+                                                      distance_m=3.0, seed=2)), track)
+        fk = last[0]
         err = np.linalg.norm(fk.points_cam_m - res.keypoints_cam_m[-1], axis=1)
         print(cam, "errors (cm):", np.round(100 * err, 1))
         results.append(err)

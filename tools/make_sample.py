@@ -67,6 +67,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from depth_mocap.core.motion import load_motion
     from depth_mocap.core.sim import SceneConfig, SimulationConfig, simulate_to_clip
+    from depth_mocap.core.progress import drain
 
     motion = load_motion(args.motion)
     cfg = SimulationConfig(camera="kinect_v1", scale=0.5, fps=FPS, start_s=START_S, duration_s=DURATION_S,
@@ -77,15 +78,11 @@ def main(argv=None) -> int:
     if clip_dir.exists():
         shutil.rmtree(clip_dir)
     out.mkdir(parents=True, exist_ok=True)
-    gen = simulate_to_clip(motion, clip_dir, cfg, write_labels=True)
-    while True:
-        try:
-            f = next(gen)
-        except StopIteration as stop:
-            res = stop.value
-            break
+    def report(f):
         if f.index % 30 == 0 or f.index == f.n_frames - 1:
             print(f"  frame {f.index + 1}/{f.n_frames}", flush=True)
+
+    res = drain(simulate_to_clip(motion, clip_dir, cfg, write_labels=True), report)
     intr = res.intrinsics
     text = README.format(
         n=res.n_frames, fps=res.fps, dur=res.n_frames / res.fps, w=intr.width, h=intr.height, fx=intr.fx, fy=intr.fy,

@@ -205,6 +205,7 @@ class DenseTracker:
         self.pose: HumanPose | None = None
         self._prev_pose: HumanPose | None = None
         self._solver: ClikSolver | None = None
+        self._rest_solver: ClikSolver | None = None
         self._rng = np.random.default_rng(0)
         self._frames_since_rest = 0
         self._last_error = 0.0
@@ -356,11 +357,9 @@ class DenseTracker:
     def _rest_start(self, det: FrameKeypoints) -> HumanPose:
         """q^0: the resting pose placed on the detected trunk (Table 6.2, q^2)."""
         vis = det.visible & np.isfinite(det.points_cam_m).all(1)
-        if self._solver is None:
-            self._solver = ClikSolver(self.model, self.clik_config)
-        cfg = dataclasses.replace(self.clik_config, init_iterations=0)
-        solver = ClikSolver(self.model, cfg)
-        return solver.initialize(det.points_cam_m, vis)
+        if self._rest_solver is None:      # placement only: no solver steps (the IK hypothesis runs them)
+            self._rest_solver = ClikSolver(self.model, dataclasses.replace(self.clik_config, init_iterations=0))
+        return self._rest_solver.initialize(det.points_cam_m, vis)
 
     def _log_prior(self, pose: HumanPose) -> float:
         """log N(pose; last MAP, W) of Eq. 6.8 / 6.18 with a diagonal W."""

@@ -52,7 +52,7 @@ from ..errors import ConfigError, MocapError
 from ..frames import look_at_T_world_cam, transform_points
 from ..keypoints import KEYPOINT_NAMES, KEYPOINTS_FORMAT_ID
 from ..motion import STANDARD_INDEX, STANDARD_JOINTS, heading_yaw_rad
-from ..progress import Progress
+from ..progress import Progress, drain
 from .body import BODY_PART_INDEX, BodyShape, body_geometry, estimate_source_height_m, retarget_positions
 from .render import Capsules, DepthRenderer, Ellipsoids
 from .scene import LABEL_NAMES, SCENE_LABELS, SceneConfig, SceneLayout, SecondPerson, build_scene
@@ -600,14 +600,8 @@ def simulate_in_memory(motion, config: SimulationConfig | None = None, depth_edi
     from ..clip.memory import MemoryClip
 
     frames = []
-    gen = simulate(motion, config)
-    while True:
-        try:
-            f = next(gen)
-        except StopIteration as stop:
-            res = stop.value
-            break
-        frames.append(f.depth_m if depth_edit is None else depth_edit(f.index, f.depth_m))
+    res = drain(simulate(motion, config),
+                lambda f: frames.append(f.depth_m if depth_edit is None else depth_edit(f.index, f.depth_m)))
     return MemoryClip(frames, res.intrinsics, res.fps, np.asarray(res.time_s, dtype=np.float64),
                       name=f"simulated {res.source_name}"), res
 
