@@ -112,21 +112,7 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-TRACK_OUTPUTS = ("keypoints.json", "detections.json", "poses.npz", "animation.bvh")
-
-
-def _write_atomic(parts: list[tuple[Path, Path]]) -> None:
-    """Rename every finished ``(temporary, final)`` pair; on any failure remove the temporaries."""
-    try:
-        for tmp, final in parts:
-            tmp.replace(final)
-    finally:
-        for tmp, _ in parts:
-            if tmp.exists():
-                tmp.unlink()
-
-
-def cmd_track(args) -> int:
+def _single_thread_blas() -> None:
     import os
 
     # The solver's small (25 x 25) solves run 3-7 times faster with single-threaded BLAS than with
@@ -134,95 +120,36 @@ def cmd_track(args) -> int:
     # same). Only effective when numpy is not imported yet, i.e. for the depth-mocap command.
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    import numpy as np
 
-    from .core.clip import open_clip
-    from .core.detect import DetectConfig, track_clip
+
+def _track_config(args):
+    from .core.pipeline import TrackConfig
+
+    if args.no_solve and args.method != "features":
+        raise MocapError(f"--no-solve is detection only; it does not combine with --method {args.method}")
+    return TrackConfig(method=args.method, body=args.body, solve=not args.no_solve, solver_rate_hz=args.solver_rate,
+                       collision=not args.no_collision, height_m=args.height)
+
+
+def cmd_track(args) -> int:
+    _single_thread_blas()
+    from .core.pipeline import TRACK_OUTPUTS, track_job
 
     out = Path(args.out)
-    names = ("keypoints.json",) if args.no_solve else TRACK_OUTPUTS
+    cfg = _track_config(args)
+    names = TRACK_OUTPUTS if cfg.solve else ("keypoints.json",)
     existing = [out / n for n in names if (out / n).exists()]
     if existing and not args.overwrite:
         raise MocapError(f"{existing[0]} exists; pass --overwrite or choose another --out folder")
-    config = DetectConfig(body=args.body)
-    solve_cfg = None
-    if not args.no_solve:
-        from .core.human.clik import ClikConfig
-        from .core.human.solve import SolveConfig
-
-        clik = ClikConfig(rate_hz=args.solver_rate, gain=min(ClikConfig.gain, args.solver_rate), body=args.body,
-                          collision=not args.no_collision)
-        solve_cfg = SolveConfig(clik=clik, body=args.body, height_m=args.height)
-    dense = None
-    if args.method != "features":
-        if args.no_solve:
-            raise MocapError(f"--no-solve is detection only; it does not combine with --method {args.method}")
-        if args.debug:
-            raise MocapError("--debug overlays are written by the features method only; drop --debug or use "
-                             "--method features")
-        from .core.fit import DenseConfig, FitConfig
-
-        dense = DenseConfig(method=args.method, body=args.body, fit=FitConfig(collision=not args.no_collision))
-    with open_clip(args.clip) as clip:
-        out.mkdir(parents=True, exist_ok=True)
-        debug_dir = out / "debug" if args.debug else None
-        if dense is None:
-            track = _run(track_clip(clip, config, debug_dir=debug_dir))
-        else:
-            from .core.fit import dense_track_clip
-
-            dense_result = _run(dense_track_clip(clip, dense, config))
-            track = dense_result.detections
-    vis = track.visible()
-    lost = track.diagnostics.get("frames_without_person", [])
-    busy_s = sum(track.diagnostics.get("timing_s", {}).values())
-    rate = f", {len(track.frames) / busy_s:.1f} frames/s" if busy_s > 0 else ""
-    detected = (f"{len(track.frames)} frames, {100 * vis.mean() if vis.size else 0:.1f} % of key-points "
-                f"observed, {len(lost)} frames without a person{rate}")
-    parts: list[tuple[Path, Path]] = []
-    try:
-        if args.no_solve:
-            track.write(out / "keypoints.json.part")
-            parts.append((out / "keypoints.json.part", out / "keypoints.json"))
-        else:
-            from .core.human.solve import solve_keypoints
-            from .core.motion.bvh_write import write_human_bvh
-
-            result = _run(solve_keypoints(track, solve_cfg)) if dense is None else dense_result.solve
-            arrays = result.arrays() if dense is None else dense_result.arrays()
-            track.write(out / "detections.json.part")
-            parts.append((out / "detections.json.part", out / "detections.json"))
-            result.model_track(track).write(out / "keypoints.json.part")
-            parts.append((out / "keypoints.json.part", out / "keypoints.json"))
-            with open(out / "poses.npz.part", "wb") as fh:
-                np.savez(fh, **arrays)
-            parts.append((out / "poses.npz.part", out / "poses.npz"))
-            p = result.poses
-            write_human_bvh(out / "animation.bvh.part", result.model, p.root_pos_m, p.root_quat_wxyz,
-                            p.joint_angles_rad, track.fps)
-            parts.append((out / "animation.bvh.part", out / "animation.bvh"))
-    except BaseException:
-        for n in TRACK_OUTPUTS:  # every temporary written so far
-            if (out / f"{n}.part").exists():
-                (out / f"{n}.part").unlink()
-        raise
-    _write_atomic(parts)
-    if args.no_solve:
-        print(f"wrote {out / 'keypoints.json'}: {detected}")
-        return 0
-    s = result.summary_dict()
-    if dense is not None:
-        d = dense_result.summary_dict()
-        lp = d["lp_integral_fraction"]
-        lp_text = f", LP integral in {100 * lp:.0f} % of frames" if np.isfinite(lp) else ""
-        print(f"wrote {out}/{{{','.join(TRACK_OUTPUTS)}}}: {detected}; {args.method} fitted {s['valid_frames']} frames, "
-              f"surface residual median {100 * d['fit_residual_median_m']:.1f} cm{lp_text}, closest segments "
-              f"{1000 * s['min_distance_m']:.0f} mm, {d['frames_per_second']:.1f} frames/s")
-        return 0
-    print(f"wrote {out}/{{{','.join(TRACK_OUTPUTS)}}}: {detected}; model fitted to {s['valid_frames']} frames "
-          f"(segment lengths from {s['dims_source']}), residual median {100 * s['residual_median_m']:.1f} cm, "
-          f"p90 {100 * s['residual_p90_m']:.1f} cm, closest segments {1000 * s['min_distance_m']:.0f} mm, "
-          f"{s['steps'] / max(s['tracking_seconds'], 1e-9):.0f} solver steps/s")
+    if args.debug and cfg.method != "features":
+        raise MocapError("--debug overlays are written by the features method only; drop --debug or use "
+                         "--method features")
+    outputs = _run(track_job(args.clip, cfg, debug_dir=out / "debug" if args.debug else None))
+    written = outputs.write(out, overwrite=args.overwrite)
+    if len(written) == 1:
+        print(f"wrote {written[0]}: {outputs.summary()}")
+    else:
+        print(f"wrote {out}/{{{','.join(p.name for p in written)}}}: {outputs.summary()}")
     return 0
 
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["T_BCAM_CAM", "T_CAM_BCAM", "default_T_world_cam", "transform_points", "look_at_T_world_cam"]
+__all__ = ["T_BCAM_CAM", "T_CAM_BCAM", "default_T_world_cam", "transform_points", "look_at_T_world_cam",
+           "T_world_cam_from_floor"]
 
 #: OpenCV camera -> Blender camera: flip y and z.
 T_BCAM_CAM = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -51,4 +52,28 @@ def default_T_world_cam(height_m: float = 1.0) -> np.ndarray:
     T[:3, 1] = (0.0, 0.0, -1.0)  # camera y (down)    -> world -Z
     T[:3, 2] = (0.0, 1.0, 0.0)   # camera z (forward) -> world +Y
     T[2, 3] = height_m
+    return T
+
+
+def T_world_cam_from_floor(up_cam: np.ndarray, offset_m: float) -> np.ndarray:
+    """Camera pose in the world from a floor plane seen by the camera.
+
+    up_cam: (3,) the floor's up vector in the OpenCV camera frame; offset_m: the camera's height
+    above the floor (the plane is ``p . up_cam + offset_m = 0``). The world has z = up, the floor at
+    z = 0, the camera above the origin and its viewing direction, levelled, along +y (as
+    :func:`default_T_world_cam`, which is this for a level camera)."""
+    up = np.asarray(up_cam, dtype=np.float64).reshape(3)
+    n = np.linalg.norm(up)
+    if not (np.isfinite(n) and n > 1e-9 and np.isfinite(offset_m)):
+        raise ValueError("floor up vector and offset must be finite and non-zero")
+    up = up / n
+    fwd = np.array([0.0, 0.0, 1.0]) - up[2] * up  # camera z, levelled
+    if np.linalg.norm(fwd) < 1e-6:  # looking straight down: keep the image's up as forward
+        fwd = np.array([0.0, -1.0, 0.0]) - up[1] * up
+    fwd /= np.linalg.norm(fwd)
+    T = np.eye(4)
+    T[0, :3] = np.cross(fwd, up)  # world x in camera coordinates
+    T[1, :3] = fwd
+    T[2, :3] = up
+    T[2, 3] = float(offset_m)
     return T

@@ -14,7 +14,7 @@ from depth_mocap.core.motion.bvh import load_bvh
 POSES_KEYS = {"format", "fps", "time_s", "body", "joint_names", "joint_angles_rad", "joint_limits_rad", "root_pos_m",
               "root_quat_wxyz", "frame", "segment_names", "segment_lengths_m", "dims_source", "keypoint_names",
               "keypoints_m", "observed", "confidence", "pose_valid", "start_frame", "residual_m", "min_distance_m",
-              "limit_margin_rad", "solver_steps", "rate_hz"}
+              "limit_margin_rad", "solver_steps", "rate_hz", "method", "T_world_cam", "T_world_cam_source"}
 
 BIN = Path(sys.executable).parent / "depth-mocap"
 
@@ -110,9 +110,9 @@ def test_track_failure_leaves_nothing_half_written(tiny_clip, tmp_path):
     r = _track(tiny_clip, out)
     assert r.returncode == 2 and r.stderr.splitlines()[-1].startswith("error: "), r.stderr
     assert "waist and both shoulders" in r.stderr
-    assert list(out.iterdir()) == []
+    assert not out.exists() or list(out.iterdir()) == []
     r = _track(tiny_clip, out, "--solver-rate", "0")
-    assert r.returncode == 2 and "rate_hz" in r.stderr
+    assert r.returncode == 2 and "solver rate must be" in r.stderr
 
 
 def test_track_dense_method_writes_the_same_files_plus_its_diagnostics(sample_clip, tmp_path):

@@ -129,6 +129,14 @@ class KeypointDetector:
         return BodyCalibration.from_height(h)
 
     # -- the per-frame pipeline --------------------------------------------------------------
+    def floor_dict(self) -> dict | None:
+        """The last fitted floor plane as ``{"up_cam": [x, y, z], "offset_m": d, "area_m2": a}`` (height
+        above the floor of a camera-frame point ``p`` is ``p . up_cam + d``), or None when none was seen."""
+        f = getattr(self, "_floor", None)
+        if f is None:
+            return None
+        return {"up_cam": [float(v) for v in f.up_cam], "offset_m": float(f.offset_m), "area_m2": float(f.area_m2)}
+
     def process(self, depth_m: np.ndarray, time_s: float = 0.0, index: int = 0) -> FrameKeypoints:
         """Key-points of one depth frame (H, W) float metres (0 / NaN = invalid); see module notes."""
         cfg = self.config
@@ -740,5 +748,5 @@ def track_clip(clip, config: DetectConfig | None = None, debug_dir=None):
         yield Progress("detect", i + 1, n)
     cal = det.calibration
     diag = {"timing_s": totals, "frames_without_person": missing, "configs": configs,
-            "calibration": None if cal is None else cal.as_dict()}
+            "calibration": None if cal is None else cal.as_dict(), "floor": det.floor_dict()}
     return KeypointTrack(float(clip.fps), clip.intrinsics, tuple(frames), cfg.body, diagnostics=diag)

@@ -92,7 +92,8 @@ def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None
                           "and most key-points; start the clip with the subject in full view (a T-pose is best)")
     cal = tr.detector.calibration
     det_track = KeypointTrack(float(clip.fps), clip.intrinsics, tuple(frames), cfg.body,
-                              diagnostics={"calibration": None if cal is None else cal.as_dict()})
+                              diagnostics={"calibration": None if cal is None else cal.as_dict(),
+                                           "floor": tr.detector.floor_dict()})
     model = tr.model
     first = int(np.flatnonzero(valid)[0])
     # frames without a pose hold the nearest earlier pose (the first valid one before it)

@@ -1,0 +1,280 @@
+"""The whole tracking job on one clip: detection, then the human model (features, LP-ICP or fused).
+
+:func:`track_job` is what ``depth-mocap track``, ``depth-mocap convert`` and Blender's *Track*
+operator run: a generator yielding :class:`Progress` and returning :class:`TrackOutputs`, which
+writes the four track files atomically (:meth:`TrackOutputs.write`) and reads them back
+(:func:`load_outputs`), so a bake can start from a saved track.
+
+The outputs carry the camera's pose in the Blender world (``T_world_cam`` in ``poses.npz``):
+z up with the floor at z = 0, from the floor plane the detector fitted; without a floor in view,
+from the subject (the mean pelvis up axis and the lowest ankles); without either, the level
+camera 1 m above the floor of :func:`~.frames.default_T_world_cam`.
+"""
+from __future__ import annotations
+
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ClipFormatError, ConfigError, MocapError
+from .frames import T_world_cam_from_floor, default_T_world_cam
+from .keypoints import KeypointTrack, read_keypoints_json
+from .progress import Job, Progress
+
+__all__ = ["TRACK_OUTPUTS", "METHODS", "TrackConfig", "TrackOutputs", "track_job", "load_outputs",
+           "estimate_T_world_cam"]
+
+TRACK_OUTPUTS = ("keypoints.json", "detections.json", "poses.npz", "animation.bvh")
+METHODS = ("features", "lpicp", "icp", "fused")
+
+#: ankle and waist heights above the floor as fractions of stature (rigs.human: the waist at
+#: 0.585 H; the ankle joint 0.039 H above the sole, Drillis & Contini via Winter)
+_ANKLE_HEIGHT_H = 0.039
+_WAIST_HEIGHT_H = 0.585
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """What :func:`track_job` runs.
+
+    method: 'features' (key-points + C-CLIK), 'lpicp', 'icp' (baseline) or 'fused'; body: 'full' or
+    'upper'; solve: False = detection only (no model: ``keypoints.json`` holds the raw detections);
+    solver_rate_hz: C-CLIK rate between frames; collision: self-collision avoidance; height_m: the
+    subject's stature when neither a T-pose nor the key-points give the segment lengths.
+    """
+
+    method: str = "features"
+    body: str = "full"
+    solve: bool = True
+    solver_rate_hz: float = 100.0
+    collision: bool = True
+    height_m: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ConfigError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
+        if self.body not in ("full", "upper"):
+            raise ConfigError(f"body must be 'full' or 'upper'; got {self.body!r}")
+        if not self.solve and self.method != "features":
+            raise ConfigError(f"detection only (no solve) does not combine with the {self.method} method")
+        if not (np.isfinite(self.solver_rate_hz) and 10.0 <= self.solver_rate_hz <= 2000.0):
+            raise ConfigError(f"solver rate must be 10-2000 Hz; got {self.solver_rate_hz!r}")
+        if self.height_m is not None and not (0.5 <= self.height_m <= 2.6):
+            raise ConfigError(f"subject height must be 0.5-2.6 m; got {self.height_m!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class TrackOutputs:
+    """Result of :func:`track_job` (or of :func:`load_outputs` on a folder it wrote).
+
+    detections: the detector's key-points; keypoints: the model's key-points (None without a solve);
+    arrays: the ``poses.npz`` content (None without a solve); solve: the
+    :class:`~.human.solve.SolveResult` when just computed (None when loaded from files); model: the
+    scaled :class:`~.human.model.HumanModel` (None without a solve); text: one summary line.
+    """
+
+    config: TrackConfig
+    detections: KeypointTrack
+    keypoints: KeypointTrack | None
+    arrays: dict | None
+    model: object | None = None
+    solve: object | None = None
+    text: str = ""
+    folder: str | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def fps(self) -> float:
+        return float(self.detections.fps)
+
+    @property
+    def T_world_cam(self) -> np.ndarray:
+        if self.arrays is not None and "T_world_cam" in self.arrays:
+            return np.asarray(self.arrays["T_world_cam"], dtype=np.float64)
+        return default_T_world_cam(1.0)
+
+    def summary(self) -> str:
+        return self.text
+
+    def write(self, out_dir: str | os.PathLike, overwrite: bool = False) -> list[Path]:
+        """Write the track files into ``out_dir`` (created): all of them or none (each goes to a
+        ``.part`` file first; they are renamed only once all are written)."""
+        out = Path(out_dir)
+        names = TRACK_OUTPUTS if self.arrays is not None else ("keypoints.json",)
+        existing = [out / n for n in names if (out / n).exists()]
+        if existing and not overwrite:
+            raise MocapError(f"{existing[0]} exists; pass --overwrite (or choose another output folder)")
+        out.mkdir(parents=True, exist_ok=True)
+        parts: list[tuple[Path, Path]] = []
+        try:
+            if self.arrays is None:
+                self.detections.write(out / "keypoints.json.part")
+                parts.append((out / "keypoints.json.part", out / "keypoints.json"))
+            else:
+                from .motion.bvh_write import write_human_bvh
+
+                self.detections.write(out / "detections.json.part")
+                parts.append((out / "detections.json.part", out / "detections.json"))
+                self.keypoints.write(out / "keypoints.json.part")
+                parts.append((out / "keypoints.json.part", out / "keypoints.json"))
+                with open(out / "poses.npz.part", "wb") as fh:
+                    np.savez(fh, **self.arrays)
+                parts.append((out / "poses.npz.part", out / "poses.npz"))
+                a = self.arrays
+                write_human_bvh(out / "animation.bvh.part", _model_from_arrays(a) if self.model is None else self.model,
+                                a["root_pos_m"], a["root_quat_wxyz"], a["joint_angles_rad"], self.fps)
+                parts.append((out / "animation.bvh.part", out / "animation.bvh"))
+            for tmp, final in parts:
+                tmp.replace(final)
+        finally:
+            for tmp, _ in parts:
+                if tmp.exists():
+                    tmp.unlink()
+        return [final for _, final in parts]
+
+
+def _model_from_arrays(a: dict):
+    from .human.model import BodyDimensions, HumanModel
+
+    dims = BodyDimensions(**{str(k): float(v) for k, v in zip(a["segment_names"], a["segment_lengths_m"])})
+    return HumanModel.build(dims, str(a["body"]))
+
+
+def estimate_T_world_cam(floor: dict | None, arrays: dict) -> tuple[np.ndarray, str]:
+    """The camera's pose in the Blender world (see module notes) and where it came from:
+    'floor', 'subject' or 'default'."""
+    if floor is not None:
+        try:
+            return T_world_cam_from_floor(np.asarray(floor["up_cam"]), float(floor["offset_m"])), "floor"
+        except (KeyError, TypeError, ValueError):
+            pass
+    from .human.model import matrix_from_quat_wxyz
+
+    valid = np.asarray(arrays["pose_valid"], dtype=bool)
+    if valid.sum() >= 1:
+        Q = np.asarray(arrays["root_quat_wxyz"])[valid]
+        up = np.mean([matrix_from_quat_wxyz(q)[:, 1] for q in Q], axis=0)  # pelvis y axis = the subject's up
+        if np.linalg.norm(up) > 0.5:
+            up /= np.linalg.norm(up)
+            K = np.asarray(arrays["keypoints_m"])[valid]
+            names = [str(n) for n in arrays["keypoint_names"]]
+            lens = dict(zip([str(n) for n in arrays["segment_names"]], np.asarray(arrays["segment_lengths_m"])))
+            H = float(_model_from_arrays(arrays).dims.implied_height_m) if lens else 1.7
+            # the lower ankle of each frame stands on the floor (a median over frames, so jumps and
+            # single bad frames do not decide)
+            h_ank = K[:, [names.index("left_ankle"), names.index("right_ankle")]] @ up
+            low = np.nanmin(np.where(np.isfinite(h_ank), h_ank, np.inf), axis=1)
+            low = low[np.isfinite(low)]
+            if len(low):
+                offset = _ANKLE_HEIGHT_H * H - float(np.median(low))
+            else:
+                w = K[:, names.index("waist")]
+                w = w[np.isfinite(w).all(1)]
+                if not len(w):
+                    return default_T_world_cam(1.0), "default"
+                offset = _WAIST_HEIGHT_H * H - float(np.median(w @ up))
+            return T_world_cam_from_floor(up, offset), "subject"
+    return default_T_world_cam(1.0), "default"
+
+
+def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
+              debug_dir: str | os.PathLike | None = None) -> "Job[TrackOutputs]":
+    """Track one clip: yields :class:`Progress` ('detect', then 'solve' or the dense method's
+    stage), returns :class:`TrackOutputs`. Writes nothing (but ``debug_dir``'s overlays)."""
+    from .clip import open_clip
+    from .detect import DetectConfig, track_clip
+
+    cfg = TrackConfig() if config is None else config
+    if debug_dir is not None and cfg.method != "features":
+        raise ConfigError("debug overlays are written by the features method only; drop --debug or use "
+                          "--method features")
+    det_cfg = DetectConfig(body=cfg.body)
+    dense_result = None
+    with open_clip(clip_path) as clip:
+        if cfg.method == "features":
+            track = yield from track_clip(clip, det_cfg, debug_dir=debug_dir)
+        else:
+            from .fit import DenseConfig, FitConfig, dense_track_clip
+
+            dense = DenseConfig(method=cfg.method, body=cfg.body, fit=FitConfig(collision=cfg.collision))
+            dense_result = yield from dense_track_clip(clip, dense, det_cfg)
+            track = dense_result.detections
+    if not track.frames:
+        raise ClipFormatError(f"{clip_path}: the clip has no frames")
+    vis = track.visible()
+    lost = track.diagnostics.get("frames_without_person", [])
+    busy_s = sum(track.diagnostics.get("timing_s", {}).values())
+    rate = f", {len(track.frames) / busy_s:.1f} frames/s" if busy_s > 0 else ""
+    detected = (f"{len(track.frames)} frames, {100 * vis.mean() if vis.size else 0:.1f} % of key-points "
+                f"observed, {len(lost)} frames without a person{rate}")
+    if not cfg.solve:
+        return TrackOutputs(cfg, track, None, None, text=detected)
+    if dense_result is None:
+        from .human.clik import ClikConfig
+        from .human.solve import SolveConfig, solve_keypoints
+
+        clik = ClikConfig(rate_hz=cfg.solver_rate_hz, gain=min(ClikConfig.gain, cfg.solver_rate_hz), body=cfg.body,
+                          collision=cfg.collision)
+        result = yield from solve_keypoints(track, SolveConfig(clik=clik, body=cfg.body, height_m=cfg.height_m))
+        arrays = result.arrays()
+    else:
+        result = dense_result.solve
+        arrays = dense_result.arrays()
+    if not np.any(arrays["pose_valid"]):
+        raise MocapError(f"{clip_path}: no frame could be fitted (no person found, or too few key-points); "
+                         "check that the subject is in view and within the depth range")
+    arrays.setdefault("method", np.array(cfg.method))
+    T, source = estimate_T_world_cam(track.diagnostics.get("floor"), arrays)
+    arrays["T_world_cam"] = T
+    arrays["T_world_cam_source"] = np.array(source)
+    s = result.summary_dict()
+    if dense_result is not None:
+        d = dense_result.summary_dict()
+        lp = d["lp_integral_fraction"]
+        lp_text = f", LP integral in {100 * lp:.0f} % of frames" if np.isfinite(lp) else ""
+        text = (f"{detected}; {cfg.method} fitted {s['valid_frames']} frames, surface residual median "
+                f"{100 * d['fit_residual_median_m']:.1f} cm{lp_text}, closest segments "
+                f"{1000 * s['min_distance_m']:.0f} mm, {d['frames_per_second']:.1f} frames/s")
+    else:
+        text = (f"{detected}; model fitted to {s['valid_frames']} frames (segment lengths from "
+                f"{s['dims_source']}), residual median {100 * s['residual_median_m']:.1f} cm, p90 "
+                f"{100 * s['residual_p90_m']:.1f} cm, closest segments {1000 * s['min_distance_m']:.0f} mm, "
+                f"{s['steps'] / max(s['tracking_seconds'], 1e-9):.0f} solver steps/s")
+    return TrackOutputs(cfg, track, result.model_track(track), arrays, model=result.model, solve=result, text=text)
+
+
+def load_outputs(folder: str | os.PathLike) -> TrackOutputs:
+    """Read a folder written by :meth:`TrackOutputs.write` (``depth-mocap track``) back."""
+    d = Path(folder)
+    if not (d / "poses.npz").is_file() or not (d / "keypoints.json").is_file():
+        raise ClipFormatError(f"{d} holds no tracking result (poses.npz and keypoints.json); run "
+                              "'depth-mocap track CLIP --out FOLDER' (or Track in Blender) first")
+    try:
+        with np.load(d / "poses.npz", allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ClipFormatError(f"{d / 'poses.npz'} cannot be read ({exc}); track the clip again") from None
+    need = ("format", "fps", "joint_angles_rad", "root_pos_m", "root_quat_wxyz", "pose_valid", "segment_names",
+            "segment_lengths_m", "keypoints_m", "keypoint_names", "body")
+    missing = [k for k in need if k not in arrays]
+    if missing or str(arrays["format"]) != "depth_mocap.poses/1":
+        raise ClipFormatError(f"{d / 'poses.npz'} is not a DepthMocap poses file (missing {', '.join(missing) or 'format'}); "
+                              "track the clip again")
+    n = len(arrays["pose_valid"])
+    shapes = {"joint_angles_rad": (n, 19), "root_pos_m": (n, 3), "root_quat_wxyz": (n, 4), "keypoints_m": (n, 14, 3)}
+    bad = [f"{k} {arrays[k].shape} (want {s})" for k, s in shapes.items() if arrays[k].shape != s]
+    if bad:
+        raise ClipFormatError(f"{d / 'poses.npz'} is inconsistent: {'; '.join(bad)}; track the clip again")
+    if "T_world_cam" not in arrays:  # written before the camera pose was stored
+        T, source = estimate_T_world_cam(None, arrays)
+        arrays["T_world_cam"], arrays["T_world_cam_source"] = T, np.array(source)
+    keypoints = read_keypoints_json(d / "keypoints.json")
+    detections = read_keypoints_json(d / "detections.json") if (d / "detections.json").is_file() else keypoints
+    method = str(arrays["method"]) if "method" in arrays else "features"
+    cfg = TrackConfig(method=method if method in METHODS else "features", body=str(arrays["body"]))
+    valid = int(np.asarray(arrays["pose_valid"]).sum())
+    return TrackOutputs(cfg, detections, keypoints, arrays, model=_model_from_arrays(arrays),
+                        text=f"{d}: {n} frames, {valid} with a pose ({method})", folder=str(d))
