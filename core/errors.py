@@ -14,6 +14,7 @@ __all__ = [
     "ConfigError",
     "MissingBonesError",
     "SolverError",
+    "RobotModelError",
 ]
 
 
@@ -43,3 +44,7 @@ class MissingBonesError(MocapError):
 
 class SolverError(MocapError):
     """A solver diverged or produced non-finite values."""
+
+
+class RobotModelError(MocapError):
+    """A robot model (URDF, MJCF, correspondence file) is malformed, incomplete or its meshes are missing."""
