@@ -6,6 +6,9 @@ Sub-commands:
   track CLIP --out DIR          detect key-points, fit the human model: keypoints.json, detections.json,
                                 poses.npz, animation.bvh in DIR
   import CLIP --save OUT.blend  import a clip into a new scene and save it (needs bpy)
+  convert CLIP|FOLDER --out DIR track, bake onto the human rig (or --rig RIG.blend:ARMATURE) and write
+                                scene.blend, animation.bvh, keypoints.json, poses.npz; a folder of clips
+                                is converted in parallel, one log per clip (needs bpy)
 
 Errors exit with status 2 and a one-line message, never a traceback.
 """
@@ -14,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -60,6 +64,7 @@ def _run(job):
     try:
         return drain(job, bar)
     finally:
+        job.close()  # a no-op after the end; on an error or Ctrl-C it runs the job's clean-up now
         bar.close()
 
 
@@ -125,9 +130,10 @@ def _single_thread_blas() -> None:
 def _track_config(args):
     from .core.pipeline import TrackConfig
 
-    if args.no_solve and args.method != "features":
+    no_solve = getattr(args, "no_solve", False)
+    if no_solve and args.method != "features":
         raise MocapError(f"--no-solve is detection only; it does not combine with --method {args.method}")
-    return TrackConfig(method=args.method, body=args.body, solve=not args.no_solve, solver_rate_hz=args.solver_rate,
+    return TrackConfig(method=args.method, body=args.body, solve=not no_solve, solver_rate_hz=args.solver_rate,
                        collision=not args.no_collision, height_m=args.height)
 
 
@@ -191,6 +197,109 @@ def cmd_import(args, in_blender: bool = False) -> int:
     return 0
 
 
+def _convert_configs(args):
+    from .core.anim.cleanup import CleanupConfig
+
+    cleanup = CleanupConfig(smoothing=args.smooth > 0, smoothing_amount=args.smooth if args.smooth > 0 else 0.5,
+                            foot_lock=not args.no_foot_lock, heading=args.heading)
+    retarget = None
+    if args.rig:
+        from .core.anim.retarget import RetargetConfig
+
+        retarget = RetargetConfig(root_motion=args.root_motion)
+    return _track_config(args), cleanup, retarget
+
+
+def _convert_one(args, in_blender: bool) -> int:
+    bpy = _ensure_blender(in_blender)
+    from .addon.convert import convert_clip_job
+    from .core.batch import parse_rig_spec
+
+    track_cfg, cleanup, retarget_cfg = _convert_configs(args)
+    rig = parse_rig_spec(args.rig) if args.rig else None
+    bone_map = None
+    if args.bone_map:
+        from .core.anim.bonemap import load_bone_map
+
+        bone_map = load_bone_map(args.bone_map)
+    report = _run(convert_clip_job(args.clip, args.out, rig=rig, track_config=track_cfg, cleanup=cleanup,
+                                   retarget_config=retarget_cfg, bone_map=bone_map, frame_start=args.frame_start,
+                                   overwrite=args.overwrite, with_clip=args.with_clip))
+    del bpy
+    print(report.summary())
+    return 0
+
+
+def _worker_argv(args, in_blender: bool, clip: Path, out: Path) -> list[str]:
+    """The command line converting one clip of a batch in its own process."""
+    opts = ["convert", str(clip), "--out", str(out), "--method", args.method, "--body", args.body,
+            "--solver-rate", str(args.solver_rate), "--smooth", str(args.smooth), "--heading", args.heading,
+            "--root-motion", args.root_motion, "--frame-start", str(args.frame_start)]
+    for flag, on in (("--no-foot-lock", args.no_foot_lock), ("--no-collision", args.no_collision),
+                     ("--overwrite", args.overwrite), ("--with-clip", args.with_clip)):
+        if on:
+            opts.append(flag)
+    for flag, val in (("--rig", args.rig), ("--bone-map", args.bone_map), ("--height", args.height)):
+        if val is not None:
+            opts += [flag, str(val)]
+    if in_blender:
+        import bpy
+
+        return [bpy.app.binary_path, "--background", "--command", "depth_mocap", *opts]
+    package = __name__.rpartition(".")[0] or "depth_mocap"
+    boot = f"import sys; sys.argv[0] = 'depth-mocap'; from {package}.cli import main; sys.exit(main())"
+    return [sys.executable, "-c", boot, *opts]
+
+
+def cmd_convert(args, in_blender: bool = False) -> int:
+    from .core.batch import find_clips, is_single_clip, run_batch
+
+    _single_thread_blas()
+    if is_single_clip(args.clip):
+        return _convert_one(args, in_blender)
+    clips = find_clips(args.clip)
+    _convert_configs(args)  # refuse bad settings before starting any worker
+    if args.rig:
+        from .core.batch import parse_rig_spec
+
+        parse_rig_spec(args.rig)
+    out = Path(args.out)
+    print(f"converting {len(clips)} clips from {args.clip} into {out} ({args.jobs or os.cpu_count()} at a time; "
+          f"logs in {out / 'logs'})", file=sys.stderr)
+    report = _run(run_batch(clips, out, lambda c, o: _worker_argv(args, in_blender, c, o), jobs=args.jobs))
+    print(report.summary())
+    return 1 if report.failed else 0
+
+
+def cmd_retarget(args) -> int:
+    """Retarget a tracked clip or a mocap file onto a humanoid robot (thesis Sec. 7.1, App. A)."""
+    _single_thread_blas()
+    from .core.robot.export import ROBOT_OUTPUTS, write_robot_outputs
+    from .core.robot.named import collision_for, load_robot
+    from .core.robot.retarget import RobotRetargetConfig, retarget_job
+    from .core.robot.source import load_source
+
+    out = Path(args.out)
+    existing = [out / n for n in ROBOT_OUTPUTS if (out / n).exists()]
+    if existing and not args.overwrite:
+        raise MocapError(f"{existing[0]} exists; pass --overwrite or choose another --out folder")
+    if args.asf and not args.motion:
+        raise MocapError("--asf goes with --motion FILE.amc")
+    src_path = args.keypoints or args.motion
+    source = load_source(src_path, asf=args.asf)
+    if args.start or args.seconds:
+        source = source.window(args.start, args.seconds)
+    cfg = RobotRetargetConfig(rate_hz=args.rate, collision=not args.no_collision)
+    model = load_robot(args.robot)
+    collision = collision_for(model)
+    result = _run(retarget_job(model, source, cfg, collision=collision))
+    write_robot_outputs(result, out, overwrite=args.overwrite,
+                        extra={"source": str(src_path), "robot_model": str(args.robot)})
+    print(f"wrote {out}/{{{','.join(ROBOT_OUTPUTS)}}}: {result.summary()}")
+    print("(robot.blend with the baked robot armature is not written yet)")
+    return 0
+
+
 def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=prog, description="DepthMocap: markerless motion capture from depth clips")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -245,14 +354,53 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     p.add_argument("--cache", default=None, help="folder for converted clips")
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=cmd_import)
+
+    p = sub.add_parser("convert", help="track a clip (or every clip of a folder) and bake it into scene.blend")
+    p.add_argument("clip", help="a clip, or a folder of clips (sub-folders and .npz/.mkv/.bag files)")
+    p.add_argument("--out", required=True, help="output folder (a folder of clips: one sub-folder per clip + logs/)")
+    p.add_argument("--rig", default=None, metavar="RIG.blend:ARMATURE",
+                   help="retarget onto this armature of a .blend (default: the DepthMocap human rig)")
+    p.add_argument("--bone-map", default=None, metavar="MAP.json", help="bone map for --rig (default: detected)")
+    p.add_argument("--method", choices=("features", "lpicp", "icp", "fused"), default="features")
+    p.add_argument("--body", choices=("full", "upper"), default="full")
+    p.add_argument("--solver-rate", type=float, default=100.0, metavar="HZ")
+    p.add_argument("--height", type=float, default=None, metavar="M")
+    p.add_argument("--no-collision", action="store_true")
+    p.add_argument("--smooth", type=float, default=0.5, metavar="AMOUNT",
+                   help="smoothing amount 0-1 (0: off; default 0.5)")
+    p.add_argument("--no-foot-lock", action="store_true", help="do not pin the feet during floor contacts")
+    p.add_argument("--heading", choices=("keep", "face_camera", "face_-y"), default="keep",
+                   help="keep (default), face_camera (turn the subject to face the camera) or face_-y (to face -Y, Blender's front view)")
+    p.add_argument("--root-motion", choices=("root_bone", "in_place", "object"), default="root_bone")
+    p.add_argument("--frame-start", type=int, default=1, help="scene frame of the clip's first frame")
+    p.add_argument("--with-clip", action="store_true",
+                   help="also import the clip into scene.blend (depth camera + animated point cloud over the rig)")
+    p.add_argument("--jobs", type=int, default=None, help="clips converted at a time (default: every core)")
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=cmd_convert)
+    p = sub.add_parser("retarget", help="retarget a tracked clip or a mocap file onto a humanoid robot")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--keypoints", metavar="FILE_OR_TRACK_DIR",
+                     help="a 'depth-mocap track' output folder, its keypoints.json or poses.npz")
+    src.add_argument("--motion", metavar="FILE", help="a .bvh, or a CMU .amc (with --asf or the .asf beside it)")
+    p.add_argument("--asf", default=None, help="skeleton of an .amc motion")
+    p.add_argument("--robot", required=True, metavar="MODEL",
+                   help="a .urdf or MJCF .xml, or g1 / talos (example-robot-data) / asimo_like (ours)")
+    p.add_argument("--out", required=True, help="folder for robot_motion.npz, robot_motion.csv, report.json")
+    p.add_argument("--no-collision", action="store_true", help="retarget without self-collision avoidance")
+    p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="solver and output rate (default 100)")
+    p.add_argument("--start", type=float, default=0.0, metavar="S", help="start time in the source, seconds")
+    p.add_argument("--seconds", type=float, default=None, metavar="S", help="length to retarget (default: all)")
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=cmd_retarget)
     return ap
 
 
 def _dispatch(argv, prog: str, in_blender: bool) -> int:
     args = build_parser(prog).parse_args(argv)
     try:
-        if args.func is cmd_import:
-            return cmd_import(args, in_blender)
+        if args.func in (cmd_import, cmd_convert):
+            return args.func(args, in_blender)
         return args.func(args)
     except MocapError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -15,6 +15,9 @@ __all__ = [
     "action_has_slots",
     "fcurves_for_new_animation",
     "action_fcurves_of",
+    "new_fcurve",
+    "ensure_bundled_addon",
+    "operator_kwargs",
     "set_image_non_color",
     "cli_commands_supported",
     "new_socket",
@@ -77,6 +80,38 @@ def action_fcurves_of(id_block):
 
     bag = anim_utils.action_get_channelbag_for_slot(action, ad.action_slot)
     return list(bag.fcurves) if bag is not None else []
+
+
+def new_fcurve(fcurves, data_path: str, index: int, group: str):
+    """Add an F-curve in action group ``group`` to a collection from :func:`fcurves_for_new_animation`.
+
+    Up to 4.5 the legacy ``Action.fcurves.new(path, index=, action_group=)``; from 5.0 the
+    channelbag's ``fcurves.new(path, index=, group_name=)``. Told apart by the function's RNA.
+    """
+    params = fcurves.bl_rna.functions["new"].parameters
+    if "group_name" in params:
+        return fcurves.new(data_path, index=index, group_name=group)
+    return fcurves.new(data_path, index=index, action_group=group)
+
+
+def ensure_bundled_addon(module: str) -> None:
+    """Enable one of Blender's bundled add-ons (``io_anim_bvh``, ``io_scene_fbx``) if it is not.
+
+    4.2+ ship them in ``scripts/addons_core`` under the same module names on every line.
+    """
+    import addon_utils
+
+    loaded, enabled = addon_utils.check(module)
+    if not enabled:
+        if addon_utils.enable(module, default_set=True) is None:
+            raise RuntimeError(f"Blender's bundled add-on {module!r} could not be enabled")
+
+
+def operator_kwargs(op, **kwargs) -> dict:
+    """Keep only the keyword arguments operator ``op`` (e.g. ``bpy.ops.export_scene.fbx``) has in
+    this Blender line: exporters gain and lose options between versions."""
+    props = op.get_rna_type().properties
+    return {k: v for k, v in kwargs.items() if k in props}
 
 
 def set_image_non_color(image) -> None:

@@ -3,13 +3,17 @@ from __future__ import annotations
 
 import bpy
 
-from ..operators import import_clip
+from ..operators import bone_map, export, import_clip, rig_bake, track
 from . import compat, pointcloud, preferences, properties, ui
 
 _CLASSES = (
     *properties.CLASSES,
     *preferences.CLASSES,
     *import_clip.CLASSES,
+    *track.CLASSES,
+    *rig_bake.CLASSES,
+    *bone_map.CLASSES,
+    *export.CLASSES,
     *ui.CLASSES,
 )
 _cli_handle = None

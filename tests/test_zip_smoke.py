@@ -50,7 +50,9 @@ def test_zip_installs_enables_and_imports_in_blender(built_zips, sample_clip, tm
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("SMOKE_RESULT ")]
     assert lines, proc.stdout[-3000:] + proc.stderr[-3000:]
     res = json.loads(lines[-1][len("SMOKE_RESULT "):])
-    print(json.dumps({k: res[k] for k in ("blender", "python", "cloud_vertices", "compat", "selfcheck")}))
+    anim = res.get("anim", {})
+    print(json.dumps({k: res.get(k) for k in ("blender", "python", "cloud_vertices", "compat", "selfcheck")}))
+    print(json.dumps({"anim": {k: v for k, v in anim.items() if k != "trace"}}))
     assert res["blender"].startswith(version)
     assert res["enabled"]
     failed = {k: v for k, v in res["modules"].items() if not v["ok"]}
@@ -61,5 +63,10 @@ def test_zip_installs_enables_and_imports_in_blender(built_zips, sample_clip, tm
     assert res["cloud_objects"] == 1 and min(res["cloud_vertices"]) > 100
     assert "SEQUENCE" in res["images_sequence"]
     assert res["selfcheck"]["ok"], res["selfcheck"]
+    # the animation workflow through the operators on this Blender line (legacy F-curves on 4.2,
+    # slotted actions + channelbags on 5.x): baked keys equal core's curves
+    assert anim.get("ok"), anim
+    assert anim["max_key_difference"] < 1e-5 and anim["fcurves"][0] == anim["fcurves"][1] > 20
+    assert (anim["slot"] is None) == (version == "4.2")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert not (Path.home() / ".config" / "blender" / version / "extensions" / "smoke").exists()

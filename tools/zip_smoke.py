@@ -6,7 +6,11 @@
 Points Blender's user folders into WORKDIR *before* importing bpy (so ~/.config/blender is
 never touched), adds a local extension repository, installs and enables the zip, imports
 every bundled dependency inside that Blender (``fcl.fcl`` in particular: fcl only warns when
-its compiled part is broken), runs ``mocap.import_clip`` on CLIP, and prints one JSON line
+its compiled part is broken), runs ``mocap.import_clip`` on CLIP, then the animation workflow on
+the first 30 frames of CLIP through the operators (``mocap.track``, ``mocap.create_rig``,
+``mocap.bake``, ``mocap.show_keypoints``, ``mocap.export_bvh``), reading the baked keys back with
+``foreach_get`` and comparing them with core's F-curve arrays: this is where the compat shims for
+actions (legacy F-curves, slots, channelbags) run on every Blender line. Prints one JSON line
 ``SMOKE_RESULT {...}``. Exit status 0 only if everything worked.
 """
 from __future__ import annotations
@@ -74,10 +78,67 @@ def main() -> int:
                         "cli_commands": mod.cli_commands_supported()}
     self_check = importlib.import_module(pkg + ".addon.selfcheck").run()
     result["selfcheck"] = self_check
+    try:
+        result["anim"] = _animation_workflow(pkg, clip, work)
+    except Exception as exc:  # noqa: BLE001 - reported in the result; the test fails on it
+        result["anim"] = {"ok": False, "error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc()[-2000:]}
     print("SMOKE_RESULT " + json.dumps(result), flush=True)
     ok = (result["enabled"] and all(m["ok"] for m in mods.values()) and abs(dist - 1.0) < 1e-6
-          and result["import_operator"] == ["FINISHED"] and result["cloud_objects"] == 1 and self_check["ok"])
+          and result["import_operator"] == ["FINISHED"] and result["cloud_objects"] == 1 and self_check["ok"]
+          and result["anim"]["ok"])
     return 0 if ok else 1
+
+
+def _animation_workflow(pkg: str, clip: Path, work: Path) -> dict:
+    """Track a 30-frame cut of ``clip``, create the rig and bake through the operators; compare the
+    baked keys (foreach_get) with core's FCurveData. Returns figures and ``ok``."""
+    import importlib
+
+    import bpy
+    import numpy as np
+
+    canonical = importlib.import_module(pkg + ".core.clip.canonical")
+    compat = importlib.import_module(pkg + ".addon.compat")
+    anim_bake = importlib.import_module(pkg + ".core.anim.bake")
+    human = importlib.import_module(pkg + ".core.anim.human")
+    pipeline = importlib.import_module(pkg + ".core.pipeline")
+
+    src = canonical.CanonicalClip(clip)
+    short = work / "short_clip"
+    canonical.write_canonical_clip(short, (src.depth_m(i) for i in range(min(30, len(src)))), src.intrinsics,
+                                   src.fps, overwrite=True)
+    bpy.ops.wm.read_homefile(use_empty=True)  # a clean file; the preferences (the enabled extension) stay
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = int(round(src.fps)), 1.0
+    s = scene.depth_mocap
+    s.cleanup.smoothing, s.cleanup.foot_lock = False, False  # compare the raw solve with core's curves
+    out: dict = {}
+    out["track"] = sorted(bpy.ops.mocap.track(filepath=str(short), out_dir=str(work / "short_track")))
+    out["create_rig"] = sorted(bpy.ops.mocap.create_rig())
+    out["bake"] = sorted(bpy.ops.mocap.bake())
+    rig = s.rig
+    got = {}
+    for fc in compat.action_fcurves_of(rig):
+        co = np.zeros(2 * len(fc.keyframe_points), np.float32)
+        fc.keyframe_points.foreach_get("co", co)
+        got[(fc.data_path, fc.array_index)] = co.reshape(-1, 2)
+    arrays = pipeline.load_outputs(s.track_dir).arrays
+    want = {(c.data_path, c.index): c.co
+            for c in anim_bake.fcurve_data(human.human_animation(arrays), 1, scene.render.fps)}
+    out["fcurves"] = [len(got), len(want)]
+    out["max_key_difference"] = (max(float(np.abs(got[k] - want[k]).max()) for k in want)
+                                 if got.keys() == want.keys() else None)
+    out["slot"] = (rig.animation_data.action_slot.name_display if compat.action_has_slots() else None)
+    out["show_keypoints"] = sorted(bpy.ops.mocap.show_keypoints())
+    out["markers"] = sum(1 for o in bpy.data.objects if "depth_mocap_keypoint" in o)
+    bvh = work / "short.bvh"
+    bpy.context.view_layer.objects.active = rig
+    out["export_bvh"] = sorted(bpy.ops.mocap.export_bvh(filepath=str(bvh)))
+    out["bvh_bytes"] = bvh.stat().st_size if bvh.exists() else 0
+    out["ok"] = (out["track"] == out["create_rig"] == out["bake"] == out["show_keypoints"] == out["export_bvh"]
+                 == ["FINISHED"] and out["max_key_difference"] is not None and out["max_key_difference"] < 1e-5
+                 and len(want) > 20 and out["markers"] == 14 and out["bvh_bytes"] > 1000)
+    return out
 
 
 if __name__ == "__main__":

@@ -1,0 +1,341 @@
+"""Bone maps: which bone of a target armature each bone of the human rig drives.
+
+File format (``depth_mocap.bonemap/1``, UTF-8 JSON)::
+
+    {"format": "depth_mocap.bonemap/1", "preset": "mixamo",
+     "bones": {"pelvis": "mixamorig:Hips", "thigh.L": "mixamorig:LeftUpLeg", ...}}
+
+keys are the human rig's bone names (:data:`depth_mocap.rigs.human_armature.BONE_NAMES`), values
+the target's. The presets in ``rigs/bonemaps/*.json`` use the same format with a list of candidate
+names per source bone (first one present wins), an optional ``strip_prefix`` regular expression
+(Mixamo's ``mixamorig:``), and for ``generic`` the word lists of the token matcher
+(:func:`generic_bone_map`). :func:`detect_bone_map` tries every preset and keeps the best.
+
+Required for a retarget (:data:`REQUIRED_SOURCE_BONES`): pelvis, spine or chest, head, and on both
+sides upper_arm and forearm, thigh and shin; every other bone is optional.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from ...rigs import human_armature as arm
+from ..errors import ConfigError, MissingBonesError
+
+__all__ = [
+    "BoneMap", "BoneMapMatch", "BONEMAP_FORMAT_ID", "PRESETS", "PRESET_DIR", "REQUIRED_SOURCE_BONES",
+    "load_bone_map", "save_bone_map", "detect_bone_map", "check_bone_map", "preset_bone_map",
+    "generic_bone_map", "missing_required", "bone_map_from_dict",
+]
+
+BONEMAP_FORMAT_ID = "depth_mocap.bonemap/1"
+PRESET_DIR = Path(__file__).resolve().parents[2] / "rigs" / "bonemaps"
+PRESETS: tuple[str, ...] = ("rigify", "mixamo", "auto_rig_pro", "generic")
+SOURCE_BONES = arm.BONE_NAMES
+#: Groups of which at least one source bone must be mapped.
+REQUIRED_SOURCE_BONES: tuple[tuple[str, ...], ...] = (
+    ("pelvis",), ("spine", "chest"), ("head",),
+    ("upper_arm.L",), ("forearm.L",), ("upper_arm.R",), ("forearm.R",),
+    ("thigh.L",), ("shin.L",), ("thigh.R",), ("shin.R",),
+)
+
+
+@dataclass(frozen=True)
+class BoneMap:
+    """Source (human rig) bone -> target bone pairs. pairs: tuple of (source, target), each source
+    a human rig bone at most once, each target at most once; preset: where it came from."""
+
+    pairs: tuple[tuple[str, str], ...]
+    preset: str = "custom"
+
+    def __post_init__(self) -> None:
+        try:
+            pairs = tuple((str(s), str(t)) for s, t in self.pairs)
+        except (TypeError, ValueError):
+            raise ConfigError("BoneMap.pairs must be (source, target) name pairs") from None
+        bad = [s for s, _ in pairs if s not in SOURCE_BONES]
+        if bad:
+            raise ConfigError(f"bone map names unknown source bones {', '.join(bad)}; the human rig's bones are "
+                              f"{', '.join(SOURCE_BONES)}")
+        src = [s for s, _ in pairs]
+        tgt = [t for _, t in pairs]
+        if any(not t for t in tgt):
+            raise ConfigError("bone map has an empty target name; remove the pair or name a bone")
+        for what, names in (("source", src), ("target", tgt)):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            if dup:
+                raise ConfigError(f"bone map uses {what} bone(s) {', '.join(dup)} more than once")
+        order = {n: i for i, n in enumerate(SOURCE_BONES)}
+        object.__setattr__(self, "pairs", tuple(sorted(pairs, key=lambda p: order[p[0]])))
+        object.__setattr__(self, "preset", str(self.preset))
+
+    def as_dict(self) -> dict[str, str]:
+        return dict(self.pairs)
+
+    @property
+    def sources(self) -> tuple[str, ...]:
+        return tuple(s for s, _ in self.pairs)
+
+    @property
+    def targets(self) -> tuple[str, ...]:
+        return tuple(t for _, t in self.pairs)
+
+    def target(self, source: str) -> str | None:
+        return self.as_dict().get(source)
+
+    def with_pair(self, source: str, target: str | None) -> "BoneMap":
+        """A copy with ``source`` mapped to ``target`` (None or '' removes it)."""
+        d = self.as_dict()
+        d.pop(source, None)
+        if target:
+            d[source] = target
+        return BoneMap(tuple(d.items()), self.preset)
+
+
+@dataclass(frozen=True)
+class BoneMapMatch:
+    """Result of :func:`detect_bone_map`: preset name, the map, source bones left unmapped,
+    missing_required: required groups with no mapped bone (as their first name), score in 0..1
+    (share of the rig's bones mapped, required ones counting double)."""
+
+    preset: str
+    bone_map: BoneMap
+    missing: tuple[str, ...]
+    missing_required: tuple[str, ...]
+    score: float
+
+
+def missing_required(bone_map: BoneMap) -> tuple[str, ...]:
+    """Required source groups (:data:`REQUIRED_SOURCE_BONES`) the map leaves out, as 'spine or chest'."""
+    have = set(bone_map.sources)
+    return tuple(" or ".join(g) for g in REQUIRED_SOURCE_BONES if not have.intersection(g))
+
+
+def bone_map_from_dict(data, where: str = "bone map") -> BoneMap:
+    """A :class:`BoneMap` from a parsed ``depth_mocap.bonemap/1`` document."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a JSON object with 'format' and 'bones'")
+    if data.get("format") != BONEMAP_FORMAT_ID:
+        raise ConfigError(f"{where}: 'format' must be {BONEMAP_FORMAT_ID!r}, got {data.get('format')!r}")
+    bones = data.get("bones")
+    if not isinstance(bones, dict):
+        raise ConfigError(f"{where}: 'bones' must be an object of source bone -> target bone names")
+    pairs = []
+    for s, t in bones.items():
+        if isinstance(t, list):
+            raise ConfigError(f"{where}: {s!r} lists candidates {t}; that is a preset file, not a bone map "
+                              "(use detect_bone_map, or give one target name per bone)")
+        if not isinstance(t, str):
+            raise ConfigError(f"{where}: the target of {s!r} must be a bone name, got {t!r}")
+        pairs.append((s, t))
+    preset = data.get("preset", "custom")
+    return BoneMap(tuple(pairs), str(preset) if preset is not None else "custom")
+
+
+def load_bone_map(path: str | os.PathLike) -> BoneMap:
+    """Read a ``depth_mocap.bonemap/1`` JSON file (errors say what is wrong with it)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"bone map {p} does not exist") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"cannot read bone map {p}: {e}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"bone map {p} is not valid JSON (line {e.lineno}, column {e.colno}: {e.msg}); "
+                          "fix it or save a new one") from None
+    return bone_map_from_dict(data, f"bone map {p}")
+
+
+def save_bone_map(bone_map: BoneMap, path: str | os.PathLike) -> Path:
+    """Write ``bone_map`` as ``depth_mocap.bonemap/1`` JSON (temporary file + rename: never half-written)."""
+    if not isinstance(bone_map, BoneMap):
+        raise ConfigError(f"save_bone_map needs a BoneMap, got {type(bone_map).__name__}")
+    p = Path(path)
+    if not p.parent.is_dir():
+        raise ConfigError(f"cannot save the bone map: folder {p.parent} does not exist")
+    doc = {"format": BONEMAP_FORMAT_ID, "preset": bone_map.preset, "bones": bone_map.as_dict()}
+    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(doc, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return p
+
+
+# -- presets ---------------------------------------------------------------------------------------
+_PRESET_CACHE: dict[str, dict] = {}
+
+
+def _preset_doc(name: str) -> dict:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown bone map preset {name!r}; presets: {', '.join(PRESETS)}")
+    doc = _PRESET_CACHE.get(name)
+    if doc is None:
+        path = PRESET_DIR / f"{name}.json"
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as e:
+            raise ConfigError(f"bone map preset {path} is unreadable ({e}); reinstall the extension") from None
+        if doc.get("format") != BONEMAP_FORMAT_ID or not isinstance(doc.get("bones"), dict):
+            raise ConfigError(f"bone map preset {path} is not a {BONEMAP_FORMAT_ID} file")
+        _PRESET_CACHE[name] = doc
+    return doc
+
+
+def _depths(names: list[str], parents) -> dict[str, int]:
+    if parents is None:
+        return {n: 0 for n in names}
+    par = list(parents)
+    if len(par) != len(names):
+        raise ConfigError(f"parents must give one entry per bone ({len(names)}), got {len(par)}")
+    idx = {n: i for i, n in enumerate(names)}
+    pi = [p if isinstance(p, (int,)) or p is None else idx.get(p, -1) for p in par]
+    pi = [-1 if p is None else int(p) for p in pi]
+    depth = {}
+    for i in range(len(names)):
+        j, k = pi[i], 0
+        while 0 <= j < len(names) and k <= len(names):    # k bounds a cyclic parent list
+            j, k = pi[j], k + 1
+        depth[i] = k
+    return {n: depth[i] for n, i in idx.items()}
+
+
+def preset_bone_map(preset: str, target_names, parents=None) -> BoneMap:
+    """The map preset ``preset`` gives on a rig with bones ``target_names`` (only bones present)."""
+    names = [str(n) for n in target_names]
+    if preset == "generic":
+        return generic_bone_map(names, parents)
+    doc = _preset_doc(preset)
+    strip = doc.get("strip_prefix")
+    rx = re.compile(strip) if strip else None
+    exact = {n: n for n in names}
+    folded: dict[str, str] = {}
+    for n in names:
+        key = rx.sub("", n, count=1) if rx else n
+        folded.setdefault(key.lower(), n)
+    pairs, used = [], set()
+    for src, cands in doc["bones"].items():
+        cands = [cands] if isinstance(cands, str) else cands
+        for c in cands:
+            t = exact.get(c) if rx is None else None
+            if t is None:
+                t = folded.get(c.lower())
+            if t is not None and t not in used:
+                pairs.append((src, t))
+                used.add(t)
+                break
+    return BoneMap(tuple(pairs), preset)
+
+
+_CAMEL = re.compile(r"[A-Z]+(?=[A-Z][a-z])|[A-Z]?[a-z]+|[A-Z]+|\d+")
+
+
+def _tokens(name: str) -> list[str]:
+    name = re.sub(r"^[^:]*:", "", name)
+    return [t.lower() for t in _CAMEL.findall(name)]
+
+
+def generic_bone_map(target_names, parents=None) -> BoneMap:
+    """Token matching for rigs without a preset (``LeftUpperArm``, ``upperarm_l``, ``Thigh_R``,
+    ``L_Calf`` ...): see ``rigs/bonemaps/generic.json``. Ties go to the bone nearest the root, then
+    the shorter name."""
+    doc = _preset_doc("generic")
+    names = [str(n) for n in target_names]
+    depth = _depths(names, parents)
+    side_of = {w: s for s, ws in doc["side_words"].items() for w in ws}
+    noise = set(doc["noise_words"])
+    words = {src: set(ws) for src, ws in doc["bones"].items()}
+    cand: dict[str, list[tuple]] = {}
+    for n in names:
+        toks = _tokens(n)
+        sides = {side_of[t] for t in toks if t in side_of}
+        if len(sides) > 1:
+            continue
+        side = sides.pop() if sides else None
+        nums = [int(t) for t in toks if t.isdigit()]
+        body = "".join(t for t in toks if t not in side_of and t not in noise and not t.isdigit())
+        num = nums[-1] if nums else 0
+        for src, ws in words.items():
+            if body not in ws:
+                continue
+            sided = src in ("shoulder", "upper_arm", "forearm", "hand", "thigh", "shin", "foot")
+            if sided != (side is not None):
+                continue
+            key = f"{src}.{side}" if sided else src
+            cand.setdefault(key, []).append((depth.get(n, 0), len(n), num, n))
+    pairs: list[tuple[str, str]] = []
+    used: set[str] = set()
+
+    def take(src: str, options: list[tuple]) -> None:
+        for *_k, n in options:
+            if n not in used:
+                pairs.append((src, n))
+                used.add(n)
+                return
+
+    for src in ("pelvis", "neck", "head"):
+        take(src, sorted(cand.get(src, [])))
+    spines = sorted(cand.get("spine", []), key=lambda c: (c[2], c[0], c[1]))
+    take("spine", spines)
+    chest = sorted(cand.get("chest", []))
+    if chest:
+        take("chest", chest)
+    elif len(spines) > 1:
+        take("chest", sorted(spines, key=lambda c: (-c[2], -c[0], c[1])))
+    for side in ("L", "R"):
+        for part in ("shoulder", "upper_arm", "forearm", "hand", "thigh", "shin", "foot"):
+            take(f"{part}.{side}", sorted(cand.get(f"{part}.{side}", [])))
+    return BoneMap(tuple(pairs), "generic")
+
+
+def detect_bone_map(target_bone_names, parents=None) -> BoneMapMatch:
+    """The preset that maps the most of the human rig onto a rig with bones ``target_bone_names``
+    (parents: optional parent index or name per bone, used to break ties). Score: mapped bones over
+    all, required bones counting double; ties go to the earlier preset in :data:`PRESETS`."""
+    names = [str(n) for n in target_bone_names]
+    if not names:
+        raise ConfigError("the target armature has no bones")
+    req = {s for g in REQUIRED_SOURCE_BONES for s in g}
+    total = sum(2 if s in req else 1 for s in SOURCE_BONES)
+    best = None
+    for preset in PRESETS:
+        bm = preset_bone_map(preset, names, parents)
+        have = set(bm.sources)
+        score = sum(2 if s in req else 1 for s in have) / total
+        miss_req = missing_required(bm)
+        key = (-len(miss_req), score)
+        if best is None or key > best[0]:
+            best = (key, BoneMapMatch(preset, bm, tuple(s for s in SOURCE_BONES if s not in have), miss_req, score))
+    return best[1]
+
+
+def check_bone_map(bone_map: BoneMap, target_names) -> None:
+    """Raise :class:`MissingBonesError` when the target rig lacks a bone the map names, or the map
+    leaves out a bone a retarget needs; the message lists the names and what to do."""
+    if not isinstance(bone_map, BoneMap):
+        raise ConfigError(f"expected a BoneMap, got {type(bone_map).__name__}")
+    have = {str(n) for n in target_names}
+    absent = [t for t in bone_map.targets if t not in have]
+    problems = []
+    if absent:
+        problems.append(f"the armature has no bone(s) named {', '.join(absent)}")
+    req = missing_required(bone_map)
+    if req:
+        problems.append(f"the bone map leaves out required bone(s) {', '.join(req)}")
+    if problems:
+        raise MissingBonesError("; ".join(problems) + ". Edit the bone map (pick the armature's bones for these "
+                                "rows, or clear rows the armature does not have) or detect it again.")
