@@ -1,0 +1,74 @@
+"""Source motions for robot retargeting: mocap files and track folders -> world key-points."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from depth_mocap.core.errors import ConfigError, MotionFormatError
+from depth_mocap.core.keypoints import KEYPOINT_INDEX as K
+from depth_mocap.core.robot.source import SourceMotion, load_source
+
+CMU = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap" / "cmu"
+
+
+@pytest.mark.parametrize("name", ["02_01.amc", "01_01.bvh"])
+def test_mocap_files_give_upright_keypoints_on_the_floor(name):
+    s = load_source(CMU / name)
+    assert s.fps == 120.0 and s.points_m.shape == (s.n_frames, 14, 3) and np.all(s.weights == 1.0)
+    P = s.points_m
+    assert np.all(np.isfinite(P))
+    # z up: head above waist above ankles in every frame; feet on the floor (the lowest ankle
+    # of the clip a few centimetres above z = 0)
+    assert np.all(P[:, K["head"], 2] > P[:, K["waist"], 2]) and np.all(P[:, K["waist"], 2] > P[:, K["left_ankle"], 2])
+    low = P[:, [K["left_ankle"], K["right_ankle"]], 2].min()
+    print(f"{name}: {s.n_frames} frames, lowest ankle {low * 100:.1f} cm above the floor")
+    assert 0.0 < low < 0.15
+    w = s.window(0.5, 1.0)
+    assert w.n_frames == 121 and np.array_equal(w.points_m[0], P[60])
+
+
+def test_track_folder_and_keypoints_json(tmp_path, sample_clip):
+    from depth_mocap.core.pipeline import track_job
+    from depth_mocap.core.progress import drain
+    drain(track_job(sample_clip)).write(tmp_path / "t")
+    s = load_source(tmp_path / "t")
+    assert s.kind == "track" and s.fps == 30.0
+    same = load_source(tmp_path / "t" / "keypoints.json")       # poses.npz beside it: the same source
+    assert np.array_equal(np.nan_to_num(same.points_m), np.nan_to_num(s.points_m))
+    P = s.points_m[s.weights[:, K["waist"]] > 0]
+    # the world has z up with the floor at 0: the ankles near it, the head about 1.5-1.8 m up
+    ank = np.nanmedian(P[:, [K["left_ankle"], K["right_ankle"]], 2])
+    head = np.nanmedian(P[:, K["head"], 2])
+    print(f"track folder: ankles {ank * 100:.1f} cm, head {head:.2f} m above the floor")
+    assert -0.05 < ank < 0.2 and 1.3 < head < 1.9
+    # raw detections alone (no poses.npz): placed by the default camera, ankles on the floor
+    (tmp_path / "raw").mkdir()
+    (tmp_path / "raw" / "detections.json").write_text((tmp_path / "t" / "detections.json").read_text())
+    r = load_source(tmp_path / "raw" / "detections.json")
+    assert r.kind == "keypoints" and np.nanmin(r.weights) >= 0.0
+    assert np.nanmedian(r.points_m[:, K["head"], 2]) > np.nanmedian(r.points_m[:, K["waist"], 2])
+
+
+def test_bad_sources(tmp_path):
+    with pytest.raises(MotionFormatError, match="no such file"):
+        load_source(tmp_path / "missing.bvh")
+    (tmp_path / "x.txt").write_text("hello")
+    with pytest.raises(MotionFormatError, match="unknown source type"):
+        load_source(tmp_path / "x.txt")
+    with pytest.raises(MotionFormatError, match="ASF"):
+        load_source(CMU / "02_01.amc", asf=tmp_path / "none.asf")
+    (tmp_path / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
+    with pytest.raises(MotionFormatError):
+        load_source(tmp_path / "broken.bvh")
+    (tmp_path / "k.json").write_text(json.dumps({"format": "something else"}))
+    from depth_mocap.core.errors import MocapError
+    with pytest.raises(MocapError, match="format"):
+        load_source(tmp_path / "k.json")
+    with pytest.raises(MotionFormatError, match="weights"):
+        SourceMotion("x", 30.0, np.zeros((2, 14, 3)), np.full((2, 14), 2.0), "bvh")
+    s = load_source(CMU / "02_01.amc")
+    with pytest.raises(ConfigError, match="fewer than 2 frames"):
+        s.window(100.0, 1.0)
