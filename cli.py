@@ -271,7 +271,7 @@ def cmd_convert(args, in_blender: bool = False) -> int:
     return 1 if report.failed else 0
 
 
-def cmd_retarget(args) -> int:
+def cmd_retarget(args, in_blender: bool = False) -> int:
     """Retarget a tracked clip or a mocap file onto a humanoid robot (thesis Sec. 7.1, App. A)."""
     _single_thread_blas()
     from .core.robot.export import ROBOT_OUTPUTS, write_robot_outputs
@@ -296,7 +296,19 @@ def cmd_retarget(args) -> int:
     write_robot_outputs(result, out, overwrite=args.overwrite,
                         extra={"source": str(src_path), "robot_model": str(args.robot)})
     print(f"wrote {out}/{{{','.join(ROBOT_OUTPUTS)}}}: {result.summary()}")
-    print("(robot.blend with the baked robot armature is not written yet)")
+    if args.no_blend:
+        return 0
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        print("(robot.blend skipped: it needs Blender's Python module; run from the project environment or "
+              "as 'blender --background --command depth_mocap retarget ...')", file=sys.stderr)
+        return 0
+    _ensure_blender(in_blender)
+    from .addon.robot import write_robot_blend
+
+    path = write_robot_blend(model, result, out / "robot.blend")
+    print(f"wrote {path}: the robot armature with its meshes and the motion baked as its action")
     return 0
 
 
@@ -378,6 +390,7 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None, help="clips converted at a time (default: every core)")
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=cmd_convert)
+
     p = sub.add_parser("retarget", help="retarget a tracked clip or a mocap file onto a humanoid robot")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--keypoints", metavar="FILE_OR_TRACK_DIR",
@@ -391,6 +404,7 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="solver and output rate (default 100)")
     p.add_argument("--start", type=float, default=0.0, metavar="S", help="start time in the source, seconds")
     p.add_argument("--seconds", type=float, default=None, metavar="S", help="length to retarget (default: all)")
+    p.add_argument("--no-blend", action="store_true", help="do not write robot.blend (the baked robot armature)")
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=cmd_retarget)
     return ap
@@ -399,7 +413,7 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
 def _dispatch(argv, prog: str, in_blender: bool) -> int:
     args = build_parser(prog).parse_args(argv)
     try:
-        if args.func in (cmd_import, cmd_convert):
+        if args.func in (cmd_import, cmd_convert, cmd_retarget):
             return args.func(args, in_blender)
         return args.func(args)
     except MocapError as exc:

@@ -580,3 +580,96 @@ def export_fbx(context, arm_obj, path: str | os.PathLike) -> Path:
     finally:
         restore()
     return _check_written(out)
+
+
+# --- robots (issue 7) ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RobotRetargetOutcome:
+    """A finished robot retargeting: the model, the :class:`core.robot.retarget.RobotRetargetResult` and
+    the folder its files were written to (None when not written)."""
+
+    model: object
+    result: object
+    folder: str | None = None
+
+
+def import_robot(path: str, context=None, name: str | None = None, meshes: bool = True):
+    """Import a robot (a ``.urdf`` / MJCF ``.xml`` file, or ``asimo_like`` / ``g1`` / ``talos``) as an
+    armature with its visual meshes (:func:`addon.robot.create_robot`). Returns (armature object,
+    :class:`addon.robot.RobotImport`)."""
+    from . import robot
+
+    model = robot.load_robot_model(path)
+    return robot.create_robot(context or bpy.context, model, name=name, meshes=meshes)
+
+
+def bake_robot_motion(context, arm_obj, motion, frame_start: int = 1, use_scene_fps: bool = True,
+                      name: str | None = None, set_scene_range: bool = True):
+    """Bake a robot motion (a ``robot_motion.npz`` path or its arrays, a RobotRetargetResult) onto the
+    robot armature ``arm_obj`` as a NEW action (:func:`addon.robot.bake_robot_motion`)."""
+    from . import robot
+
+    return robot.bake_robot_motion(context, arm_obj, motion, frame_start=frame_start, use_scene_fps=use_scene_fps,
+                                   name=name, set_scene_range=set_scene_range)
+
+
+def robot_motion_folder(track_dir: str, model) -> Path:
+    """Where Retarget to Robot keeps a robot's motion files: ``<track folder>/robot_<model name>``."""
+    return Path(bpy.path.abspath(str(track_dir))) / f"robot_{model.name}"
+
+
+def retarget_robot_job(track_dir: str, robot_spec, config=None, out_dir=None) -> "Job[RobotRetargetOutcome]":
+    """Retarget a track folder's key-points onto a robot (``robot_spec``: a RobotModel, a model file or a
+    name) with :func:`core.robot.retarget.retarget_job` (self-collision avoidance as ``config`` says) and,
+    with ``out_dir``, write ``robot_motion.npz`` / ``.csv`` / ``report.json`` there. Touches nothing in ``bpy.data``; cancelling writes nothing."""
+    from ..core.robot.export import write_robot_outputs
+    from ..core.robot.model import RobotModel
+    from ..core.robot.named import collision_for
+    from ..core.robot.retarget import RobotRetargetConfig, retarget_job
+    from ..core.robot.source import source_from_track_folder
+    from . import robot
+
+    if not track_dir:
+        raise ClipFormatError("no tracking result yet: track a clip first (Mocap > Track)")
+    cfg = RobotRetargetConfig() if config is None else config
+    model = robot_spec if isinstance(robot_spec, RobotModel) else robot.load_robot_model(robot_spec)
+    source = source_from_track_folder(bpy.path.abspath(str(track_dir)))
+    yield Progress("collision model", 0, 1)
+    collision = collision_for(model) if cfg.collision or cfg.measure_distances else None
+    result = yield from retarget_job(model, source, cfg, collision=collision)
+    folder = None
+    if out_dir is not None:
+        yield Progress("write", 0, 1)
+        write_robot_outputs(result, out_dir, overwrite=True,
+                            extra={"source": str(track_dir), "robot_model": model.source or model.name})
+        folder = str(out_dir)
+    return RobotRetargetOutcome(model, result, folder)
+
+
+def finish_robot_retarget(context, outcome: RobotRetargetOutcome, arm_obj=None, frame_start: int = 1,
+                          use_scene_fps: bool = True, set_scene_range: bool = True, meshes: bool = True):
+    """Bake a finished retargeting onto ``arm_obj`` (None: import the robot first). Returns
+    (armature object, :class:`addon.robot.RobotBakeReport`)."""
+    from . import robot
+
+    if arm_obj is None:
+        arm_obj, _ = robot.create_robot(context, outcome.model, meshes=meshes)
+    report = robot.bake_robot_motion(context, arm_obj, outcome.result, model=outcome.model, frame_start=frame_start,
+                                     use_scene_fps=use_scene_fps, name=f"{outcome.model.name}_retarget",
+                                     set_scene_range=set_scene_range)
+    return arm_obj, report
+
+
+def retarget_robot(context, track_dir: str, robot_spec: str, arm_obj=None, config=None, frame_start: int = 1,
+                   use_scene_fps: bool = True, set_scene_range: bool = True, meshes: bool = True, out_dir=None):
+    """Blocking Retarget to Robot (scripts, background mode): :func:`retarget_robot_job` then
+    :func:`finish_robot_retarget`. Returns (armature object, RobotBakeReport, RobotRetargetOutcome)."""
+    outcome = drain(retarget_robot_job(track_dir, robot_spec, config, out_dir))
+    arm_obj, report = finish_robot_retarget(context, outcome, arm_obj, frame_start, use_scene_fps, set_scene_range,
+                                            meshes)
+    return arm_obj, report, outcome
+
+
+__all__ += ["RobotRetargetOutcome", "import_robot", "bake_robot_motion", "robot_motion_folder", "retarget_robot_job",
+            "finish_robot_retarget", "retarget_robot"]

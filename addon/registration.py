@@ -4,6 +4,7 @@ from __future__ import annotations
 import bpy
 
 from ..operators import bone_map, export, import_clip, rig_bake, track
+from ..operators import robot as robot_ops
 from . import compat, pointcloud, preferences, properties, ui
 
 _CLASSES = (
@@ -14,6 +15,7 @@ _CLASSES = (
     *rig_bake.CLASSES,
     *bone_map.CLASSES,
     *export.CLASSES,
+    *robot_ops.CLASSES,
     *ui.CLASSES,
 )
 _cli_handle = None

@@ -54,6 +54,23 @@ def load_robot_model(spec: str):
     return load_robot(bpy.path.abspath(spec))
 
 
+def _spec_of(model) -> str:
+    """What to store on the armature to reload ``model``: a preset's name (so a file saved with an
+    installed extension finds the preset after an update moves it), else the model file."""
+    from ..core.robot.named import ROBOT_NAMES
+    from ..core.robot.urdf import example_robot_data_dir
+
+    if not model.source:
+        return model.name
+    src = Path(model.source).resolve()
+    erd = example_robot_data_dir()
+    for key, rel in ROBOT_NAMES.items():
+        p = Path(rel) if Path(rel).is_absolute() else (erd / rel if erd is not None else None)
+        if p is not None and p.resolve() == src:
+            return key
+    return str(src)
+
+
 def is_robot(obj) -> bool:
     return obj is not None and obj.type == "ARMATURE" and ROBOT_PROPERTY in obj
 
@@ -125,7 +142,8 @@ def create_robot(context, model, name: str | None = None, collection=None, meshe
     """Create the armature of ``model`` (a RobotModel) with its visual meshes in a new collection
     (a child of ``collection``, default the scene's collection). Returns (armature object, RobotImport).
 
-    The armature is marked as a robot (``obj["depth_mocap_robot"]`` = the model file) and sits at the
+    The armature is marked as a robot (``obj["depth_mocap_robot"]`` = the model file, or the preset's
+    name: ``asimo_like``, ``g1``, ``talos``) and sits at the
     world origin. Each visual becomes an object parented to the bone of its link with its pose
     ``T_bone_geom`` from the model (bone parenting places children at the bone's tail, which the
     parent-inverse matrix undoes), so its world matrix is ``T_world_link @ T_link_geom`` in every pose.
@@ -136,7 +154,7 @@ def create_robot(context, model, name: str | None = None, collection=None, meshe
     coll = bpy.data.collections.new(name)
     parent_coll.children.link(coll)
     obj = armature.create_armature(context, rskel.skeleton, name, collection=coll)
-    obj[ROBOT_PROPERTY] = model.source or model.name
+    obj[ROBOT_PROPERTY] = _spec_of(model)
     obj[ROBOT_NAME_PROPERTY] = model.name
     obj.data.display_type = "STICK"
     obj.show_in_front = True
@@ -162,7 +180,7 @@ def create_robot(context, model, name: str | None = None, collection=None, meshe
                     me = _mesh_datablock(f"{name}_{label}", V, F)
                     data_cache[key] = me
                 mat = _material(mat_cache, geom.rgba)
-                vis = bpy.data.objects.new(f"{link.name}_visual" + (f".{v_i}" if v_i else ""), me)
+                vis = bpy.data.objects.new(f"{link.name}_visual" + (str(v_i) if v_i else ""), me)
                 coll.objects.link(vis)
                 if mat is not None:
                     vis.material_slots[0].link = "OBJECT"

@@ -1,11 +1,11 @@
-"""Sidebar panel (3D viewport > Mocap: Clip / Track / Rig & Bake / Retarget / Export) and the
-File > Import menu entry."""
+"""Sidebar panel (3D viewport > Mocap: Clip / Track / Rig & Bake / Retarget / Robot / Export) and the
+File > Import menu entries (Depth Clip, Robot)."""
 from __future__ import annotations
 
 import bpy
 
 __all__ = ["DEPTHMOCAP_PT_main", "DEPTHMOCAP_PT_track", "DEPTHMOCAP_PT_bake", "DEPTHMOCAP_PT_retarget",
-           "DEPTHMOCAP_PT_export", "DEPTHMOCAP_UL_bone_map", "menu_import", "CLASSES"]
+           "DEPTHMOCAP_PT_robot", "DEPTHMOCAP_PT_export", "DEPTHMOCAP_UL_bone_map", "menu_import", "CLASSES"]
 
 
 class _Panel:
@@ -130,6 +130,34 @@ class DEPTHMOCAP_PT_retarget(_Panel, bpy.types.Panel):
         row.operator("mocap.retarget", icon="MOD_ARMATURE")
 
 
+class DEPTHMOCAP_PT_robot(_Panel, bpy.types.Panel):
+    """Robots (issue 7): import a URDF / MJCF robot, retarget the track onto it, bake a robot motion file."""
+
+    bl_label = "Robot"
+    bl_idname = "DEPTHMOCAP_PT_robot"
+    bl_parent_id = "DEPTHMOCAP_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        s = context.scene.depth_mocap
+        r = s.robot_settings
+        layout = self.layout
+        layout.prop(r, "preset")
+        if r.preset == "FILE":
+            layout.prop(r, "filepath")
+        row = layout.row(align=True)
+        row.operator("mocap.import_robot", icon="IMPORT").use_settings = True
+        row.prop(r, "meshes", text="", icon="MESH_DATA")
+        layout.prop(r, "robot")
+        col = layout.column(align=True)
+        col.prop(r, "collision")
+        col.prop(r, "rate_hz")
+        row = layout.row()
+        row.enabled = bool(s.track_dir)
+        row.operator("mocap.retarget_robot", icon="MOD_ARMATURE")
+        layout.operator("mocap.bake_robot_motion", icon="ACTION")
+
+
 class DEPTHMOCAP_PT_export(_Panel, bpy.types.Panel):
     bl_label = "Export"
     bl_idname = "DEPTHMOCAP_PT_export"
@@ -144,7 +172,8 @@ class DEPTHMOCAP_PT_export(_Panel, bpy.types.Panel):
 
 def menu_import(self, context):
     self.layout.operator("mocap.import_clip", text="Depth Clip (DepthMocap)")
+    self.layout.operator("mocap.import_robot", text="Robot (URDF/MJCF)")
 
 
 CLASSES = (DEPTHMOCAP_PT_main, DEPTHMOCAP_PT_track, DEPTHMOCAP_PT_bake, DEPTHMOCAP_UL_bone_map,
-           DEPTHMOCAP_PT_retarget, DEPTHMOCAP_PT_export)
+           DEPTHMOCAP_PT_retarget, DEPTHMOCAP_PT_robot, DEPTHMOCAP_PT_export)

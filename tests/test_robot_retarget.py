@@ -201,7 +201,7 @@ def test_command_line(tmp_path, capsys):
     from depth_mocap.cli import main
     out = tmp_path / "rt"
     st = main(["retarget", "--motion", str(CMU / "02_01.amc"), "--robot", "asimo_like", "--out", str(out),
-               "--seconds", "0.5", "--rate", "50"])
+               "--seconds", "0.5", "--rate", "50", "--no-blend"])  # robot.blend: tests/test_blender_robot.py
     text = capsys.readouterr().out
     print(text)
     assert st == 0 and "tracking error median" in text and "closest links" in text
@@ -224,12 +224,13 @@ def test_bad_input_clear_errors_nothing_written(tmp_path, capsys):
     ]
     for k, (argv, want) in enumerate(cases):
         out = tmp_path / f"o{k}"
-        st = main(["retarget", *argv, "--robot", "asimo_like", "--out", str(out)])
+        st = main(["retarget", *argv, "--robot", "asimo_like", "--out", str(out), "--no-blend"])
         err = capsys.readouterr().err
         assert st == 2 and want in err, err
         assert not out.exists() or not any(out.iterdir())
     out = tmp_path / "o_robot"
-    st = main(["retarget", "--motion", str(CMU / "02_01.amc"), "--robot", str(tmp_path / "nope.urdf"), "--out", str(out)])
+    st = main(["retarget", "--motion", str(CMU / "02_01.amc"), "--robot", str(tmp_path / "nope.urdf"), "--out", str(out),
+               "--no-blend"])
     assert st == 2 and "no such robot model" in capsys.readouterr().err and not out.exists()
 
 
@@ -253,7 +254,7 @@ def test_model_without_arms_is_refused(tmp_path):
         retarget(m, src, RobotRetargetConfig(collision=False, measure_distances=False))
     from depth_mocap.cli import main
     out = tmp_path / "o"
-    assert main(["retarget", "--motion", str(CMU / "02_01.amc"), "--robot", str(legs), "--out", str(out)]) == 2
+    assert main(["retarget", "--motion", str(CMU / "02_01.amc"), "--robot", str(legs), "--out", str(out), "--no-blend"]) == 2
     assert not out.exists() or not any(out.iterdir())
 
 

@@ -12,7 +12,8 @@
 - ``report.json``: :meth:`RobotRetargetResult.report` plus the input names.
 
 Every file is written to ``NAME.part`` first and renamed only when all are complete, so an
-error leaves ``DIR`` as it was. ``robot.blend`` (the baked robot armature) is a later task.
+error leaves ``DIR`` as it was. ``depth-mocap retarget`` then writes ``robot.blend`` (the robot armature
+with its meshes and the motion baked, :func:`addon.robot.write_robot_blend`) when Blender's module is there.
 """
 from __future__ import annotations
 
@@ -74,8 +75,7 @@ def write_robot_outputs(result, out_dir: str | os.PathLike, overwrite: bool = Fa
         _write_csv(p, result)
         parts.append((p, out / "robot_motion.csv"))
         p = out / "report.json.part"
-        rep = {**result.report(), **(extra or {}),
-               "note": "robot.blend (the baked robot armature) is not written yet"}
+        rep = {**result.report(), **(extra or {})}
         p.write_text(json.dumps(rep, indent=2, default=_json_default) + "\n", encoding="utf-8")
         parts.append((p, out / "report.json"))
         for tmp, final in parts:
