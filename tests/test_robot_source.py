@@ -72,3 +72,16 @@ def test_bad_sources(tmp_path):
     s = load_source(CMU / "02_01.amc")
     with pytest.raises(ConfigError, match="fewer than 2 frames"):
         s.window(100.0, 1.0)
+
+
+def test_a_leading_calibration_frame_is_dropped():
+    """CMU's BVH files start with one T-pose frame the motion then jumps away from: the robot would have to
+    chase a jump no joint can follow within its velocity limits, so the source drops it (and says so)."""
+    bvh = load_source(CMU / "01_01.bvh")
+    assert bvh.diagnostics["dropped_leading_frames"] == 1
+    assert any("dropped the first 1 frame" in w for w in bvh.diagnostics["warnings"])
+    speed = np.linalg.norm(np.diff(bvh.points_m[:60], axis=0), axis=2).max(axis=1) * bvh.fps
+    print(f"01_01.bvh after the drop: fastest key-point over the first 0.5 s {speed.max():.2f} m/s")
+    assert speed.max() < 20.0
+    amc = load_source(CMU / "02_01.amc")  # no calibration frame: nothing dropped
+    assert "dropped_leading_frames" not in amc.diagnostics

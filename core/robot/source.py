@@ -118,8 +118,33 @@ def source_from_motion_clip(clip, kind: str = "bvh") -> SourceMotion:
     clip = clip.floor_aligned()
     idx = [STANDARD_INDEX[KEYPOINT_STANDARD_JOINTS[n]] for n in KEYPOINT_NAMES]
     P = np.asarray(clip.standard_positions_m)[:, idx]
-    return SourceMotion(clip.name, clip.fps, P, np.ones(P.shape[:2]), kind,
-                        {"source_joints": len(clip.joint_names), "warnings": list(clip.warnings)})
+    P, dropped = _drop_leading_jumps(P, float(clip.fps))
+    diag = {"source_joints": len(clip.joint_names), "warnings": list(clip.warnings)}
+    if dropped:
+        diag["dropped_leading_frames"] = dropped
+        diag["warnings"].append(f"dropped the first {dropped} frame(s): the motion jumps from them (a calibration "
+                                f"pose such as the T-pose frame CMU's BVH files start with)")
+    return SourceMotion(clip.name, clip.fps, P, np.ones(P.shape[:2]), kind, diag)
+
+
+#: a key-point moving faster than this between two frames is a cut, not motion (hands peak near
+#: 10 m/s in a punch); within the first ``_LEAD_S`` seconds the frames before such a cut are dropped
+_JUMP_MPS = 20.0
+_LEAD_S = 0.5
+
+
+def _drop_leading_jumps(P: np.ndarray, fps: float) -> tuple[np.ndarray, int]:
+    """``P`` without leading frames the motion jumps away from (see above), and how many were dropped."""
+    n_lead = min(len(P) - 2, int(round(_LEAD_S * fps)))
+    if n_lead < 1:
+        return P, 0
+    step = np.linalg.norm(np.diff(P[: n_lead + 1], axis=0), axis=2)   # (n_lead, 14) metres per frame
+    speed = np.nanmax(np.where(np.isfinite(step), step, 0.0), axis=1) * fps
+    cuts = np.flatnonzero(speed > _JUMP_MPS)
+    if not cuts.size:
+        return P, 0
+    k = int(cuts[-1]) + 1
+    return P[k:], k
 
 
 def _world(points_cam_m: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
