@@ -212,6 +212,11 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
                 f"observed, {len(lost)} frames without a person{rate}")
     if not cfg.solve:
         return TrackOutputs(cfg, track, None, None, text=detected)
+    if len(lost) == len(track.frames):
+        raise MocapError(f"{clip_path}: no person found in any of the {len(track.frames)} frames; the subject must "
+                         f"stand in view, {det_cfg.min_depth_m:g}-{det_cfg.max_depth_m:g} m from the camera, whole "
+                         "(or the upper body with --body upper); 'depth-mocap track --no-solve --debug' shows what "
+                         "the detector saw")
     if dense_result is None:
         from .human.clik import ClikConfig
         from .human.solve import SolveConfig, solve_keypoints

@@ -109,7 +109,7 @@ def test_track_failure_leaves_nothing_half_written(tiny_clip, tmp_path):
     out = tmp_path / "none"
     r = _track(tiny_clip, out)
     assert r.returncode == 2 and r.stderr.splitlines()[-1].startswith("error: "), r.stderr
-    assert "waist and both shoulders" in r.stderr
+    assert "no person found" in r.stderr
     assert not out.exists() or list(out.iterdir()) == []
     r = _track(tiny_clip, out, "--solver-rate", "0")
     assert r.returncode == 2 and "solver rate must be" in r.stderr

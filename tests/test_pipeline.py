@@ -108,3 +108,13 @@ def test_a_clip_without_a_person_is_reported_not_written(tiny_clip, tmp_path):
     out = drain(track_job(tiny_clip, TrackConfig(solve=False)))
     assert out.arrays is None and len(out.detections.frames) == 6
     assert [p.name for p in out.write(tmp_path / "d")] == ["keypoints.json"]
+
+
+def test_a_real_recording_without_a_person_is_reported(shared_data):
+    """The Azure Kinect recording in ../shared shows a desk and a mug at 0.2-3.7 m: the slanted desk and
+    wall behind it span 1.5 m in depth, no person does, so no frame has a person and the job says so."""
+    clip = shared_data / "sensors" / "azure_kinect" / "recording.mkv"
+    out = drain(track_job(clip, TrackConfig(solve=False)))
+    assert out.detections.diagnostics["frames_without_person"] == list(range(len(out.detections.frames)))
+    with pytest.raises(MocapError, match="no person found in any of the 1 frames"):
+        drain(track_job(clip, TrackConfig()))

@@ -34,6 +34,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "max_person_width_m": (0.5, 5.0),
     "min_person_height_m": (0.2, 2.5),
     "max_person_height_m": (1.0, 3.5),
+    "max_person_depth_m": (0.3, 5.0),
     "default_height_m": (0.8, 2.5),
     "template_accept_logp": (-1000.0, 0.0),
     "tpose_arm_angle_deg": (1.0, 60.0),
@@ -65,8 +66,10 @@ class DetectConfig:
     ``depth_jump_m`` are not connected (separates the subject from walls and objects behind);
     ``open_m`` is the size of the morphological opening (skipped when it is under two grid
     pixels), holes up to ``hole_area_m2`` are filled. A blob is a person candidate when its area
-    is at least ``min_person_area_m2``, it is at most ``max_person_width_m`` wide and
-    ``min_person_height_m`` - ``max_person_height_m`` tall.
+    is at least ``min_person_area_m2``, it is at most ``max_person_width_m`` wide,
+    ``min_person_height_m`` - ``max_person_height_m`` tall and at most ``max_person_depth_m`` deep
+    along the view (2nd to 98th percentile of its depths: a person with both arms reaching towards
+    the camera spans well under a metre; a wall or a desk seen at a slant spans more).
 
     Body model: ``default_height_m`` is the stature assumed until a calibration frame measured it.
 
@@ -100,6 +103,7 @@ class DetectConfig:
     max_person_width_m: float = 2.6
     min_person_height_m: float = 0.6
     max_person_height_m: float = 2.6
+    max_person_depth_m: float = 1.2
     default_height_m: float = 1.70
     template_accept_logp: float = -14.0
     tpose_arm_angle_deg: float = 25.0

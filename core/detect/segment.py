@@ -303,6 +303,9 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         at_border = y0 == 0 or y1 >= h
         if width > cfg.max_person_width_m or height > cfg.max_person_height_m:
             continue
+        z_lo_c, z_hi_c = percentile(pts[:, 2], [2, 98])
+        if z_hi_c - z_lo_c > cfg.max_person_depth_m:  # a slanted wall, a desk, a floor patch left over
+            continue
         if height < cfg.min_person_height_m and not at_border:
             continue
         ang = math.hypot(c[0], c[1]) / max(c[2], 1e-3)  # off-axis angle (rad)
