@@ -73,7 +73,8 @@ class RobotRetargetConfig:
     blend_delta: Eq. A.7; tolerance_m: deepest penetration a step may leave; feet: stance pins
     and the floor; stance_height_m / stance_speed_mps: a foot whose scaled ankle target is this
     close to its standing height and this slow is in stance; init_iterations: solver steps to
-    converge on the first frame; measure_distances: also measure link distances when avoidance
+    converge on the first frame; init_starts: starting poses tried for it (the zero pose, the collision
+    model's rest pose, seeded perturbations; the best fit is kept); measure_distances: also measure link distances when avoidance
     is off (for the report).
     """
 
@@ -102,6 +103,7 @@ class RobotRetargetConfig:
     stance_speed_mps: float = 0.3
     root_weight: float = 1.0
     init_iterations: int = 300
+    init_starts: int = 4
     measure_distances: bool = True
 
     def __post_init__(self) -> None:
@@ -136,6 +138,8 @@ class RobotRetargetConfig:
         if not isinstance(self.init_iterations, int) or isinstance(self.init_iterations, bool) \
                 or self.init_iterations < 1:
             raise ConfigError(f"RobotRetargetConfig.init_iterations must be a positive int, got {self.init_iterations!r}")
+        if not isinstance(self.init_starts, int) or isinstance(self.init_starts, bool) or not 1 <= self.init_starts <= 32:
+            raise ConfigError(f"RobotRetargetConfig.init_starts must be an int from 1 to 32, got {self.init_starts!r}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -893,20 +897,55 @@ def retarget_job(model: RobotModel, source: SourceMotion, config: RobotRetargetC
     sole_z = np.empty(N)
     yield Progress("retarget", 0, N)
     t_start = time.perf_counter()
-    # first frame: root at the waist target, facing the human, joints at the zero pose; converge
+    # first frame: root at the waist target, facing the human; converge from several starts (the zero
+    # pose, the collision model's rest pose, and seeded in-limit perturbations of the zero pose) without
+    # collision rows and without velocity limits, keep the start that fits best, then polish it with
+    # the full solver. One start alone can settle in a wrong branch (a T-pose robot's arm raised
+    # instead of lowered) that the clip then takes a second to leave.
     T_root0 = T0[kin.root]
-    waist_off = r0[_K["waist"]] - (T_root0[:3, 3] - np.array([0.0, 0.0, sole_z0]))   # root -> waist, zero pose
+    waist_off = r0[_K["waist"]] - T_root0[:3, 3]          # root -> waist key-point, zero pose, root frame axes
     R_d0 = tg.R_world_root[0]
     p_init = tg.points_m[0, _K["waist"]] - R_d0 @ (T_root0[:3, :3].T @ waist_off)
-    solver.set_state(p_init, R_d0, q0)
     zero_v = np.zeros((N_KP, 3))
-    for it in range(cfg.init_iterations):
-        before = solver.q.copy()
-        # no stance pins while converging: the feet go to their targets first
-        solver.step(tg.points_m[0], zero_v, tg.weights[0], (False, False), tg.R_world_root[0], 1.0 / cfg.rate_hz,
-                    velocity_limits=False)
-        if it > 20 and np.abs(solver.q - before).max() < 1e-5:
-            break
+    dt0 = 1.0 / cfg.rate_hz
+
+    def converge(iterations: int, tol: float = 1e-5) -> None:
+        for it in range(iterations):
+            before = solver.q.copy()
+            # no stance pins while converging: the feet go to their targets first
+            solver.step(tg.points_m[0], zero_v, tg.weights[0], (False, False), R_d0, dt0, velocity_limits=False)
+            if it > 20 and np.abs(solver.q - before).max() < tol:
+                break
+
+    def residual() -> float:
+        d = np.sum((solver.keypoints() - tg.points_m[0]) ** 2, axis=1)
+        w0 = tg.weights[0] > 0
+        return float(np.sqrt(np.mean(d[w0]))) if w0.any() else 0.0
+
+    starts = [q0]
+    rest_q = getattr(collision, "rest_q", None) if collision is not None else None
+    if rest_q is not None and np.abs(np.asarray(rest_q) - q0).max() > 1e-6:
+        starts.append(np.asarray(rest_q, dtype=np.float64))
+    lo_j, hi_j = np.asarray(model.lower), np.asarray(model.upper)
+    span = np.where(np.isfinite(hi_j - lo_j), hi_j - lo_j, 2.0 * np.pi)
+    rng = np.random.default_rng(0)
+    for _ in range(cfg.init_starts - len(starts)):
+        starts.append(np.clip(q0 + rng.uniform(-0.35, 0.35, size=q0.shape) * span, lo_j, hi_j))
+    coll_on = solver.coll
+    best = None
+    n_each = max(30, cfg.init_iterations // 2)
+    solver.coll = None                                   # the starts converge without collision rows
+    try:
+        for q_start in starts:
+            solver.set_state(p_init, R_d0, q_start)
+            converge(n_each)
+            r = residual()
+            if best is None or r < best[0]:
+                best = (r, solver.p.copy(), solver.R.copy(), solver.q.copy())
+    finally:
+        solver.coll = coll_on
+    solver.set_state(best[1], best[2], best[3])
+    converge(cfg.init_iterations)
     solver.pins = [None, None]
     init_res = float(np.sqrt(np.nanmean(np.sum((solver.keypoints() - tg.points_m[0]) ** 2, axis=1))))
     steps_init = solver.stats["steps"]
