@@ -933,7 +933,7 @@ def retarget_job(model: RobotModel, source: SourceMotion, config: RobotRetargetC
         starts.append(np.clip(q0 + rng.uniform(-0.35, 0.35, size=q0.shape) * span, lo_j, hi_j))
     coll_on = solver.coll
     best = None
-    n_each = max(30, cfg.init_iterations // 2)
+    n_each = max(30, cfg.init_iterations // 5)
     solver.coll = None                                   # the starts converge without collision rows
     try:
         for q_start in starts:
