@@ -164,6 +164,27 @@ def test_thin_equals_pixelwise_zhang_suen():
         assert np.array_equal(m, before)
 
 
+def test_thin_on_the_bounding_box_equals_thinning_the_whole_image():
+    """``thin`` works on the foreground's bounding box: blobs far inside a large empty image, blobs
+    touching each image edge, single pixels and an empty image give the pixel-wise result."""
+    rng = np.random.default_rng(16)
+    for trial in range(10):
+        h, w = int(rng.integers(10, 30)), int(rng.integers(10, 30))
+        m = np.zeros((h + 40, w + 40), bool)
+        m[7:7 + h, 23:23 + w] = _blobs(rng, h, w, float(rng.uniform(1, 3)), 0.5)
+        assert np.array_equal(thin(m), _reference_thin(m))
+        edge = _blobs(rng, h, w, 2.0, 0.45)
+        edge[:, [0, -1]] = True if trial % 2 else edge[:, [0, -1]]  # foreground on the image's edges
+        edge[[0, -1], :] = True if trial % 3 == 0 else edge[[0, -1], :]
+        assert np.array_equal(thin(edge), _reference_thin(edge))
+    dot = np.zeros((9, 9), bool)
+    dot[4, 4] = True
+    assert np.array_equal(thin(dot), dot)
+    empty = np.zeros((6, 5), bool)
+    out = thin(empty)
+    assert out.dtype == bool and out.shape == (6, 5) and not out.any()
+
+
 # -- template helpers, grid, history -------------------------------------------------------------------
 def test_mask_lookup_is_nearest_pixel_and_false_outside():
     rng = np.random.default_rng(7)
@@ -267,3 +288,17 @@ def test_keypoint_history_matches_the_row_by_row_reference():
         assert np.array_equal(scale, want_scale), f
         assert np.array_equal(pred, ~obs)
         assert np.array_equal(hist.offset, state[0], equal_nan=True) and np.array_equal(hist.vel, state[1])
+
+
+def test_limb_norm_helpers_equal_numpy_norm():
+    from depth_mocap.core.detect.limbs import _row_norms, _vnorm
+
+    rng = np.random.default_rng(17)
+    for trial in range(300):
+        x = rng.normal(size=3) * 10.0 ** rng.integers(-6, 3)
+        assert _vnorm(x) == np.linalg.norm(x)
+        X = rng.normal(size=(int(rng.integers(1, 40)), 3))
+        assert np.array_equal(_row_norms(X), np.linalg.norm(X, axis=1))
+        D = X[None, :, :] - X[: min(5, len(X)), None, :]
+        assert np.array_equal(np.sqrt(np.add.reduce(D * D, axis=2)), np.linalg.norm(D, axis=2))
+    assert math.isnan(_vnorm(np.array([np.nan, 0.0, 1.0])))

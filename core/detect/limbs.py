@@ -406,6 +406,11 @@ def _row_norms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.add.reduce(x * x, axis=1))
 
 
+def _vnorm(x: np.ndarray) -> float:
+    """``np.linalg.norm(x)`` of a real 1-D array (the same dot product and square root) as a float."""
+    return math.sqrt(x.dot(x))
+
+
 def _point_at_distance(poly: np.ndarray, centre: np.ndarray, dist: float, start: int) -> tuple[np.ndarray | None, int]:
     """First point along ``poly`` (from index ``start``) at 3D distance ``dist`` from ``centre``
     (linear interpolation between the polyline vertices); (None, -1) when never reached."""
@@ -497,7 +502,7 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
     """Two-link inverse kinematics: the elbow on the circle |E - S| = l1, |E - W| = l2 nearest to the
     limb's medial line (or, with nothing near, the lowest and farthest point: hidden below / behind)."""
     d_vec = W - S
-    d = float(np.linalg.norm(d_vec))
+    d = _vnorm(d_vec)
     if d < 1e-6:
         return None
     n = d_vec / d
@@ -510,11 +515,12 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
     c = S + n * a
     ref = np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
     u = np.cross(n, ref)
-    u /= np.linalg.norm(u)
+    u /= _vnorm(u)
     v = np.cross(n, u)
     th = np.linspace(0, 2 * np.pi, 36, endpoint=False)
     C = c[None] + rho * (np.cos(th)[:, None] * u[None] + np.sin(th)[:, None] * v[None])
-    dist = np.min(np.linalg.norm(C[:, None, :] - poly[None], axis=2), axis=1)
+    D = C[:, None, :] - poly[None]
+    dist = np.min(np.sqrt(np.add.reduce(D * D, axis=2)), axis=1)  # = np.linalg.norm(D, axis=2)
     if dist.min() < 0.08:
         return C[int(np.argmin(dist))]
     return C[int(np.argmax(C[:, 1] + 0.5 * C[:, 2]))]
@@ -562,7 +568,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     r_axis = np.full(len(mean), radii_m[0])
     gm = (np.arange(nb)[keep] + 0.5) * bw
     r_axis[gm > lengths_m[0] * 0.9] = radii_m[1]
-    ray = mean / np.linalg.norm(mean, axis=1, keepdims=True)
+    ray = mean / _row_norms(mean)[:, None]
     poly = mean + ray * (0.785 * r_axis)[:, None]
     weight = cnt[keep]
     # a vertex far off the depth of both neighbours is an outlier (flying pixels, a crossing limb)
@@ -582,7 +588,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     joints[0] = root_cam
     found[0] = True
     tip = poly[-1].copy()
-    reach = float(np.linalg.norm(tip - root_cam))
+    reach = _vnorm(tip - root_cam)
     notes = []
     # (a) by lengths from the root: the elbow / knee where the medial line is l1 from the root,
     # along the upper segment's own axis; the end joint l2 further along the lower segment's axis
@@ -599,7 +605,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         beyond = np.zeros(len(poly), bool)
         beyond[max(j, 0):] = True
         if W is None:
-            far = float(np.linalg.norm(poly[-1] - E))
+            far = _vnorm(poly[-1] - E)
             if far >= 0.6 * l2:
                 W = _along_segment(poly, E, l2, 0.15, min(0.75, 0.85 * far / l2), poly[-1].copy(), beyond)
                 notes.append("end extrapolated")
@@ -619,7 +625,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         if truncated:
             notes.append("tip at trunk")
     if end_m is not None and len(poly) >= 2 and not truncated:
-        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(poly[::-1], axis=0), axis=1))]
+        arc = np.r_[0.0, np.cumsum(_row_norms(np.diff(poly[::-1], axis=0)))]
         back = end_m - 0.5 * bw
         if arc[-1] > back:
             k = int(np.searchsorted(arc, back))
@@ -627,14 +633,14 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
             rp = poly[::-1]
             Wb = rp[k - 1] + t * (rp[k] - rp[k - 1])
             hand_seen = reach >= l1 + 0.6 * l2
-            if W is None or (hand_seen and np.linalg.norm(Wb - W) > 0.06):
+            if W is None or (hand_seen and _vnorm(Wb - W) > 0.06):
                 W = Wb
                 notes.append("end from tip")
-            elif np.linalg.norm(Wb - W) <= 0.06:
+            elif _vnorm(Wb - W) <= 0.06:
                 W = 0.5 * (W + Wb)
         if W is not None:
             Ei = _elbow_ik(root_cam, W, l1, l2, poly)
-            if Ei is not None and (E is None or abs(np.linalg.norm(W - E) - l2) > 0.06):
+            if Ei is not None and (E is None or abs(_vnorm(W - E) - l2) > 0.06):
                 E = Ei
                 notes.append("mid by IK")
     bend = 0.0
@@ -645,7 +651,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         joints[2] = W
         found[2] = True
         u1, u2 = E - root_cam, W - E
-        den = np.linalg.norm(u1) * np.linalg.norm(u2)
+        den = _vnorm(u1) * _vnorm(u2)
         if den > 1e-9:
             bend = float(math.degrees(math.acos(np.clip(u1 @ u2 / den, -1, 1))))
     # coverage: how much of the two segments the medial line spans (a crude stand-in for N01 + N10)

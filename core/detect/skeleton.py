@@ -53,8 +53,22 @@ def _codes(img: np.ndarray) -> np.ndarray:
 
 
 def thin(mask: np.ndarray, max_iter: int = 100) -> np.ndarray:
-    """One-pixel-wide skeleton (bool, same shape) of ``mask`` by Zhang-Suen thinning."""
-    img = np.ascontiguousarray(mask, dtype=np.uint8)
+    """One-pixel-wide skeleton (bool, same shape) of ``mask`` by Zhang-Suen thinning.
+
+    Works on the bounding box of the foreground only: thinning only deletes pixels, and the
+    neighbours of the box's edge pixels outside it are background, as ``_codes``'s constant zero
+    border makes them, so the result is the same as on the whole image."""
+    full = np.ascontiguousarray(mask, dtype=np.uint8)
+    x, y, bw, bh = cv2.boundingRect(full)
+    out = np.zeros(full.shape, bool)
+    if bw == 0 or bh == 0:
+        return out
+    out[y:y + bh, x:x + bw] = _thin_box(full[y:y + bh, x:x + bw].copy(), max_iter)
+    return out
+
+
+def _thin_box(img: np.ndarray, max_iter: int) -> np.ndarray:
+    """:func:`thin` of a contiguous 0/1 uint8 image, in place; returns it as bool."""
     for _ in range(max_iter):
         changed = False
         for lut in (_ZS1_LUT, _ZS2_LUT):
@@ -72,6 +86,9 @@ def thin(mask: np.ndarray, max_iter: int = 100) -> np.ndarray:
 _NB8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 _NB8_LEN = np.array([math.sqrt(2.0) if dv and du else 1.0 for dv, du in _NB8])
 _BACK_COL = np.array([3, 2, 1, 0])  # backward neighbour k's edge is its forward column 7 - k (of 4..7)
+_NB8_DV = np.array([dv for dv, _ in _NB8], np.intp)
+_NB8_DU = np.array([du for _, du in _NB8], np.intp)
+_BYTE_ONES = np.uint64(0x0101010101010101)
 
 
 def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3d: np.ndarray | None = None,
@@ -84,10 +101,14 @@ def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3
     h, w = shape
     W2 = w + 2
     index = np.full((h + 2) * W2, -1, np.int32)  # node index image with a one-pixel border of -1
-    flat = (vs.astype(np.intp) + 1) * W2 + (us.astype(np.intp) + 1)
+    flat = vs.astype(np.intp)
+    flat += 1
+    flat *= W2
+    flat += us
+    flat += 1  # (vs + 1) * W2 + (us + 1)
     index[flat] = np.arange(n, dtype=np.int32)
-    offs = np.array([dv * W2 + du for dv, du in _NB8], np.intp)
-    nb = index[flat[:, None] + offs[None, :]]  # (n, 8) neighbour node or -1
+    offs = _NB8_DV * W2 + _NB8_DU
+    nb = np.take(index, flat[:, None] + offs[None, :])  # (n, 8) neighbour node or -1
     # edges are tested and weighed once, towards the 4 forward neighbours (columns 4-7); a backward
     # edge (column k < 4) is the forward edge 7 - k of that neighbour
     fwd = nb[:, 4:]
@@ -104,12 +125,22 @@ def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3
         ok_f &= wt_f <= max_step_m
         wt_f = np.maximum(wt_f, 1e-6)
     back = nb[:, :4]
-    mirror = np.maximum(back, 0) * 4 + _BACK_COL  # flat index of the neighbour's forward entry
-    ok = np.concatenate((np.take(ok_f, mirror) & (back >= 0), ok_f), axis=1)
-    wt = np.concatenate((np.take(wt_f, mirror), wt_f), axis=1)
+    mirror = np.maximum(back, 0)
+    mirror *= 4
+    mirror += _BACK_COL  # flat index of the neighbour's forward entry
+    ok = np.empty((n, 8), bool)  # C-contiguous: one row is 8 bytes
+    np.take(ok_f, mirror, out=ok[:, :4])
+    ok[:, :4] &= back >= 0
+    ok[:, 4:] = ok_f
+    wt = np.empty((n, 8))
+    np.take(wt_f, mirror, out=wt[:, :4])
+    wt[:, 4:] = wt_f
+    # edges per node: a row's 8 bytes (0 or 1 each) read as one uint64 and summed by a multiplication
+    # (the byte sum lands in the top byte; at most 8, so no carry)
     indptr = np.zeros(n + 1, np.int32)
-    np.cumsum(np.count_nonzero(ok, axis=1), out=indptr[1:])
-    return csr_matrix((wt[ok], nb[ok], indptr), shape=(n, n))
+    np.cumsum((ok.view(np.uint64)[:, 0] * _BYTE_ONES) >> np.uint64(56), out=indptr[1:])
+    sel = np.flatnonzero(ok)  # row-major: each node's columns in raster order
+    return csr_matrix((np.take(wt, sel), np.take(nb, sel), indptr), shape=(n, n))
 
 
 def geodesic_distance(mask: np.ndarray, sources: np.ndarray, points: np.ndarray | None = None,
