@@ -363,7 +363,7 @@ class BakeReport:
         if "foot_slide_before_m" in d and "foot_slide_after_m" in d:
             extra += f", foot slide {100 * d['foot_slide_before_m']:.1f} -> {100 * d['foot_slide_after_m']:.1f} cm"
         return (f"Baked {self.action!r} on {self.armature!r}: frames {self.frame_start:g}-{self.frame_end:g}, "
-                f"{self.fcurves} curves, {self.keys} keys in {self.write_s:.2f} s{extra}")
+                f"{self.fcurves} curves, {self.keys} keys in {1000 * self.write_s:.1f} ms{extra}")
 
 
 def _scene_fps(scene) -> float:

@@ -11,6 +11,10 @@ estimate available, with ``visible=False``, source ``"predicted"`` and a lower c
   walking body;
 - without any history, a neutral pose from the limb geometry (arms and legs hanging along the
   trunk axis with the calibrated lengths).
+
+An observed key-point's confidence is its source's (:data:`SOURCE_CONFIDENCE`) times this frame's
+evidence (:func:`evidence_factor`: segment length against the calibration, no floating in front of
+the measured surface), so it ranks the 3D error better than the source alone.
 """
 from __future__ import annotations
 
@@ -20,7 +24,7 @@ import numpy as np
 
 from ..keypoints import KEYPOINT_NAMES
 
-__all__ = ["KeypointHistory", "ROOT_OF", "SOURCE_CONFIDENCE"]
+__all__ = ["KeypointHistory", "ROOT_OF", "SEGMENT_PARENT", "SOURCE_CONFIDENCE", "evidence_factor"]
 
 N_KP = len(KEYPOINT_NAMES)
 #: root key-point of each key-point for relative prediction (-1 = absolute)
@@ -138,3 +142,57 @@ class KeypointHistory:
         self.pos = out.copy()
         self.last_t = t
         return out, predicted, conf_scale
+
+
+#: parent key-point of each limb key-point for the segment-length check (-1 = none): elbows ->
+#: shoulders, wrists -> elbows, knees -> hips, ankles -> knees
+SEGMENT_PARENT = np.array([-1, -1, -1, -1, 2, 3, 4, 5, -1, -1, 8, 9, 10, 11])
+#: 3 x 3 pixel neighbourhood (column, row offsets) of the free-space check
+_NB_U, _NB_V = (a.ravel()[None] for a in np.meshgrid(np.arange(-1, 2), np.arange(-1, 2)))
+
+
+def evidence_factor(points: np.ndarray, observed: np.ndarray, segment_m: np.ndarray, depth_m: np.ndarray,
+                    fx: float, fy: float, cx: float, cy: float, *, length_tol_m: float = 0.03,
+                    length_scale_m: float = 0.05, front_tol_m: float = 0.04, front_scale_m: float = 0.08,
+                    floor: float = 0.25) -> np.ndarray:
+    """Per-frame evidence that each observed key-point is where it was put: (14,) factor in
+    [floor, 1] that scales its source confidence (:data:`SOURCE_CONFIDENCE`).
+
+    points: (14, 3) camera metres (NaN where not observed); observed: (14,) bool; segment_m: (14,)
+    expected length of the segment to :data:`SEGMENT_PARENT` (calibrated upper arm, forearm, thigh,
+    shin; NaN = no check); depth_m: (h, w) depth image the points were read from (0 = invalid),
+    with pinhole fx, fy, cx, cy in its pixels. Two cheap checks, each a Cauchy-like weight
+    ``1 / (1 + (excess / scale)^2)`` that stays 1 within its tolerance:
+
+    - segment length: ``| |p_j - p_parent| - L_j |`` beyond ``length_tol_m`` (both observed);
+    - free space: a joint centre lies on or behind the visible surface (Sec. 3.2.8 reads depth and
+      moves it into the body), so the nearest surface around its pixel (3 x 3 neighbourhood, so a
+      point on the silhouette's edge is not punished) lying more than ``front_tol_m`` *behind*
+      it means the point floats in empty space in front of what the camera saw.
+    A point off the image or without valid depth around it gets no free-space evidence (1).
+    """
+    P = np.asarray(points, dtype=np.float64)
+    obs = np.asarray(observed, dtype=bool) & np.all(np.isfinite(P), axis=1)
+    f = np.ones(N_KP)
+    # (a) segment-length consistency
+    par = SEGMENT_PARENT
+    has = (par >= 0) & obs & obs[np.where(par >= 0, par, 0)] & np.isfinite(segment_m)
+    if has.any():
+        L = np.linalg.norm(P[has] - P[par[has]], axis=1)
+        excess = np.maximum(np.abs(L - segment_m[has]) - length_tol_m, 0.0)
+        f[has] *= 1.0 / (1.0 + (excess / length_scale_m) ** 2)
+    # (b) free space in front of the measured surface
+    h, w = depth_m.shape
+    z = P[:, 2]
+    front = obs & (z > 1e-3)
+    if front.any():
+        zf = z[front]
+        u = np.rint(fx * P[front, 0] / zf + cx).astype(np.int64)
+        v = np.rint(fy * P[front, 1] / zf + cy).astype(np.int64)
+        uu, vv = u[:, None] + _NB_U, v[:, None] + _NB_V
+        inside = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
+        d = np.where(inside, depth_m[np.clip(vv, 0, h - 1), np.clip(uu, 0, w - 1)], 0.0).astype(np.float64)
+        d = np.where(d > 0, d, np.inf).min(axis=1)     # nearest valid surface around the pixel
+        excess = np.where(np.isfinite(d), np.maximum(d - zf - front_tol_m, 0.0), 0.0)
+        f[front] *= 1.0 / (1.0 + (excess / front_scale_m) ** 2)
+    return floor + (1.0 - floor) * f

@@ -28,7 +28,7 @@ from ..progress import Progress
 from .body import STATURE_RATIOS, BodyCalibration
 from .calibrate import combine, measure_frame
 from .config import DetectConfig
-from .export import SOURCE_CONFIDENCE, KeypointHistory
+from .export import SOURCE_CONFIDENCE, KeypointHistory, evidence_factor
 from .grid import WorkGrid, reduce_factor, sanitize_depth
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, depth_histogram, depth_slices, fit_limbs,
                     front_depth_slope, label_limbs, trunk_depth_model)
@@ -450,9 +450,15 @@ class KeypointDetector:
             scale[8:] = 0.0
         conf = np.zeros(N_KP)
         vis = observed.copy()
+        # how it was found, times this frame's evidence (segment lengths, free space; module export)
+        seg_len = np.full(N_KP, np.nan)
+        seg_len[[4, 5]], seg_len[[6, 7]] = body.upper_arm_m, body.forearm_m
+        seg_len[[10, 11]], seg_len[[12, 13]] = body.thigh_m, body.shin_m
+        gi = grid.intr
+        evidence = evidence_factor(points, observed, seg_len, grid.depth_m, gi.fx, gi.fy, gi.cx, gi.cy)
         for j in range(N_KP):
             if vis[j]:
-                conf[j] = SOURCE_CONFIDENCE.get(sources[j], 0.7) * (1.0 if tp.accepted else 0.6)
+                conf[j] = SOURCE_CONFIDENCE.get(sources[j], 0.7) * (1.0 if tp.accepted else 0.6) * float(evidence[j])
             elif np.all(np.isfinite(out[j])):
                 sources[j] = "predicted"
                 conf[j] = float(np.clip(scale[j], 0.0, 1.0)) * 0.6
