@@ -362,6 +362,8 @@ class BakeReport:
             extra += f", scale {d['scale']:.3f}"
         if "foot_slide_before_m" in d and "foot_slide_after_m" in d:
             extra += f", foot slide {100 * d['foot_slide_before_m']:.1f} -> {100 * d['foot_slide_after_m']:.1f} cm"
+        if d.get("rigify_switched_to_fk"):
+            extra += f"; switched the Rigify rig to FK ({', '.join(d['rigify_switched_to_fk'])})"
         return (f"Baked {self.action!r} on {self.armature!r}: frames {self.frame_start:g}-{self.frame_end:g}, "
                 f"{self.fcurves} curves, {self.keys} keys in {1000 * self.write_s:.1f} ms{extra}")
 
@@ -455,6 +457,23 @@ def detect_bone_map(arm_obj):
     return core_detect(names, parents)
 
 
+#: a generated Rigify rig's switches that make its FK controls drive the deform bones: (pose bone, property)
+_RIGIFY_FK_SWITCHES = tuple((f"{limb}_parent.{side}", "IK_FK") for limb in ("upper_arm", "thigh") for side in "LR") \
+    + (("torso", "neck_follow"), ("torso", "head_follow"))
+
+
+def _rigify_use_fk(arm_obj) -> list[str]:
+    """Set a generated Rigify rig's limbs to FK (``IK_FK`` = 1) and its neck and head to follow the
+    spine, so keys on the FK controls show; returns the settings changed (reported with the bake)."""
+    changed = []
+    for bone, prop in _RIGIFY_FK_SWITCHES:
+        pb = arm_obj.pose.bones.get(bone)
+        if pb is not None and prop in pb.keys() and float(pb[prop]) != 1.0:
+            pb[prop] = 1.0
+            changed.append(f"{bone}[{prop}]")
+    return changed
+
+
 def retarget_bake(context, arm_obj, outputs, bone_map=None, retarget_config=None, cleanup=None,
                   frame_start: int = 1, use_scene_fps: bool = True, name: str | None = None,
                   set_scene_range: bool = True) -> BakeReport:
@@ -470,6 +489,7 @@ def retarget_bake(context, arm_obj, outputs, bone_map=None, retarget_config=None
     if bone_map is None:
         bone_map = detect_bone_map(arm_obj).bone_map
     check_bone_map(bone_map, target.names)
+    switched = _rigify_use_fk(arm_obj) if getattr(bone_map, "preset", None) == "rigify_controls" else []
     source = human_animation(arrays, skeleton=human_skeleton(dims_from_poses(arrays)))
     source, stats = _cleanup(source, cleanup, outputs)
     cfg = RetargetConfig() if retarget_config is None else retarget_config
@@ -478,6 +498,8 @@ def retarget_bake(context, arm_obj, outputs, bone_map=None, retarget_config=None
         cfg = dataclasses.replace(cfg, T_world_armature=np.array(arm_obj.matrix_world, dtype=np.float64))
     res = retarget(source, target, bone_map, cfg)
     diagnostics = {**stats, **dict(res.diagnostics), "scale": float(res.scale)}
+    if switched:
+        diagnostics["rigify_switched_to_fk"] = switched
     return _write(context, arm_obj, res.animation, name or f"{_clip_name(outputs)}_retarget", frame_start,
                   use_scene_fps, set_scene_range, diagnostics, t0)
 

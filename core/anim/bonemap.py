@@ -34,7 +34,7 @@ __all__ = [
 
 BONEMAP_FORMAT_ID = "depth_mocap.bonemap/1"
 PRESET_DIR = Path(__file__).resolve().parents[2] / "rigs" / "bonemaps"
-PRESETS: tuple[str, ...] = ("rigify", "mixamo", "auto_rig_pro", "generic")
+PRESETS: tuple[str, ...] = ("rigify", "rigify_controls", "mixamo", "auto_rig_pro", "generic")
 SOURCE_BONES = arm.BONE_NAMES
 #: Groups of which at least one source bone must be mapped.
 REQUIRED_SOURCE_BONES: tuple[tuple[str, ...], ...] = (
@@ -305,7 +305,9 @@ def generic_bone_map(target_names, parents=None) -> BoneMap:
 def detect_bone_map(target_bone_names, parents=None) -> BoneMapMatch:
     """The preset that maps the most of the human rig onto a rig with bones ``target_bone_names``
     (parents: optional parent index or name per bone, used to break ties). Score: mapped bones over
-    all, required bones counting double; ties go to the earlier preset in :data:`PRESETS`."""
+    all, required bones counting double; ties go to the earlier preset in :data:`PRESETS`. A rig with
+    Rigify's FK controls (a generated Rigify rig) gets ``rigify_controls`` whenever that maps every
+    required bone."""
     names = [str(n) for n in target_bone_names]
     if not names:
         raise ConfigError("the target armature has no bones")
@@ -317,7 +319,9 @@ def detect_bone_map(target_bone_names, parents=None) -> BoneMapMatch:
         have = set(bm.sources)
         score = sum(2 if s in req else 1 for s in have) / total
         miss_req = missing_required(bm)
-        key = (-len(miss_req), score)
+        # a generated Rigify rig holds both DEF- bones and the FK controls; its DEF bones follow the
+        # controls through constraints (keys on them are overridden), so the controls win there
+        key = (-len(miss_req), preset == "rigify_controls" and not miss_req, score)
         if best is None or key > best[0]:
             best = (key, BoneMapMatch(preset, bm, tuple(s for s in SOURCE_BONES if s not in have), miss_req, score))
     return best[1]
