@@ -106,7 +106,7 @@ def test_bone_map_json_round_trip_and_malformed(tmp_path):
         load_bone_map(tmp_path / "nope.json")
     with pytest.raises(ConfigError, match="preset file"):
         load_bone_map(__import__("depth_mocap.core.anim.bonemap", fromlist=["PRESET_DIR"]).PRESET_DIR / "mixamo.json")
-    assert set(PRESETS) == {"rigify", "mixamo", "auto_rig_pro", "generic"}
+    assert set(PRESETS) == {"rigify", "rigify_controls", "mixamo", "auto_rig_pro", "generic"}
 
 
 # -- retargeting --------------------------------------------------------------------------------------
