@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import staged_files
 from .errors import ClipFormatError, ConfigError, MocapError
 from .frames import T_world_cam_from_floor, default_T_world_cam
 from .keypoints import KeypointTrack, read_keypoints_json
@@ -108,8 +109,7 @@ class TrackOutputs:
         if existing and not overwrite:
             raise MocapError(f"{existing[0]} exists; pass --overwrite (or choose another output folder)")
         out.mkdir(parents=True, exist_ok=True)
-        parts: list[tuple[Path, Path]] = []
-        try:
+        with staged_files() as parts:
             if self.arrays is None:
                 self.detections.write(out / "keypoints.json.part")
                 parts.append((out / "keypoints.json.part", out / "keypoints.json"))
@@ -127,12 +127,6 @@ class TrackOutputs:
                 write_human_bvh(out / "animation.bvh.part", _model_from_arrays(a) if self.model is None else self.model,
                                 a["root_pos_m"], a["root_quat_wxyz"], a["joint_angles_rad"], self.fps)
                 parts.append((out / "animation.bvh.part", out / "animation.bvh"))
-            for tmp, final in parts:
-                tmp.replace(final)
-        finally:
-            for tmp, _ in parts:
-                if tmp.exists():
-                    tmp.unlink()
         return [final for _, final in parts]
 
 

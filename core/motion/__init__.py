@@ -16,6 +16,7 @@ from .bvh import load_bvh
 from .clip import (
     DEFAULT_STANDING_HEIGHT_M,
     FOOT_JOINTS,
+    KEYPOINT_STANDARD_JOINTS,
     R_WORLD_MOCAP,
     SOLE_OFFSET_M,
     STANDARD_INDEX,
@@ -40,6 +41,7 @@ __all__ = [
     "STANDARD_JOINTS",
     "STANDARD_PARENTS",
     "STANDARD_INDEX",
+    "KEYPOINT_STANDARD_JOINTS",
     "FOOT_JOINTS",
     "R_WORLD_MOCAP",
     "SOLE_OFFSET_M",

@@ -61,6 +61,7 @@ __all__ = [
     "STANDARD_JOINTS",
     "STANDARD_PARENTS",
     "STANDARD_INDEX",
+    "KEYPOINT_STANDARD_JOINTS",
     "FOOT_JOINTS",
     "R_WORLD_MOCAP",
     "DEFAULT_STANDING_HEIGHT_M",
@@ -87,6 +88,18 @@ STANDARD_JOINTS: tuple[str, ...] = (
 
 #: Index of each standard joint.
 STANDARD_INDEX: dict[str, int] = {name: i for i, name in enumerate(STANDARD_JOINTS)}
+
+#: Standard joint of each of the 14 key-points (thesis Table 6.1; waist = pelvis centre, hips = hip
+#: joints), keyed by ``core.keypoints.KEYPOINT_NAMES``: how motion capture becomes key-points.
+KEYPOINT_STANDARD_JOINTS: dict[str, str] = {
+    "head": "head", "waist": "pelvis",
+    "left_shoulder": "left_shoulder", "right_shoulder": "right_shoulder",
+    "left_elbow": "left_elbow", "right_elbow": "right_elbow",
+    "left_wrist": "left_wrist", "right_wrist": "right_wrist",
+    "left_hip": "left_hip", "right_hip": "right_hip",
+    "left_knee": "left_knee", "right_knee": "right_knee",
+    "left_ankle": "left_ankle", "right_ankle": "right_ankle",
+}
 
 
 def _standard_parents() -> tuple[int, ...]:

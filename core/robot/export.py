@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import staged_files
 from ..errors import MocapError
 from ..keypoints import KEYPOINT_NAMES
 
@@ -65,8 +66,7 @@ def write_robot_outputs(result, out_dir: str | os.PathLike, overwrite: bool = Fa
     if out.exists() and not out.is_dir():
         raise MocapError(f"{out} is a file, not a folder; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
-    parts: list[tuple[Path, Path]] = []
-    try:
+    with staged_files() as parts:
         p = out / "robot_motion.npz.part"
         with open(p, "wb") as fh:
             np.savez(fh, **_arrays(result))
@@ -78,12 +78,6 @@ def write_robot_outputs(result, out_dir: str | os.PathLike, overwrite: bool = Fa
         rep = {**result.report(), **(extra or {})}
         p.write_text(json.dumps(rep, indent=2, default=_json_default) + "\n", encoding="utf-8")
         parts.append((p, out / "report.json"))
-        for tmp, final in parts:
-            tmp.replace(final)
-    finally:
-        for tmp, _ in parts:
-            if tmp.exists():
-                tmp.unlink()
     return [final for _, final in parts]
 
 

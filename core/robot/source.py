@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import ClipFormatError, ConfigError, MocapError, MotionFormatError
 from ..keypoints import KEYPOINT_INDEX, KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS
+from ..motion.clip import KEYPOINT_STANDARD_JOINTS
 
 __all__ = ["SourceMotion", "load_source", "source_from_motion_clip", "source_from_track_folder",
            "MOTION_SOURCE_EXTENSIONS", "ANKLE_HEIGHT_M", "KEYPOINT_STANDARD_JOINTS"]
@@ -38,17 +39,6 @@ MOTION_SOURCE_EXTENSIONS = (".bvh", ".amc", ".json", ".npz")
 #: ankle-joint height above the floor assumed for raw detections without a floor (metres; about
 #: 0.039 of a 1.75 m stature, Drillis & Contini)
 ANKLE_HEIGHT_M = 0.07
-
-#: standard joint (core.motion.STANDARD_JOINTS) of each key-point (thesis Table 6.1)
-KEYPOINT_STANDARD_JOINTS: dict[str, str] = {
-    "head": "head", "waist": "pelvis",
-    "left_shoulder": "left_shoulder", "right_shoulder": "right_shoulder",
-    "left_elbow": "left_elbow", "right_elbow": "right_elbow",
-    "left_wrist": "left_wrist", "right_wrist": "right_wrist",
-    "left_hip": "left_hip", "right_hip": "right_hip",
-    "left_knee": "left_knee", "right_knee": "right_knee",
-    "left_ankle": "left_ankle", "right_ankle": "right_ankle",
-}
 
 
 @dataclass(frozen=True, eq=False)

@@ -51,7 +51,7 @@ from ..camera import Intrinsics, camera_preset
 from ..errors import ConfigError, MocapError
 from ..frames import look_at_T_world_cam, transform_points
 from ..keypoints import KEYPOINT_NAMES, KEYPOINTS_FORMAT_ID
-from ..motion import STANDARD_INDEX, STANDARD_JOINTS, heading_yaw_rad
+from ..motion import KEYPOINT_STANDARD_JOINTS, STANDARD_INDEX, STANDARD_JOINTS, heading_yaw_rad
 from ..progress import Progress, drain
 from .body import BODY_PART_INDEX, BodyShape, body_geometry, estimate_source_height_m, retarget_positions
 from .render import Capsules, DepthRenderer, Ellipsoids
@@ -72,16 +72,8 @@ __all__ = [
     "VISIBILITY_TOLERANCE_M",
 ]
 
-#: standard joint of each key-point (thesis Table 6.1): waist = pelvis centre, hips = hip joints
-KEYPOINT_JOINTS: dict[str, str] = {
-    "head": "head", "waist": "pelvis",
-    "left_shoulder": "left_shoulder", "right_shoulder": "right_shoulder",
-    "left_elbow": "left_elbow", "right_elbow": "right_elbow",
-    "left_wrist": "left_wrist", "right_wrist": "right_wrist",
-    "left_hip": "left_hip", "right_hip": "right_hip",
-    "left_knee": "left_knee", "right_knee": "right_knee",
-    "left_ankle": "left_ankle", "right_ankle": "right_ankle",
-}
+#: standard joint of each key-point (the table lives in core.motion)
+KEYPOINT_JOINTS: dict[str, str] = KEYPOINT_STANDARD_JOINTS
 _KP_STD = np.array([STANDARD_INDEX[KEYPOINT_JOINTS[n]] for n in KEYPOINT_NAMES])
 
 
