@@ -75,14 +75,15 @@ BOUNDS: dict[str, float] = {
     "second_person_behind.rate": 0.91,            # measured 94.0 %
     "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.50 cm
     "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %
-    "starts_mid_motion.median": 9.5 * CM,         # measured 8.94 cm
-    "starts_mid_motion.rate": 0.83,               # measured 86.6 %
+    "starts_mid_motion.median": 9.5 * CM,         # measured 8.94 cm; 9.41 cm since the head-top stature
+    "starts_mid_motion.rate": 0.83,               # measured 86.6 %; 85.9 % since then (crouched throughout)
     # accuracy matrix: the worst case over its 12 clips
     "matrix.worst.median": 4.8 * CM,              # measured 4.56 cm (azure_nfov, tall_broad, swordplay)
     "matrix.worst.rate": 0.88,                    # measured 91.1 % (sr3000, tall_broad, punch)
     # the nine one-frame clips pooled (no T-pose, no history)
-    "single.median": 7.6 * CM,                    # measured 7.10 cm
-    "single.rate": 0.83,                          # measured 86.2 %
+    "single.median": 6.4 * CM,                    # measured 5.91 cm (7.10 before the head-top stature)
+    "single.rate": 0.83,                          # measured 84.4 % (86.2 % before it: longer, right limbs
+                                                  # are extrapolated past short medial lines more often)
     # upper-body mode; after a person-less gap mid-clip
     "upper.median": TARGET_MEDIAN_M,              # measured 2.23 cm
     "upper.rate": TARGET_RATE,                    # measured 95.6 %

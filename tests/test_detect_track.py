@@ -68,14 +68,19 @@ BOUNDS: dict = {
                        "wrists": 3.8, "hips": 4.2, "knees": 3.4, "ankles": 5},
         "overall_cm": 3.5,
     },
+    # re-measured 13 Dec (session 4) when the stature without a T-pose came to be read from the top
+    # of the head in the full-resolution depth, from the first upright frame on: medians
+    # improved (all 4.7 -> 4.2 cm, p90 10.8 -> 8.9, ankles 10.5 -> 9.9, hips 5.4 -> 4.9), the
+    # ankles' found rate fell 88.9 -> 82.1 % (with the longer, right shins more ankles are
+    # extrapolated past the end of the medial line and so not reported observed)
     "no_tpose": {
         "median_cm": {"head": 2.6, "waist": 3.8, "shoulders": 4.5, "elbows": 5.8,
-                     "wrists": 6.6, "hips": 6.9, "knees": 7.9, "ankles": 12.6},
+                     "wrists": 6.0, "hips": 6.2, "knees": 7.2, "ankles": 11.5},
         "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 29,
-                     "wrists": 17, "hips": 95, "knees": 95, "ankles": 83},
+                     "wrists": 17, "hips": 95, "knees": 92, "ankles": 77},
         "estimate_cm": {"head": 2.7, "waist": 4, "shoulders": 4.7, "elbows": 8.5,
-                       "wrists": 15.1, "hips": 7.2, "knees": 8.2, "ankles": 13.3},
-        "overall_cm": 5.5,
+                       "wrists": 14, "hips": 6.4, "knees": 7.4, "ankles": 12.5},
+        "overall_cm": 5.0,
     },
     "upper": {
         "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 3.7,

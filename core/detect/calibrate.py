@@ -65,6 +65,19 @@ def head_top_above_floor(grid, off: np.ndarray, tp, floor, z_head: float) -> flo
     return top + 0.5 * float(median(zz)) / fi.fy
 
 
+def head_top_height(grid, off: np.ndarray, tp, floor, mask: np.ndarray) -> float:
+    """:func:`head_top_above_floor` at the depth of the head template's pixels (``mask``: the grid
+    crop's foreground at ``off``); NaN when the head circle holds no depth."""
+    vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]
+    zh = mask & ((uu - tp.head_centre[0]) ** 2 + (vv - tp.head_centre[1]) ** 2 < tp.head_radius ** 2)
+    v0, u0 = int(off[1]), int(off[0])
+    zs = grid.depth_m[v0:v0 + mask.shape[0], u0:u0 + mask.shape[1]][zh]
+    z_head = float(median(zs)) if zs.size else float("nan")
+    if not math.isfinite(z_head):
+        return float("nan")
+    return head_top_above_floor(grid, off, tp, floor, z_head)
+
+
 def measure_frame(tpose: bool, tp, model, fits: dict, floor, seg, mask: np.ndarray, px_per_m: float,
                   ray_fn, body: BodyCalibration, grid=None, off=None) -> dict:
     """Measurements (metres) of one separable frame; keys are :class:`BodyCalibration` fields or
@@ -94,15 +107,9 @@ def measure_frame(tpose: bool, tp, model, fits: dict, floor, seg, mask: np.ndarr
     if floor is not None:
         H = seg.top_above_floor_m
         if grid is not None:
-            vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]
-            zh = mask & ((uu - tp.head_centre[0]) ** 2 + (vv - tp.head_centre[1]) ** 2 < tp.head_radius ** 2)
-            v0, u0 = int(off[1]), int(off[0])
-            zs = grid.depth_m[v0:v0 + mask.shape[0], u0:u0 + mask.shape[1]][zh]
-            z_head = float(median(zs)) if zs.size else float("nan")
-            if math.isfinite(z_head):
-                H2 = head_top_above_floor(grid, off, tp, floor, z_head)
-                if math.isfinite(H2):
-                    H = H2
+            H2 = head_top_height(grid, off, tp, floor, mask)
+            if math.isfinite(H2):
+                H = H2
     # the soles: on the floor (the floor band removed them) or above it (a jump, a raised foot)
     sole = 0.0
     if floor is not None and math.isfinite(seg.bottom_above_floor_m) and seg.bottom_above_floor_m > 0.12:

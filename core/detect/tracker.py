@@ -26,7 +26,7 @@ from ..errors import ClipFormatError, ConfigError
 from ..keypoints import KEYPOINT_NAMES, FrameKeypoints, KeypointTrack
 from ..progress import Progress
 from .body import STATURE_RATIOS, BodyCalibration
-from .calibrate import combine, measure_frame
+from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
 from .export import SOURCE_CONFIDENCE, KeypointHistory, evidence_factor
 from .grid import WorkGrid, reduce_factor, sanitize_depth
@@ -287,7 +287,8 @@ class KeypointDetector:
             # smoothed value, used from the next frame on
             step = float(np.clip(0.3 * (fore - self._fore), -0.05, 0.05))
             self._fore = float(np.clip(self._fore + step, 0.3, 1.0))
-        self._update_stature(seg, tp, up_angle)
+        if self._update_stature(seg, tp, up_angle, grid, off, mask):
+            body = self._body()  # this frame's key-points already use the new proportions
         points = np.full((N_KP, 3), np.nan)
         observed = np.zeros(N_KP, bool)
         sources = ["none"] * N_KP
@@ -497,28 +498,37 @@ class KeypointDetector:
                               True, diag)
 
     # -- helpers --------------------------------------------------------------------------------
-    def _update_stature(self, seg: Segmentation, tp: HNTTemplate, up_angle: float) -> None:
+    def _update_stature(self, seg: Segmentation, tp: HNTTemplate, up_angle: float, grid: WorkGrid,
+                        off: np.ndarray, mask: np.ndarray) -> bool:
         """Until a T-pose measured it, the stature is the 90th percentile of the subject's height above
         the floor (minus the soles' height when off the floor) over the frames where the trunk stands
-        upright (the head is the top, the legs carry the body; crouched frames fall below it)."""
+        upright (the head is the top, the legs carry the body; crouched frames fall below it). The
+        height is the top of the head read from the full-resolution depth (as the T-pose
+        calibration reads it), else the top of the silhouette. From the first such frame on: a clip
+        without a T-pose, even a single frame, gets its proportions from it. Returns whether the
+        stature changed."""
         if self.calibration is not None and self.calibration.source == "tpose":
-            return
+            return False
         if seg.floor is None or not math.isfinite(seg.top_above_floor_m) or not tp.accepted:
-            return
+            return False
         tilt = abs(((tp.params[2] - up_angle) + math.pi) % (2 * math.pi) - math.pi)
         if tilt > 0.2 or self._fore < 0.93:
-            return
+            return False
         sole = seg.bottom_above_floor_m - 0.01 if seg.bottom_above_floor_m > 0.12 else 0.0
-        h = seg.top_above_floor_m - sole + 0.01
+        top = head_top_height(grid, off, tp, seg.floor, mask)
+        h = (top if math.isfinite(top) else seg.top_above_floor_m + 0.01) - sole
         if not 1.0 < h < 2.4:
-            return
+            return False
         self._heights.append(h)
         if len(self._heights) > 120:
             self._heights.pop(0)
-        if len(self._heights) >= 3 and (len(self._heights) < 10 or len(self._heights) % 10 == 0):
+        if len(self._heights) < 10 or len(self._heights) % 10 == 0:
+            old = self._stature_guess
             self._stature_guess = float(np.clip(np.percentile(self._heights, 90), 1.0, 2.3))
             if self.calibration is not None:  # "open" calibration: rescale with the better stature
                 self.calibration = combine(self._cal.frames, self._stature_guess, self._cal.n_tpose, self._cal.n_open)
+            return old is None or abs(self._stature_guess - old) > 1e-9
+        return False
 
     def _waist_from_head(self, mask, tp: HNTTemplate, body: BodyCalibration, s: float) -> np.ndarray:
         """The waist key-point (pelvis centre) hung from the top of the head: (1 - 0.585) of the
