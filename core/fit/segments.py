@@ -120,8 +120,16 @@ def segment_cloud(cloud: PersonCloud, max_extent_m: float = 0.06, max_depth_std_
     lab = np.zeros(N, dtype=np.int64)
     n = 1
     level = 0
+    # a cluster that is not split at one level has the same points, so the same moments, at every
+    # later level: it is final. Each level works only on the points of the clusters split at the
+    # level before (the sums over a cluster's points run in the same order, so the numbers are the
+    # same as over the whole cloud); the new labels are the ranks of ``2 lab + side`` (np.unique's
+    # numbering) over every point.
+    active = np.ones(1, bool)
     for level in range(1, max_levels + 1):
-        cnt, mean, cov = _cluster_moments(f, lab, n)
+        ia = np.flatnonzero(active[lab])
+        fa, la = f[ia], lab[ia]
+        cnt, mean, cov = _cluster_moments(fa, la, n)                   # zero for the final clusters
         w, V = np.linalg.eigh(cov)                                      # ascending eigenvalues
         major_sd = np.sqrt(np.maximum(w[:, 2], 0.0))
         zsd = np.sqrt(np.maximum(cov[:, 2, 2], 0.0)) / 3.0
@@ -129,21 +137,30 @@ def segment_cloud(cloud: PersonCloud, max_extent_m: float = 0.06, max_depth_std_
         if not split.any():
             break
         axis = V[:, :, 2]
-        sel = split[lab]
-        side = (np.einsum("nk,nk->n", f - mean[lab], axis[lab]) > 0).astype(np.int64)
+        isp = ia[split[la]]                                             # points of the split clusters
+        fs, ls = f[isp], lab[isp]
+        side = (np.einsum("nk,nk->n", fs - mean[ls], axis[ls]) > 0).astype(np.int64)
         # two Lloyd iterations of 2-means inside every split cluster
         for _ in range(2):
-            key = lab * 2 + side
+            key = ls * 2 + side
             c2 = np.bincount(key, minlength=2 * n).astype(np.float64)
-            m2 = np.stack([np.bincount(key, f[:, k], 2 * n) for k in range(3)], 1) / np.maximum(c2, 1.0)[:, None]
-            d0 = ((f - m2[lab * 2]) ** 2).sum(1)
-            d1 = ((f - m2[lab * 2 + 1]) ** 2).sum(1)
-            both = (c2[lab * 2] > 0) & (c2[lab * 2 + 1] > 0)
+            m2 = np.stack([np.bincount(key, fs[:, k], 2 * n) for k in range(3)], 1) / np.maximum(c2, 1.0)[:, None]
+            d0 = ((fs - m2[ls * 2]) ** 2).sum(1)
+            d1 = ((fs - m2[ls * 2 + 1]) ** 2).sum(1)
+            both = (c2[ls * 2] > 0) & (c2[ls * 2 + 1] > 0)
             side = np.where(both, (d1 < d0).astype(np.int64), side)
-        key = np.where(sel, lab * 2 + side, lab * 2)
-        _, lab = np.unique(key, return_inverse=True)
-        lab = lab.reshape(-1).astype(np.int64)
-        n = int(lab.max()) + 1
+        key = lab * 2
+        key[isp] += side
+        present = np.zeros(2 * n, bool)
+        present[key] = True
+        rank = np.cumsum(present) - 1
+        lab = rank[key]
+        n = int(rank[-1]) + 1
+        active = np.zeros(n, bool)
+        kids = np.flatnonzero(split)
+        for half in (0, 1):
+            k = 2 * kids + half
+            active[rank[k[present[k]]]] = True
     cnt, mean, _ = _cluster_moments(p, lab, n)
     # adjacency on the image grid: 4-neighbours with different segments
     h, w = cloud.shape
