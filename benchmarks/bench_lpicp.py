@@ -6,8 +6,8 @@ For 176x144 (sr3000) and 320x240 (kinect_v1 x 0.5) it simulates a clip (noise on
 T-pose hold + 0.5 s blend, then ``--seconds`` of a CMU take) once, untimed, then runs
 ``DenseTracker.process`` over its frames and prints frames per second in total (frames / wall
 time, detection included) and milliseconds per frame of each stage (detect = the Ch. 3 detector,
-segments = recursive 2-means + graph, labeling = costs, constraints and the HiGHS LP, fit = the
-damped least-squares fitting), the model key-point error against the simulator's ground truth
+segments = recursive 2-means + graph, labeling = costs, constraints and the HiGHS LP through highspy,
+fit = the damped least-squares fitting), the model key-point error against the simulator's ground truth
 (median / p90) and how often the LP relaxation came out integral, plus peak resident memory.
 """
 from __future__ import annotations
@@ -23,6 +23,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 
 import cv2  # noqa: E402
+import highspy  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
@@ -51,7 +52,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     motion = cmu_window(args.take, args.start, args.start + int(round(args.seconds * 120)))
     print(f"dense tracking benchmark: {args.take} from frame {args.start}, {args.seconds:g} s + 1 s T-pose, "
-          f"single thread, numpy {np.__version__}, scipy {scipy.__version__}, python {sys.version.split()[0]}")
+          f"single thread, numpy {np.__version__}, scipy {scipy.__version__}, "
+          f"HiGHS {highspy.HIGHS_VERSION_MAJOR}.{highspy.HIGHS_VERSION_MINOR}.{highspy.HIGHS_VERSION_PATCH} (highspy), "
+          f"python {sys.version.split()[0]}")
     print(f"{'image':8s} {'method':6s} {'frames':>6s} {'total fps':>9s} "
           + " ".join(f"{s + ' ms':>11s}" for s in STAGES) + f" {'median cm':>9s} {'p90 cm':>6s} {'integral %':>10s}")
     for label, camera, scale in CAMERAS:

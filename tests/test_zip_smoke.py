@@ -59,6 +59,8 @@ def test_zip_installs_enables_and_imports_in_blender(built_zips, sample_clip, tm
     assert not failed, failed
     assert res["bundled_from_extension"], "dependencies must load from the extension's bundled wheels"
     assert res["fcl_distance"] == pytest.approx(1.0)
+    # the LP-ICP labeling LP solved by the bundled highspy inside this Blender
+    assert res["labeling"]["ok"], res["labeling"]
     assert res["import_operator"] == ["FINISHED"]
     assert res["cloud_objects"] == 1 and min(res["cloud_vertices"]) > 100
     assert "SEQUENCE" in res["images_sequence"]

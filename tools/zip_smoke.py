@@ -6,8 +6,9 @@
 Points Blender's user folders into WORKDIR *before* importing bpy (so ~/.config/blender is
 never touched), adds a local extension repository, installs and enables the zip, imports
 every bundled dependency inside that Blender (``fcl.fcl`` in particular: fcl only warns when
-its compiled part is broken), runs ``mocap.import_clip`` on CLIP, then the animation workflow on
-the first 30 frames of CLIP through the operators (``mocap.track``, ``mocap.create_rig``,
+its compiled part is broken), solves one LP-ICP labeling LP through the bundled highspy, runs
+``mocap.import_clip`` on CLIP, then the animation workflow on the first 30 frames of CLIP through
+the operators (``mocap.track``, ``mocap.create_rig``,
 ``mocap.bake``, ``mocap.show_keypoints``, ``mocap.export_bvh``), reading the baked keys back with
 ``foreach_get`` and comparing them with core's F-curve arrays: this is where the compat shims for
 actions (legacy F-curves, slots, channelbags) run on every Blender line. Prints one JSON line
@@ -40,7 +41,7 @@ def main() -> int:
     pkg = f"bl_ext.{repo.module}.depth_mocap"
     result["enabled"] = pkg in bpy.context.preferences.addons.keys()
     mods = {}
-    for name in ("fcl", "fcl.fcl", "cv2", "scipy", "scipy.spatial", "scipy.optimize", "trimesh",
+    for name in ("fcl", "fcl.fcl", "cv2", "scipy", "scipy.spatial", "scipy.optimize", "highspy", "trimesh",
                  "rosbags.rosbag1", "rosbags.typesys", "numpy"):
         try:
             m = __import__(name, fromlist=["_"])
@@ -57,7 +58,8 @@ def main() -> int:
     result["fcl_distance"] = dist  # 2 - 0.5 - 0.5 = 1.0
     result["cv2_version"] = __import__("cv2").__version__
     result["bundled_from_extension"] = all(
-        "extensions" in (mods[n]["file"] or "") for n in ("fcl", "cv2", "scipy", "trimesh") if mods[n]["ok"])
+        "extensions" in (mods[n]["file"] or "") for n in ("fcl", "cv2", "scipy", "highspy", "trimesh") if mods[n]["ok"])
+    result["labeling"] = _labeling_lp(pkg)
     ret = bpy.ops.mocap.import_clip(filepath=str(clip))
     result["import_operator"] = sorted(ret)
     clouds = [o for o in bpy.data.objects if "depth_mocap_clip" in o]
@@ -85,8 +87,28 @@ def main() -> int:
     print("SMOKE_RESULT " + json.dumps(result), flush=True)
     ok = (result["enabled"] and all(m["ok"] for m in mods.values()) and abs(dist - 1.0) < 1e-6
           and result["import_operator"] == ["FINISHED"] and result["cloud_objects"] == 1 and self_check["ok"]
-          and result["anim"]["ok"])
+          and result["anim"]["ok"] and result["labeling"]["ok"])
     return 0 if ok else 1
+
+
+def _labeling_lp(pkg: str) -> dict:
+    """One LP-ICP labeling LP (Eq. 5.1-5.6) through the bundled highspy: a chain of 4 segments where
+    smoothing overrules segment 1's slight preference for label 1."""
+    import importlib
+
+    import numpy as np
+
+    try:
+        fit = importlib.import_module(pkg + ".core.fit")
+        segments = importlib.import_module(pkg + ".core.fit.segments")
+        seg = segments.Segments(np.arange(4), 4, np.zeros((4, 3)), np.ones(4, np.int64),
+                                np.array([[0, 1], [1, 2], [2, 3]]), np.zeros(3), np.ones(3), 1)
+        costs = np.array([[0.0, 1.0], [0.003, 0.0], [0.0, 1.0], [1.0, 0.0]])
+        res = fit.label_segments(seg, costs, config=fit.LabelingConfig(smoothness_m2=0.01))
+        labels = res.segment_label.tolist()
+        return {"ok": labels == [0, 0, 0, 1] and res.integral, "labels": labels, "objective": res.objective}
+    except Exception as exc:  # noqa: BLE001 - reported in the result; the test fails on it
+        return {"ok": False, "error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc()[-2000:]}
 
 
 def _animation_workflow(pkg: str, clip: Path, work: Path) -> dict:

@@ -19,17 +19,21 @@ disagreement on a flat boundary (the thesis folds it into its costs). Constraint
 - depth slicing: a segment well in front of the trunk surface is a limb (A_head = A_torso = 0,
   the thesis's A_i3 + A_i4 = 1 generalised to the whole body).
 
-The LP is solved sparse by HiGHS (``scipy.optimize.linprog(method="highs")``); the result records
-whether the relaxation came out integral, and fractional rows are rounded to their largest entry
-(deterministic; the thesis observed integral solutions throughout, as did Anguelov et al.).
+The LP is built as one sparse column-wise HiGHS model (the Eq. 5.2 equality rows and the Eq. 5.4-5.5
+``<= 0`` rows in one matrix with row bounds) and solved by ``highspy`` directly (dual simplex, presolve
+off, one thread), with one silent solver instance per thread reused across frames (the model is
+replaced on every call, so no state carries over). The result records whether the relaxation came
+out integral, and fractional rows are rounded to their largest entry (deterministic; the thesis
+observed integral solutions throughout, as did Anguelov et al.).
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
+import highspy
 import numpy as np
 from scipy import sparse
-from scipy.optimize import linprog
 
 from ..errors import ConfigError, SolverError
 from .segments import Segments
@@ -119,39 +123,74 @@ def label_segments(seg: Segments, costs: np.ndarray, forbidden: np.ndarray | Non
     E = len(seg.edges)
     nA = n * M
     # Z_ej only where label j is allowed at one end at least: with A_pj = A_qj = 0 forced, |A_pj - A_qj|
-    # is 0 and its Z_ej would be 0 at the optimum (dropping it is exact and shrinks the LP)
-    if E:
-        p, q = seg.edges[:, 0], seg.edges[:, 1]
-        keep = ~(fb[p] & fb[q])                                       # (E, M)
-        ke, kj = np.nonzero(keep)
-    else:
-        ke = kj = np.zeros(0, dtype=np.int64)
+    # is 0 and its Z_ej would be 0 at the optimum (dropping it is exact and shrinks the LP); the same
+    # holds for a self-loop p = q, which would also put two entries into one matrix cell
+    p, q = seg.edges[:, 0], seg.edges[:, 1]
+    ke, kj = np.nonzero(~(fb[p] & fb[q]) & (p != q)[:, None])        # (E, M) -> kept pairs
     nZ = len(ke)
+    # columns: A_ij at i * M + j, then Z_ej at nA + k for the kept pairs k = (ke[k], kj[k])
     # objective: c for A, lambda w_e / 2 for every Z_ej (Eq. 5.3 substituted)
-    obj = np.concatenate([c.ravel(), cfg.smoothness_m2 * 0.5 * seg.edge_weight[ke]])
-    # Eq. 5.2
-    rows = np.repeat(np.arange(n), M)
-    A_eq = sparse.csr_matrix((np.ones(nA), (rows, np.arange(nA))), shape=(n, nA + nZ))
-    b_eq = np.ones(n)
-    # Eq. 5.4-5.5: +-(A_pj - A_qj) - Z_ej <= 0
-    if nZ:
-        ep, eq = p[ke] * M + kj, q[ke] * M + kj
-        ez = nA + np.arange(nZ)
-        r = np.arange(nZ)
-        rr = np.concatenate([r, r, r, r + nZ, r + nZ, r + nZ])
-        cc = np.concatenate([ep, eq, ez, ep, eq, ez])
-        one = np.ones(nZ)
-        data = np.concatenate([one, -one, -one, -one, one, -one])
-        A_ub = sparse.csr_matrix((data, (rr, cc)), shape=(2 * nZ, nA + nZ))
-        b_ub = np.zeros(2 * nZ)
-    else:
-        A_ub, b_ub = None, None
-    ub = np.concatenate([np.where(fb.ravel(), 0.0, 1.0), np.full(nZ, np.inf)])
-    bounds = np.stack([np.zeros(nA + nZ), ub], 1)
-    res = linprog(obj, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
-    if res.status != 0 or res.x is None:
-        raise SolverError(f"the labeling LP (Eq. 5.1-5.6) failed: {res.message}")
-    A = res.x[:nA].reshape(n, M)
+    cost = np.concatenate([c.ravel(), cfg.smoothness_m2 * 0.5 * seg.edge_weight[ke]])
+    col_lower = np.zeros(nA + nZ)
+    col_upper = np.concatenate([np.where(fb.ravel(), 0.0, 1.0), np.full(nZ, np.inf)])   # Eq. 5.6 relaxed
+    # rows: n of Eq. 5.2 (sum_j A_ij = 1), then nZ of +(A_pj - A_qj) - Z_ej <= 0 and nZ of
+    # -(A_pj - A_qj) - Z_ej <= 0 (Eq. 5.4-5.5); written row-wise (each row's pattern is fixed), then
+    # transposed to the column-wise form HiGHS takes
+    pqz = np.stack([p[ke] * M + kj, q[ke] * M + kj, nA + np.arange(nZ)], 1).ravel()   # A_pj, A_qj, Z_ej
+    indices = np.concatenate([np.arange(nA), pqz, pqz])
+    data = np.concatenate([np.ones(nA), np.tile([1.0, -1.0, -1.0], nZ), np.tile([-1.0, 1.0, -1.0], nZ)])
+    indptr = np.concatenate([np.arange(n) * M, nA + 3 * np.arange(2 * nZ + 1)])
+    n_rows = n + 2 * nZ
+    csc = sparse.csr_matrix((data, indices, indptr), shape=(n_rows, nA + nZ)).tocsc()
+    row_lower = np.concatenate([np.ones(n), np.full(2 * nZ, -np.inf)])
+    row_upper = np.concatenate([np.ones(n), np.zeros(2 * nZ)])
+    x, objective = _solve_lp(cost, col_lower, col_upper, row_lower, row_upper, csc)
+    A = x[:nA].reshape(n, M)
     frac = A.max(axis=1) < 1.0 - cfg.integral_tol
     slab = np.argmax(A, axis=1)
-    return LabelingResult(slab, slab[seg.label], bool(not frac.any()), int(frac.sum()), float(res.fun), n, E, A, fb)
+    return LabelingResult(slab, slab[seg.label], bool(not frac.any()), int(frac.sum()), objective, n, E, A, fb)
+
+
+_SOLVERS = threading.local()
+
+
+def _highs() -> highspy._Highs:
+    """This thread's HiGHS instance: silent, single-threaded, created on first use. ``highspy._Highs``
+    (exported by highspy) is the compiled solver that ``highspy.Highs`` wraps; the wrapper's constructor
+    installs Python callbacks, which makes HiGHS print its banner before ``output_flag`` can be set."""
+    h = getattr(_SOLVERS, "highs", None)
+    if h is None:
+        h = highspy._Highs()
+        # presolve off: on these LPs (~300-1000 columns, a 0/+-1 matrix) HiGHS' presolve took about
+        # twice as long as the whole simplex solve (measured on benchmarks/bench_lpicp.py's frames)
+        for name, value in (("output_flag", False), ("threads", 1), ("presolve", "off")):
+            if h.setOptionValue(name, value) != highspy.HighsStatus.kOk:
+                raise SolverError(f"HiGHS rejected option {name}={value!r}: reinstall the pinned highspy "
+                                  f"(requirements/extension-py311.txt)")
+        _SOLVERS.highs = h
+    return h
+
+
+def _solve_lp(cost: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray, row_lower: np.ndarray,
+              row_upper: np.ndarray, csc: sparse.csc_matrix) -> tuple[np.ndarray, float]:
+    """min cost x  s.t.  row_lower <= csc x <= row_upper, col_lower <= x <= col_upper; (x, objective)."""
+    h = _highs()
+    n_rows, n_cols = csc.shape
+    # the pointer overload reads n_cols integrality entries: all continuous (kContinuous = 0), an LP
+    status = h.passModel(n_cols, n_rows, csc.nnz, int(highspy.MatrixFormat.kColwise),
+                         int(highspy.ObjSense.kMinimize), 0.0, cost, col_lower, col_upper, row_lower, row_upper,
+                         csc.indptr, csc.indices, csc.data, np.zeros(n_cols, np.int32))
+    if status == highspy.HighsStatus.kError:
+        raise SolverError("the labeling LP (Eq. 5.1-5.6) was rejected by HiGHS (malformed model): "
+                          "check the segments' edges and the costs")
+    h.run()
+    if h.getModelStatus() == highspy.HighsModelStatus.kNotset and h.getOptionValue("threads")[1] != 0:
+        # another HiGHS user in this process started HiGHS' global thread pool with another size
+        # first, so HiGHS refuses threads=1: join that pool (the dual simplex here runs serially)
+        h.setOptionValue("threads", 0)
+        h.run()
+    model_status = h.getModelStatus()
+    if model_status != highspy.HighsModelStatus.kOptimal:
+        raise SolverError(f"the labeling LP (Eq. 5.1-5.6) failed: HiGHS reports "
+                          f"{h.modelStatusToString(model_status)!r}")
+    return np.asarray(h.getSolution().col_value), float(h.getInfo().objective_function_value)
