@@ -64,10 +64,14 @@ def test_dense_methods_against_features_on_simulated_clips(results):
     # every method gives a pose in every frame after the first
     for r in results.values():
         assert np.isfinite(r["fused"][1:]).all() and np.isfinite(r["lpicp"][1:]).all()
-    # measured 13 Dec (median / p90 cm; features, lpicp, fused): swordplay medium 4.6/13.2, 2.2/5.5,
-    # 2.1/4.9; punch short_slim 3.0/7.4, 3.4/6.1, 3.3/6.0; swordplay tall_broad sr3000 5.1/14.9,
-    # 5.2/62.5 (LP-ICP alone loses the subject for a while: Ch. 6's motivation), 3.8/9.1
-    assert np.nanmedian(fused) < 0.035
+    print(f"pooled: features {100 * np.nanmedian(feats):.2f} cm, fused {100 * np.nanmedian(fused):.2f} cm")
+    # measured 13 Dec, session 4, after the skin's girth came to be read from the measured chest width
+    # alone (median / p90 cm; features, lpicp, fused): swordplay medium 4.5/12.6, 1.5/4.1, 1.6/4.5;
+    # punch short_slim 3.0/7.3, 2.3/5.0, 2.3/4.9; swordplay tall_broad sr3000 5.1/15.3, 3.7/23.7
+    # (LP-ICP alone loses the subject for a while: Ch. 6's motivation), 2.9/8.9. Before (girth from
+    # a median over mostly prior radii): fused 1.7, 2.6, 4.2 cm; lpicp 1.8, 2.7, 5.0 (p90 65 cm).
+    assert np.nanmedian(fused) < 0.03  # the issue's aim
     assert np.nanmedian(fused) < np.nanmedian(feats)
     for name, r in results.items():
-        assert np.nanmedian(r["fused"]) < 0.05, name
+        assert np.nanmedian(r["fused"]) < 0.033, name
+        assert np.nanpercentile(r["fused"], 90) < 0.10, name

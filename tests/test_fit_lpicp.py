@@ -292,21 +292,45 @@ def test_fused_runs_every_hypothesis_and_stays_on_the_sample_clip(sample_clip):
     assert np.median(e) < 0.03
 
 
-def test_girth_from_calibration_reads_the_measured_widths():
+def test_girth_from_calibration_reads_the_measured_chest_width():
     from types import SimpleNamespace
 
     from depth_mocap.core.fit import girth_from_calibration
     from depth_mocap.core.fit.skin import _SKIN_RATIOS as R
 
     h = 1.8
-    cal = SimpleNamespace(height_m=h, torso_width_m=1.2 * 2 * R["chest_half_width"] * h,
-                          pelvis_width_m=1.2 * 2 * R["pelvis_half_width"] * h, upper_arm_r_m=1.2 * R["upper_arm_r"] * h,
-                          forearm_r_m=1.2 * R["forearm_r"] * h, thigh_r_m=1.1 * R["thigh_r"] * h,
-                          shin_r_m=float("nan"))
+    # the limb radii and the pelvis are priors or derived in a BodyCalibration: they do not count
+    cal = SimpleNamespace(height_m=h, source="tpose", torso_width_m=1.2 * 2 * R["chest_half_width"] * h,
+                          pelvis_width_m=0.9 * 2 * R["pelvis_half_width"] * h, upper_arm_r_m=R["upper_arm_r"] * h,
+                          forearm_r_m=R["forearm_r"] * h, thigh_r_m=R["thigh_r"] * h, shin_r_m=float("nan"))
     assert girth_from_calibration(cal) == pytest.approx(1.2)
+    assert girth_from_calibration(SimpleNamespace(**{**vars(cal), "source": "prior"})) is None
+    assert girth_from_calibration(SimpleNamespace(**{**vars(cal), "torso_width_m": 3.0})) is None
     assert girth_from_calibration(SimpleNamespace(height_m=float("nan"))) is None
     model = HumanModel.build()
     slim, broad = SkinModel.build(model, 0.8), SkinModel.build(model, 1.3)
     assert np.all(broad.radius_m >= slim.radius_m) and broad.radius_m.sum() > slim.radius_m.sum()
     with pytest.raises(ConfigError):
         SkinModel.build(model, float("nan"))
+
+
+@pytest.mark.parametrize("height, girth", [(1.55, 0.85), (1.75, 1.0), (1.92, 1.3)])
+def test_girth_of_simulated_subjects_from_their_tpose(height, girth):
+    """The detector's T-pose calibration of a simulated subject gives its build: measured 13 Dec
+    0.798 / 0.962 / 1.227 for girth 0.85 / 1.0 / 1.3 (the silhouette's chest reads a little narrow)."""
+    from depth_mocap.core.detect import DetectConfig, KeypointDetector
+    from depth_mocap.core.fit import girth_from_calibration
+    from depth_mocap.core.sim import BodyShape, SimulationConfig, simulate_in_memory
+    from depth_mocap.core.sim import scenarios as S
+
+    motion = S.cmu_window("02_05", 210, 250)
+    cfg = SimulationConfig(camera="kinect_v1", scale=0.5, subject=BodyShape.from_height(height, girth), fps=30.0,
+                           tpose_hold_s=0.5, tpose_blend_s=0.2, seed=3)
+    clip, res = simulate_in_memory(motion, cfg)
+    det = KeypointDetector(res.intrinsics, DetectConfig())
+    for i in range(20):
+        det.process(clip.depth_m(i), float(clip.timestamps_s[i]), i)
+    assert det.calibration is not None and det.calibration.source == "tpose"
+    g = girth_from_calibration(det.calibration)
+    print(f"\ngirth {girth}: estimated {g:.3f}")
+    assert abs(g - girth) < 0.12 * girth

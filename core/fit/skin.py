@@ -42,19 +42,18 @@ _SKIN_RATIOS = {
 
 
 def girth_from_calibration(cal) -> float | None:
-    """The subject's build (1 = average) from the detector's ``BodyCalibration``: the median over
-    the silhouette widths it measured (chest, pelvis, limb radii) of each against its stature
-    ratio; None when nothing usable is there."""
+    """The subject's build (1 = average) from the detector's ``BodyCalibration``: its measured chest
+    width (the HNT template's torso width in T-pose / open frames) against the skin's stature
+    ratio; None when the calibration is only the anthropometric prior (``source == "prior"``) or
+    the ratio is implausible. Only the chest width counts: the calibration's limb radii and pelvis
+    width are priors or derived from the chest (a median over them put a 1.3-girth subject at
+    1.06), and its chest half depth is too noisy (2.7-7.0 % of stature on bodies of girth 0.85-1.3)."""
     h = float(getattr(cal, "height_m", float("nan")))
-    if not np.isfinite(h) or h <= 0:
+    w = float(getattr(cal, "torso_width_m", float("nan")))
+    if getattr(cal, "source", "prior") == "prior" or not (np.isfinite(h) and h > 0 and np.isfinite(w)):
         return None
-    pairs = (("torso_width_m", 2 * _SKIN_RATIOS["chest_half_width"]),
-             ("pelvis_width_m", 2 * _SKIN_RATIOS["pelvis_half_width"]),
-             ("upper_arm_r_m", _SKIN_RATIOS["upper_arm_r"]), ("forearm_r_m", _SKIN_RATIOS["forearm_r"]),
-             ("thigh_r_m", _SKIN_RATIOS["thigh_r"]), ("shin_r_m", _SKIN_RATIOS["shin_r"]))
-    vals = [float(getattr(cal, n)) / (r * h) for n, r in pairs if np.isfinite(getattr(cal, n, np.nan))]
-    vals = [v for v in vals if 0.3 < v < 3.0]
-    return float(np.median(vals)) if vals else None
+    g = w / (2 * _SKIN_RATIOS["chest_half_width"] * h)
+    return float(g) if 0.5 < g < 2.0 else None
 
 
 @dataclass(frozen=True, eq=False)
