@@ -131,7 +131,7 @@ def _track_config(args):
     from .core.pipeline import TrackConfig
 
     no_solve = getattr(args, "no_solve", False)
-    if no_solve and args.method != "features":
+    if no_solve and args.method not in (None, "features"):
         raise MocapError(f"--no-solve is detection only; it does not combine with --method {args.method}")
     return TrackConfig(method=args.method, body=args.body, solve=not no_solve, solver_rate_hz=args.solver_rate,
                        collision=not args.no_collision, height_m=args.height)
@@ -147,9 +147,6 @@ def cmd_track(args) -> int:
     existing = [out / n for n in names if (out / n).exists()]
     if existing and not args.overwrite:
         raise MocapError(f"{existing[0]} exists; pass --overwrite or choose another --out folder")
-    if args.debug and cfg.method != "features":
-        raise MocapError("--debug overlays are written by the features method only; drop --debug or use "
-                         "--method features")
     outputs = _run(track_job(args.clip, cfg, debug_dir=out / "debug" if args.debug else None))
     written = outputs.write(out, overwrite=args.overwrite)
     if len(written) == 1:
@@ -232,14 +229,15 @@ def _convert_one(args, in_blender: bool) -> int:
 
 def _worker_argv(args, in_blender: bool, clip: Path, out: Path) -> list[str]:
     """The command line converting one clip of a batch in its own process."""
-    opts = ["convert", str(clip), "--out", str(out), "--method", args.method, "--body", args.body,
+    opts = ["convert", str(clip), "--out", str(out), "--body", args.body,
             "--solver-rate", str(args.solver_rate), "--smooth", str(args.smooth), "--heading", args.heading,
             "--root-motion", args.root_motion, "--frame-start", str(args.frame_start)]
     for flag, on in (("--no-foot-lock", args.no_foot_lock), ("--no-collision", args.no_collision),
                      ("--overwrite", args.overwrite), ("--with-clip", args.with_clip)):
         if on:
             opts.append(flag)
-    for flag, val in (("--rig", args.rig), ("--bone-map", args.bone_map), ("--height", args.height)):
+    for flag, val in (("--method", args.method), ("--rig", args.rig), ("--bone-map", args.bone_map),
+                      ("--height", args.height)):
         if val is not None:
             opts += [flag, str(val)]
     if in_blender:
@@ -354,9 +352,11 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
                    help="subject's stature, used for the model when neither a T-pose calibration nor the key-points "
                         "give the segment lengths")
     p.add_argument("--no-collision", action="store_true", help="solve without self-collision avoidance")
-    p.add_argument("--method", choices=("features", "lpicp", "icp", "fused"), default="features",
-                   help="features: key-points + C-CLIK (default, the fastest); lpicp: LP body-part labeling + dense "
-                        "fitting (thesis Ch. 5); icp: its plain-ICP baseline; fused: Bayesian fusion of both (Ch. 6)")
+    p.add_argument("--method", choices=("features", "lpicp", "icp", "fused"), default=None,
+                   help="fused: Bayesian fusion of key-point IK and dense fitting (thesis Ch. 6; the default, the "
+                        "most accurate); features: key-points + C-CLIK (about 3x faster; the only one with "
+                        "--no-solve); lpicp: LP body-part labeling + dense fitting (Ch. 5); icp: its plain-ICP "
+                        "baseline")
     p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("import", help="import a clip into a new Blender scene and save it")
@@ -373,7 +373,8 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     p.add_argument("--rig", default=None, metavar="RIG.blend:ARMATURE",
                    help="retarget onto this armature of a .blend (default: the DepthMocap human rig)")
     p.add_argument("--bone-map", default=None, metavar="MAP.json", help="bone map for --rig (default: detected)")
-    p.add_argument("--method", choices=("features", "lpicp", "icp", "fused"), default="features")
+    p.add_argument("--method", choices=("features", "lpicp", "icp", "fused"), default=None,
+                   help="tracking method (default: fused; see 'depth-mocap track --help')")
     p.add_argument("--body", choices=("full", "upper"), default="full")
     p.add_argument("--solver-rate", type=float, default=100.0, metavar="HZ")
     p.add_argument("--height", type=float, default=None, metavar="M")

@@ -220,9 +220,6 @@ def track_job(path: str, config=None, out_dir: str | os.PathLike | None = None, 
     if not cfg.solve:
         raise ConfigError("Blender's Track solves the model (a bake needs poses); detection alone is "
                           "'depth-mocap track --no-solve'")
-    if overlays and cfg.method != "features":
-        raise ConfigError(f"overlays are drawn by the features method's detector; switch Overlays off or use the "
-                          f"features method (not {cfg.method})")
     out = Path(out_dir) if out_dir is not None else track_folder(str(p))
     staging = Path(tempfile.mkdtemp(prefix="depth_mocap_overlays_")) if overlays else None
     try:

@@ -48,17 +48,17 @@ class DEPTHMOCAP_PG_import(bpy.types.PropertyGroup):
 
 
 _METHODS = (
-    ("features", "Features", "Key-points + constrained IK (fastest)"),
+    ("fused", "Fused", "Bayesian fusion of key-point and ICP hypotheses (Ch. 6; the most accurate, default)"),
+    ("features", "Features", "Key-points + constrained IK (about 3x faster)"),
     ("lpicp", "LP-ICP", "Fit the model's surface to all depth points, LP-labelled segments (Ch. 5)"),
     ("icp", "ICP", "Plain ICP baseline (Sec. 5.3)"),
-    ("fused", "Fused", "Bayesian fusion of key-point and ICP hypotheses (Ch. 6; the most robust)"),
 )
 
 
 class DEPTHMOCAP_PG_track(bpy.types.PropertyGroup):
     """Maps to :class:`core.pipeline.TrackConfig` (always with the model solve)."""
 
-    method: EnumProperty(name="Method", items=_METHODS, default="features")
+    method: EnumProperty(name="Method", items=_METHODS, default="fused")
     body: EnumProperty(name="Body", default="full", items=(
         ("full", "Full Body", "All 14 key-points, 25-DOF model"),
         ("upper", "Upper Body", "Head, waist, arms only (seated or cropped subjects)")))

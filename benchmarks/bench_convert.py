@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--method", default="features", choices=("features", "lpicp", "icp", "fused"))
+    ap.add_argument("--method", default="fused", choices=("features", "lpicp", "icp", "fused"))
     ap.add_argument("--clip", default=str(ROOT / "sample_depth" / "clip"))
     args = ap.parse_args()
 

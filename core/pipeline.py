@@ -25,11 +25,15 @@ from .frames import T_world_cam_from_floor, default_T_world_cam
 from .keypoints import KeypointTrack, read_keypoints_json
 from .progress import Job, Progress
 
-__all__ = ["TRACK_OUTPUTS", "METHODS", "TrackConfig", "TrackOutputs", "track_job", "load_outputs",
+__all__ = ["TRACK_OUTPUTS", "METHODS", "DEFAULT_METHOD", "TrackConfig", "TrackOutputs", "track_job", "load_outputs",
            "estimate_T_world_cam"]
 
 TRACK_OUTPUTS = ("keypoints.json", "detections.json", "poses.npz", "animation.bvh")
 METHODS = ("features", "lpicp", "icp", "fused")
+#: the method ``track``, ``convert`` and Blender's Track use unless told otherwise: the most accurate
+#: one that keeps its speed aim (fused: 1.6-2.9 cm median on the simulator's clips against 3.0-5.1 cm
+#: for features, about 20 frames per second at 320x240 on one core; features is about 3x faster)
+DEFAULT_METHOD = "fused"
 
 #: ankle and waist heights above the floor as fractions of stature (rigs.human: the waist at
 #: 0.585 H; the ankle joint 0.039 H above the sole, Drillis & Contini via Winter)
@@ -41,13 +45,14 @@ _WAIST_HEIGHT_H = 0.585
 class TrackConfig:
     """What :func:`track_job` runs.
 
-    method: 'features' (key-points + C-CLIK), 'lpicp', 'icp' (baseline) or 'fused'; body: 'full' or
-    'upper'; solve: False = detection only (no model: ``keypoints.json`` holds the raw detections);
+    method: 'features' (key-points + C-CLIK), 'lpicp', 'icp' (baseline) or 'fused'; None (the
+    default) = :data:`DEFAULT_METHOD`, or 'features' without the solve; body: 'full' or 'upper';
+    solve: False = detection only (no model: ``keypoints.json`` holds the raw detections);
     solver_rate_hz: C-CLIK rate between frames; collision: self-collision avoidance; height_m: the
     subject's stature when neither a T-pose nor the key-points give the segment lengths.
     """
 
-    method: str = "features"
+    method: str | None = None
     body: str = "full"
     solve: bool = True
     solver_rate_hz: float = 100.0
@@ -55,6 +60,8 @@ class TrackConfig:
     height_m: float | None = None
 
     def __post_init__(self) -> None:
+        if self.method is None:  # detection only is the detector alone
+            object.__setattr__(self, "method", DEFAULT_METHOD if self.solve else "features")
         if self.method not in METHODS:
             raise ConfigError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
         if self.body not in ("full", "upper"):
@@ -180,11 +187,9 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
     stage), returns :class:`TrackOutputs`. Writes nothing (but ``debug_dir``'s overlays)."""
     from .clip import open_clip
     from .detect import DetectConfig, track_clip
+    from .detect.tracker import no_person_message
 
     cfg = TrackConfig() if config is None else config
-    if debug_dir is not None and cfg.method != "features":
-        raise ConfigError("debug overlays are written by the features method only; drop --debug or use "
-                          "--method features")
     det_cfg = DetectConfig(body=cfg.body)
     dense_result = None
     with open_clip(clip_path) as clip:
@@ -192,9 +197,13 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
             track = yield from track_clip(clip, det_cfg, debug_dir=debug_dir)
         else:
             from .fit import DenseConfig, FitConfig, dense_track_clip
+            from .fit.clip import NoPersonError
 
             dense = DenseConfig(method=cfg.method, body=cfg.body, fit=FitConfig(collision=cfg.collision))
-            dense_result = yield from dense_track_clip(clip, dense, det_cfg)
+            try:
+                dense_result = yield from dense_track_clip(clip, dense, det_cfg, debug_dir=debug_dir)
+            except NoPersonError as exc:
+                raise MocapError(f"{clip_path}: {exc}") from None
             track = dense_result.detections
     if not track.frames:
         raise ClipFormatError(f"{clip_path}: the clip has no frames")
@@ -207,10 +216,7 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
     if not cfg.solve:
         return TrackOutputs(cfg, track, None, None, text=detected)
     if len(lost) == len(track.frames):
-        raise MocapError(f"{clip_path}: no person found in any of the {len(track.frames)} frames; the subject must "
-                         f"stand in view, {det_cfg.min_depth_m:g}-{det_cfg.max_depth_m:g} m from the camera, whole "
-                         "(or the upper body with --body upper); 'depth-mocap track --no-solve --debug' shows what "
-                         "the detector saw")
+        raise MocapError(f"{clip_path}: {no_person_message(len(track.frames), det_cfg)}")
     if dense_result is None:
         from .human.clik import ClikConfig
         from .human.solve import SolveConfig, solve_keypoints

@@ -2,9 +2,6 @@
 from pathlib import Path
 
 import numpy as np
-import pytest
-
-from depth_mocap.core.errors import ConfigError
 
 
 def test_track_with_overlays_shows_them_behind_the_clip_camera(blender, sample_clip, tmp_path):
@@ -29,10 +26,10 @@ def test_track_with_overlays_shows_them_behind_the_clip_camera(blender, sample_c
     assert ov.image_user.frame_duration == n
     # Blender reads the overlay PNGs (the detector's working-grid size)
     assert ov.image.size[0] > 0 and ov.image.size[1] > 0 and ov.image.channels >= 3
-    # overlays are drawn by the features detector only
-    s.track_settings.method = "lpicp"
-    with pytest.raises(ConfigError, match="features method"):
-        next(api.track_job(str(sample_clip), s.track_settings.to_config(), tmp_path / "x", overlays=True))
+    # the panel's default method is the fused tracker: its detector draws the overlays
+    assert s.track_settings.method == "fused"
+    with np.load(out / "poses.npz") as z:
+        assert str(z["method"]) == "fused"
 
 
 def test_cancelled_track_leaves_no_overlays(blender, sample_clip, tmp_path):

@@ -69,7 +69,7 @@ def test_track_cancel_writes_nothing(blender, sample_clip, tmp_path):
     runner = JobRunner(api.track_job(str(sample_clip), None, out))
     for _ in range(5):
         runner.step(0.0)
-    assert not runner.done and runner.progress.stage == "detect"
+    assert not runner.done and runner.progress.stage == "track"  # the default (fused) tracker's stage
     runner.cancel()
     assert not out.exists() or not any(out.iterdir())
     assert len(bpy.data.objects) == 0 and len(bpy.data.actions) == 0

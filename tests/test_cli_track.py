@@ -26,7 +26,7 @@ def _track(clip, out, *extra):
 
 def test_track_writes_the_keypoints_file(sample_clip, tmp_path):
     out = tmp_path / "full"
-    r = _track(sample_clip, out)
+    r = _track(sample_clip, out, "--method", "features")
     assert r.returncode == 0, r.stderr
     doc = json.loads((out / "keypoints.json").read_text())
     assert doc["format"] == "depth_mocap.keypoints/1"
@@ -134,3 +134,27 @@ def test_track_dense_method_writes_the_same_files_plus_its_diagnostics(sample_cl
     # options that only the features method has are refused with a message
     r = _track(sample_clip, tmp_path / "x", "--method", "fused", "--no-solve")
     assert r.returncode == 2 and "--no-solve" in r.stderr
+
+
+def test_track_defaults_to_the_fused_method_with_debug_overlays(sample_clip, tmp_path):
+    out = tmp_path / "d"
+    r = _track(sample_clip, out, "--debug")
+    assert r.returncode == 0, r.stderr
+    assert "fused fitted" in r.stdout
+    with np.load(out / "poses.npz") as z:
+        assert str(z["method"]) == "fused" and z["pose_valid"].all()
+        n = len(z["time_s"])
+        assert set(np.unique(z["pose_source"])) <= {"init", "features", "no_elbows", "rest", "temporal", "mode", "sample"}
+    # the detector's overlays of the dense method, one per frame
+    pngs = sorted((out / "debug").glob("*.png"))
+    assert len(pngs) == n and pngs[0].name == "000000.png"
+    # the model's key-points against the sample's ground truth (measured 13 Dec: median 1.77 cm,
+    # p90 3.74 cm; the features method 3.92 / 11.89 cm)
+    gt = np.load(sample_clip / "ground_truth.npz")
+    e = np.linalg.norm(read_keypoints_json(out / "keypoints.json").points() - gt["keypoints_cam_m"], axis=2)
+    print(f"\nfused on the sample clip: median {100 * np.median(e):.2f} cm, p90 {100 * np.percentile(e, 90):.2f} cm")
+    assert np.median(e) < 0.022 and np.percentile(e, 90) < 0.045
+    # --no-solve alone is detection only (the features detector), whatever the default method
+    r = _track(sample_clip, tmp_path / "n", "--no-solve")
+    assert r.returncode == 0, r.stderr
+    assert not (tmp_path / "n" / "poses.npz").exists() and (tmp_path / "n" / "keypoints.json").exists()

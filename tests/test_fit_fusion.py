@@ -62,7 +62,10 @@ def test_fused_recovers_after_a_burst_of_corrupt_frames_where_icp_and_lpicp_do_n
               f"first frame under 5 cm: {int(back[0]) if back.size else None}")
     # measured 13 Dec: before the burst all 1.9 cm; after it plain ICP never gets under 5 cm again
     # (last 20 frames 58 cm); LP-ICP is back under 5 cm after 8 frames with the rig of 17:00 (lost for
-    # good with earlier rigs and detectors); fused under 5 cm from the 4th frame on (last 20: 2.4 cm)
+    # good with earlier rigs and detectors); fused under 5 cm from the 4th frame on (last 20: 2.4 cm).
+    # Re-measured in session 4 (girth from the chest width, highspy): before the burst 1.3 / 1.6 /
+    # 1.5 cm; ICP last 20 frames 68 cm; LP-ICP lost (21.7 cm); fused under 5 cm from the 3rd frame
+    # on, last 20 frames 2.3 cm
     for m in ("icp", "lpicp", "fused"):
         assert np.nanmedian(out[m][:a]) < 0.04, f"{m} does not even track before the burst"
     fused = out["fused"][b:]
@@ -73,3 +76,35 @@ def test_fused_recovers_after_a_burst_of_corrupt_frames_where_icp_and_lpicp_do_n
     assert np.nanmedian(fused[-20:]) < 0.05
     assert np.flatnonzero(fused < 0.05)[0] <= 10             # back on track within 10 frames
     assert np.nanmedian(fused[10:]) < 0.05
+
+
+def test_fused_with_two_posterior_modes_carries_them_and_recovers(swordplay_with_burst):
+    """DenseConfig(modes=2): the posterior keeps a second, distinct mode in the frames where tracking
+    is not steady (right after the burst), with normalised weights and the MAP first and heaviest,
+    and the tracker still re-acquires the subject."""
+    frames, res = swordplay_with_burst
+    a, b = BURST
+    cfg = DenseConfig(method="fused", modes=2)
+    tr = DenseTracker(res.intrinsics, cfg)
+    from depth_mocap.core.human.kinematics import forward_kinematics
+
+    two, med = 0, []
+    for index, time_s, depth in frames[: b + 40]:
+        f = tr.process(depth, time_s, index)
+        post = tr.posterior
+        if f.pose is None:
+            continue
+        assert 1 <= len(post) <= 2 and post[0][0] is tr.pose
+        w = np.array([p[1] for p in post])
+        assert abs(w.sum() - 1.0) < 1e-12 and w[0] == w.max()
+        if len(post) == 2:
+            two += 1
+            k0, k1 = (forward_kinematics(tr.model, p[0]).keypoints_m for p in post)
+            assert np.sqrt(np.mean(np.sum((k0 - k1) ** 2, axis=1))) > cfg.mode_separation_m
+        if index >= b:
+            med.append(np.median(np.linalg.norm(f.keypoints_m - res.keypoints_cam_m[index], axis=1)))
+    print(f"\nmodes=2: {two} frames with two modes; after the burst, last 20 frames {100 * np.median(med[-20:]):.1f} cm")
+    assert two > 0
+    assert np.median(med[-20:]) < 0.05
+    with pytest.raises(ConfigError):
+        DenseConfig(modes=0)

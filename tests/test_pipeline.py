@@ -8,16 +8,22 @@ import pytest
 
 from depth_mocap.core.errors import ClipFormatError, ConfigError, MocapError
 from depth_mocap.core.frames import T_world_cam_from_floor, default_T_world_cam
-from depth_mocap.core.pipeline import TRACK_OUTPUTS, TrackConfig, estimate_T_world_cam, load_outputs, track_job
+from depth_mocap.core.pipeline import (DEFAULT_METHOD, TRACK_OUTPUTS, TrackConfig, estimate_T_world_cam, load_outputs,
+                                     track_job)
 from depth_mocap.core.progress import drain
 
 
 @pytest.fixture(scope="module")
 def sample_outputs(sample_clip):
     stages = set()
-    out = drain(track_job(sample_clip, TrackConfig()), lambda p: stages.add(p.stage))
+    out = drain(track_job(sample_clip, TrackConfig(method="features")), lambda p: stages.add(p.stage))
     assert stages == {"detect", "solve"}
     return out
+
+
+def test_the_default_method_is_fused_and_detection_only_is_the_detector():
+    assert TrackConfig().method == DEFAULT_METHOD == "fused"
+    assert TrackConfig(solve=False).method == "features"
 
 
 def _up_and_height_error(T, T_true):

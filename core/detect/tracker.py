@@ -726,6 +726,20 @@ class KeypointDetector:
         self.calibration = combine(c.frames, prior_h, c.n_tpose, c.n_open)
 
 
+def no_person_message(n_frames: int, config: DetectConfig) -> str:
+    """What to tell the user when no frame of a clip showed a person."""
+    return (f"no person found in any of the {n_frames} frames; the subject must stand in view, "
+            f"{config.min_depth_m:g}-{config.max_depth_m:g} m from the camera, whole (or the upper body with "
+            "--body upper); 'depth-mocap track --no-solve --debug' shows what the detector saw")
+
+
+def write_overlay(det: KeypointDetector, out_dir: Path, index: int) -> None:
+    """The overlay of the detector's last frame as ``out_dir/<index:06d>.png``."""
+    ok, enc = cv2.imencode(".png", det.overlay())
+    if ok:
+        enc.tofile(out_dir / f"{index:06d}.png")
+
+
 def track_clip(clip, config: DetectConfig | None = None, debug_dir=None):
     """Detect key-points in every frame of ``clip`` (a :class:`~depth_mocap.core.clip.DepthClip`).
 
@@ -758,9 +772,7 @@ def track_clip(clip, config: DetectConfig | None = None, debug_dir=None):
         c = fk.diagnostics.get("config", "?")
         configs[c] = configs.get(c, 0) + 1
         if out_dir is not None:
-            ok, enc = cv2.imencode(".png", det.overlay())
-            if ok:
-                enc.tofile(out_dir / f"{i:06d}.png")
+            write_overlay(det, out_dir, i)
         yield Progress("detect", i + 1, n)
     cal = det.calibration
     diag = {"timing_s": totals, "frames_without_person": missing, "configs": configs,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -22,7 +23,11 @@ from ..keypoints import KeypointTrack
 from ..progress import Progress
 from .track import DenseConfig, DenseTracker
 
-__all__ = ["DenseResult", "dense_track_clip"]
+__all__ = ["DenseResult", "dense_track_clip", "NoPersonError"]
+
+
+class NoPersonError(ConfigError):
+    """No frame of the clip showed a person (so nothing could be tracked)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,13 +66,21 @@ class DenseResult:
         return s
 
 
-def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None):
+def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None, debug_dir=None):
     """Track ``clip`` (a :class:`~depth_mocap.core.clip.DepthClip`) with LP-ICP, plain ICP or the
     fusion. A generator: yields :class:`Progress` ("track", frames done, total), returns a
     :class:`DenseResult`. Raises :class:`ConfigError` if the subject is never found well enough to
-    initialise the model (a frame with head, shoulders and most key-points visible)."""
+    initialise the model (a frame with head, shoulders and most key-points visible). With
+    ``debug_dir`` the detector's overlay PNG of each frame is written there, as
+    :func:`~depth_mocap.core.detect.track_clip` writes it."""
     cfg = DenseConfig() if config is None else config
     tr = DenseTracker(clip.intrinsics, cfg, detect_config)
+    out_dir = None
+    if debug_dir is not None:
+        from ..detect.tracker import write_overlay
+
+        out_dir = Path(debug_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
     n = len(clip)
     ts = np.asarray(clip.timestamps_s, dtype=np.float64)
     frames, poses, fits, labs, hyps, srcs = [], [], [], [], [], []
@@ -84,9 +97,15 @@ def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None
         srcs.append(f.source)
         for k, v in f.timing_s.items():
             timing[k] = timing.get(k, 0.0) + v
+        if out_dir is not None:
+            write_overlay(tr.detector, out_dir, i)
         yield Progress("track", i + 1, n)
     seconds = time.perf_counter() - t_start
     valid = np.array([p is not None for p in poses])
+    if not any(f.person_found for f in frames):
+        from ..detect.tracker import no_person_message
+
+        raise NoPersonError(no_person_message(n, tr.detector.config))
     if not valid.any():
         raise ConfigError("the dense tracker never initialised: no frame showed the subject's head, shoulders "
                           "and most key-points; start the clip with the subject in full view (a T-pose is best)")

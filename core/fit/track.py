@@ -12,6 +12,7 @@ starts from a T-pose. ``method="icp"`` replaces the labeling by nearest-part cor
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -56,6 +57,11 @@ class DenseConfig:
     fused_fit_iterations: int = 3        # local optimisation of each hypothesis (Eq. 6.9), and of the MAP
     ik_iterations: int = 8               # C-CLIK steps of each key-point hypothesis (Eq. 6.6, Table 6.2)
     n_samples: int = 1                   # L2: samples of the last posterior (Sec. 6.3)
+    # M of Eq. 6.16-6.18: the posterior's modes carried to the next frame. 1 by default: measured 13 Dec
+    # on the three accuracy clips and the sample, M = 2 changed nothing on three and made the broad
+    # subject's clip worse (median 2.86 -> 3.15 cm, p90 8.9 -> 10.5 cm: the weaker mode widens the prior)
+    modes: int = 1
+    mode_separation_m: float = 0.04      # a mode this close (key-point RMS) to a stronger one merges into it
     sample_scale: float = 0.5            # their spread, a fraction of the prior's
     tracking_sigma_m: float = 0.02       # per-point noise of the tracking error (Eq. 6.11)
     independent_points: float = 50.0     # points treated as independent in Eq. 6.11 (the rest correlate)
@@ -70,6 +76,8 @@ class DenseConfig:
     fit: FitConfig = field(default_factory=FitConfig)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.modes, int) or not 1 <= self.modes <= 8:
+            raise ConfigError("DenseConfig.modes must be an int of 1-8")
         if self.method not in METHODS:
             raise ConfigError(f"DenseConfig.method must be one of {METHODS}, got {self.method!r}")
         if self.body not in ("full", "upper"):
@@ -86,7 +94,8 @@ class DenseFrame:
     ``keypoints_m`` (14, 3) model key-points (NaN without a pose), ``detection`` the detector's
     :class:`FrameKeypoints`, ``fit`` / ``labeling`` (None when not run), ``source`` ('init', 'fit',
     'none', or for ``fused`` the winning hypothesis: 'features', 'no_elbows', 'rest', 'temporal',
-    'sample'), ``timing_s`` per stage, ``hypotheses`` (fused)."""
+    'mode' (another mode of the last posterior), 'sample'), ``timing_s`` per stage, ``hypotheses``
+    (fused)."""
 
     pose: HumanPose | None
     keypoints_m: np.ndarray
@@ -209,6 +218,14 @@ class DenseTracker:
         self._rng = np.random.default_rng(0)
         self._frames_since_rest = 0
         self._last_error = 0.0
+        #: the posterior of the last frame (Eq. 6.17): [(mode pose mu_j, weight pi_j)], the MAP first
+        self._modes: list[tuple[HumanPose, float]] = []
+
+    @property
+    def posterior(self) -> list[tuple[HumanPose, float]]:
+        """The fused tracker's posterior after the last frame (Eq. 6.17): its modes and weights, the
+        MAP first (one mode while tracking is steady or with ``DenseConfig.modes == 1``)."""
+        return list(self._modes) if self._modes else ([] if self.pose is None else [(self.pose, 1.0)])
 
     def _dims(self, det: FrameKeypoints) -> BodyDimensions:
         """Segment lengths: limbs and shoulder / hip widths from the detector's T-pose / open-frame
@@ -316,7 +333,7 @@ class DenseTracker:
             pose = self._initialise(det)
             if pose is None:
                 return DenseFrame(None, nan, det, None, None, "none", timing)
-            self.pose, self._prev_pose = pose, None
+            self.pose, self._prev_pose, self._modes = pose, None, []
             kp = forward_kinematics(self.model, pose).keypoints_m
             return DenseFrame(pose, kp, det, None, None, "init", timing)
         cloud = person_cloud(*self.detector.last_segmentation(), self.config.max_points)
@@ -361,22 +378,55 @@ class DenseTracker:
             self._rest_solver = ClikSolver(self.model, dataclasses.replace(self.clik_config, init_iterations=0))
         return self._rest_solver.initialize(det.points_cam_m, vis)
 
-    def _log_prior(self, pose: HumanPose) -> float:
-        """log N(pose; last MAP, W) of Eq. 6.8 / 6.18 with a diagonal W."""
+    def _log_gauss(self, pose: HumanPose, ref: HumanPose) -> float:
+        """log N(pose; ref, W) up to its constant, diagonal W (Eq. 6.8's per-component term; the
+        modes' own covariances Lambda_j are left out: W dominates at tracking rates)."""
         c = self.config
-        ref = self.pose
         dp = np.linalg.norm(pose.root_pos_m - ref.root_pos_m) / c.prior_root_m
         dr = np.linalg.norm(log_so3(pose.R_world_pelvis @ ref.R_world_pelvis.T)) / c.prior_rot_rad
         dj = (pose.joint_angles_rad - ref.joint_angles_rad) / c.prior_joint_rad
         return -0.5 * float(dp ** 2 + dr ** 2 + (dj[self.model.active_dof[6:]] ** 2).sum())
 
+    def _log_prior(self, pose: HumanPose) -> float:
+        """log of the temporal prior of Eq. 6.8: sum_j pi_j N(pose; mu_j, W) over the last posterior's
+        modes (the MAP alone when there is one)."""
+        modes = self._modes or [(self.pose, 1.0)]
+        terms = np.array([math.log(max(w, 1e-300)) + self._log_gauss(pose, mu) for mu, w in modes])
+        top = float(terms.max())
+        return top + math.log(float(np.exp(terms - top).sum()))
+
     def _sample(self, rng: np.random.Generator) -> HumanPose:
-        c, ref = self.config, self.pose
+        """Sec. 6.3's density sampling: a component j ~ pi, then a pose around its mode mu_j."""
+        c = self.config
+        modes = self._modes or [(self.pose, 1.0)]
+        w = np.array([m[1] for m in modes])
+        ref = modes[int(rng.choice(len(modes), p=w / w.sum()))][0] if len(modes) > 1 else modes[0][0]
         s = c.sample_scale
         R = exp_so3(rng.normal(scale=s * c.prior_rot_rad / np.sqrt(3), size=3)) @ ref.R_world_pelvis
         q = self.model.clamp_joints(ref.joint_angles_rad + rng.normal(scale=s * c.prior_joint_rad, size=19) * 0.5)
         p = ref.root_pos_m + rng.normal(scale=s * c.prior_root_m / np.sqrt(3), size=3)
         return HumanPose(p, quat_wxyz_from_matrix(R), q)
+
+    def _posterior_modes(self, map_pose: HumanPose, map_lw: float, cands: list, full: bool) -> list:
+        """Eq. 6.16-6.18: the M dominant hypotheses of this frame (weights from their log weights,
+        which already hold the observation and the temporal prior), the refined MAP first; a
+        hypothesis whose key-points lie within ``mode_separation_m`` (RMS) of a stronger mode is the
+        same mode. While tracking is steady (not ``full``) the posterior is the MAP alone."""
+        c = self.config
+        modes = [(map_pose, map_lw)]
+        if full and c.modes > 1:
+            kps = [forward_kinematics(self.model, map_pose).keypoints_m]
+            for lw, pose in sorted(cands, key=lambda t: -t[0]):
+                if len(modes) >= c.modes:
+                    break
+                kp = forward_kinematics(self.model, pose).keypoints_m
+                if all(np.sqrt(np.mean(np.sum((kp - k) ** 2, axis=1))) > c.mode_separation_m for k in kps):
+                    modes.append((pose, lw))
+                    kps.append(kp)
+        lws = np.array([m[1] for m in modes])
+        w = np.exp(lws - lws.max())
+        w /= w.sum()
+        return [(m[0], float(wi)) for m, wi in zip(modes, w)]
 
     def _tracking_error(self, pose: HumanPose, P: np.ndarray) -> float:
         """Eq. 6.10 as an RMS: distances of the sampled depth points to the closest skin surface."""
@@ -397,6 +447,8 @@ class DenseTracker:
             starts.append(("rest", self._ik_hypothesis(self._rest_start(det), det)))
             self._frames_since_rest = 0
         starts.append(("temporal", pred))
+        if full:  # the other modes of the last posterior (zero-velocity dynamics, Eq. 6.8)
+            starts += [("mode", mu) for mu, _ in self._modes[1:]]
         for _ in range(c.n_samples if full else 0):
             starts.append(("sample", self._sample(self._rng)))
         timing["hypotheses"] = time.perf_counter() - t0
@@ -405,19 +457,21 @@ class DenseTracker:
         # coarse: every hypothesis refined and scored on a quarter of the points; fine: the MAP alone
         sel = np.arange(0, len(P), 4) if len(P) >= 200 else np.arange(len(P))
         t3 = time.perf_counter()
-        best, best_lw, rows = None, -np.inf, []
+        best, best_lw, rows, cands = None, -np.inf, [], []
         for name, start in starts:
             fit = self._fit(start, P[sel], lab[sel], det, c.fused_fit_iterations)   # Eq. 6.9
             err = self._tracking_error(fit.pose, P[sel])                           # Eq. 6.10
             # Eq. 6.11-6.13 (observation weight) re-weighted by the temporal prior (Eq. 6.18)
             lw = -c.independent_points * err ** 2 / (2.0 * c.tracking_sigma_m ** 2) + self._log_prior(fit.pose)
             rows.append((name, err, lw))
+            cands.append((lw, fit.pose))
             if lw > best_lw:
                 best, best_lw, best_name, best_err = fit, lw, name, err
         best = self._fit(best.pose, P, lab, det, c.fused_fit_iterations)
         best_err = self._tracking_error(best.pose, P)
         timing["fit"] = time.perf_counter() - t3
         self._last_error = best_err
+        self._modes = self._posterior_modes(best.pose, best_lw, cands, full)
         self._prev_pose, self.pose = self.pose, best.pose
         kp = forward_kinematics(self.model, best.pose).keypoints_m
         return DenseFrame(best.pose, kp, det, best, lab_res, best_name, timing, tuple(rows))
