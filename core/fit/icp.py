@@ -130,8 +130,9 @@ def fit_pose(model: HumanModel, skin: SkinModel, pose: HumanPose, points_m: np.n
         kp_t = np.nan_to_num(kp_t)
     it, converged = 0, False
     rms, inl = float("nan"), 0.0
+    tables = skin.match_tables(lab)                                        # the labels stay fixed
     for it in range(1, cfg.iterations + 1):
-        m = skin.match(st, P, lab)
+        m = skin.match(st, P, lab, tables)
         r = m.distance_m                                                   # n^T (p - v), point-to-plane
         ok = np.abs(r) < cfg.outlier_m
         inl = float(ok.mean()) if len(ok) else 0.0
@@ -192,7 +193,7 @@ def fit_pose(model: HumanModel, skin: SkinModel, pose: HumanPose, points_m: np.n
         if moved < cfg.tol_m:
             converged = True
             break
-    m = skin.match(st, P, lab) if len(P) else None
+    m = skin.match(st, P, lab, tables) if len(P) else None
     if m is not None:
         ok = np.abs(m.distance_m) < cfg.outlier_m
         inl = float(ok.mean())

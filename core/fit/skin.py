@@ -226,25 +226,31 @@ class SkinModel:
             object.__setattr__(self, "_pp", cached)
         return cached
 
-    def match(self, state: KinematicState, points_m: np.ndarray, labels: np.ndarray) -> SurfaceMatch:
+    def match_tables(self, labels: np.ndarray) -> tuple:
+        """What :meth:`match` looks up per point from ``labels`` alone (primitive indices, half
+        extents, radii, row numbers): computed once when the labels stay fixed over many calls."""
+        lab = np.asarray(labels, dtype=np.int64).reshape(-1)
+        idx = self._part_primitives()[lab]                                 # (N, K)
+        return idx, self.half_u_m[idx], self.half_v_m[idx], self.radius_m[idx], np.arange(len(lab))
+
+    def match(self, state: KinematicState, points_m: np.ndarray, labels: np.ndarray,
+              tables: tuple | None = None) -> SurfaceMatch:
         """Closest surface point of each data point on the part ``labels`` (N,) names (Sec. 5.2.3:
         correspondences restricted to the labelled body part); only the primitives of each point's
-        own part are evaluated."""
+        own part are evaluated. ``tables``: :meth:`match_tables` of these labels (the same result)."""
         p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
-        lab = np.asarray(labels, dtype=np.int64).reshape(-1)
+        idx, hu, hv, rad, n_idx = self.match_tables(labels) if tables is None else tables
         c, u, v = self.world(state)
-        idx = self._part_primitives()[lab]                                 # (N, K)
-        cI, uI, vI = c[idx], u[idx], v[idx]
-        hu, hv = self.half_u_m[idx], self.half_v_m[idx]
+        G = np.stack((c, u, v), axis=1)[idx]                               # one gather: (N, K, 3, 3)
+        cI, uI, vI = G[:, :, 0], G[:, :, 1], G[:, :, 2]
         d = p[:, None, :] - cI
         su = np.minimum(np.maximum(np.einsum("nkc,nkc->nk", d, uI), -hu), hu)
         sv = np.minimum(np.maximum(np.einsum("nkc,nkc->nk", d, vI), -hv), hv)
         q = cI + su[..., None] * uI + sv[..., None] * vI
         r = p[:, None, :] - q
         dist = np.sqrt(np.einsum("nkc,nkc->nk", r, r))
-        sd = dist - self.radius_m[idx]
+        sd = dist - rad
         j = np.argmin(np.abs(sd), axis=1)
-        n_idx = np.arange(len(p))
         k = idx[n_idx, j]
         qk, dk = q[n_idx, j], dist[n_idx, j]
         nrm = (p - qk) / np.maximum(dk, 1e-9)[:, None]
