@@ -302,3 +302,27 @@ def test_limb_norm_helpers_equal_numpy_norm():
         D = X[None, :, :] - X[: min(5, len(X)), None, :]
         assert np.array_equal(np.sqrt(np.add.reduce(D * D, axis=2)), np.linalg.norm(D, axis=2))
     assert math.isnan(_vnorm(np.array([np.nan, 0.0, 1.0])))
+
+
+def test_capsule_distance_equals_the_segment_by_segment_form():
+    """All segments of a chain at once give the numbers of one segment at a time."""
+    from depth_mocap.core.detect.limbs import capsule_distance
+
+    def plain(u, v, pts, radii):
+        best = np.full(u.shape, np.inf)
+        for a, b, r in zip(pts[:-1], pts[1:], radii):
+            ab = b - a
+            L2 = float(ab @ ab)
+            t = np.zeros(u.shape) if L2 < 1e-9 else np.clip(((u - a[0]) * ab[0] + (v - a[1]) * ab[1]) / L2, 0.0, 1.0)
+            best = np.minimum(best, np.hypot(u - (a[0] + t * ab[0]), v - (a[1] + t * ab[1])) - r)
+        return np.maximum(best, 0.0)
+
+    rng = np.random.default_rng(5)
+    for k in range(200):
+        n = int(rng.integers(1, 3000))
+        u, v = rng.uniform(-5, 80, n), rng.uniform(-5, 80, n)
+        pts = rng.uniform(0, 70, (4, 2))
+        if k % 7 == 0:
+            pts[2] = pts[1]  # a zero-length segment
+        radii = rng.uniform(0.5, 6, 3)
+        np.testing.assert_array_equal(capsule_distance(u, v, pts, radii), plain(u, v, pts, radii))

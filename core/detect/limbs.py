@@ -141,17 +141,16 @@ def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.nd
 
     pts: (K, 2) chain vertices; radii: (K - 1,) segment half widths (px).
     """
-    best = np.full(u.shape, np.inf)
-    for a, b, r in zip(pts[:-1], pts[1:], radii):
-        ab = b - a
-        L2 = float(ab @ ab)
-        if L2 < 1e-9:
-            t = np.zeros(u.shape)
-        else:
-            t = np.clip(((u - a[0]) * ab[0] + (v - a[1]) * ab[1]) / L2, 0.0, 1.0)
-        d = np.hypot(u - (a[0] + t * ab[0]), v - (a[1] + t * ab[1])) - r
-        best = np.minimum(best, d)
-    return np.maximum(best, 0.0)
+    pts = np.asarray(pts, dtype=np.float64)
+    a = pts[:-1]
+    ab = pts[1:] - a                                          # (S, 2), all segments at once
+    L2 = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
+    short = L2 < 1e-9                                         # a point, not a segment: t = 0
+    uu, vv = u[..., None], v[..., None]
+    t = np.clip(((uu - a[:, 0]) * ab[:, 0] + (vv - a[:, 1]) * ab[:, 1]) / np.where(short, 1.0, L2), 0.0, 1.0)
+    t[..., short] = 0.0
+    d = np.hypot(uu - (a[:, 0] + t * ab[:, 0]), vv - (a[:, 1] + t * ab[:, 1])) - np.asarray(radii, np.float64)
+    return np.maximum(d.min(axis=-1), 0.0)
 
 
 @dataclass(eq=False)
