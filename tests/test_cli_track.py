@@ -144,7 +144,8 @@ def test_track_defaults_to_the_fused_method_with_debug_overlays(sample_clip, tmp
     with np.load(out / "poses.npz") as z:
         assert str(z["method"]) == "fused" and z["pose_valid"].all()
         n = len(z["time_s"])
-        assert set(np.unique(z["pose_source"])) <= {"init", "features", "no_elbows", "rest", "temporal", "mode", "sample"}
+        sources = {"init", "features", "no_elbows", "rest", "temporal", "mode", "sample"}
+        assert set(np.unique(z["pose_source"])) <= sources
     # the detector's overlays of the dense method, one per frame
     pngs = sorted((out / "debug").glob("*.png"))
     assert len(pngs) == n and pngs[0].name == "000000.png"

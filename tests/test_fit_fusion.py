@@ -103,7 +103,8 @@ def test_fused_with_two_posterior_modes_carries_them_and_recovers(swordplay_with
             assert np.sqrt(np.mean(np.sum((k0 - k1) ** 2, axis=1))) > cfg.mode_separation_m
         if index >= b:
             med.append(np.median(np.linalg.norm(f.keypoints_m - res.keypoints_cam_m[index], axis=1)))
-    print(f"\nmodes=2: {two} frames with two modes; after the burst, last 20 frames {100 * np.median(med[-20:]):.1f} cm")
+    print(f"\nmodes=2: {two} frames with two modes; after the burst, last 20 frames "
+          f"{100 * np.median(med[-20:]):.1f} cm")
     assert two > 0
     assert np.median(med[-20:]) < 0.05
     with pytest.raises(ConfigError):
