@@ -334,3 +334,26 @@ def test_girth_of_simulated_subjects_from_their_tpose(height, girth):
     g = girth_from_calibration(det.calibration)
     print(f"\ngirth {girth}: estimated {g:.3f}")
     assert abs(g - girth) < 0.12 * girth
+
+
+@pytest.mark.parametrize("method", ["lpicp", "fused"])
+def test_upper_body_mode_fits_the_upper_body_only(sample_clip, method):
+    """--body upper: the 4-part model (no legs) is fitted to the points above the waist only. Measured
+    13 Dec on the sample clip, head / waist / shoulders / elbows / wrists: lpicp 1.99 / 7.28 cm
+    median / p90, fused 1.96 / 5.99 (with the legs' points in the cloud: 34.85 / 48.97 and 4.14 /
+    9.70; the features method 3.68 / 12.27)."""
+    from depth_mocap.core.clip import open_clip
+    from depth_mocap.core.detect import DetectConfig
+    from depth_mocap.core.fit import dense_track_clip
+    from depth_mocap.core.progress import drain
+
+    gt = np.load(sample_clip / "ground_truth.npz")["keypoints_cam_m"][:, :8]
+    with open_clip(sample_clip) as clip:
+        r = drain(dense_track_clip(clip, DenseConfig(method=method, body="upper"), DetectConfig(body="upper")))
+    kp = r.solve.keypoints_m
+    e = np.linalg.norm(kp[:, :8] - gt, axis=2)
+    print(f"\n{method} upper body on the sample: median {100 * np.median(e):.2f} cm, "
+          f"p90 {100 * np.percentile(e, 90):.2f} cm")
+    assert np.median(e) < 0.025 and np.percentile(e, 90) < 0.09
+    with pytest.raises(ConfigError):
+        DenseConfig(upper_cut_m=-1.0)

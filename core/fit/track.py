@@ -53,6 +53,7 @@ class DenseConfig:
     min_init_keypoints: int = 9          # visible key-points needed to initialise from C-CLIK
     feature_costs: bool = True           # detected limbs also propose labels (see feature_part_distances)
     anchor_weight: float = 0.0           # detected head / trunk key-points in the fit (0 = dense only, the thesis)
+    upper_cut_m: float = 0.10            # upper-body mode: points more than this below the waist are left out
     # fusion (Ch. 6)
     fused_fit_iterations: int = 3        # local optimisation of each hypothesis (Eq. 6.9), and of the MAP
     ik_iterations: int = 8               # C-CLIK steps of each key-point hypothesis (Eq. 6.6, Table 6.2)
@@ -86,6 +87,8 @@ class DenseConfig:
             raise ConfigError("DenseConfig.max_points must be an int of at least 50")
         if not 0.0 <= self.velocity_prediction <= 1.0:
             raise ConfigError("DenseConfig.velocity_prediction must lie in [0, 1]")
+        if not (np.isfinite(self.upper_cut_m) and self.upper_cut_m >= 0):
+            raise ConfigError("DenseConfig.upper_cut_m must be a distance of 0 m or more")
 
 
 @dataclass(frozen=True, eq=False)
@@ -337,6 +340,8 @@ class DenseTracker:
             kp = forward_kinematics(self.model, pose).keypoints_m
             return DenseFrame(pose, kp, det, None, None, "init", timing)
         cloud = person_cloud(*self.detector.last_segmentation(), self.config.max_points)
+        if cloud is not None and self.config.body == "upper":
+            cloud = self._upper_body_points(cloud)
         if cloud is None or len(cloud) < 30:
             kp = forward_kinematics(self.model, self.pose).keypoints_m
             return DenseFrame(self.pose, kp, det, None, None, "none", timing)
@@ -351,6 +356,19 @@ class DenseTracker:
         self._prev_pose, self.pose = self.pose, fit.pose
         kp = forward_kinematics(self.model, fit.pose).keypoints_m
         return DenseFrame(fit.pose, kp, det, fit, lab_res, "fit", timing)
+
+    def _upper_body_points(self, cloud: PersonCloud) -> PersonCloud:
+        """Upper-body mode: the subject's points above ``upper_cut_m`` below the last pose's waist
+        (along its trunk axis). The model has no legs there, so the legs' points would otherwise be
+        labelled torso or arm and pull the fit down."""
+        kp = forward_kinematics(self.model, self.pose).keypoints_m
+        waist = kp[K["waist"]]
+        up = 0.5 * (kp[K["left_shoulder"]] + kp[K["right_shoulder"]]) - waist
+        n = float(np.linalg.norm(up))
+        if not np.isfinite(n) or n < 1e-6:
+            return cloud
+        keep = (cloud.points_m - waist) @ (up / n) > -self.config.upper_cut_m
+        return PersonCloud(cloud.points_m[keep], cloud.pixel[keep], cloud.shape)
 
     def _thin(self, P: np.ndarray, labels: np.ndarray):
         if len(P) > self.config.fit_points:
