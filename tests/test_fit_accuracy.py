@@ -75,3 +75,34 @@ def test_dense_methods_against_features_on_simulated_clips(results):
     for name, r in results.items():
         assert np.nanmedian(r["fused"]) < 0.033, name
         assert np.nanpercentile(r["fused"], 90) < 0.10, name
+
+
+PRESETS = (("sr3000", 1.0), ("kinect_v1", 0.5), ("kinect_v2", 1.0), ("azure_nfov", 1.0))
+SHAPES = (("short_slim", 1.55, 0.85), ("medium", 1.75, 1.0), ("tall_broad", 1.92, 1.3))
+MOTIONS = (("punch", "02_05", 210, 330), ("swordplay", "02_07", 180, 300))
+
+
+def test_fused_over_the_camera_presets_and_body_shapes():
+    """The default method on every camera preset with every body shape (1 s of motion after the
+    T-pose; the motion alternates). Measured 13 Dec: medians 1.4-3.6 cm (worst: Kinect v2, tall
+    broad subject, punch), pooled 2.04 cm (p90 6.72 cm); per clip p90 3.6-16.7 cm."""
+    if _CMU_MISSING:
+        pytest.skip(_CMU_MISSING)
+    rows, pooled = [], []
+    for i, (cam, scale) in enumerate(PRESETS):
+        for j, (shape, height, girth) in enumerate(SHAPES):
+            motion_name, take, a, b = MOTIONS[(i + j) % len(MOTIONS)]
+            cfg = SimulationConfig(camera=cam, scale=scale, subject=BodyShape.from_height(height, girth), fps=30.0,
+                                   tpose_hold_s=0.5, tpose_blend_s=0.5, seed=0)
+            clip, res = simulate_in_memory(S.cmu_window(take, a, b), cfg)
+            r = drain(dense_track_clip(clip, DenseConfig(method="fused")))
+            e = np.linalg.norm(r.solve.keypoints_m - res.keypoints_cam_m, axis=2)
+            assert np.isfinite(e[1:]).all()
+            rows.append((cam, shape, motion_name, float(np.median(e)), float(np.percentile(e, 90))))
+            pooled.append(e.ravel())
+    print("\n" + "\n".join(f"{c:10s} {s:10s} {m:9s} fused median {100 * md:.1f} cm, p90 {100 * p9:.1f} cm"
+                           for c, s, m, md, p9 in rows))
+    allp = np.concatenate(pooled)
+    print(f"pooled: median {100 * np.median(allp):.2f} cm, p90 {100 * np.percentile(allp, 90):.2f} cm")
+    assert np.median(allp) < 0.025
+    assert max(r[3] for r in rows) < 0.04
