@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RobotModelError
-from .model import Geometry, Joint, Link, RobotModel, rotation_about_axis
+from .model import Geometry, Joint, Link, RobotModel, read_xml_root, rotation_about_axis
 
 __all__ = ["load_mjcf"]
 
@@ -195,16 +195,7 @@ def load_mjcf(path: str | os.PathLike) -> RobotModel:
     Raises RobotModelError for a malformed file, an unknown or unsupported joint type (ball),
     a missing mesh file or unknown default class.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise RobotModelError(f"MJCF file {p} does not exist")
-    try:
-        root = ET.parse(p).getroot()
-    except ET.ParseError as exc:
-        line, col = getattr(exc, "position", (0, 0))
-        raise RobotModelError(f"{p} is not well-formed XML (line {line}, column {col}): {exc}; fix the file") from None
-    if root.tag != "mujoco":
-        raise RobotModelError(f"{p}: the root element is <{root.tag}>, not <mujoco>; is this an MJCF file?")
+    p, root = read_xml_root(path, "mujoco", "MJCF")
     if root.find(".//include") is not None:
         raise RobotModelError(f"{p}: <include> is not supported; merge the included file into one MJCF file")
     ctx = _Ctx(p, root)

@@ -22,8 +22,11 @@ Mimic joints follow ``q_mimic = multiplier * q_master + offset``.
 from __future__ import annotations
 
 import math
+import os
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
@@ -515,3 +518,21 @@ class RobotModel:
                 for y in members[b]:
                     out.add((min(x, y), max(x, y)))
         return frozenset(out)
+
+
+def read_xml_root(path: str | os.PathLike, root_tag: str, kind: str) -> tuple[Path, ET.Element]:
+    """(path, root element) of a robot description file of ``kind`` ('URDF', 'MJCF') whose root
+    element must be ``root_tag``; RobotModelError for a missing file, malformed XML or another root."""
+    p = Path(path)
+    if not p.is_file():
+        raise RobotModelError(f"{kind} file {p} does not exist")
+    try:
+        root = ET.parse(p).getroot()
+    except ET.ParseError as exc:
+        line, col = getattr(exc, "position", (0, 0))
+        raise RobotModelError(f"{p} is not well-formed XML (line {line}, column {col}): {exc}; fix the file") from None
+    if root.tag != root_tag:
+        article = "an" if kind[0] in "AEFHILMNORSX" else "a"  # spelled-out initialisms: an MJCF, a URDF
+        raise RobotModelError(f"{p}: the root element is <{root.tag}>, not <{root_tag}>; "
+                              f"is this {article} {kind} file?")
+    return p, root

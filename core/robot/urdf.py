@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RobotModelError
-from .model import Geometry, Joint, Link, Mimic, RobotModel, transform_from_xyz_rpy
+from .model import Geometry, Joint, Link, Mimic, RobotModel, read_xml_root, transform_from_xyz_rpy
 
 __all__ = ["load_urdf", "resolve_mesh_uri", "example_robot_data_dir", "example_robot_path"]
 
@@ -166,11 +166,6 @@ def _geometry(el: ET.Element, what: str, base_dir: Path, package_dirs, materials
     raise RobotModelError(f"{what}: unknown geometry <{tag}>; use box, cylinder, sphere, capsule or mesh")
 
 
-def _parse_error(path, exc: ET.ParseError) -> RobotModelError:
-    line, col = getattr(exc, "position", (0, 0))
-    return RobotModelError(f"{path} is not well-formed XML (line {line}, column {col}): {exc}; fix the file")
-
-
 def load_urdf(path: str | os.PathLike, package_dirs=None) -> RobotModel:
     """Load a URDF file into a :class:`RobotModel` (joint order: the file's).
 
@@ -178,15 +173,7 @@ def load_urdf(path: str | os.PathLike, package_dirs=None) -> RobotModel:
     Raises RobotModelError for an unreadable or malformed file, an unknown joint type, a
     missing mesh, or links and joints that do not form a tree.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise RobotModelError(f"URDF file {p} does not exist")
-    try:
-        root = ET.parse(p).getroot()
-    except ET.ParseError as exc:
-        raise _parse_error(p, exc) from None
-    if root.tag != "robot":
-        raise RobotModelError(f"{p}: the root element is <{root.tag}>, not <robot>; is this a URDF file?")
+    p, root = read_xml_root(path, "robot", "URDF")
     base_dir = p.parent
     name = root.get("name") or p.stem
     materials: dict[str, tuple] = {}
