@@ -25,8 +25,8 @@ from .frames import T_world_cam_from_floor, default_T_world_cam
 from .keypoints import KeypointTrack, read_keypoints_json
 from .progress import Job, Progress
 
-__all__ = ["TRACK_OUTPUTS", "METHODS", "DEFAULT_METHOD", "TrackConfig", "TrackOutputs", "track_job", "load_outputs",
-           "estimate_T_world_cam"]
+__all__ = ["TRACK_OUTPUTS", "METHODS", "DEFAULT_METHOD", "TrackConfig", "TrackOutputs", "track_job",
+           "load_outputs", "estimate_T_world_cam"]
 
 TRACK_OUTPUTS = ("keypoints.json", "detections.json", "poses.npz", "animation.bvh")
 METHODS = ("features", "lpicp", "icp", "fused")

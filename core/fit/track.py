@@ -408,8 +408,9 @@ class DenseTracker:
     def _log_prior(self, pose: HumanPose) -> float:
         """log of the temporal prior of Eq. 6.8: sum_j pi_j N(pose; mu_j, W) over the last posterior's
         modes (the MAP alone when there is one)."""
-        modes = self._modes or [(self.pose, 1.0)]
-        terms = np.array([math.log(max(w, 1e-300)) + self._log_gauss(pose, mu) for mu, w in modes])
+        if len(self._modes) <= 1:  # one mode: the last MAP (the same number as the sum below)
+            return self._log_gauss(pose, self.pose)
+        terms = np.array([math.log(max(w, 1e-300)) + self._log_gauss(pose, mu) for mu, w in self._modes])
         top = float(terms.max())
         return top + math.log(float(np.exp(terms - top).sum()))
 
