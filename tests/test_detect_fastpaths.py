@@ -326,3 +326,143 @@ def test_capsule_distance_equals_the_segment_by_segment_form():
             pts[2] = pts[1]  # a zero-length segment
         radii = rng.uniform(0.5, 6, 3)
         np.testing.assert_array_equal(capsule_distance(u, v, pts, radii), plain(u, v, pts, radii))
+
+
+# -- segmentation and grid fast paths (compared with the plain numpy forms they replace) ----------------
+def _reference_block_reduce(d, k):
+    """The grid reduction written with np.where and a k x k erosion, as before the speed work."""
+    h, w = d.shape[0] // k, d.shape[1] // k
+    d = np.ascontiguousarray(d[: h * k, : w * k])
+    valid = d > 0
+    zi = np.where(valid, d, np.float32(1e6))
+    mn = cv2.erode(zi, np.ones((k, k), np.uint8), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)[::k, ::k]
+    mn_up = cv2.resize(mn, (w * k, h * k), interpolation=cv2.INTER_NEAREST)
+    keep = valid & (d < mn_up + np.float32(0.08))
+    s = cv2.resize(np.where(keep, d, np.float32(0)), (w, h), interpolation=cv2.INTER_AREA)
+    n = cv2.resize(keep.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    frac = cv2.resize(valid.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    out = np.zeros((h, w), np.float32)
+    ok = (frac * 3 >= 1 - 1e-6) & (n > 0)
+    out[ok] = s[ok] / n[ok]
+    return out
+
+
+def _messy_depth(rng, h, w):
+    d = (rng.random((h, w)) * 9 - 1).astype(np.float32)
+    sel = rng.random((h, w))
+    d[sel < 0.1] = np.nan
+    d[(sel >= 0.1) & (sel < 0.13)] = np.inf
+    d[(sel >= 0.13) & (sel < 0.16)] = -np.inf
+    d[(sel >= 0.16) & (sel < 0.3)] = 0.0
+    d[(sel >= 0.3) & (sel < 0.33)] = -0.0
+    return d
+
+
+def test_block_reduce_and_sanitize_equal_the_plain_forms_on_any_input():
+    from depth_mocap.core.detect.grid import _block_reduce
+
+    rng = np.random.default_rng(21)
+    for trial in range(150):
+        h, w = (int(x) for x in rng.integers(4, 50, 2))
+        d = _messy_depth(rng, h, w)
+        smooth = cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), 2) * 4  # coherent regions
+        smooth[smooth < 1.5] = 0
+        for src in (d, smooth):
+            for k in (2, 3, 4):
+                if min(h, w) >= k:
+                    want, got = _reference_block_reduce(src, k), _block_reduce(src, k)
+                    assert got.dtype == np.float32 and np.array_equal(got, want, equal_nan=True), (trial, k)
+            for arr in (src, src.astype(np.float64)):
+                want = np.array(arr, dtype=np.float32, copy=True)
+                want[~((want >= 0.3) & (want <= 7.0))] = 0.0
+                before = arr.copy()
+                got = sanitize_depth(arr, 0.3, 7.0)
+                assert got.dtype == np.float32 and np.array_equal(got, want)
+                assert np.array_equal(np.signbit(got), np.signbit(want))
+                assert np.array_equal(arr, before, equal_nan=True)  # the input is left alone
+
+
+def test_normals_and_plane_fit_equal_np_cross_and_np_cov():
+    from depth_mocap.core.detect import segment as S
+
+    rng = np.random.default_rng(22)
+    for trial in range(60):
+        h, w = (int(x) for x in rng.integers(8, 40, 2))
+        P = rng.normal(0, 1, (h, w, 3)).astype(np.float32)
+        valid = rng.random((h, w)) > 0.2
+        P[trial % 3 == 0] = 0.0  # some rows of zero points: zero normals
+        for step in (1, 2, 3):
+            # whole-image normals against np.cross / np.linalg.norm (Eq. 3.7, 3.8)
+            n, ok = S.surface_normals(P, valid, step)
+            s = step
+            if h > 2 * s and w > 2 * s:
+                c = np.cross(P[2 * s:, s:-s] - P[:-2 * s, s:-s], P[s:-s, 2 * s:] - P[s:-s, :-2 * s])
+                nrm = np.linalg.norm(c, axis=-1)
+                assert np.array_equal(n[s:-s, s:-s], c / np.maximum(nrm, 1e-12)[..., None])
+                okc = (valid[2 * s:, s:-s] & valid[:-2 * s, s:-s] & valid[s:-s, 2 * s:] & valid[s:-s, :-2 * s]
+                       & valid[s:-s, s:-s] & (nrm > 1e-12))
+                assert np.array_equal(ok[s:-s, s:-s], okc) and not ok[:s].any() and not ok[:, -s:].any()
+            # normals at chosen pixels, some near or beyond the border
+            vs = rng.integers(-2, h + 2, 50)
+            us = rng.integers(-2, w + 2, 50)
+            vs, us = np.clip(vs, 0, h - 1), np.clip(us, 0, w - 1)
+            got_n, got_ok = S.normals_at(P, valid, vs, us, step)
+            inb = (vs >= s) & (vs < h - s) & (us >= s) & (us < w - s)
+            v, u = np.where(inb, vs, s), np.where(inb, us, s)
+            want_ok = inb & valid[v + s, u] & valid[v - s, u] & valid[v, u + s] & valid[v, u - s]
+            c = np.cross(P[v + s, u] - P[v - s, u], P[v, u + s] - P[v, u - s])
+            nrm = np.linalg.norm(c, axis=1)
+            want_ok &= nrm > 1e-12
+            assert np.array_equal(got_ok, want_ok)
+            assert np.array_equal(got_n, c / np.maximum(nrm, 1e-12)[:, None])
+        # the plane fit against np.mean / np.cov
+        pts = rng.normal(0, 1, (int(rng.integers(3, 3000)), 3)) * [2.0, 0.05, 3.0] + rng.normal(0, 2, 3)
+        hint = np.array([0.0, -1.0, 0.0])
+        c0 = pts.mean(axis=0)
+        wv, V = np.linalg.eigh(np.cov((pts - c0).T))
+        nn = V[:, 0] if V[:, 0] @ hint >= 0 else -V[:, 0]
+        got_n, got_d = S._fit_plane(pts, hint)
+        assert np.array_equal(got_n, nn / np.linalg.norm(nn)) and got_d == float(-nn @ c0)
+
+
+def test_template_rasterisation_equals_the_vector_form():
+    from depth_mocap.core.detect.body import BodyCalibration
+    from depth_mocap.core.detect.template import HNTTemplate, _neck_widths, _waist_dims
+
+    def reference_polygons(t):
+        p, a, b, T = t.params, t.axis, t.side, t.shoulder_mid
+        wT, hT = p[3], p[4]
+        torso = np.array([T - b * wT / 2, T + b * wT / 2, T + b * wT / 2 - a * hT, T - b * wT / 2 - a * hT])
+        nh = float(p[9])
+        wn1, wn2 = _neck_widths(wT, t.calib)
+        neck = np.array([T - b * wn2 / 2, T + b * wn2 / 2, T + b * wn1 / 2 + a * nh, T - b * wn1 / 2 + a * nh])
+        W, aw = t.waist, t.waist_axis
+        bw = np.array([-aw[1], aw[0]])
+        ww1, ww2, hw = _waist_dims(wT, t.calib, t.px_per_m, t.fore)
+        waist = np.array([W - bw * ww1 / 2, W + bw * ww1 / 2, W + bw * ww2 / 2 - aw * hw, W - bw * ww2 / 2 - aw * hw])
+        hc = t.head_centre
+        return {"torso": torso, "neck": neck, "waist": waist, "head": np.array([hc[0], hc[1], p[7]])}
+
+    rng = np.random.default_rng(23)
+    calib = BodyCalibration.from_height(1.75)
+    for trial in range(300):
+        prm = np.array([rng.uniform(10, 50), rng.uniform(10, 40), rng.normal(0, 0.4), rng.uniform(8, 20),
+                        rng.uniform(10, 25), rng.normal(0, 0.3), rng.uniform(3, 8), rng.uniform(2, 6),
+                        rng.normal(0, 0.3), rng.uniform(0.5, 4)])
+        if trial % 7 == 0:
+            prm[:2] = np.round(prm[:2] * 2) / 2  # half-pixel positions: rounding ties
+        t = HNTTemplate(prm, 0.0, True, float(rng.uniform(20, 60)), calib, fore=float(rng.uniform(0.5, 1)))
+        want = reference_polygons(t)
+        got = t.polygons()
+        assert all(np.array_equal(got[k], want[k]) and got[k].dtype == want[k].dtype for k in want)
+        shape = (60, 70)
+        parts = t.rasterize(shape)
+        for name in ("torso", "neck", "waist"):
+            m = np.zeros(shape, np.uint8)
+            cv2.fillConvexPoly(m, np.round(want[name] * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+            assert parts[name].dtype == bool and np.array_equal(parts[name], m.astype(bool)), (trial, name)
+        m = np.zeros(shape, np.uint8)
+        hx, hy, r = want["head"]
+        cv2.circle(m, (int(round(hx * 16)), int(round(hy * 16))), int(round(r * 16)), 1, -1, shift=4)
+        assert np.array_equal(parts["head"], m.astype(bool))
+        assert np.array_equal(parts["trunk"], parts["torso"] | parts["neck"] | parts["waist"] | parts["head"])

@@ -20,10 +20,13 @@ __all__ = ["WorkGrid", "GridCamera", "reduce_factor", "sanitize_depth"]
 
 def sanitize_depth(depth_m: np.ndarray, min_depth_m: float, max_depth_m: float) -> np.ndarray:
     """(H, W) float32 copy with NaN / inf / negative / out-of-volume values set to 0 (Sec. 3.2.2)."""
-    d = np.array(depth_m, dtype=np.float32, copy=True)
+    d = np.asarray(depth_m, dtype=np.float32)  # compared in float32, as the values are kept
     # one test for everything: NaN fails both comparisons, +-inf one of them
-    d[~((d >= min_depth_m) & (d <= max_depth_m))] = 0.0
-    return d
+    ok = d >= min_depth_m
+    ok &= d <= max_depth_m
+    out = np.zeros(d.shape, np.float32)  # a new array: the input is never modified
+    np.copyto(out, d, where=ok)
+    return out
 
 
 def reduce_factor(intr: Intrinsics, depth_ref_m: float, grid_m: float) -> int:
@@ -40,10 +43,13 @@ def _block_reduce(d: np.ndarray, k: int) -> np.ndarray:
     h, w = d.shape[0] // k, d.shape[1] // k
     d = np.ascontiguousarray(d[: h * k, : w * k])
     valid = d > 0
-    zi = np.where(valid, d, np.float32(1e6))
-    mn = cv2.erode(zi, np.ones((k, k), np.uint8), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)[::k, ::k]
+    # np.where(valid, d, 1e6), cheaper: fmax(d, 0) = d where valid, fmax(d, 1e6) = 1e6 elsewhere
+    # (d <= 0, or NaN: fmax takes the other operand)
+    zi = np.fmax(d, np.float32(1e6) * ~valid)
+    mn = cv2.erode(zi, _box(k), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)[::k, ::k]
     mn_up = cv2.resize(mn, (w * k, h * k), interpolation=cv2.INTER_NEAREST)
-    keep = valid & (d < mn_up + np.float32(0.08))
+    keep = d < mn_up + np.float32(0.08)
+    keep &= valid
     s = cv2.resize(np.where(keep, d, np.float32(0)), (w, h), interpolation=cv2.INTER_AREA)
     n = cv2.resize(keep.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
     frac = cv2.resize(valid.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
@@ -51,6 +57,17 @@ def _block_reduce(d: np.ndarray, k: int) -> np.ndarray:
     ok = (frac * 3 >= 1 - 1e-6) & (n > 0)
     out[ok] = s[ok] / n[ok]
     return out
+
+
+_BOXES: dict = {}
+
+
+def _box(k: int) -> np.ndarray:
+    """The k x k structuring element of ones (cached per k)."""
+    b = _BOXES.get(k)
+    if b is None:
+        b = _BOXES[k] = np.ones((k, k), np.uint8)
+    return b
 
 
 @dataclass(frozen=True)

@@ -497,6 +497,20 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     return out
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors (the same products and differences) without its overhead."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+#: the 36 candidate angles of the elbow circle in :func:`_elbow_ik`, and the reference axes
+_IK_ANGLES = np.linspace(0, 2 * np.pi, 36, endpoint=False)
+_IK_COS, _IK_SIN = np.cos(_IK_ANGLES), np.sin(_IK_ANGLES)
+_Y_AXIS, _X_AXIS = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
+_ZERO1 = np.zeros(1)
+
+
 def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarray) -> np.ndarray | None:
     """Two-link inverse kinematics: the elbow on the circle |E - S| = l1, |E - W| = l2 nearest to the
     limb's medial line (or, with nothing near, the lowest and farthest point: hidden below / behind)."""
@@ -512,12 +526,11 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
     a = (l1 * l1 - l2 * l2 + d * d) / (2 * d)
     rho = math.sqrt(max(l1 * l1 - a * a, 0.0))
     c = S + n * a
-    ref = np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    u = np.cross(n, ref)
+    ref = _Y_AXIS if abs(n[1]) < 0.9 else _X_AXIS
+    u = _cross3(n, ref)
     u /= _vnorm(u)
-    v = np.cross(n, u)
-    th = np.linspace(0, 2 * np.pi, 36, endpoint=False)
-    C = c[None] + rho * (np.cos(th)[:, None] * u[None] + np.sin(th)[:, None] * v[None])
+    v = _cross3(n, u)
+    C = c[None] + rho * (_IK_COS[:, None] * u[None] + _IK_SIN[:, None] * v[None])
     D = C[:, None, :] - poly[None]
     dist = np.min(np.sqrt(np.add.reduce(D * D, axis=2)), axis=1)  # = np.linalg.norm(D, axis=2)
     if dist.min() < 0.08:
@@ -624,7 +637,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         if truncated:
             notes.append("tip at trunk")
     if end_m is not None and len(poly) >= 2 and not truncated:
-        arc = np.r_[0.0, np.cumsum(_row_norms(np.diff(poly[::-1], axis=0)))]
+        arc = np.concatenate((_ZERO1, np.cumsum(_row_norms(np.diff(poly[::-1], axis=0)))))
         back = end_m - 0.5 * bw
         if arc[-1] > back:
             k = int(np.searchsorted(arc, back))

@@ -91,8 +91,8 @@ def surface_normals(P: np.ndarray, valid: np.ndarray, step: int) -> tuple[np.nda
         return n, ok
     dv = P[2 * s:, s:-s] - P[:-2 * s, s:-s]
     du = P[s:-s, 2 * s:] - P[s:-s, :-2 * s]
-    c = np.cross(dv, du)  # Eq. 3.7
-    norm = np.linalg.norm(c, axis=-1)
+    c = _cross3(dv, du)  # Eq. 3.7
+    norm = _norm3(c)
     okc = (valid[2 * s:, s:-s] & valid[:-2 * s, s:-s] & valid[s:-s, 2 * s:] & valid[s:-s, :-2 * s]
            & valid[s:-s, s:-s] & (norm > 1e-12))
     n[s:-s, s:-s] = c / np.maximum(norm, 1e-12)[..., None]  # Eq. 3.8
@@ -106,19 +106,61 @@ def normals_at(P: np.ndarray, valid: np.ndarray, vs: np.ndarray, us: np.ndarray,
     h, w = valid.shape
     s = max(1, int(step))
     ok = (vs >= s) & (vs < h - s) & (us >= s) & (us < w - s)
-    v, u = np.where(ok, vs, s), np.where(ok, us, s)
-    ok &= valid[v + s, u] & valid[v - s, u] & valid[v, u + s] & valid[v, u - s]
-    dv = P[v + s, u] - P[v - s, u]
-    du = P[v, u + s] - P[v, u - s]
-    c = np.cross(dv, du)
-    n = np.linalg.norm(c, axis=1)
+    # flat pixel indices (pixels too near the border are read at (s, s) and marked invalid)
+    flat = np.where(ok, vs, s)
+    flat *= w
+    flat += np.where(ok, us, s)
+    sw = s * w
+    vf = valid.ravel()
+    ok &= np.take(vf, flat + sw)
+    ok &= np.take(vf, flat - sw)
+    ok &= np.take(vf, flat + s)
+    ok &= np.take(vf, flat - s)
+    P3 = P.reshape(-1, 3)
+    dv = np.take(P3, flat + sw, axis=0)
+    dv -= np.take(P3, flat - sw, axis=0)
+    du = np.take(P3, flat + s, axis=0)
+    du -= np.take(P3, flat - s, axis=0)
+    c = _cross3(dv, du)
+    n = _norm3(c)
     ok &= n > 1e-12
     return c / np.maximum(n, 1e-12)[:, None], ok
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross(a, b)`` of (..., 3) arrays of one dtype, the same operations in the same order
+    (``a1 b2 - a2 b1``, ...) without its axis moves and input copies."""
+    c = np.empty(a.shape, a.dtype)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    c0, c1, c2 = c[..., 0], c[..., 1], c[..., 2]
+    np.multiply(a1, b2, out=c0)
+    tmp = a2 * b1
+    c0 -= tmp
+    np.multiply(a2, b0, out=c1)
+    np.multiply(a0, b2, out=tmp)
+    c1 -= tmp
+    np.multiply(a0, b1, out=c2)
+    np.multiply(a1, b0, out=tmp)
+    c2 -= tmp
+    return c
+
+
+def _norm3(c: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(c, axis=-1)`` of a (..., 3) float array (the same reduction)."""
+    return np.sqrt(np.add.reduce(c * c, axis=-1))
+
+
 def _fit_plane(pts: np.ndarray, up_hint: np.ndarray) -> tuple[np.ndarray, float]:
-    c = pts.mean(axis=0)
-    cov = np.cov((pts - c).T)
+    c = np.add.reduce(pts, axis=0)  # pts.mean(axis=0): np.mean's sum, then its division
+    c /= len(pts)
+    # np.cov((pts - c).T) step by step (the same operations, without its argument handling)
+    X = np.array((pts - c).T, dtype=np.float64)
+    Xm = np.add.reduce(X, axis=1)
+    Xm /= X.shape[1]
+    X -= Xm[:, None]
+    cov = np.dot(X, X.T)
+    cov *= np.true_divide(1, X.shape[1] - 1)
     w, V = np.linalg.eigh(cov)
     n = V[:, 0]
     if n @ up_hint < 0:
@@ -190,6 +232,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     if np.count_nonzero(valid) < 10:
         return Segmentation(empty, False, floor=floor_prior, reason="no valid depth")
     P = grid.points()
+    P3 = P.reshape(-1, 3)  # a view: points() is C-contiguous
     f = grid.focal_px
     zref = float(median(z[valid][::5])) if person_prior_cam_m is None else float(person_prior_cam_m[2])
     px_m = zref / f
@@ -205,8 +248,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         up0 = floor_prior.up_cam.astype(np.float32)
         hgt = P @ up0 + np.float32(floor_prior.offset_m)
         inl = valid & (np.abs(hgt) < 0.05)
-        pv, pu = np.nonzero(inl)
-        pts = P[pv[::3], pu[::3]].astype(np.float64)
+        pts = np.take(P3, np.flatnonzero(inl)[::3], axis=0).astype(np.float64)
         area = float(np.sum((pts[:, 2] / f) ** 2)) * 3
         floor = floor_prior
         if len(pts) >= 30 and area >= 0.25:
@@ -217,11 +259,11 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
                 floor = FloorPlane(up, float(0.8 * floor_prior.offset_m + 0.2 * d_new), area)
                 hgt = P @ up.astype(np.float32) + np.float32(floor.offset_m)
         mid = valid & (hgt >= cfg.floor_band_m) & (hgt < cfg.floor_normal_band_m)
-        mv, mu_ = np.nonzero(mid)
-        nrm, nok_m = normals_at(P, valid, mv, mu_, step)
+        mi = np.flatnonzero(mid)
+        nrm, nok_m = normals_at(P, valid, mi // w, mi % w, step)
         flat = nok_m & (nrm @ floor.up_cam > cos_a)  # Eq. 3.9
         floor_mask = valid & (hgt < cfg.floor_band_m)
-        floor_mask[mv[flat], mu_[flat]] = True
+        floor_mask.ravel()[mi[flat]] = True
         fg &= ~floor_mask
     else:
         normals, nok = surface_normals(P, valid, step)
@@ -233,7 +275,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
             fg &= ~floor_mask
     up = floor.up_cam if floor is not None else _UP_GUESS
     # depth jumps: a pixel with a much nearer 8-neighbour is cut off from it (the far side only)
-    zinf = np.where(fg, z, np.float32(1e6)).astype(np.float32)
+    zinf = np.where(fg, z, np.float32(1e6))  # float32 (z is)
     zmin = cv2.erode(zinf, _K3)
     cut = fg & (z - zmin > cfg.depth_jump_m)
     core = fg & ~cut
@@ -244,8 +286,9 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     zf = z.ravel().astype(np.float64)
     area = np.bincount(lab_flat, weights=(zf / f) ** 2, minlength=n_lab)
     cnt = np.maximum(cc[:, cv2.CC_STAT_AREA], 1).astype(np.float64)
-    cen = np.stack([np.bincount(lab_flat, weights=P[..., i].ravel().astype(np.float64), minlength=n_lab) / cnt
-                    for i in range(3)], axis=1)
+    cen = np.empty((n_lab, 3))
+    for i in range(3):  # bincount takes the float32 column as float64 itself
+        np.divide(np.bincount(lab_flat, weights=P3[:, i], minlength=n_lab), cnt, out=cen[:, i])
     area[0] = 0.0
     hgt_img = (hgt - np.float32(floor.offset_m)) if hgt is not None else P @ up.astype(np.float32)
     # group the pieces depth jumps cut a body into (an arm across the trunk cuts the trunk behind
@@ -318,7 +361,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
                             reason="no blob of a person's size")
     scored.sort(key=lambda t: -t[0])
     _, best, area_p, cen_p, height_p = scored[0]
-    person = (roots == best)[labels]
+    person = np.take(roots == best, labels)
     zs = z[person]
     z_lo, z_hi = percentile(zs, [2, 98])
     # cut pixels of the body itself (next to a nearer arm) come back
@@ -329,10 +372,10 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     if k_open >= 2:
         ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k_open, k_open))
         person = cv2.morphologyEx(person.view(np.uint8), cv2.MORPH_OPEN, ker).astype(bool)
-    vs, us = np.nonzero(person)
-    if vs.size == 0:
+    bx, by, bw_, bh_ = cv2.boundingRect(person.view(np.uint8))  # box of the nonzero pixels
+    if bw_ == 0:
         return Segmentation(empty, False, floor=floor, floor_mask=floor_mask, reason="person vanished in morphology")
-    u0, u1, v0, v1 = int(us.min()), int(us.max()) + 1, int(vs.min()), int(vs.max()) + 1
+    u0, u1, v0, v1 = bx, bx + bw_, by, by + bh_
     if cfg.hole_area_m2 > 0:
         crop = ~person[v0:v1, u0:u1]
         nh, hl, hst, _ = cv2.connectedComponentsWithStats(crop.view(np.uint8), connectivity=4)
@@ -344,10 +387,10 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
             fill[0] = False
             if fill.any():
                 person[v0:v1, u0:u1] |= fill[hl]
-    sel = person & valid
-    zs = z[sel]
-    pts = P[sel]
-    hh = hgt_img[sel]
+    sel = np.flatnonzero(person & valid)
+    zs = np.take(z.ravel(), sel)
+    pts = np.take(P3, sel, axis=0)
+    hh = np.take(hgt_img.ravel(), sel)
     sub = max(1, zs.size // 3000)
     z_lo, z_med, z_hi = percentile(zs[::sub], [2, 50, 98])
     h_lo, h_bot, h_top, h_hi = percentile(hh, [0.5, 0.3, 99.7, 99.5])

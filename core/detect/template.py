@@ -155,42 +155,64 @@ class HNTTemplate:
         half = 0.5 * self.calib.hip_width_m * s
         return base + self.facing * sw * half, base - self.facing * sw * half
 
-    def polygons(self) -> dict[str, np.ndarray]:
-        """Outline polygons (K, 2) of torso, neck and waist, and the head as (cx, cy, r)."""
+    def _outline(self) -> tuple:
+        """Corner points of torso, neck and waist as tuples of (u, v) Python floats, and the head
+        (cx, cy, r): the arithmetic of the (2,) vector expressions done per coordinate (same values)."""
         p = self.params
-        a, b = self.axis, self.side
-        T = self.shoulder_mid
-        wT, hT = p[_WT], p[_HT]
-        torso = np.array([T - b * wT / 2, T + b * wT / 2, T + b * wT / 2 - a * hT, T - b * wT / 2 - a * hT])
+        a0, a1 = self.axis.tolist()
+        b0, b1 = self.side.tolist()
+        T0, T1 = self.shoulder_mid.tolist()
+        wT, hT = float(p[_WT]), float(p[_HT])
+        # T -/+ b wT / 2, then - a hT
+        dl0, dl1 = b0 * wT / 2, b1 * wT / 2
+        ah0, ah1 = a0 * hT, a1 * hT
+        torso = ((T0 - dl0, T1 - dl1), (T0 + dl0, T1 + dl1), (T0 + dl0 - ah0, T1 + dl1 - ah1),
+                 (T0 - dl0 - ah0, T1 - dl1 - ah1))
         nh = self._neck_h()
         wn1, wn2 = _neck_widths(wT, self.calib)
-        neck = np.array([T - b * wn2 / 2, T + b * wn2 / 2, T + b * wn1 / 2 + a * nh, T - b * wn1 / 2 + a * nh])
-        W = self.waist
-        aw = self.waist_axis
-        bw = np.array([-aw[1], aw[0]])
+        n20, n21 = b0 * wn2 / 2, b1 * wn2 / 2
+        n10, n11 = b0 * wn1 / 2, b1 * wn1 / 2
+        an0, an1 = a0 * nh, a1 * nh
+        neck = ((T0 - n20, T1 - n21), (T0 + n20, T1 + n21), (T0 + n10 + an0, T1 + n11 + an1),
+                (T0 - n10 + an0, T1 - n11 + an1))
+        W0, W1 = self.waist.tolist()
+        aw0, aw1 = self.waist_axis.tolist()
+        bw0, bw1 = -aw1, aw0
         ww1, ww2, hw = _waist_dims(wT, self.calib, self.px_per_m, self.fore)
-        waist = np.array([W - bw * ww1 / 2, W + bw * ww1 / 2, W + bw * ww2 / 2 - aw * hw, W - bw * ww2 / 2 - aw * hw])
-        hc = self.head_centre
-        return {"torso": torso, "neck": neck, "waist": waist, "head": np.array([hc[0], hc[1], p[_R0]])}
+        w10, w11 = bw0 * ww1 / 2, bw1 * ww1 / 2
+        w20, w21 = bw0 * ww2 / 2, bw1 * ww2 / 2
+        ahw0, ahw1 = aw0 * hw, aw1 * hw
+        waist = ((W0 - w10, W1 - w11), (W0 + w10, W1 + w11), (W0 + w20 - ahw0, W1 + w21 - ahw1),
+                 (W0 - w20 - ahw0, W1 - w21 - ahw1))
+        hc0, hc1 = self.head_centre.tolist()
+        return torso, neck, waist, (hc0, hc1, float(p[_R0]))
+
+    def polygons(self) -> dict[str, np.ndarray]:
+        """Outline polygons (K, 2) of torso, neck and waist, and the head as (cx, cy, r)."""
+        torso, neck, waist, head = self._outline()
+        return {"torso": np.array(torso), "neck": np.array(neck), "waist": np.array(waist), "head": np.array(head)}
 
     def rasterize(self, shape: tuple[int, int], dilate_px: float = 0.0) -> dict[str, np.ndarray]:
         """Boolean masks (shape) of the template parts: head, neck, torso, waist, trunk (their union)."""
         out = {}
-        polys = self.polygons()
-        for name in ("torso", "neck", "waist"):
+        torso, neck, waist, (hx, hy, r) = self._outline()
+        for name, poly in (("torso", torso), ("neck", neck), ("waist", waist)):
             m = np.zeros(shape, np.uint8)
-            cv2.fillConvexPoly(m, np.round(polys[name] * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+            # 1/16 pixel fixed point; round() rounds half to even, as np.round
+            pts = np.array([(round(u * 16), round(v * 16)) for u, v in poly], np.int32)
+            cv2.fillConvexPoly(m, pts, 1, lineType=cv2.LINE_8, shift=4)
             out[name] = m
         m = np.zeros(shape, np.uint8)
-        hx, hy, r = polys["head"]
         cv2.circle(m, (int(round(hx * 16)), int(round(hy * 16))), int(round(r * 16)), 1, -1, shift=4)
         out["head"] = m
-        trunk = out["torso"] | out["neck"] | out["waist"] | out["head"]
+        trunk = out["torso"] | out["neck"]
+        trunk |= out["waist"]
+        trunk |= out["head"]
         if dilate_px >= 1:
             k = int(2 * round(dilate_px) + 1)
             trunk = cv2.dilate(trunk, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
         out["trunk"] = trunk
-        return {k: v.astype(bool) for k, v in out.items()}
+        return {k: v.view(bool) for k, v in out.items()}  # 0 / 1 bytes: a bool view, no copy
 
     def with_facing(self, facing: int) -> "HNTTemplate":
         return HNTTemplate(self.params, self.logp, self.accepted, self.px_per_m, self.calib, facing, self.fore)
