@@ -159,6 +159,10 @@ class WorkGrid:
             if z > 0:
                 return np.array([self.intr.fx * x / z + self.intr.cx, self.intr.fy * y / z + self.intr.cy])
             return np.array([np.nan, np.nan])
+        if p.ndim == 2 and p.shape[1] == 3 and len(p) <= 8:  # a few points (limb chains): plain floats
+            fx, fy, cx, cy = self.intr.fx, self.intr.fy, self.intr.cx, self.intr.cy
+            return np.array([(fx * x / z + cx, fy * y / z + cy) if z > 0 else (np.nan, np.nan)
+                             for x, y, z in p.tolist()]).reshape(len(p), 2)
         z = p[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             u = np.where(z > 0, self.intr.fx * p[..., 0] / z + self.intr.cx, np.nan)

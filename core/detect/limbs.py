@@ -118,39 +118,53 @@ def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: Tru
     levels = np.arange(min(0.6, float(front.max())), min_front_m - 1e-9, -step_m)
     if levels.size == 0 or levels[-1] > min_front_m + 1e-9:
         levels = np.r_[levels, min_front_m]
-    reached = math.inf
     front_img = np.full(mask.shape, -np.inf)  # metres in front of the trunk; -inf off the region
     front_img[vs, us] = front
-    kept = None
-    for lev in levels:
-        img = front_img > lev  # in front of the slicing plane
-        if not img.any():
-            continue
-        n, lab, st, _ = cv2.connectedComponentsWithStats(img.view(np.uint8), connectivity=8)
-        if n > 1 and st[1:, cv2.CC_STAT_AREA].max() > max_blob_px:
-            break
-        kept = img
-        reached = float(lev)
-    if kept is not None:
-        out = kept
-    return out, reached
+
+    def too_big(i: int) -> bool:
+        img = front_img > levels[i]  # in front of the slicing plane
+        n, _, st, _ = cv2.connectedComponentsWithStats(img.view(np.uint8), connectivity=8)
+        return n > 1 and st[1:, cv2.CC_STAT_AREA].max() > max_blob_px
+
+    # the plane stops at the first level (from the front) where a blob grows too large; each deeper
+    # level keeps a superset of the pixels, so its largest blob never shrinks: a binary search finds
+    # the level the step-by-step sweep stops at, with fewer labelings
+    lo, hi = 0, len(levels)  # too_big is False below lo (nothing yet), True from hi on
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if too_big(mid):
+            hi = mid
+        else:
+            lo = mid + 1
+    if lo == 0:
+        return out, math.inf
+    img = front_img > levels[lo - 1]
+    if not img.any():
+        return out, math.inf
+    return img, float(levels[lo - 1])
 
 
 def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Distance (grid px) of pixels (u, v) to the edge of a 2D capsule chain (Eq. 3.18): 0 inside.
+    """Distance (grid px) of pixels (u, v) (n,) to the edge of a 2D capsule chain (Eq. 3.18): 0 inside.
 
     pts: (K, 2) chain vertices; radii: (K - 1,) segment half widths (px).
     """
     pts = np.asarray(pts, dtype=np.float64)
     a = pts[:-1]
     ab = pts[1:] - a                                          # (S, 2), all segments at once
-    L2 = ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1]
+    ab0, ab1 = ab[:, 0], ab[:, 1]
+    L2 = ab0 * ab0 + ab1 * ab1
     short = L2 < 1e-9                                         # a point, not a segment: t = 0
-    uu, vv = u[..., None], v[..., None]
-    t = np.clip(((uu - a[:, 0]) * ab[:, 0] + (vv - a[:, 1]) * ab[:, 1]) / np.where(short, 1.0, L2), 0.0, 1.0)
-    t[..., short] = 0.0
-    d = np.hypot(uu - (a[:, 0] + t * ab[:, 0]), vv - (a[:, 1] + t * ab[:, 1])) - np.asarray(radii, np.float64)
-    return np.maximum(d.min(axis=-1), 0.0)
+    uu, vv = u[:, None], v[:, None]
+    t = (uu - a[:, 0]) * ab0                                  # (n, S) projection on each segment
+    t += (vv - a[:, 1]) * ab1
+    t /= np.where(short, 1.0, L2)
+    np.clip(t, 0.0, 1.0, out=t)
+    t[:, short] = 0.0
+    d = np.hypot(uu - (a[:, 0] + t * ab0), vv - (a[:, 1] + t * ab1))
+    d -= np.asarray(radii, np.float64)
+    m = d.min(axis=1)
+    return np.maximum(m, 0.0, out=m)
 
 
 @dataclass(eq=False)
@@ -571,10 +585,13 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     if np.count_nonzero(keep) < 2:
         return None
     p_in = pts[inl]
-    mean = np.stack([np.bincount(b_in, weights=p_in[:, i], minlength=nb) for i in range(3)], axis=1)[keep] \
-        / cnt[keep, None]
-    uvm = np.stack((np.bincount(b_in, weights=gu[inl], minlength=nb),
-                    np.bincount(b_in, weights=gv[inl], minlength=nb)), axis=1)[keep] / cnt[keep, None]
+    sums = np.empty((nb, 5))  # per bin: x, y, z, u, v sums
+    for i in range(3):
+        sums[:, i] = np.bincount(b_in, weights=p_in[:, i], minlength=nb)
+    sums[:, 3] = np.bincount(b_in, weights=gu[inl], minlength=nb)
+    sums[:, 4] = np.bincount(b_in, weights=gv[inl], minlength=nb)
+    means = sums[keep] / cnt[keep, None]
+    mean, uvm = means[:, :3], means[:, 3:]
     # surface points -> axis: push back along the viewing ray by ~pi/4 of the radius (the mean
     # depth of a cylinder's visible half lies pi/4 r in front of its axis)
     r_axis = np.full(len(mean), radii_m[0])
@@ -665,7 +682,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         u1, u2 = E - root_cam, W - E
         den = _vnorm(u1) * _vnorm(u2)
         if den > 1e-9:
-            bend = float(math.degrees(math.acos(np.clip(u1 @ u2 / den, -1, 1))))
+            bend = math.degrees(math.acos(min(1.0, max(-1.0, float(u1 @ u2) / den))))
     # coverage: how much of the two segments the medial line spans (a crude stand-in for N01 + N10)
     coverage = float(min(1.0, len(poly) * bw / max(l1 + l2, 1e-6)))
     reliable = found.copy()

@@ -241,12 +241,15 @@ class KeypointDetector:
         off = np.array([u0, v0], np.float64)
         mask = np.ascontiguousarray(seg.mask[v0:v1, u0:u1])
         z = np.where(mask, grid.depth_m[v0:v1, u0:u1], 0).astype(np.float32)
-        P = np.stack((z * grid.ray_x[None, u0:u1], z * grid.ray_y[v0:v1, None], z), axis=-1)
+        P = np.empty(z.shape + (3,), np.float32)  # the crop's points (x, y, z)
+        np.multiply(z, grid.ray_x[None, u0:u1], out=P[..., 0])
+        np.multiply(z, grid.ray_y[v0:v1, None], out=P[..., 1])
+        P[..., 2] = z
         up_angle = self._up_angle(grid, seg)
         # -- HNT template (Sec. 3.2.3) on the mask with its ragged edges and sensor holes closed
         prev = self._template_to_crop(grid, off)
         mask_t = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_CLOSE,
-                                  cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))).astype(bool)
+                                  cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))).view(bool)  # 0 / 1 bytes
         # the detection hypotheses every frame until tracking is steady, then every third frame
         steady = prev is not None and self._steady >= 5
         tp = fit_template(mask_t, body, s, up_angle, prev, self.calibration is not None, cfg.template_accept_logp,
@@ -314,7 +317,7 @@ class KeypointDetector:
         head_mask = parts["head"] & mask
         dil = max(1, int(round(0.015 * s)))
         kern = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dil + 1, 2 * dil + 1))
-        trunk_dil = cv2.dilate(trunk_all.view(np.uint8), kern).astype(bool)
+        trunk_dil = cv2.dilate(trunk_all.view(np.uint8), kern).view(bool)
         outside = mask & ~trunk_dil
         # arms hanging along the trunk inside the template box: its strips beyond the calibrated chest
         strips = self._side_strips(mask, trunk_dil & ~head_mask, tp, body, s, yaw_cos)

@@ -1,0 +1,93 @@
+"""The limb stage's fast paths give the same numbers as the plain forms they replace (issue 3 speed).
+
+Like ``test_detect_fastpaths.py``: each test compares one fast path with a direct reference kept
+here, exactly, on random input.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from depth_mocap.core.camera import Intrinsics
+from depth_mocap.core.detect.grid import WorkGrid
+from depth_mocap.core.detect.limbs import TrunkModel, _cross3, depth_slices
+
+
+def _sweep_slices(z, mask, region, model, min_front_m, step_m, max_blob_px):
+    """Depth slicing as the thesis describes it: the plane moves back level by level and stops at
+    the first level where a blob grows over ``max_blob_px``."""
+    vs, us = np.nonzero(region & mask & (z > 0))
+    out = np.zeros(mask.shape, bool)
+    if vs.size == 0:
+        return out, math.inf
+    front = model.depth(us.astype(np.float64), vs.astype(np.float64)) - z[vs, us]
+    if not np.any(front > min_front_m):
+        return out, math.inf
+    levels = np.arange(min(0.6, float(front.max())), min_front_m - 1e-9, -step_m)
+    if levels.size == 0 or levels[-1] > min_front_m + 1e-9:
+        levels = np.r_[levels, min_front_m]
+    reached, kept = math.inf, None
+    front_img = np.full(mask.shape, -np.inf)
+    front_img[vs, us] = front
+    for lev in levels:
+        img = front_img > lev
+        if not img.any():
+            continue
+        n, _, st, _ = cv2.connectedComponentsWithStats(img.view(np.uint8), connectivity=8)
+        if n > 1 and st[1:, cv2.CC_STAT_AREA].max() > max_blob_px:
+            break
+        kept, reached = img, float(lev)
+    return (out if kept is None else kept), reached
+
+
+def test_depth_slicing_by_bisection_equals_the_level_by_level_sweep():
+    rng = np.random.default_rng(3)
+    n_cut = 0
+    for trial in range(400):
+        h, w = int(rng.integers(20, 70)), int(rng.integers(20, 70))
+        model = TrunkModel(np.array([3.0, rng.normal(0, 2e-3), rng.normal(0, 2e-3), 0.0]),
+                           np.array([w / 2, h / 2]), np.array([1.0, 0.0]), 0.01, 100)
+        vv, uu = np.mgrid[0:h, 0:w]
+        trunk = model.depth(uu.astype(float), vv.astype(float))
+        z = (trunk + rng.normal(0, 0.01, (h, w))).astype(np.float32)
+        for _ in range(int(rng.integers(0, 4))):  # blobs in front of the trunk (arms, hands)
+            cu, cv_, r = rng.uniform(0, w), rng.uniform(0, h), rng.uniform(2, 12)
+            blob = (uu - cu) ** 2 + (vv - cv_) ** 2 < r * r
+            z[blob] -= np.float32(rng.uniform(0.02, 0.5))
+        z[rng.random((h, w)) < 0.05] = 0  # holes
+        mask = z > 0
+        region = rng.random((h, w)) < 0.97
+        max_blob = float(rng.uniform(5, 400))
+        step = float(rng.choice([0.01, 0.03, 0.05]))
+        a = depth_slices(z, mask, region, model, 0.03, step, max_blob)
+        b = _sweep_slices(z, mask, region, model, 0.03, step, max_blob)
+        assert np.array_equal(a[0], b[0]) and (a[1] == b[1] or (math.isinf(a[1]) and math.isinf(b[1]))), trial
+        n_cut += bool(b[0].any()) and b[1] > 0.03
+    assert n_cut > 20  # the search stopped before the last level in many trials, not only at the ends
+
+
+def test_cross3_equals_np_cross():
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        assert np.array_equal(_cross3(a, b), np.cross(a, b))
+
+
+def test_projection_of_a_few_points_equals_the_array_form():
+    intr = Intrinsics(320, 240, 285.6, 285.1, 159.3, 119.7)
+    g = WorkGrid.build(np.full((240, 320), 2.0, np.float32), intr, 2)
+    rng = np.random.default_rng(1)
+    for n in range(1, 12):
+        for _ in range(100):
+            p = rng.normal(size=(n, 3))
+            p[:, 2] += rng.choice([-1.0, 2.0], size=n)
+            if rng.random() < 0.2:
+                p[int(rng.integers(0, n)), int(rng.integers(0, 3))] = np.nan
+            z = p[:, 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ref = np.stack((np.where(z > 0, g.intr.fx * p[:, 0] / z + g.intr.cx, np.nan),
+                                np.where(z > 0, g.intr.fy * p[:, 1] / z + g.intr.cy, np.nan)), axis=-1)
+            out = g.project(p)
+            assert out.shape == (n, 2) and np.array_equal(out, ref, equal_nan=True)
