@@ -424,10 +424,13 @@ def _vnorm(x: np.ndarray) -> float:
     return math.sqrt(x.dot(x))
 
 
-def _point_at_distance(poly: np.ndarray, centre: np.ndarray, dist: float, start: int) -> tuple[np.ndarray | None, int]:
+def _point_at_distance(poly: np.ndarray, centre: np.ndarray, dist: float, start: int,
+                       d: np.ndarray | None = None) -> tuple[np.ndarray | None, int]:
     """First point along ``poly`` (from index ``start``) at 3D distance ``dist`` from ``centre``
-    (linear interpolation between the polyline vertices); (None, -1) when never reached."""
-    d = _row_norms(poly - centre[None])
+    (linear interpolation between the polyline vertices); (None, -1) when never reached.
+    d: the vertices' distances from ``centre`` when the caller has them."""
+    if d is None:
+        d = _row_norms(poly - centre[None])
     idx = np.nonzero(d[start:] >= dist)[0]
     if idx.size == 0:
         return None, -1
@@ -440,10 +443,12 @@ def _point_at_distance(poly: np.ndarray, centre: np.ndarray, dist: float, start:
 
 
 def _along_segment(poly: np.ndarray, start: np.ndarray, length: float, lo: float, hi: float, fallback: np.ndarray,
-                   allowed: np.ndarray | None = None) -> np.ndarray:
+                   allowed: np.ndarray | None = None, d: np.ndarray | None = None) -> np.ndarray:
     """``start + length * d`` with ``d`` the mean direction from ``start`` to the polyline vertices
-    lying ``lo``-``hi`` of ``length`` away (the segment's own axis); ``fallback`` when too few."""
-    d = _row_norms(poly - start[None])
+    lying ``lo``-``hi`` of ``length`` away (the segment's own axis); ``fallback`` when too few.
+    d: the vertices' distances from ``start`` when the caller has them."""
+    if d is None:
+        d = _row_norms(poly - start[None])
     sel = (d >= lo * length) & (d <= hi * length)
     if allowed is not None:
         sel &= allowed
@@ -621,27 +626,29 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     notes = []
     # (a) by lengths from the root: the elbow / knee where the medial line is l1 from the root,
     # along the upper segment's own axis; the end joint l2 further along the lower segment's axis
-    E, j = _point_at_distance(poly, root_cam, l1, 0)
+    d_root = _row_norms(poly - root_cam[None])
+    E, j = _point_at_distance(poly, root_cam, l1, 0, d_root)
     if E is None:
         if reach >= 0.75 * l1:
             E, j = poly[-1].copy(), len(poly) - 1  # the lower segment is hidden or folded back
             notes.append("mid at tip")
     else:
-        E = _along_segment(poly, root_cam, l1, 0.4, 0.95, E)
+        E = _along_segment(poly, root_cam, l1, 0.4, 0.95, E, d=d_root)
     W = None
     if E is not None:
-        W, _ = _point_at_distance(poly, E, l2, max(j, 0))
+        d_mid = _row_norms(poly - E[None])
+        W, _ = _point_at_distance(poly, E, l2, max(j, 0), d_mid)
         beyond = np.zeros(len(poly), bool)
         beyond[max(j, 0):] = True
         if W is None:
             far = _vnorm(poly[-1] - E)
             if far >= 0.6 * l2:
-                W = _along_segment(poly, E, l2, 0.15, min(0.75, 0.85 * far / l2), poly[-1].copy(), beyond)
+                W = _along_segment(poly, E, l2, 0.15, min(0.75, 0.85 * far / l2), poly[-1].copy(), beyond, d_mid)
                 notes.append("end extrapolated")
         else:
             # the lower segment's direction from 15-75 % of its length: hands and feet, which bend
             # away from the segment, do not pull the end joint
-            W = _along_segment(poly, E, l2, 0.15, 0.75, W, beyond)
+            W = _along_segment(poly, E, l2, 0.15, 0.75, W, beyond, d_mid)
     # (b) arms: the wrist a hand's length back from the finger tips along the medial line; when the
     # hand is seen (the line reaches far enough) it decides, and the elbow follows from the two
     # segment lengths (the elbow of an arm pointing at the camera is hidden behind its hand)
