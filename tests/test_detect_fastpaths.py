@@ -466,3 +466,202 @@ def test_template_rasterisation_equals_the_vector_form():
         cv2.circle(m, (int(round(hx * 16)), int(round(hy * 16))), int(round(r * 16)), 1, -1, shift=4)
         assert np.array_equal(parts["head"], m.astype(bool))
         assert np.array_equal(parts["trunk"], parts["torso"] | parts["neck"] | parts["waist"] | parts["head"])
+
+
+# -- HNT template scoring and hypotheses ---------------------------------------------------------------
+def _reference_score_params(P, mask, calib, s, up_angle, measured, predicted=None, fore=1.0):
+    """score_params part by part (the form before the one-pass scorer): (logp, N, temporal)."""
+    from depth_mocap.core.detect import template as T
+
+    n = len(P)
+    x, y = P[:, 0:1], P[:, 1:2]
+    al = P[:, 2:3] + up_angle
+    ax_, ay_ = np.sin(al), -np.cos(al)
+    bx_, by_ = -ay_, ax_
+    wT, hT, r0, c, nh = P[:, 3:4], P[:, 4:5], P[:, 7:8], P[:, 6:7], P[:, 9:10]
+    wn1, wn2 = T._neck_widths(wT, calib)
+    ww1, ww2, hw = T._waist_dims(wT, calib, s, fore)
+    U, V = np.empty((n, T._N_SAMPLES)), np.empty((n, T._N_SAMPLES))
+    i1 = T._N_TORSO + T._N_NECK + 2 * T._N_BUF
+    S1, T1 = np.empty((n, i1)), np.empty((n, i1))
+    a, b = T._N_TORSO, T._N_TORSO + T._N_NECK
+    S1[:, :a], T1[:, :a] = T._TS_OFF * wT, -T._TT * hT
+    S1[:, a:b] = T._NS_OFF * (0.5 * (wn2 + (wn1 - wn2) * T._NT))
+    T1[:, a:b] = T._NT * nh
+    sb = wn2 / 2 + 0.12 * wT + T._BS * (0.22 * wT)
+    tb = T._BT_NECK * nh + 0.04 * hT
+    S1[:, b:b + T._N_BUF], S1[:, b + T._N_BUF:] = sb, -sb
+    T1[:, b:b + T._N_BUF], T1[:, b + T._N_BUF:] = tb, tb
+    U[:, :i1] = x + S1 * bx_ + T1 * ax_
+    V[:, :i1] = y + S1 * by_ + T1 * ay_
+    phi, be = P[:, 5:6], P[:, 8:9]
+    ahx, ahy = np.cos(phi) * ax_ - np.sin(phi) * ay_, np.sin(phi) * ax_ + np.cos(phi) * ay_
+    hx, hy = x + ax_ * nh + ahx * c, y + ay_ * nh + ahy * c
+    i2, i3 = i1 + T._N_HEAD, i1 + T._N_HEAD + T._N_HBUF
+    U[:, i1:i2], V[:, i1:i2] = hx + r0 * T._HR * T._HA_COS, hy + r0 * T._HR * T._HA_SIN
+    angb = np.arctan2(ahy, ahx) + T._HB_ANG
+    U[:, i2:i3], V[:, i2:i3] = hx + r0 * T._HB_RAD * np.cos(angb), hy + r0 * T._HB_RAD * np.sin(angb)
+    awx, awy = np.cos(be) * ax_ - np.sin(be) * ay_, np.sin(be) * ax_ + np.cos(be) * ay_
+    wx, wy = x - ax_ * hT, y - ay_ * hT
+    sbw = ww1 / 2 + 0.08 * wT + T._BS_WAIST * wT
+    S3 = np.concatenate((T._WS_OFF * (0.5 * (ww1 + (ww2 - ww1) * T._WT_)), sbw, -sbw), axis=1)
+    T3 = np.concatenate((-T._WT_ * hw, T._BT_WAIST * hw, T._BT_WAIST * hw))
+    U[:, i3:], V[:, i3:] = wx + S3 * (-awy) + T3 * awx, wy + S3 * awx + T3 * awy
+    fg = T._lookup(mask, U, V)
+    f = np.add.reduceat(fg, T._SPLITS, axis=1, dtype=np.float64) / T._COUNTS[None]
+    f_t, f_n, f_nb1, f_nb2, f_h, f_hb, f_w, f_wb1, f_wb2 = f.T
+    N = np.stack((1 - f_h, f_hb, 1 - f_n, 0.5 * (f_nb1 + f_nb2), 1 - f_t, 1 - f_w, 0.5 * (f_wb1 + f_wb2)), axis=1)
+    loglik = -(N * T._LAMBDA[None]).sum(axis=1)
+    mu, sig = T._priors(calib, s, measured, fore)
+    q = np.concatenate((r0, wT, hT, c, nh, c + nh + hT), axis=1)
+    logprior = -0.5 * (((q - mu[None]) / sig[None]) ** 2).sum(axis=1)
+    logprior -= 0.5 * ((P[:, 5] / 0.45) ** 2 + (P[:, 8] / 0.5) ** 2)
+    temporal = np.zeros(n)
+    if predicted is not None:
+        d_pos = np.hypot(x[:, 0] - predicted[0], y[:, 0] - predicted[1]) / (0.04 * s)
+        d_head = np.hypot(hx[:, 0] - predicted[10], hy[:, 0] - predicted[11]) / (0.05 * s)
+        temporal = -0.5 * (d_pos ** 2 + d_head ** 2 + ((P[:, 2] - predicted[2]) / 0.15) ** 2)
+    return loglik + logprior + temporal, N, temporal
+
+
+def _body_mask(rng, h=90, w=70):
+    """A rough person silhouette (head, trunk, limbs) with holes and specks."""
+    m = np.zeros((h, w), np.uint8)
+    cx = w / 2 + rng.normal(0, 3)
+    cv2.circle(m, (int(cx), int(h * 0.12)), int(rng.uniform(4, 7)), 1, -1)
+    cv2.rectangle(m, (int(cx - 10), int(h * 0.22)), (int(cx + 10), int(h * 0.55)), 1, -1)
+    for side in (-1, 1):
+        ang = rng.uniform(0.2, 2.6)
+        e = (int(cx + side * 10 + side * 25 * math.sin(ang)), int(h * 0.25 + 25 * math.cos(ang)))
+        cv2.line(m, (int(cx + side * 9), int(h * 0.25)), e, 1, int(rng.integers(3, 6)))
+        cv2.line(m, (int(cx + side * 5), int(h * 0.55)), (int(cx + side * rng.uniform(5, 20)), h - 3), 1, 6)
+    m = m.astype(bool)
+    return m ^ (rng.random((h, w)) < 0.01)
+
+
+def test_template_scorer_equals_the_part_by_part_form_row_by_row():
+    from depth_mocap.core.detect.body import BodyCalibration
+    from depth_mocap.core.detect.template import _perturb, score_params
+
+    rng = np.random.default_rng(31)
+    calib = BodyCalibration.from_height(1.75)
+    for trial in range(120):
+        mask = _body_mask(rng) if trial % 3 else _blobs(rng, 60, 50)
+        s, up, fore = float(rng.uniform(30, 80)), float(rng.normal(0, 0.3)), float(rng.uniform(0.5, 1))
+        base = np.array([35, 22, rng.normal(0, 0.3), 0.35 * s, 0.5 * s, 0, 0.15 * s, 0.1 * s, 0, 0.06 * s])
+        n = int(rng.integers(1, 80))
+        P = _perturb(rng, base, n, float(rng.uniform(0.3, 4)), 0.03 * s)
+        if trial % 5 == 0:
+            P[rng.integers(n), rng.integers(10)] = (np.nan, np.inf, -np.inf)[trial % 3]
+        if trial % 7 == 0:
+            P[:, 0:2] = np.round(P[:, 0:2] * 2) / 2  # half-pixel positions
+        pred = None if trial % 4 == 0 else np.r_[base, rng.uniform(20, 50, 2)]
+        with np.errstate(invalid="ignore"):
+            want = _reference_score_params(P, mask, calib, s, up, bool(trial % 2), pred, fore)
+            got = score_params(P, mask, calib, s, up, bool(trial % 2), pred, fore, with_temporal=True)
+            for w_, g_ in zip(want, got):
+                assert g_.shape == w_.shape and np.array_equal(g_, w_, equal_nan=True), trial
+            # each row's score depends on that row only (fit_template reuses scores across batches)
+            for j in rng.choice(n, size=min(n, 4), replace=False):
+                one = score_params(P[j:j + 1], mask, calib, s, up, bool(trial % 2), pred, fore, with_temporal=True)
+                assert all(np.array_equal(o[0], g_[j], equal_nan=True) for o, g_ in zip(one, got)), (trial, j)
+
+
+def test_perturb_and_head_centre_equal_the_array_forms():
+    from depth_mocap.core.detect.body import BodyCalibration
+    from depth_mocap.core.detect.template import _STEP, HNTTemplate, _head_centre_xy, _perturb
+
+    calib = BodyCalibration.from_height(1.7)
+    rng = np.random.default_rng(8)
+    for trial in range(200):
+        base = rng.normal(5, 3, 10)
+        base[9] = rng.uniform(-1, 3)  # h_N on both sides of the 1 px floor of its step
+        n, scale, unit = int(rng.integers(1, 50)), float(rng.uniform(0.1, 2)), float(rng.uniform(0.5, 3))
+        seed = int(rng.integers(1 << 30))
+        r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+        step = _STEP.copy()
+        step[[0, 1]] *= unit
+        for i in (3, 4, 6, 7):
+            step[i] *= base[i]
+        step[9] *= max(base[9], 1.0)
+        want = base[None] + r1.standard_normal((n, 10)) * step[None] * scale
+        want[:, 9] = np.maximum(want[:, 9], 0.5)
+        assert np.array_equal(_perturb(r2, base, n, scale, unit), want)
+        assert r1.bit_generator.state == r2.bit_generator.state  # the same draws
+        t = HNTTemplate(base, 0.0, True, 40.0, calib)
+        assert np.array_equal(np.array(_head_centre_xy(base)), t.head_centre)
+
+
+def _reference_thesis_initial_params(mask, calib, s, up_angle):
+    """thesis_initial_params scanning every step and every shoulder row (the form before blocks)."""
+    from depth_mocap.core.detect.template import _lookup, _priors
+
+    vs, us = np.nonzero(mask)
+    if vs.size < 20:
+        return None
+    cog = np.array([us.mean(), vs.mean()])
+    h, w = mask.shape
+    if not _lookup(mask, np.array([cog[0]]), np.array([cog[1]]))[0]:
+        j = int(np.argmin((us - cog[0]) ** 2 + (vs - cog[1]) ** 2))
+        cog = np.array([us[j], vs[j]], dtype=np.float64)
+    R = int(max(h, w))
+    steps = np.arange(R, dtype=np.float64)
+    ang = up_angle + np.radians(np.arange(-60, 61, 10)) + np.pi / 2
+    d = np.stack((np.cos(ang), np.sin(ang)), axis=1)
+
+    def run_len(origin, dirs):
+        inside = _lookup(mask, origin[..., 0, None] + dirs[..., 0, None] * steps,
+                         origin[..., 1, None] + dirs[..., 1, None] * steps)
+        inside[..., 0] = True
+        return np.argmin(inside, axis=-1).astype(np.float64)
+
+    lens = run_len(np.broadcast_to(cog, (len(d), 2)), d) + run_len(np.broadcast_to(cog, (len(d), 2)), -d)
+    i = int(np.argmin(lens))
+    width, seg_dir = float(lens[i]), d[i]
+    axis = np.array([seg_dir[1], -seg_dir[0]])
+    if axis @ np.array([math.sin(up_angle), -math.cos(up_angle)]) < 0:
+        axis = -axis
+    fwd, bwd = run_len(cog[None], seg_dir[None])[0], run_len(cog[None], -seg_dir[None])[0]
+    centre = cog + seg_dir * 0.5 * (fwd - bwd)
+    ts = np.arange(0, R, dtype=np.float64)
+    pts = centre[None] + axis[None] * ts[:, None]
+    narrow = ((run_len(pts, np.broadcast_to(seg_dir, pts.shape)) + run_len(pts, np.broadcast_to(-seg_dir, pts.shape))
+               < 0.9 * width) & _lookup(mask, pts[:, 0], pts[:, 1]))
+    cand = np.nonzero(narrow & (ts > 0.15 * calib.torso_height_m * s))[0]
+    t_sh = calib.torso_height_m * s * 0.6 if cand.size == 0 else float(ts[cand[0]])
+    shoulder_mid = centre + axis * t_sh
+    alpha = math.atan2(axis[0], -axis[1]) - up_angle
+    alpha = (alpha + math.pi) % (2 * math.pi) - math.pi
+    mu, _ = _priors(calib, s, False)
+    wT = min(width, mu[1] * 1.15) if width > 0.5 * mu[1] else mu[1]
+    return np.array([shoulder_mid[0], shoulder_mid[1], alpha, wT, mu[2], 0.0, mu[3], mu[0], 0.0, mu[4]])
+
+
+def test_thesis_initial_params_equals_the_full_scan():
+    from depth_mocap.core.detect.body import BodyCalibration
+    from depth_mocap.core.detect.template import thesis_initial_params
+
+    calib = BodyCalibration.from_height(1.75)
+    rng = np.random.default_rng(12)
+    for trial in range(150):
+        if trial % 10 == 0:
+            mask = np.ones((int(rng.integers(5, 40)), int(rng.integers(5, 40))), bool)  # runs that never end
+        elif trial % 3:
+            mask = _body_mask(rng, int(rng.integers(60, 140)), int(rng.integers(50, 90)))
+        else:
+            mask = _blobs(rng, 70, 60, level=float(rng.uniform(0.45, 0.55)))
+        s, up = float(rng.uniform(20, 90)), float(rng.normal(0, 0.4))
+        want = _reference_thesis_initial_params(mask, calib, s, up)
+        got = thesis_initial_params(mask, calib, s, up)
+        assert (want is None) == (got is None) and (want is None or np.array_equal(got, want)), trial
+
+
+def test_skeleton_graph_uv_is_the_stacked_node_coordinates():
+    rng = np.random.default_rng(4)
+    sk = thin(_body_mask(rng))
+    g = SkeletonGraph.build(sk, np.array([35.0, 40.0]))
+    nodes = rng.integers(0, g.vs.size, 30)
+    for sel in (nodes, nodes[:1], np.zeros(0, np.int64)):
+        want = np.stack((g.us[sel], g.vs[sel]), axis=-1).astype(np.float64)
+        got = g.uv(sel)
+        assert got.dtype == want.dtype and np.array_equal(got, want)

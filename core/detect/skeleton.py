@@ -113,11 +113,12 @@ def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3
     # edge (column k < 4) is the forward edge 7 - k of that neighbour
     fwd = nb[:, 4:]
     ok_f = fwd >= 0
-    safe_f = np.maximum(fwd, 0)
+    if labels is not None or weights3d is not None:
+        safe_f = np.maximum(fwd, 0)
     if labels is not None:
         ok_f &= np.take(labels, safe_f) == labels[:, None]
     if weights3d is None:
-        wt_f = np.broadcast_to(_NB8_LEN[4:], fwd.shape)
+        wt_f = None  # pixel steps: column k's edge is _NB8_LEN[k] (the table reads the same backwards)
     else:
         d = np.take(weights3d, safe_f, axis=0)  # (n, 4, 3); np.take is much faster than [] here
         d -= weights3d[:, None, :]
@@ -132,15 +133,19 @@ def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3
     np.take(ok_f, mirror, out=ok[:, :4])
     ok[:, :4] &= back >= 0
     ok[:, 4:] = ok_f
-    wt = np.empty((n, 8))
-    np.take(wt_f, mirror, out=wt[:, :4])
-    wt[:, 4:] = wt_f
     # edges per node: a row's 8 bytes (0 or 1 each) read as one uint64 and summed by a multiplication
     # (the byte sum lands in the top byte; at most 8, so no carry)
     indptr = np.zeros(n + 1, np.int32)
     np.cumsum((ok.view(np.uint64)[:, 0] * _BYTE_ONES) >> np.uint64(56), out=indptr[1:])
     sel = np.flatnonzero(ok)  # row-major: each node's columns in raster order
-    return csr_matrix((np.take(wt, sel), np.take(nb, sel), indptr), shape=(n, n))
+    if wt_f is None:
+        data = _NB8_LEN.take(sel & 7)
+    else:
+        wt = np.empty((n, 8))
+        np.take(wt_f, mirror, out=wt[:, :4])
+        wt[:, 4:] = wt_f
+        data = np.take(wt, sel)
+    return csr_matrix((data, np.take(nb, sel), indptr), shape=(n, n))
 
 
 def geodesic_distance(mask: np.ndarray, sources: np.ndarray, points: np.ndarray | None = None,
@@ -209,7 +214,12 @@ class SkeletonGraph:
         return np.array(out, dtype=np.int64)
 
     def uv(self, nodes: np.ndarray) -> np.ndarray:
-        return np.stack((self.us[nodes], self.vs[nodes]), axis=-1).astype(np.float64)
+        """(len(nodes), 2) float (u, v) of the nodes."""
+        uv = self.__dict__.get("_uv")
+        if uv is None:  # every node's (u, v) once
+            uv = np.stack((self.us, self.vs), axis=-1).astype(np.float64)
+            object.__setattr__(self, "_uv", uv)
+        return uv.take(nodes, axis=0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -295,7 +305,8 @@ def analyse_skeleton(mask: np.ndarray, parts: dict[str, np.ndarray], template, c
         seg = uv[: k + 1][::-1]  # entry -> end
         if len(seg) < 3:
             continue
-        length_px = float(np.sum(np.hypot(*np.diff(seg, axis=0).T)))
+        step = seg[1:] - seg[:-1]
+        length_px = float(np.hypot(step[:, 0], step[:, 1]).sum())
         rel = q - sm
         t_up = float(rel @ axis)  # height above the shoulder line (px, negative below)
         lat = float(rel @ side)

@@ -244,22 +244,6 @@ def _waist_dims(wT, calib: BodyCalibration, s: float, fore: float = 1.0):
     return ratio * wT, 0.95 * ratio * wT, hw
 
 
-# score_params' sample layout, fixed per part: offsets (s, t) of the torso / neck samples in units
-# of the part's size, and the head's fixed angles (the buffer's angles follow the head axis)
-_TS_OFF = _TS - 0.5
-_NS_OFF = 2 * _NS - 1
-_BT_NECK = 0.35 + 0.65 * _BT
-_BT_WAIST = -(0.3 + 0.7 * _BT)
-_WS_OFF = 2 * _WS - 1
-_BS_WAIST = _BS * 0.2
-_HA_COS, _HA_SIN = np.cos(_HA), np.sin(_HA)
-_HB_ANG = np.tile(_HBA, len(_HBR))
-_HB_RAD = np.repeat(_HBR, len(_HBA))
-_N_TORSO, _N_NECK, _N_BUF = _TS.size, _NS.size, _BS.size
-_N_HEAD, _N_HBUF, _N_WAIST = _HR.size, _HBA.size * _HBR.size, _WS.size
-_N_SAMPLES = int(_COUNTS.sum())
-
-
 def _lookup(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``mask`` at the nearest pixels of (u, v) (any shape; False outside the image or for NaN)."""
     h, w = mask.shape
@@ -270,19 +254,6 @@ def _lookup(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     ok = (ui.view(np.uint64) < w) & (vi.view(np.uint64) < h)
     flat = vi * w
     flat += ui
-    flat[~ok] = h * w  # a False sentinel after the last pixel
-    return np.take(np.append(mask.ravel(), False), flat)
-
-
-def _lookup_uv(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """:func:`_lookup` of ``uv`` = (2, ...) stacked u and v (one rounding and one bounds test for both)."""
-    h, w = mask.shape
-    with np.errstate(invalid="ignore"):          # NaN casts to INT64_MIN, handled below
-        ij = np.rint(uv).astype(np.int64)
-    inside = ij.view(np.uint64) < np.array([w, h], np.uint64).reshape((2,) + (1,) * (uv.ndim - 1))
-    ok = inside[0] & inside[1]
-    flat = ij[1] * w
-    flat += ij[0]
     flat[~ok] = h * w  # a False sentinel after the last pixel
     return np.take(np.append(mask.ravel(), False), flat)
 
@@ -301,6 +272,185 @@ def _priors(calib: BodyCalibration, s: float, measured: bool, fore: float = 1.0)
     return mu, sig
 
 
+# score_params' sample layout, fixed per part: offsets (s, t) of the torso / neck samples in units
+# of the part's size, and the head's fixed angles (the buffer's angles follow the head axis)
+_TS_OFF = _TS - 0.5
+_NS_OFF = 2 * _NS - 1
+_BT_NECK = 0.35 + 0.65 * _BT
+_BT_WAIST = -(0.3 + 0.7 * _BT)
+_WS_OFF = 2 * _WS - 1
+_BS_WAIST = _BS * 0.2
+_HA_COS, _HA_SIN = np.cos(_HA), np.sin(_HA)
+_HB_ANG = np.tile(_HBA, len(_HBR))
+_HB_RAD = np.repeat(_HBR, len(_HBA))
+_N_TORSO, _N_NECK, _N_BUF = _TS.size, _NS.size, _BS.size
+_N_HEAD, _N_HBUF, _N_WAIST = _HR.size, _HBA.size * _HBR.size, _WS.size
+_N_SAMPLES = int(_COUNTS.sum())
+
+# _Scorer's layout. Samples (columns of the (2, n, 109) u/v array), in _COUNTS order:
+_I1 = _N_TORSO + _N_NECK + 2 * _N_BUF      # torso, neck, neck buffers: x_T + s * side + t * axis
+_I2 = _I1 + _N_HEAD                        # head circle
+_I3 = _I2 + _N_HBUF                        # head buffer; then the waist and its buffers
+# The side coefficients s of every trapezoid / box sample and the per-row multiples of w_T they are
+# made from, in one (n, 87) array ``S`` = w_T * _S_COEF (column 0 unused, so that S[:, 1:55] lines up
+# with the axis coefficients T[:, 1:55]): torso 1:31, neck 31:43, neck buffers 43:49 / 49:55, waist
+# 55:67, waist buffers 67:73 / 73:79, then w_T times (neck top / bottom width, waist bottom / top
+# width, buffer gaps, buffer width, 1).
+_S_NECK, _S_WAIST = 31, 55                 # the neck and waist blocks are 24 columns apart
+_S_WT = 79
+_S_COEF = np.zeros(_S_WT + 8)
+_S_COEF[1:_S_NECK] = _TS_OFF
+_T_HT = np.r_[0.04, -_TT]                  # T[:, 0] = 0.04 h_T (neck buffers), T[:, 1:31] torso
+_T_NH = np.r_[_NT, _BT_NECK, _BT_NECK]     # T[:, 31:55]: neck and neck buffers (times h_N)
+_NT_WT = np.stack((_NT, _WT_))             # trapezoid interpolation (neck, waist)
+_OFF_NW = np.stack((_NS_OFF, _WS_OFF))
+_BS_NW = np.stack((_BS, _BS_WAIST))
+_R_COEF = np.r_[_HR, _HB_RAD]              # head and head-buffer radii (times r_0)
+_HA_CS = np.stack((_HA_COS, _HA_SIN))[:, None, :]
+_SGN = np.array([1.0, -1.0]).reshape(2, 1, 1)
+_SGN_R = np.array([-1.0, 1.0]).reshape(2, 1, 1)
+_ANG_COLS = np.array([_AL, _PHI, _BE])
+_Q_COLS = np.array([_R0, _WT, _HT, _C, _HN, _HN, _PHI, _BE])  # column 5 becomes c + h_N + h_T
+# N (Eq. 3.12) from G = [f (9 parts) | 1 - f | both neck buffers | both waist buffers]
+_N_COLS = np.array([9 + 4, 5, 9 + 1, 18, 9 + 0, 9 + 6, 19])
+
+
+class _Scorer:
+    """:func:`score_params` for one mask and one set of body constants (one :func:`fit_template`
+    call): everything that does not depend on the hypotheses is computed once here, and the
+    per-hypothesis arithmetic is grouped into few, larger numpy calls. Every value is computed by
+    the same floating-point operations, in the same order, as the part-by-part form (a + b and
+    a * b commute exactly; x - (-y) == x + y), so the scores are bit-identical; each row's score
+    depends on that row only."""
+
+    def __init__(self, mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float, measured: bool,
+                 predicted: np.ndarray | None = None, fore: float = 1.0):
+        h, w = mask.shape
+        self.w = w
+        self.sentinel = h * w
+        self.mask_flat = np.append(mask.ravel(), False)  # a False sentinel after the last pixel
+        self.bounds = np.array([w, h], np.uint64).reshape(2, 1, 1)
+        self.up_angle = up_angle
+        k = 2.0 * calib.head_radius_m / calib.torso_width_m    # as _neck_widths
+        hw = _waist_dims(1.0, calib, s, fore)[2]            # the same for every hypothesis
+        ratio = calib.pelvis_width_m / calib.torso_width_m    # as _waist_dims
+        coef = _S_COEF.copy()
+        coef[_S_WT:] = (0.75 * k, 0.95 * ratio, 0.95 * k, ratio, 0.12, 0.08, 0.22, 1.0)
+        self.s_coef = coef
+        self.t_waist = np.concatenate((-_WT_ * hw, _BT_WAIST * hw, _BT_WAIST * hw))
+        mu, sig = _priors(calib, s, measured, fore)
+        self.mu8 = np.r_[mu, 0.0, 0.0]
+        self.sig8 = np.r_[sig, 0.45, 0.5]
+        self.s = s
+        self.set_predicted(predicted)
+
+    def set_predicted(self, predicted: np.ndarray | None) -> None:
+        self.predicted = predicted
+        if predicted is not None:
+            self.pred_e = np.array([[predicted[_X], predicted[_NP]],
+                                    [predicted[_Y], predicted[_NP + 1]]]).reshape(2, 1, 2)
+            self.pred_al = predicted[_AL]
+            self.t_div = np.array([0.04 * self.s, 0.05 * self.s, 0.15])
+
+    def __call__(self, P: np.ndarray, with_temporal: bool = False) -> tuple:
+        n = len(P)
+        # sin / cos of the torso inclination (absolute), head tilt and waist hinge
+        ang = P.take(_ANG_COLS, axis=1)
+        ang[:, 0] += self.up_angle
+        trig = np.empty((2, n, 3))
+        np.sin(ang, out=trig[0])
+        np.cos(ang, out=trig[1])
+        A = trig[:, :, 0:1] * _SGN                 # torso axis (up): (sin, -cos)
+        B = trig[::-1, :, 0:1]                     # image right of the axis: (-a_y, a_x)
+        AHW = trig[1, :, 1:3] * A                  # head axis and waist axis: rotations of A
+        AHW += trig[0, :, 1:3] * B                 # (cos phi a_x - sin phi a_y, sin phi a_x + cos phi a_y)
+        AH, AW = AHW[:, :, 0:1], AHW[:, :, 1:2]
+        BW = AW[::-1] * _SGN_R                     # image right of the waist axis
+        XY = P[:, _X:_Y + 1].T[:, :, None]         # (2, n, 1) torso top midpoint
+        HXY = A * P[:, _HN:_HN + 1]
+        HXY += XY
+        HXY += AH * P[:, _C:_C + 1]                # head centre
+        WXY = XY - A * P[:, _HT:_HT + 1]           # waist hinge
+        # side (S) and axis (T) coefficients of the box / trapezoid samples
+        S = P[:, _WT:_WT + 1] * self.s_coef
+        wm = S[:, _S_WT:]
+        Tc = np.empty((n, _I1 + 1))
+        np.multiply(P[:, _HT:_HT + 1], _T_HT, out=Tc[:, :_N_TORSO + 1])
+        np.multiply(P[:, _HN:_HN + 1], _T_NH, out=Tc[:, _N_TORSO + 1:])
+        Tc[:, _N_TORSO + 1 + _N_NECK:] += Tc[:, 0:1]
+        # neck and waist trapezoids: half widths 0.5 (w_2 + (w_1 - w_2) t) at once
+        half = (wm[:, 0:2] - wm[:, 2:4])[:, :, None] * _NT_WT
+        half += wm[:, 2:4, None]
+        half *= 0.5
+        np.multiply(_OFF_NW, half, out=S[:, _S_NECK:_S_NECK + 36].reshape(n, 3, 12)[:, ::2])
+        # neck and waist buffers: w/2 + gap + s * width, on both sides
+        edge = wm[:, 2:4] / 2
+        edge += wm[:, 4:6]
+        bufs = S[:, _S_NECK + 12:_S_NECK + 48].reshape(n, 3, 12)[:, ::2]
+        np.add(wm[:, 6:8, None] * _BS_NW, edge[:, :, None], out=bufs[:, :, :_N_BUF])
+        np.negative(bufs[:, :, :_N_BUF], out=bufs[:, :, _N_BUF:])
+        UV = np.empty((2, n, _N_SAMPLES))          # u and v of every sample
+        part = UV[:, :, :_I1]
+        np.multiply(S[:, 1:_I1 + 1], B, out=part)
+        part += XY
+        part += Tc[:, 1:] * A
+        R = P[:, _R0:_R0 + 1] * _R_COEF
+        np.multiply(R[:, :_N_HEAD], _HA_CS, out=UV[:, :, _I1:_I2])
+        angb = np.arctan2(AH[1], AH[0])
+        angb = angb + _HB_ANG
+        np.cos(angb, out=UV[0, :, _I2:_I3])
+        np.sin(angb, out=UV[1, :, _I2:_I3])
+        UV[:, :, _I2:_I3] *= R[:, _N_HEAD:]
+        UV[:, :, _I1:_I3] += HXY
+        part = UV[:, :, _I3:]
+        np.multiply(S[:, _S_WAIST:_S_WT], BW, out=part)
+        part += WXY
+        part += self.t_waist * AW
+        # nearest-pixel look-up (False outside the image and for NaN), as _lookup
+        with np.errstate(invalid="ignore"):       # NaN casts to INT64_MIN: out of bounds
+            ij = np.rint(UV, out=UV).astype(np.int64)
+        out = ij.view(np.uint64) >= self.bounds
+        bad = out[0] | out[1]
+        flat = ij[1] * self.w
+        flat += ij[0]
+        flat[bad] = self.sentinel
+        fg = self.mask_flat.take(flat)
+        G = np.empty((n, 20))
+        np.divide(np.add.reduceat(fg, _SPLITS, axis=1, dtype=np.float64), _COUNTS, out=G[:, :9])
+        np.subtract(1, G[:, :9], out=G[:, 9:18])
+        np.add(G[:, 2:8:5], G[:, 3:9:5], out=G[:, 18:20])
+        G[:, 18:20] *= 0.5
+        N = G.take(_N_COLS, axis=1)
+        loglik = -(N * _LAMBDA).sum(axis=1)        # Eq. 3.12
+        Q = P.take(_Q_COLS, axis=1)
+        np.add(Q[:, 3], Q[:, 4], out=Q[:, 5])
+        Q[:, 5] += Q[:, 2]
+        Q -= self.mu8
+        Q /= self.sig8
+        np.square(Q, out=Q)
+        logprior = -0.5 * Q[:, :6].sum(axis=1)     # Eq. 3.13 (+ h_N, trunk length)
+        # tilt priors: the head rarely bends far from the trunk, the waist hinge is limited
+        logprior -= 0.5 * (Q[:, 6] + Q[:, 7])
+        if self.predicted is not None:             # Eq. 3.4-3.5: temporal prior
+            E = np.concatenate((XY, HXY), axis=2)
+            E -= self.pred_e
+            D = np.empty((n, 3))
+            np.hypot(E[0], E[1], out=D[:, :2])
+            np.subtract(P[:, _AL], self.pred_al, out=D[:, 2])
+            D /= self.t_div
+            np.square(D, out=D)
+            temporal = D[:, 0] + D[:, 1]
+            temporal += D[:, 2]
+            temporal *= -0.5
+        else:
+            temporal = np.zeros(n)
+        lp = loglik + logprior
+        lp += temporal
+        if with_temporal:
+            return lp, N, temporal
+        return lp, N
+
+
 def score_params(P: np.ndarray, mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float,
                  measured: bool, predicted: np.ndarray | None = None, fore: float = 1.0,
                  with_temporal: bool = False) -> tuple:
@@ -313,104 +463,10 @@ def score_params(P: np.ndarray, mask: np.ndarray, calib: BodyCalibration, s: flo
     with_temporal: also return the temporal prior term (n,) on its own.
 
     All hypotheses at once: the image coordinates of every part's samples are written into one
-    (n, samples) pair of arrays in the order of ``_COUNTS`` and looked up in the mask together.
+    (2, n, samples) array in the order of ``_COUNTS`` and looked up in the mask together
+    (:class:`_Scorer`, which :func:`fit_template` builds once per call).
     """
-    n = len(P)
-    x, y = P[:, _X:_X + 1], P[:, _Y:_Y + 1]
-    al = P[:, _AL:_AL + 1] + up_angle
-    ax_, ay_ = np.sin(al), -np.cos(al)          # torso axis (up)
-    bx_, by_ = -ay_, ax_                        # image right of the axis
-    wT, hT = P[:, _WT:_WT + 1], P[:, _HT:_HT + 1]
-    r0, c = P[:, _R0:_R0 + 1], P[:, _C:_C + 1]
-    nh = P[:, _HN:_HN + 1]
-    wn1, wn2 = _neck_widths(wT, calib)
-    ww1, ww2, hw = _waist_dims(wT, calib, s, fore)
-    UV = np.empty((2, n, _N_SAMPLES))  # u and v of every sample, looked up in one go
-    U, V = UV[0], UV[1]
-    # torso, neck and neck buffers: local (s, t) coordinates along the side / axis vectors
-    i1 = _N_TORSO + _N_NECK + 2 * _N_BUF
-    S1 = np.empty((n, i1))
-    T1 = np.empty((n, i1))
-    a, b = _N_TORSO, _N_TORSO + _N_NECK
-    np.multiply(_TS_OFF, wT, out=S1[:, :a])
-    np.multiply(-_TT, hT, out=T1[:, :a])
-    half_n = 0.5 * (wn2 + (wn1 - wn2) * _NT)
-    np.multiply(_NS_OFF, half_n, out=S1[:, a:b])
-    np.multiply(_NT, nh, out=T1[:, a:b])
-    gap, bwid = 0.12 * wT, 0.22 * wT
-    sb = wn2 / 2 + gap + _BS * bwid
-    tb = _BT_NECK * nh + 0.04 * hT
-    S1[:, b:b + _N_BUF] = sb
-    np.negative(sb, out=S1[:, b + _N_BUF:i1])
-    T1[:, b:b + _N_BUF] = tb
-    T1[:, b + _N_BUF:i1] = tb
-    u1, v1 = U[:, :i1], V[:, :i1]
-    np.add(x, S1 * bx_, out=u1)
-    u1 += T1 * ax_
-    np.add(y, S1 * by_, out=v1)
-    v1 += T1 * ay_
-    # head circle (fixed angles) and the buffer above it (angles about the head axis)
-    phi = P[:, _PHI:_PHI + 1]
-    cph, sph = np.cos(phi), np.sin(phi)
-    ahx, ahy = cph * ax_ - sph * ay_, sph * ax_ + cph * ay_
-    hx = x + ax_ * nh + ahx * c
-    hy = y + ay_ * nh + ahy * c
-    i2 = i1 + _N_HEAD
-    i3 = i2 + _N_HBUF
-    rh = r0 * _HR
-    np.add(hx, rh * _HA_COS, out=U[:, i1:i2])
-    np.add(hy, rh * _HA_SIN, out=V[:, i1:i2])
-    angb = np.arctan2(ahy, ahx) + _HB_ANG
-    rb = r0 * _HB_RAD
-    np.add(hx, rb * np.cos(angb), out=U[:, i2:i3])
-    np.add(hy, rb * np.sin(angb), out=V[:, i2:i3])
-    # waist trapezoid hinged at the torso's bottom midpoint, and its side buffers
-    be = P[:, _BE:_BE + 1]
-    cbe, sbe = np.cos(be), np.sin(be)
-    awx, awy = cbe * ax_ - sbe * ay_, sbe * ax_ + cbe * ay_
-    bwx, bwy = -awy, awx
-    wx, wy = x - ax_ * hT, y - ay_ * hT
-    halfw = 0.5 * (ww1 + (ww2 - ww1) * _WT_)
-    sbw = ww1 / 2 + 0.08 * wT + _BS_WAIST * wT
-    tbw = _BT_WAIST * hw
-    S3 = np.concatenate((_WS_OFF * halfw, sbw, -sbw), axis=1)
-    T3 = np.concatenate((-_WT_ * hw, tbw, tbw))  # the same for every hypothesis
-    u3, v3 = U[:, i3:], V[:, i3:]
-    np.add(wx, S3 * bwx, out=u3)
-    u3 += T3 * awx
-    np.add(wy, S3 * bwy, out=v3)
-    v3 += T3 * awy
-    fg = _lookup_uv(mask, UV)
-    f = np.add.reduceat(fg, _SPLITS, axis=1, dtype=np.float64) / _COUNTS[None]
-    f_t, f_n, f_nb1, f_nb2, f_h, f_hb, f_w, f_wb1, f_wb2 = f.T
-    f_nb = 0.5 * (f_nb1 + f_nb2)
-    f_wb = 0.5 * (f_wb1 + f_wb2)
-    # Eq. 3.12's counts N10 / N01 as fractions of each part's area, so that every part has its say
-    # at any resolution (the head and neck would otherwise vanish next to the torso)
-    N = np.stack((
-        1 - f_h,                         # N10H
-        f_hb,                            # N01H
-        1 - f_n,                         # N10N
-        f_nb,                            # N01N
-        1 - f_t,                         # N10T
-        1 - f_w,                         # N10W
-        f_wb,                            # N01W
-    ), axis=1)
-    loglik = -(N * _LAMBDA[None]).sum(axis=1)  # Eq. 3.12
-    mu, sig = _priors(calib, s, measured, fore)
-    q = np.concatenate((r0, wT, hT, c, nh, c + nh + hT), axis=1)
-    logprior = -0.5 * (((q - mu[None]) / sig[None]) ** 2).sum(axis=1)  # Eq. 3.13 (+ h_N, trunk length)
-    # tilt priors: the head rarely bends far from the trunk, the waist hinge is limited
-    logprior -= 0.5 * ((P[:, _PHI] / 0.45) ** 2 + (P[:, _BE] / 0.5) ** 2)
-    temporal = np.zeros(len(P))
-    if predicted is not None:  # Eq. 3.4-3.5: temporal prior around the predicted configuration
-        d_pos = np.hypot(x[:, 0] - predicted[_X], y[:, 0] - predicted[_Y]) / (0.04 * s)
-        d_head = np.hypot(hx[:, 0] - predicted[_NP], hy[:, 0] - predicted[_NP + 1]) / (0.05 * s)
-        d_al = (P[:, _AL] - predicted[_AL]) / 0.15
-        temporal = -0.5 * (d_pos ** 2 + d_head ** 2 + d_al ** 2)
-    if with_temporal:
-        return loglik + logprior + temporal, N, temporal
-    return loglik + logprior + temporal, N
+    return _Scorer(mask, calib, s, up_angle, measured, predicted, fore)(np.asarray(P, dtype=np.float64), with_temporal)
 
 
 def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float) -> np.ndarray | None:
@@ -425,23 +481,45 @@ def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up
         return None
     cog = np.array([us.mean(), vs.mean()])
     h, w = mask.shape
-    if not _lookup(mask, np.array([cog[0]]), np.array([cog[1]]))[0]:
+    flat_mask = np.append(mask.ravel(), False)  # a False sentinel after the last pixel
+
+    def inside_at(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """:func:`_lookup` of finite coordinates, with the padded mask prepared once."""
+        ui = np.rint(u).astype(np.int64)
+        vi = np.rint(v).astype(np.int64)
+        ok = (ui.view(np.uint64) < w) & (vi.view(np.uint64) < h)
+        flat = vi * w
+        flat += ui
+        flat[~ok] = h * w
+        return flat_mask.take(flat)
+
+    if not inside_at(cog[:1], cog[1:])[0]:
         # the COG fell into a gap: start from the foreground pixel nearest to it
         j = int(np.argmin((us - cog[0]) ** 2 + (vs - cog[1]) ** 2))
         cog = np.array([us[j], vs[j]], dtype=np.float64)
     R = int(max(h, w))
     steps = np.arange(R, dtype=np.float64)
+    K = min(R, max(16, R // 4))  # most runs end within the first K steps
     ang = up_angle + np.radians(np.arange(-60, 61, 10)) + np.pi / 2  # segment directions near horizontal
     d = np.stack((np.cos(ang), np.sin(ang)), axis=1)  # (A, 2)
 
-    def run_len(origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        u = origin[..., 0, None] + dirs[..., 0, None] * steps
-        v = origin[..., 1, None] + dirs[..., 1, None] * steps
-        inside = _lookup(mask, u, v)
-        inside[..., 0] = True
-        return np.argmin(inside, axis=-1).astype(np.float64)  # first background step
+    def run_len(origin: np.ndarray, dirs: np.ndarray, n_steps: int = K) -> np.ndarray:
+        """Steps (< R) from each origin (..., 2) along its direction (..., 2) to the first background
+        pixel (0 when there is none within R steps); tried on the first ``n_steps`` steps, and
+        on all R for the rays still inside the foreground after them."""
+        o, dd = origin.reshape(-1, 2), dirs.reshape(-1, 2)
+        st = steps[:n_steps]
+        inside = inside_at(o[:, 0, None] + dd[:, 0, None] * st, o[:, 1, None] + dd[:, 1, None] * st)
+        inside[:, 0] = True
+        first = np.argmin(inside, axis=-1)  # first background step; 0: none yet
+        if n_steps < R:
+            more = np.flatnonzero(first == 0)
+            if more.size:
+                first[more] = run_len(o[more], dd[more], R)
+        return first.astype(np.float64).reshape(origin.shape[:-1])
 
-    lens = run_len(np.broadcast_to(cog, (len(d), 2)), d) + run_len(np.broadcast_to(cog, (len(d), 2)), -d)
+    both = run_len(np.broadcast_to(cog, (2 * len(d), 2)), np.concatenate((d, -d)))  # both ways at once
+    lens = both[:len(d)] + both[len(d):]
     i = int(np.argmin(lens))
     width = float(lens[i])
     seg_dir = d[i]
@@ -450,23 +528,25 @@ def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up
     if axis @ up < 0:
         axis = -axis
     # centre the axis point on the segment's middle
-    fwd = run_len(cog[None], seg_dir[None])[0]
-    bwd = run_len(cog[None], -seg_dir[None])[0]
+    fwd, bwd = run_len(np.broadcast_to(cog, (2, 2)), np.stack((seg_dir, -seg_dir)))
     centre = cog + seg_dir * 0.5 * (fwd - bwd)
-    # shoulder line: the first perpendicular segment above the COG shorter than 90 % of the width
+    # shoulder line: the first perpendicular segment above the COG shorter than 90 % of the width,
+    # skipping the first few rows (the narrowest cross-section is often at the COG itself); the
+    # rows are tested in blocks (16, 32, 64 ... rows) from the first eligible one up to a hit
     ts = np.arange(0, R, dtype=np.float64)
     pts = centre[None] + axis[None] * ts[:, None]
-    l_f = run_len(pts, np.broadcast_to(seg_dir, pts.shape))
-    l_b = run_len(pts, np.broadcast_to(-seg_dir, pts.shape))
-    inside = _lookup(mask, pts[:, 0], pts[:, 1])
-    narrow = (l_f + l_b < 0.9 * width) & inside
-    # skip the first few rows (the narrowest cross-section is often at the COG itself)
     min_t = 0.15 * calib.torso_height_m * s
-    cand = np.nonzero(narrow & (ts > min_t))[0]
-    if cand.size == 0:
-        t_sh = calib.torso_height_m * s * 0.6
-    else:
-        t_sh = float(ts[cand[0]])
+    t_sh = calib.torso_height_m * s * 0.6  # no narrowing found
+    dirs2 = np.stack((seg_dir, -seg_dir))[:, None]  # (2, 1, 2): forward, backward
+    lo, block = int(np.searchsorted(ts, min_t, side="right")), 16
+    while lo < R:
+        p = pts[lo:lo + block]
+        l_fb = run_len(np.broadcast_to(p, (2,) + p.shape), np.broadcast_to(dirs2, (2,) + p.shape))
+        hit = np.flatnonzero((l_fb[0] + l_fb[1] < 0.9 * width) & inside_at(p[:, 0], p[:, 1]))
+        if hit.size:
+            t_sh = float(ts[lo + hit[0]])
+            break
+        lo, block = lo + block, 2 * block
     shoulder_mid = centre + axis * t_sh
     alpha = math.atan2(axis[0], -axis[1]) - up_angle
     alpha = (alpha + math.pi) % (2 * math.pi) - math.pi
@@ -523,17 +603,31 @@ def top_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_an
 _STEP = np.array([1.0, 1.0, 0.08, 0.05, 0.05, 0.12, 0.08, 0.06, 0.12, 0.15])  # relative / absolute step scales
 
 
+_STEP_L = _STEP.tolist()
+
+
 def _perturb(rng: np.random.Generator, base: np.ndarray, n: int, scale: float, s_unit: float) -> np.ndarray:
-    step = _STEP.copy()
-    step[[_X, _Y]] *= s_unit
-    step[_WT] *= base[_WT]
-    step[_HT] *= base[_HT]
-    step[_C] *= base[_C]
-    step[_R0] *= base[_R0]
-    step[_HN] *= max(base[_HN], 1.0)
-    out = base[None] + rng.standard_normal((n, _NP)) * step[None] * scale
-    out[:, _HN] = np.maximum(out[:, _HN], 0.5)
+    """(n, 10) random configurations around ``base`` (10,): Gaussian steps of ``_STEP`` (sizes relative
+    to the base's, positions in units of ``s_unit`` px) times ``scale``; h_N stays >= 0.5 px."""
+    b, st = base.tolist(), _STEP_L  # the step scales in plain floats (same products, no numpy overhead)
+    step = np.array((st[_X] * s_unit, st[_Y] * s_unit, st[_AL], st[_WT] * b[_WT], st[_HT] * b[_HT], st[_PHI],
+                     st[_C] * b[_C], st[_R0] * b[_R0], st[_BE], st[_HN] * max(b[_HN], 1.0)))
+    out = rng.standard_normal((n, _NP))
+    out *= step
+    out *= scale
+    out += base
+    np.maximum(out[:, _HN], 0.5, out=out[:, _HN])
     return out
+
+
+def _head_centre_xy(params: np.ndarray) -> tuple[float, float]:
+    """:attr:`HNTTemplate.head_centre` of ``params`` (absolute alpha) by the same arithmetic in plain
+    floats (no template object)."""
+    p = params.tolist()
+    a0, a1 = math.sin(p[_AL]), -math.cos(p[_AL])          # axis
+    n0, n1 = p[_X] + a0 * p[_HN], p[_Y] + a1 * p[_HN]     # neck top
+    c, s = math.cos(p[_PHI]), math.sin(p[_PHI])           # _rot(axis, phi)
+    return n0 + (c * a0 - s * a1) * p[_C], n1 + (s * a0 + c * a1) * p[_C]
 
 
 def fit_template(mask: np.ndarray, calib: BodyCalibration, px_per_m: float, up_angle: float,
@@ -556,24 +650,27 @@ def fit_template(mask: np.ndarray, calib: BodyCalibration, px_per_m: float, up_a
     if previous is not None:
         prev = np.array(previous, dtype=np.float64)
         prev[_AL] -= up_angle
-        tmp = HNTTemplate(np.asarray(previous, dtype=np.float64), 0.0, True, s, calib)
-        predicted = np.concatenate((prev, tmp.head_centre))
+        predicted = np.concatenate((prev, _head_centre_xy(np.asarray(previous, dtype=np.float64))))
         local.append(prev)
     if start is not None:
         st = np.array(start, dtype=np.float64)
         st[_AL] -= up_angle
         local.append(st)
 
+    # score_params with this call's mask and constants prepared once (the temporal prior may be
+    # dropped below)
+    score = _Scorer(mask, calib, s, up_angle, measured, predicted, fore)
+
     def search(starts: list, n_first: int, iters: int):
         S0 = np.stack(starts)
         P = np.concatenate([S0] + [_perturb(rng, p0, max(8, n_first // len(starts)), 1.0, unit) for p0 in starts])
-        lp, _ = score_params(P, mask, calib, s, up_angle, measured, predicted, fore)
+        lp, _ = score(P)
         order = np.argsort(-lp)[:2]
         best, best_lp = P[order], lp[order]
         for it in range(iters):
             scale = 0.5 ** (it + 1)
             Q = np.concatenate([best] + [_perturb(rng, b, n_samples // 3, scale, unit) for b in best])
-            lq, _ = score_params(Q, mask, calib, s, up_angle, measured, predicted, fore)
+            lq, _ = score(Q)
             order = np.argsort(-lq)[:2]
             best, best_lp = Q[order], lq[order]
         return best, best_lp
@@ -591,16 +688,19 @@ def fit_template(mask: np.ndarray, calib: BodyCalibration, px_per_m: float, up_a
             D = np.concatenate((np.diag(step), -np.diag(step)))
             Q = cur[None] + D
             Q[:, _HN] = np.maximum(Q[:, _HN], 0.5)
-            lq, _ = score_params(Q, mask, calib, s, up_angle, measured, predicted, fore)
+            lq, _ = score(Q)
             gain = np.maximum(lq[:_NP], lq[_NP:]) - cur_lp
             move = np.where(lq[:_NP] >= lq[_NP:], step, -step) * (gain > 0)
             if not np.any(gain > 0):
                 continue
-            cand = np.stack((cur + move, Q[int(np.argmax(lq))]))
-            lc, _ = score_params(cand, mask, calib, s, up_angle, measured, predicted, fore)
+            # candidates: all improving steps together, and the best single step (already scored:
+            # a row's score does not depend on the other rows of the batch)
+            k = int(np.argmax(lq))
+            moved = cur + move
+            lc = np.array((score(moved[None])[0][0], lq[k]))
             j = int(np.argmax(lc))
             if lc[j] > cur_lp:
-                cur, cur_lp = cand[j], float(lc[j])
+                cur, cur_lp = (moved if j == 0 else Q[k].copy()), float(lc[j])
         return cur, cur_lp
 
     # Sec. 3.2.3: "During the tracking, we generate the HNT hypotheses both from the above described
@@ -617,7 +717,7 @@ def fit_template(mask: np.ndarray, calib: BodyCalibration, px_per_m: float, up_a
         S0 = np.stack(local)
         Pl = np.concatenate([S0] + [_perturb(rng, p0, max(8, (n_samples // 2) // len(local)), 1.0, unit) for p0 in local]
                             + ([np.stack(inits)] if inits else []))
-        lp, _, tmp_lp = score_params(Pl, mask, calib, s, up_angle, measured, predicted, fore, with_temporal=True)
+        lp, _, tmp_lp = score(Pl, with_temporal=True)
         n_inits = len(inits)
         static = lp - tmp_lp  # the image evidence and the body priors, without the tracking prior
         li = static[len(lp) - n_inits:] if n_inits else np.zeros(0)
@@ -637,9 +737,9 @@ def fit_template(mask: np.ndarray, calib: BodyCalibration, px_per_m: float, up_a
         if best is None or lp2[0] > best_lp[0]:
             best, best_lp = best2, lp2
         else:
-            _, _, t2 = score_params(best2[:1], mask, calib, s, up_angle, measured, predicted, fore, with_temporal=True)
+            _, _, t2 = score(best2[:1], with_temporal=True)
             if float(lp2[0] - t2[0]) > best_static + 2.0:  # much better evidence: leave the trap
-                predicted = None
+                score.set_predicted(None)
                 best, best_lp = best2, lp2 - t2
     if best is None:
         return None
