@@ -305,7 +305,9 @@ def test_limb_norm_helpers_equal_numpy_norm():
 
 
 def test_capsule_distance_equals_the_segment_by_segment_form():
-    """All segments of a chain at once give the numbers of one segment at a time."""
+    """All segments of a chain at once give the numbers of one segment at a time (to rounding: the
+    fast form takes the square root of the summed squares where the plain one calls np.hypot, which
+    can differ in the last bit; 1e-12 px is a thousand times that at these magnitudes)."""
     from depth_mocap.core.detect.limbs import capsule_distance
 
     def plain(u, v, pts, radii):
@@ -325,7 +327,7 @@ def test_capsule_distance_equals_the_segment_by_segment_form():
         if k % 7 == 0:
             pts[2] = pts[1]  # a zero-length segment
         radii = rng.uniform(0.5, 6, 3)
-        np.testing.assert_array_equal(capsule_distance(u, v, pts, radii), plain(u, v, pts, radii))
+        np.testing.assert_allclose(capsule_distance(u, v, pts, radii), plain(u, v, pts, radii), rtol=0, atol=1e-12)
 
 
 # -- segmentation and grid fast paths (compared with the plain numpy forms they replace) ----------------

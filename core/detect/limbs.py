@@ -161,7 +161,12 @@ def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.nd
     t /= np.where(short, 1.0, L2)
     np.clip(t, 0.0, 1.0, out=t)
     t[:, short] = 0.0
-    d = np.hypot(uu - (a[:, 0] + t * ab0), vv - (a[:, 1] + t * ab1))
+    ex = uu - (a[:, 0] + t * ab0)
+    ey = vv - (a[:, 1] + t * ab1)
+    ex *= ex
+    ey *= ey
+    ex += ey
+    d = np.sqrt(ex, out=ex)  # = np.hypot within an ulp, a third of its time
     d -= np.asarray(radii, np.float64)
     m = d.min(axis=1)
     return np.maximum(m, 0.0, out=m)
