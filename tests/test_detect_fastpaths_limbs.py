@@ -12,7 +12,8 @@ import numpy as np
 
 from depth_mocap.core.camera import Intrinsics
 from depth_mocap.core.detect.grid import WorkGrid
-from depth_mocap.core.detect.limbs import TrunkModel, _cross3, depth_slices
+from depth_mocap.core.detect.limbs import TrunkModel, depth_slices
+from depth_mocap.core.vecmath import cross as _cross3
 
 
 def _sweep_slices(z, mask, region, model, min_front_m, step_m, max_blob_px):

@@ -9,7 +9,7 @@ estimate available, with ``visible=False``, source ``"predicted"`` and a lower c
 - relative to its root (elbows / wrists to the shoulder, knees / ankles to the hip), extrapolated
   at constant velocity that decays by ``predict_decay`` per frame, so a hidden hand follows the
   walking body; a hidden wrist / ankle whose elbow / knee is observed hangs from that joint instead
-  (:func:`attach_ends`: its last offset from it, else the neutral lower segment);
+  (:meth:`KeypointHistory.attach_ends`: its last offset from it, else the neutral lower segment);
 - without any history, a neutral pose from the limb geometry (arms and legs hanging along the
   trunk axis with the calibrated lengths).
 
@@ -25,12 +25,13 @@ import numpy as np
 
 from ..keypoints import KEYPOINT_NAMES
 
-__all__ = ["KeypointHistory", "attach_ends", "ROOT_OF", "SEGMENT_PARENT", "SOURCE_CONFIDENCE", "evidence_factor"]
+__all__ = ["KeypointHistory", "ROOT_OF", "SEGMENT_PARENT", "SOURCE_CONFIDENCE", "evidence_factor"]
 
 N_KP = len(KEYPOINT_NAMES)
 #: root key-point of each key-point for relative prediction (-1 = absolute)
 ROOT_OF = np.array([-1, -1, -1, -1, 2, 3, 2, 3, -1, -1, 8, 9, 8, 9])
 _ROOTS = ROOT_OF.tolist()
+_ENDS = ((6, 4), (7, 5), (12, 10), (13, 11))  # (wrist / ankle, its elbow / knee)
 #: confidence of an observed key-point by how it was found
 SOURCE_CONFIDENCE = {"tpose": 0.95, "skeleton": 0.9, "fit": 0.8, "slice": 0.7}
 
@@ -146,28 +147,24 @@ class KeypointHistory:
         self.last_t = t
         return out, predicted, conf_scale
 
-
-_ENDS = ((6, 4), (7, 5), (12, 10), (13, 11))  # (wrist / ankle, its elbow / knee)
-
-
-def attach_ends(hist: KeypointHistory, t: float, out: np.ndarray, observed: np.ndarray, max_predict_s: float,
-                 neutral: np.ndarray | None) -> np.ndarray:
-    """A hidden wrist / ankle whose elbow / knee is observed this frame hangs from that joint: its last
-    seen offset from it (within ``max_predict_s``), else the neutral pose's lower segment; not from
-    the shoulder / hip as :meth:`KeypointHistory.update` predicts it, which can leave it far from an
-    elbow that moved while the hand was hidden (an arm coming back from behind the back).
-    Updates the remembered offsets; returns ``out`` with those rows replaced."""
-    for j, p in _ENDS:
-        if not observed[p] or not np.all(np.isfinite(out[p])):
-            continue
-        if observed[j]:
-            hist.end_offset[j] = out[j] - out[p]
-            hist.end_seen_s[j] = t
-        elif np.all(np.isfinite(hist.end_offset[j])) and t - hist.end_seen_s[j] <= max_predict_s + 1e-9:
-            out[j] = out[p] + hist.end_offset[j]
-        elif neutral is not None and np.all(np.isfinite(neutral[j])) and np.all(np.isfinite(neutral[p])):
-            out[j] = out[p] + (neutral[j] - neutral[p])
-    return out
+    def attach_ends(self, t: float, out: np.ndarray, observed: np.ndarray, max_predict_s: float,
+                    neutral: np.ndarray | None) -> np.ndarray:
+        """After :meth:`update`: a hidden wrist / ankle whose elbow / knee is observed this frame hangs
+        from that joint: its last seen offset from it (within ``max_predict_s``), else the neutral
+        pose's lower segment; not from the shoulder / hip as :meth:`update` predicts it, which can
+        leave it far from an elbow that moved while the hand was hidden (an arm coming back from
+        behind the back). Updates the remembered offsets; returns ``out`` with those rows replaced."""
+        for j, p in _ENDS:
+            if not observed[p] or not np.all(np.isfinite(out[p])):
+                continue
+            if observed[j]:
+                self.end_offset[j] = out[j] - out[p]
+                self.end_seen_s[j] = t
+            elif np.all(np.isfinite(self.end_offset[j])) and t - self.end_seen_s[j] <= max_predict_s + 1e-9:
+                out[j] = out[p] + self.end_offset[j]
+            elif neutral is not None and np.all(np.isfinite(neutral[j])) and np.all(np.isfinite(neutral[p])):
+                out[j] = out[p] + (neutral[j] - neutral[p])
+        return out
 
 
 #: parent key-point of each limb key-point for the segment-length check (-1 = none): elbows ->

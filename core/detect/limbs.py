@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
+from ..vecmath import cross, row_norms
 from .robust import median, median3
 from .skeleton import _grid_graph, geodesic_distance
 
@@ -419,11 +420,6 @@ class LimbFit:
     reliable: np.ndarray = field(default_factory=lambda: np.ones(3, bool))
 
 
-def _row_norms(x: np.ndarray) -> np.ndarray:
-    """``np.linalg.norm(x, axis=1)`` of a real (n, k) array (the same sums) without its overhead."""
-    return np.sqrt(np.add.reduce(x * x, axis=1))
-
-
 def _vnorm(x: np.ndarray) -> float:
     """``np.linalg.norm(x)`` of a real 1-D array (the same dot product and square root) as a float."""
     return math.sqrt(x.dot(x))
@@ -435,7 +431,7 @@ def _point_at_distance(poly: np.ndarray, centre: np.ndarray, dist: float, start:
     (linear interpolation between the polyline vertices); (None, -1) when never reached.
     d: the vertices' distances from ``centre`` when the caller has them."""
     if d is None:
-        d = _row_norms(poly - centre[None])
+        d = row_norms(poly - centre[None])
     idx = np.nonzero(d[start:] >= dist)[0]
     if idx.size == 0:
         return None, -1
@@ -453,7 +449,7 @@ def _along_segment(poly: np.ndarray, start: np.ndarray, length: float, lo: float
     lying ``lo``-``hi`` of ``length`` away (the segment's own axis); ``fallback`` when too few.
     d: the vertices' distances from ``start`` when the caller has them."""
     if d is None:
-        d = _row_norms(poly - start[None])
+        d = row_norms(poly - start[None])
     sel = (d >= lo * length) & (d <= hi * length)
     if allowed is not None:
         sel &= allowed
@@ -521,13 +517,6 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     return out
 
 
-def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` of two 3-vectors (the same products and differences) without its overhead."""
-    a0, a1, a2 = a
-    b0, b1, b2 = b
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
 #: the 36 candidate angles of the elbow circle in :func:`_elbow_ik`, and the reference axes
 _IK_ANGLES = np.linspace(0, 2 * np.pi, 36, endpoint=False)
 _IK_COS, _IK_SIN = np.cos(_IK_ANGLES), np.sin(_IK_ANGLES)
@@ -551,9 +540,9 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
     rho = math.sqrt(max(l1 * l1 - a * a, 0.0))
     c = S + n * a
     ref = _Y_AXIS if abs(n[1]) < 0.9 else _X_AXIS
-    u = _cross3(n, ref)
+    u = cross(n, ref)
     u /= _vnorm(u)
-    v = _cross3(n, u)
+    v = cross(n, u)
     C = c[None] + rho * (_IK_COS[:, None] * u[None] + _IK_SIN[:, None] * v[None])
     D = C[:, None, :] - poly[None]
     dist = np.min(np.sqrt(np.add.reduce(D * D, axis=2)), axis=1)  # = np.linalg.norm(D, axis=2)
@@ -607,7 +596,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     r_axis = np.full(len(mean), radii_m[0])
     gm = (np.arange(nb)[keep] + 0.5) * bw
     r_axis[gm > lengths_m[0] * 0.9] = radii_m[1]
-    ray = mean / _row_norms(mean)[:, None]
+    ray = mean / row_norms(mean)[:, None]
     poly = mean + ray * (0.785 * r_axis)[:, None]
     weight = cnt[keep]
     # a vertex far off the depth of both neighbours is an outlier (flying pixels, a crossing limb)
@@ -631,7 +620,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     notes = []
     # (a) by lengths from the root: the elbow / knee where the medial line is l1 from the root,
     # along the upper segment's own axis; the end joint l2 further along the lower segment's axis
-    d_root = _row_norms(poly - root_cam[None])
+    d_root = row_norms(poly - root_cam[None])
     E, j = _point_at_distance(poly, root_cam, l1, 0, d_root)
     if E is None:
         if reach >= 0.75 * l1:
@@ -641,7 +630,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         E = _along_segment(poly, root_cam, l1, 0.4, 0.95, E, d=d_root)
     W = None
     if E is not None:
-        d_mid = _row_norms(poly - E[None])
+        d_mid = row_norms(poly - E[None])
         W, _ = _point_at_distance(poly, E, l2, max(j, 0), d_mid)
         beyond = np.zeros(len(poly), bool)
         beyond[max(j, 0):] = True
@@ -666,7 +655,7 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         if truncated:
             notes.append("tip at trunk")
     if end_m is not None and len(poly) >= 2 and not truncated:
-        arc = np.concatenate((_ZERO1, np.cumsum(_row_norms(np.diff(poly[::-1], axis=0)))))
+        arc = np.concatenate((_ZERO1, np.cumsum(row_norms(np.diff(poly[::-1], axis=0)))))
         back = end_m - 0.5 * bw
         if arc[-1] > back:
             k = int(np.searchsorted(arc, back))

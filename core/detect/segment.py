@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ..vecmath import cross, row_norms
 from .config import DetectConfig
 from .grid import WorkGrid
 from .robust import median, percentile
@@ -91,8 +92,8 @@ def surface_normals(P: np.ndarray, valid: np.ndarray, step: int) -> tuple[np.nda
         return n, ok
     dv = P[2 * s:, s:-s] - P[:-2 * s, s:-s]
     du = P[s:-s, 2 * s:] - P[s:-s, :-2 * s]
-    c = _cross3(dv, du)  # Eq. 3.7
-    norm = _norm3(c)
+    c = cross(dv, du)  # Eq. 3.7
+    norm = row_norms(c)
     okc = (valid[2 * s:, s:-s] & valid[:-2 * s, s:-s] & valid[s:-s, 2 * s:] & valid[s:-s, :-2 * s]
            & valid[s:-s, s:-s] & (norm > 1e-12))
     n[s:-s, s:-s] = c / np.maximum(norm, 1e-12)[..., None]  # Eq. 3.8
@@ -121,34 +122,10 @@ def normals_at(P: np.ndarray, valid: np.ndarray, vs: np.ndarray, us: np.ndarray,
     dv -= np.take(P3, flat - sw, axis=0)
     du = np.take(P3, flat + s, axis=0)
     du -= np.take(P3, flat - s, axis=0)
-    c = _cross3(dv, du)
-    n = _norm3(c)
+    c = cross(dv, du)
+    n = row_norms(c)
     ok &= n > 1e-12
     return c / np.maximum(n, 1e-12)[:, None], ok
-
-
-def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross(a, b)`` of (..., 3) arrays of one dtype, the same operations in the same order
-    (``a1 b2 - a2 b1``, ...) without its axis moves and input copies."""
-    c = np.empty(a.shape, a.dtype)
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    c0, c1, c2 = c[..., 0], c[..., 1], c[..., 2]
-    np.multiply(a1, b2, out=c0)
-    tmp = a2 * b1
-    c0 -= tmp
-    np.multiply(a2, b0, out=c1)
-    np.multiply(a0, b2, out=tmp)
-    c1 -= tmp
-    np.multiply(a0, b1, out=c2)
-    np.multiply(a1, b0, out=tmp)
-    c2 -= tmp
-    return c
-
-
-def _norm3(c: np.ndarray) -> np.ndarray:
-    """``np.linalg.norm(c, axis=-1)`` of a (..., 3) float array (the same reduction)."""
-    return np.sqrt(np.add.reduce(c * c, axis=-1))
 
 
 def _fit_plane(pts: np.ndarray, up_hint: np.ndarray) -> tuple[np.ndarray, float]:

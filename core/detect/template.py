@@ -244,8 +244,9 @@ def _waist_dims(wT, calib: BodyCalibration, s: float, fore: float = 1.0):
     return ratio * wT, 0.95 * ratio * wT, hw
 
 
-def _lookup(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``mask`` at the nearest pixels of (u, v) (any shape; False outside the image or for NaN)."""
+def _lookup(mask: np.ndarray, u: np.ndarray, v: np.ndarray, padded: np.ndarray | None = None) -> np.ndarray:
+    """``mask`` at the nearest pixels of (u, v) (any shape; False outside the image or for NaN).
+    padded: ``np.append(mask.ravel(), False)`` when the caller looks up the same mask many times."""
     h, w = mask.shape
     with np.errstate(invalid="ignore"):          # NaN casts to INT64_MIN, handled below
         ui = np.rint(u).astype(np.int64)
@@ -255,7 +256,7 @@ def _lookup(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     flat = vi * w
     flat += ui
     flat[~ok] = h * w  # a False sentinel after the last pixel
-    return np.take(np.append(mask.ravel(), False), flat)
+    return np.take(np.append(mask.ravel(), False) if padded is None else padded, flat)
 
 
 def _priors(calib: BodyCalibration, s: float, measured: bool, fore: float = 1.0):
@@ -481,17 +482,10 @@ def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up
         return None
     cog = np.array([us.mean(), vs.mean()])
     h, w = mask.shape
-    flat_mask = np.append(mask.ravel(), False)  # a False sentinel after the last pixel
+    flat_mask = np.append(mask.ravel(), False)  # padded once for the many look-ups below
 
     def inside_at(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """:func:`_lookup` of finite coordinates, with the padded mask prepared once."""
-        ui = np.rint(u).astype(np.int64)
-        vi = np.rint(v).astype(np.int64)
-        ok = (ui.view(np.uint64) < w) & (vi.view(np.uint64) < h)
-        flat = vi * w
-        flat += ui
-        flat[~ok] = h * w
-        return flat_mask.take(flat)
+        return _lookup(mask, u, v, flat_mask)
 
     if not inside_at(cog[:1], cog[1:])[0]:
         # the COG fell into a gap: start from the foreground pixel nearest to it

@@ -28,7 +28,7 @@ from ..progress import Progress
 from .body import STATURE_RATIOS, BodyCalibration
 from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
-from .export import SOURCE_CONFIDENCE, KeypointHistory, attach_ends, evidence_factor
+from .export import SOURCE_CONFIDENCE, KeypointHistory, evidence_factor
 from .grid import WorkGrid, reduce_factor, sanitize_depth
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, depth_histogram, depth_slices, fit_limbs,
                     front_depth_slope, label_limbs, trunk_depth_model)
@@ -448,7 +448,7 @@ class KeypointDetector:
         neutral = None if observed[: (8 if cfg.upper_only else N_KP)].all() else \
             self._neutral_pose(points, tp, grid, off, body, model, s)
         out, predicted, scale = self._hist.update(time_s, points, observed, cfg.predict_decay, cfg.predict_max_s, neutral)
-        out = attach_ends(self._hist, time_s, out, observed, cfg.predict_max_s, neutral)
+        out = self._hist.attach_ends(time_s, out, observed, cfg.predict_max_s, neutral)
         if cfg.upper_only:
             out[8:] = np.nan
             predicted[8:] = False

@@ -25,8 +25,9 @@ import numpy as np
 
 from ..errors import ConfigError, SolverError
 from ..human.collision import capsule_distances
-from ..human.kinematics import _cross, _fk, forward_kinematics, point_jacobian
+from ..human.kinematics import _fk, forward_kinematics, point_jacobian
 from ..human.model import HumanModel, HumanPose, exp_so3, log_so3, quat_wxyz_from_matrix
+from ..vecmath import cross
 from .skin import SkinModel
 
 __all__ = ["FitConfig", "FitResult", "fit_pose", "nearest_part_labels", "normal_rows"]
@@ -88,10 +89,10 @@ def normal_rows(model: HumanModel, state, bodies: np.ndarray, points_m: np.ndarr
     n = np.asarray(normals, dtype=np.float64)
     out = np.empty((len(p), 25))
     out[:, :3] = n
-    out[:, 3:6] = _cross(p - state.origin_m[0], n)  # the same products as np.cross, without its overhead
+    out[:, 3:6] = cross(p - state.origin_m[0], n)  # the same products as np.cross, without its overhead
     A = state.axis_world
-    B = _cross(state.hinge_origin_m, A)
-    out[:, 6:] = (_cross(p, n) @ A.T + n @ B.T) * model.body_dof_mask[np.asarray(bodies, dtype=np.int64)][:, 6:]
+    B = cross(state.hinge_origin_m, A)
+    out[:, 6:] = (cross(p, n) @ A.T + n @ B.T) * model.body_dof_mask[np.asarray(bodies, dtype=np.int64)][:, 6:]
     out *= model.active_dof
     return out
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..vecmath import cross
 from .model import N_DOF, HumanModel, HumanPose
 
 __all__ = [
@@ -26,15 +27,6 @@ def hinge_rotations(model: HumanModel, angles_rad: np.ndarray) -> np.ndarray:
 
 
 _EYE = np.eye(3)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (broadcasting), cheaper than ``np.cross`` on small arrays."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,7 +124,7 @@ def point_jacobian(model: HumanModel, state: KinematicState, bodies: np.ndarray,
     J[:, 1, 3], J[:, 1, 5] = -r[:, 2], r[:, 0]
     J[:, 2, 3], J[:, 2, 4] = r[:, 1], -r[:, 0]
     d = p[:, None, :] - state.hinge_origin_m[None, :, :]                   # (M, 19, 3)
-    cols = _cross(state.axis_world[None, :, :], d)                         # (M, 19, 3)
+    cols = cross(state.axis_world[None, :, :], d)                         # (M, 19, 3)
     mask = model.body_dof_mask[frames][:, 6:]                               # (M, 19)
     J[:, :, 6:] = np.swapaxes(cols * mask[:, :, None], 1, 2)
     J *= model.active_dof

@@ -1,0 +1,28 @@
+"""Small-vector arithmetic for the hot paths: the same floating-point operations as ``np.cross`` and
+``np.linalg.norm`` over the last axis, without their per-call overhead (axis moves, input copies,
+argument handling), so results are equal to the bit."""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["cross", "row_norms"]
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross(a, b)`` over the last axis (length 3, broadcasting), in the inputs' common dtype:
+    ``a1 b2 - a2 b1``, ``a2 b0 - a0 b2``, ``a0 b1 - a1 b0``."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.multiply(a1, b2, out=out[..., 0])
+    out[..., 0] -= a2 * b1
+    np.multiply(a2, b0, out=out[..., 1])
+    out[..., 1] -= a0 * b2
+    np.multiply(a0, b1, out=out[..., 2])
+    out[..., 2] -= a1 * b0
+    return out
+
+
+def row_norms(x: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(x, axis=-1)`` of a real array (the same sum of squares and square root)."""
+    return np.sqrt(np.add.reduce(x * x, axis=-1))
