@@ -85,7 +85,7 @@ def _thin_box(img: np.ndarray, max_iter: int) -> np.ndarray:
 # the 8 neighbours (dv, du) in raster order, so each node's CSR columns come out sorted
 _NB8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 _NB8_LEN = np.array([math.sqrt(2.0) if dv and du else 1.0 for dv, du in _NB8])
-_BACK_COL = np.array([3, 2, 1, 0])  # backward neighbour k's edge is its forward column 7 - k (of 4..7)
+_BACK_ROW = np.array([7, 6, 5, 4], np.intp)  # backward neighbour k's edge is its forward row 7 - k
 _NB8_DV = np.array([dv for dv, _ in _NB8], np.intp)
 _NB8_DU = np.array([du for _, du in _NB8], np.intp)
 _BYTE_ONES = np.uint64(0x0101010101010101)
@@ -96,56 +96,80 @@ def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3
     """Sparse symmetric 8-neighbour graph over pixels (vs, us) (canonical CSR: sorted columns, no
     duplicates); edge lengths in pixels or, with ``weights3d`` ((N, 3) points of the nodes), in
     metres (edges longer than ``max_step_m`` dropped); with ``labels`` ((N,) ints) only pixels of
-    the same label are joined. Built directly as CSR from one (N, 8) neighbour gather."""
+    the same label are joined. Built directly as CSR from one (8, N) neighbour gather.
+
+    The tables are neighbour-major ((8, N + 1): row k holds every node's neighbour k, so each
+    numpy call runs over one long contiguous row instead of N rows of 4 or 8); column N is a
+    sentinel, the node index of pixels that are no node, whose entries read "no edge". Every index
+    is in range, so ``np.take(..., mode="clip")`` (no bounds check, no buffered output) is exact."""
     n = vs.size
     h, w = shape
     W2 = w + 2
-    index = np.full((h + 2) * W2, -1, np.int32)  # node index image with a one-pixel border of -1
-    flat = vs.astype(np.intp)
-    flat += 1
-    flat *= W2
-    flat += us
-    flat += 1  # (vs + 1) * W2 + (us + 1)
-    index[flat] = np.arange(n, dtype=np.int32)
-    offs = _NB8_DV * W2 + _NB8_DU
-    nb = np.take(index, flat[:, None] + offs[None, :])  # (n, 8) neighbour node or -1
-    # edges are tested and weighed once, towards the 4 forward neighbours (columns 4-7); a backward
-    # edge (column k < 4) is the forward edge 7 - k of that neighbour
-    fwd = nb[:, 4:]
-    ok_f = fwd >= 0
-    if labels is not None or weights3d is not None:
-        safe_f = np.maximum(fwd, 0)
-    if labels is not None:
-        ok_f &= np.take(labels, safe_f) == labels[:, None]
+    n1 = n + 1
+    index = np.full((h + 2) * W2, n, np.int32)  # node index image with a one-pixel border of n
+    flat = np.empty(n1, np.intp)
+    np.multiply(vs, W2, out=flat[:n])
+    flat[:n] += us
+    flat[:n] += W2 + 1  # (vs + 1) * W2 + (us + 1)
+    flat[n] = 0  # the sentinel's column: a border pixel (its entries are never used)
+    index[flat[:n]] = np.arange(n, dtype=np.int32)
+    nb = np.take(index, _NB8_DV[:, None] * W2 + _NB8_DU[:, None] + flat[None, :], mode="clip")  # (8, n + 1) node or n
+    # edges are tested and weighed once, towards the 4 forward neighbours (rows 4-7); a backward
+    # edge (row k < 4) is the forward edge 7 - k of that neighbour
+    fwd = nb[4:, :n]
+    ok = np.empty((8, n1), bool)
+    ok[:, n] = False
+    ok_f = ok[4:, :n]
     if weights3d is None:
-        wt_f = None  # pixel steps: column k's edge is _NB8_LEN[k] (the table reads the same backwards)
+        wt = None  # pixel steps: column k's edge is _NB8_LEN[k] (the table reads the same backwards)
+        np.less(fwd, n, out=ok_f)
+        if labels is not None:
+            lab_x = np.empty(n1, labels.dtype)
+            lab_x[:n] = labels
+            lab_x[n] = 0  # any value: the sentinel is excluded by fwd < n
+            ok_f &= np.take(lab_x, fwd, mode="clip") == labels[None, :]
     else:
-        d = np.take(weights3d, safe_f, axis=0)  # (n, 4, 3); np.take is much faster than [] here
-        d -= weights3d[:, None, :]
-        wt_f = np.sqrt(np.einsum("ijk,ijk->ij", d, d))
-        ok_f &= wt_f <= max_step_m
-        wt_f = np.maximum(wt_f, 1e-6)
-    back = nb[:, :4]
-    mirror = np.maximum(back, 0)
-    mirror *= 4
-    mirror += _BACK_COL  # flat index of the neighbour's forward entry
-    ok = np.empty((n, 8), bool)  # C-contiguous: one row is 8 bytes
-    np.take(ok_f, mirror, out=ok[:, :4])
-    ok[:, :4] &= back >= 0
-    ok[:, 4:] = ok_f
+        p = np.empty((3, n1))
+        p[:, :n] = weights3d.T
+        p[:, n] = np.nan  # the sentinel's edges are NaN long: never <= max_step_m
+        wt = np.empty((8, n1))
+        sq = wt[4:, :n]
+        dk = np.empty((4, n))
+        # the squared 3D step, summed as (x^2 + z^2) + y^2: the order of np.einsum("ijk,ijk->ij") and
+        # of a 3-vector dot product, so the lengths are the same to the last bit
+        for c, first in ((0, True), (2, False), (1, False)):
+            np.take(p[c], fwd, out=dk, mode="clip")
+            dk -= p[c, None, :n]
+            if first:
+                np.multiply(dk, dk, out=sq)
+            else:
+                dk *= dk
+                sq += dk
+        np.sqrt(sq, out=sq)
+        np.less_equal(sq, max_step_m, out=ok_f)
+        if labels is not None:
+            lab_x = np.empty(n1, labels.dtype)
+            lab_x[:n] = labels
+            lab_x[n] = 0  # any value: the sentinel's NaN length excludes it already
+            ok_f &= np.take(lab_x, fwd, mode="clip") == labels[None, :]
+        np.maximum(sq, 1e-6, out=sq)
+    mirror = nb[:4, :n] + _BACK_ROW[:, None] * n1  # flat index of the neighbour's forward entry
+    np.take(ok, mirror, out=ok[:4, :n], mode="clip")
+    okr = np.ascontiguousarray(ok[:, :n].T)  # node-major (n, 8): the CSR rows
     # edges per node: a row's 8 bytes (0 or 1 each) read as one uint64 and summed by a multiplication
     # (the byte sum lands in the top byte; at most 8, so no carry)
-    indptr = np.zeros(n + 1, np.int32)
-    np.cumsum((ok.view(np.uint64)[:, 0] * _BYTE_ONES) >> np.uint64(56), out=indptr[1:])
-    sel = np.flatnonzero(ok)  # row-major: each node's columns in raster order
-    if wt_f is None:
-        data = _NB8_LEN.take(sel & 7)
+    indptr = np.zeros(n1, np.int32)
+    np.cumsum((okr.view(np.uint64)[:, 0] * _BYTE_ONES) >> np.uint64(56), out=indptr[1:])
+    sel = np.flatnonzero(okr)  # row-major: each node's columns in raster order
+    col = sel & 7
+    at = col * n1
+    at += sel >> 3  # the entries' flat index in the (8, n + 1) tables
+    if wt is None:
+        data = _NB8_LEN.take(col)
     else:
-        wt = np.empty((n, 8))
-        np.take(wt_f, mirror, out=wt[:, :4])
-        wt[:, 4:] = wt_f
-        data = np.take(wt, sel)
-    return csr_matrix((data, np.take(nb, sel), indptr), shape=(n, n))
+        np.take(wt, mirror, out=wt[:4, :n], mode="clip")
+        data = np.take(wt, at, mode="clip")
+    return csr_matrix((data, np.take(nb, at, mode="clip"), indptr), shape=(n, n))
 
 
 def geodesic_distance(mask: np.ndarray, sources: np.ndarray, points: np.ndarray | None = None,
