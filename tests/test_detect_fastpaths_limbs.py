@@ -92,3 +92,41 @@ def test_projection_of_a_few_points_equals_the_array_form():
                                 np.where(z > 0, g.intr.fy * p[:, 1] / z + g.intr.cy, np.nan)), axis=-1)
             out = g.project(p)
             assert out.shape == (n, 2) and np.array_equal(out, ref, equal_nan=True)
+
+
+def _capsule_distance_pixel_major(u, v, pts, radii):
+    """The (n, S) form the segment-major capsule distance replaces (session 5's fast path)."""
+    pts = np.asarray(pts, dtype=np.float64)
+    a = pts[:-1]
+    ab = pts[1:] - a
+    ab0, ab1 = ab[:, 0], ab[:, 1]
+    L2 = ab0 * ab0 + ab1 * ab1
+    short = L2 < 1e-9
+    uu, vv = u[:, None], v[:, None]
+    t = (uu - a[:, 0]) * ab0
+    t += (vv - a[:, 1]) * ab1
+    t /= np.where(short, 1.0, L2)
+    np.clip(t, 0.0, 1.0, out=t)
+    t[:, short] = 0.0
+    ex = uu - (a[:, 0] + t * ab0)
+    ey = vv - (a[:, 1] + t * ab1)
+    ex *= ex
+    ey *= ey
+    ex += ey
+    d = np.sqrt(ex, out=ex)
+    d -= np.asarray(radii, np.float64)
+    return np.maximum(d.min(axis=1), 0.0)
+
+
+def test_capsule_distance_segment_major_equals_the_pixel_major_form_exactly():
+    from depth_mocap.core.detect.limbs import capsule_distance
+
+    rng = np.random.default_rng(11)
+    for k in range(300):
+        n = int(rng.integers(1, 3000))
+        u, v = rng.uniform(-5, 80, n), rng.uniform(-5, 80, n)
+        pts = rng.uniform(0, 70, (int(rng.integers(2, 6)), 2))
+        if k % 7 == 0 and len(pts) > 2:
+            pts[2] = pts[1]  # a zero-length segment
+        radii = rng.uniform(0.5, 6, len(pts) - 1)
+        assert np.array_equal(capsule_distance(u, v, pts, radii), _capsule_distance_pixel_major(u, v, pts, radii))

@@ -148,28 +148,37 @@ def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: Tru
 def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Distance (grid px) of pixels (u, v) (n,) to the edge of a 2D capsule chain (Eq. 3.18): 0 inside.
 
-    pts: (K, 2) chain vertices; radii: (K - 1,) segment half widths (px).
+    pts: (K, 2) chain vertices; radii: (K - 1,) segment half widths (px). All segments at once in
+    (S, n) arrays (one long contiguous row per segment: an (n, S) layout runs numpy's inner loop
+    over only S elements n times); every element is computed as by one segment at a time.
     """
     pts = np.asarray(pts, dtype=np.float64)
     a = pts[:-1]
     ab = pts[1:] - a                                          # (S, 2), all segments at once
-    ab0, ab1 = ab[:, 0], ab[:, 1]
+    ab0, ab1 = ab[:, 0, None], ab[:, 1, None]                 # (S, 1)
+    a0, a1 = a[:, 0, None], a[:, 1, None]
     L2 = ab0 * ab0 + ab1 * ab1
-    short = L2 < 1e-9                                         # a point, not a segment: t = 0
-    uu, vv = u[:, None], v[:, None]
-    t = (uu - a[:, 0]) * ab0                                  # (n, S) projection on each segment
-    t += (vv - a[:, 1]) * ab1
-    t /= np.where(short, 1.0, L2)
+    short = L2[:, 0] < 1e-9                                   # a point, not a segment: t = 0
+    t = u[None, :] - a0                                       # (S, n) projection on each segment
+    t *= ab0
+    ty = v[None, :] - a1
+    ty *= ab1
+    t += ty
+    t /= np.where(short[:, None], 1.0, L2)
     np.clip(t, 0.0, 1.0, out=t)
-    t[:, short] = 0.0
-    ex = uu - (a[:, 0] + t * ab0)
-    ey = vv - (a[:, 1] + t * ab1)
+    t[short] = 0.0
+    ex = t * ab0
+    ex += a0
+    np.subtract(u[None, :], ex, out=ex)                       # u - (a0 + t ab0)
+    ey = np.multiply(t, ab1, out=ty)
+    ey += a1
+    np.subtract(v[None, :], ey, out=ey)
     ex *= ex
     ey *= ey
     ex += ey
     d = np.sqrt(ex, out=ex)  # = np.hypot within an ulp, a third of its time
-    d -= np.asarray(radii, np.float64)
-    m = d.min(axis=1)
+    d -= np.asarray(radii, np.float64)[:, None]
+    m = np.minimum.reduce(d, axis=0)
     return np.maximum(m, 0.0, out=m)
 
 
