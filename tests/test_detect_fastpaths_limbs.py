@@ -130,3 +130,76 @@ def test_capsule_distance_segment_major_equals_the_pixel_major_form_exactly():
             pts[2] = pts[1]  # a zero-length segment
         radii = rng.uniform(0.5, 6, len(pts) - 1)
         assert np.array_equal(capsule_distance(u, v, pts, radii), _capsule_distance_pixel_major(u, v, pts, radii))
+
+
+def _fit_limbs_one_at_a_time(masks, P, roots, lengths, radii, grid_px_m, depth_jump_m, end_lengths, barrier):
+    """fit_limbs as it was: the geodesic bins of each limb computed in its own fit."""
+    from depth_mocap.core.detect.limbs import fit_limb_geodesic, limb_sources
+    from depth_mocap.core.detect.skeleton import geodesic_distance
+
+    lab = np.zeros(P.shape[:2], np.int32)
+    src = np.zeros(P.shape[:2], bool)
+    names = [k for k in masks if masks[k].any() and np.all(np.isfinite(roots[k][1]))]
+    has_depth = P[..., 2] > 0
+    for i, k in enumerate(names):
+        sk = limb_sources(masks[k], P, roots[k][0], has_depth)
+        if sk is None:
+            continue
+        lab[masks[k] & has_depth] = i + 1
+        src |= sk
+    out = {k: None for k in masks}
+    if not src.any():
+        return out
+    gv, gu, g = geodesic_distance(lab > 0, src, P, max_step_m=depth_jump_m, labels=lab)
+    lv = lab[gv, gu]
+    for i, k in enumerate(names):
+        sel = (lv == i + 1) & np.isfinite(g)
+        if np.count_nonzero(sel) < 4:
+            continue
+        out[k] = fit_limb_geodesic(gv[sel], gu[sel], g[sel], P, roots[k][1], lengths[k], radii[k], grid_px_m,
+                                   end_lengths.get(k), barrier)
+    return out
+
+
+def test_fit_limbs_binning_all_limbs_at_once_equals_one_limb_at_a_time():
+    from depth_mocap.core.detect.limbs import LIMBS, fit_limbs
+
+    rng = np.random.default_rng(12)
+    n_fits = 0
+    for trial in range(60):
+        h, w = int(rng.integers(40, 90)), int(rng.integers(40, 90))
+        vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
+        px_m = float(rng.uniform(0.01, 0.03))
+        z = 2.5 + rng.normal(0, 0.01, (h, w)) + 0.002 * uu
+        masks, roots = {}, {}
+        taken = np.zeros((h, w), bool)
+        for k in LIMBS:  # a thick random stroke per limb, disjoint from the others
+            a = rng.uniform([0, 0], [w, h])
+            b = a + rng.uniform(-40, 40, 2)
+            d = b - a
+            t = np.clip(((uu - a[0]) * d[0] + (vv - a[1]) * d[1]) / max(d @ d, 1e-9), 0, 1)
+            m = np.hypot(uu - a[0] - t * d[0], vv - a[1] - t * d[1]) < rng.uniform(1.5, 4)
+            m &= ~taken
+            taken |= m
+            z[m] -= rng.uniform(0.0, 0.3)
+            masks[k] = m if rng.random() > 0.1 else np.zeros((h, w), bool)
+            roots[k] = (a, np.array([(a[0] - w / 2) * px_m, (a[1] - h / 2) * px_m, 2.4]))
+        z[rng.random((h, w)) < 0.03] = 0  # holes
+        P = np.dstack(((uu - w / 2) * px_m * z, (vv - h / 2) * px_m * z, z)).astype(np.float32)
+        P[z == 0] = 0
+        lengths = {k: (0.3, 0.25) for k in LIMBS}
+        radii = {k: (0.05, 0.04) for k in LIMBS}
+        ends = {"left_arm": 0.15, "right_arm": 0.15}
+        barrier = rng.random((h, w)) < 0.02
+        got = fit_limbs(masks, P, roots, lengths, radii, px_m, 0.12, ends, barrier)
+        want = _fit_limbs_one_at_a_time(masks, P, roots, lengths, radii, px_m, 0.12, ends, barrier)
+        for k in LIMBS:
+            assert (got[k] is None) == (want[k] is None)
+            if got[k] is None:
+                continue
+            n_fits += 1
+            for f in ("joints", "tip", "found", "polyline", "polyline_uv", "reliable"):
+                assert np.array_equal(getattr(got[k], f), getattr(want[k], f), equal_nan=f != "found" and f != "reliable")
+            assert (got[k].reach_m, got[k].n_px, got[k].coverage, got[k].bend, got[k].notes) == \
+                (want[k].reach_m, want[k].n_px, want[k].coverage, want[k].bend, want[k].notes)
+    assert n_fits > 100

@@ -515,14 +515,27 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     if not src.any():
         return out
     gv, gu, g = geodesic_distance(lab > 0, src, P, max_step_m=depth_jump_m, labels=lab)
-    lv = lab[gv, gu]
+    fin = np.isfinite(g)
+    lv = lab[gv[fin], gu[fin]] - 1  # limb index of each reached pixel
+    n_sel = np.bincount(lv, minlength=len(names))
+    ok = n_sel >= 4
+    if not ok.any():
+        return out
+    # the limbs' geodesic bins in one pass (:func:`_medial_bins`), then one fit per limb
+    slot = np.cumsum(ok) - 1  # limb index -> its place among the fitted limbs
+    take = ok[lv]
+    fv, fu, fg, fl = gv[fin][take], gu[fin][take], g[fin][take], slot[lv[take]]
+    bw = max(0.025, 1.3 * grid_px_m)
+    bins = _medial_bins(fv, fu, fg, P, bw, fl, int(ok.sum()))
     for i, k in enumerate(names):
-        sel = (lv == i + 1) & np.isfinite(g)
-        if np.count_nonzero(sel) < 4:
+        if not ok[i]:
             continue
-        fit = fit_limb_geodesic(gv[sel], gu[sel], g[sel], P, roots[k][1], lengths[k], radii[k], grid_px_m,
-                                None if end_lengths is None else end_lengths.get(k), barrier)
-        out[k] = fit
+        bk = bins[slot[i]]
+        if bk is None:
+            continue
+        mine = fl == slot[i]
+        out[k] = fit_limb_geodesic(fv[mine], fu[mine], fg[mine], P, roots[k][1], lengths[k], radii[k], grid_px_m,
+                                   None if end_lengths is None else end_lengths.get(k), barrier, _bins=bk)
     return out
 
 
@@ -560,45 +573,82 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
     return C[int(np.argmax(C[:, 1] + 0.5 * C[:, 2]))]
 
 
-def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, root_cam: np.ndarray,
-                      lengths_m: tuple[float, float], radii_m: tuple[float, float], grid_px_m: float,
-                      end_m: float | None = None, barrier: np.ndarray | None = None) -> "LimbFit | None":
-    """Articulated fit of one limb (Eq. 3.24-3.25 in 3D, see module notes).
+def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, bw: float,
+                 limb: np.ndarray | None = None, n_limbs: int = 1) -> list:
+    """Geodesic bins of one or several limbs at once (the data of Eq. 3.24 on each limb's pixels).
 
-    gv, gu, g: the limb's pixels (crop rows / columns) and their geodesic distance (metres) from
-    the limb's root end; P: (h, w, 3) crop points; root_cam: the root joint (shoulder / hip) in the
-    camera frame; lengths_m: (upper, lower) segment lengths; radii_m: their radii; grid_px_m: grid
-    pixel size at the limb; end_m: hand length (arms: the wrist also from the finger tips, unless
-    the medial line ends at the ``barrier``, where the limb region was cut off).
+    gv, gu, g: pixels and their geodesic distance (metres); limb: (n,) limb index 0..n_limbs-1 of
+    each pixel (None: one limb); bw: bin width (m). A bin's point is the mean of its pixels within
+    8 cm of the bin's median depth (no single pixel decides). Each limb's bins get their own range of
+    bin numbers, so one stable sort and one bincount per coordinate serve all limbs with the numbers
+    of one limb at a time (the same elements, summed in the same order). Returns per limb
+    (nb, cnt, keep, means) with means (n_kept, 5) of x, y, z, u, v, or None when fewer than two bins
+    hold inliers.
     """
-    n_px = int(gv.size)
     pts = P[gv, gu].astype(np.float64)
-    # geodesic bins -> medial polyline (the data of Eq. 3.24 on the limb's own pixels); each bin's
-    # point is the mean of its pixels within 8 cm of the bin's median depth (no single pixel decides)
-    bw = max(0.025, 1.3 * grid_px_m)
     b = (g / bw).astype(np.int64)
-    nb = int(b.max()) + 1
-    order = np.lexsort((pts[:, 2], b))
-    bs = b[order]
+    if limb is None:
+        nbs = np.array([int(b.max()) + 1])
+        base = np.zeros(1, np.int64)
+        bb = b
+    else:
+        mx = np.full(n_limbs, -1, np.int64)
+        np.maximum.at(mx, limb, b)
+        nbs = mx + 1
+        base = np.zeros(n_limbs, np.int64)
+        np.cumsum(nbs[:-1], out=base[1:])
+        bb = b + base[limb]
+    nb = int(nbs.sum())
+    order = np.lexsort((pts[:, 2], bb))
+    bs = bb[order]
     starts = np.searchsorted(bs, np.arange(nb))
     ends = np.searchsorted(bs, np.arange(nb), side="right")
     cnt_all = ends - starts
     has = cnt_all > 0
     zmed = np.zeros(nb)
     zmed[has] = pts[order[(starts[has] + ends[has] - 1) // 2], 2]
-    inl = np.abs(pts[:, 2] - zmed[b]) < 0.08
-    b_in = b[inl]
+    inl = np.abs(pts[:, 2] - zmed[bb]) < 0.08
+    b_in = bb[inl]
     cnt = np.bincount(b_in, minlength=nb).astype(np.float64)
-    keep = cnt > 0
-    if np.count_nonzero(keep) < 2:
-        return None
     p_in = pts[inl]
     sums = np.empty((nb, 5))  # per bin: x, y, z, u, v sums
     for i in range(3):
         sums[:, i] = np.bincount(b_in, weights=p_in[:, i], minlength=nb)
     sums[:, 3] = np.bincount(b_in, weights=gu[inl], minlength=nb)
     sums[:, 4] = np.bincount(b_in, weights=gv[inl], minlength=nb)
-    means = sums[keep] / cnt[keep, None]
+    out = []
+    for k in range(len(nbs)):
+        lo, hi = int(base[k]), int(base[k] + nbs[k])
+        ck = cnt[lo:hi]
+        keep = ck > 0
+        if hi <= lo or np.count_nonzero(keep) < 2:
+            out.append(None)
+            continue
+        out.append((hi - lo, ck, keep, sums[lo:hi][keep] / ck[keep, None]))
+    return out
+
+
+def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, root_cam: np.ndarray,
+                      lengths_m: tuple[float, float], radii_m: tuple[float, float], grid_px_m: float,
+                      end_m: float | None = None, barrier: np.ndarray | None = None,
+                      _bins: tuple | None = None) -> "LimbFit | None":
+    """Articulated fit of one limb (Eq. 3.24-3.25 in 3D, see module notes).
+
+    gv, gu, g: the limb's pixels (crop rows / columns) and their geodesic distance (metres) from
+    the limb's root end; P: (h, w, 3) crop points; root_cam: the root joint (shoulder / hip) in the
+    camera frame; lengths_m: (upper, lower) segment lengths; radii_m: their radii; grid_px_m: grid
+    pixel size at the limb; end_m: hand length (arms: the wrist also from the finger tips, unless
+    the medial line ends at the ``barrier``, where the limb region was cut off). _bins: this limb's
+    entry of :func:`_medial_bins` when :func:`fit_limbs` binned several limbs at once.
+    """
+    n_px = int(gv.size)
+    # geodesic bins -> medial polyline (the data of Eq. 3.24 on the limb's own pixels)
+    bw = max(0.025, 1.3 * grid_px_m)
+    if _bins is None:
+        _bins = _medial_bins(gv, gu, g, P, bw)[0]
+        if _bins is None:
+            return None
+    nb, cnt, keep, means = _bins
     mean, uvm = means[:, :3], means[:, 3:]
     # surface points -> axis: push back along the viewing ray by ~pi/4 of the radius (the mean
     # depth of a cylinder's visible half lies pi/4 r in front of its axis)
