@@ -203,3 +203,48 @@ def test_fit_limbs_binning_all_limbs_at_once_equals_one_limb_at_a_time():
             assert (got[k].reach_m, got[k].n_px, got[k].coverage, got[k].bend, got[k].notes) == \
                 (want[k].reach_m, want[k].n_px, want[k].coverage, want[k].bend, want[k].notes)
     assert n_fits > 100
+
+
+def _geodesic_seeds_image(region, seed_ok, root_uv, side, px_per_m):
+    """The legs' geodesic seeds on full (h, w) images, the form the pixel-list one replaces."""
+    ok = region & seed_ok & (side > 0.02 * px_per_m)
+    vs, us = np.nonzero(ok)
+    out = np.zeros(region.shape, bool)
+    if vs.size == 0:
+        return out
+    dd = np.hypot(us - root_uv[0], vs - root_uv[1])
+    dmin = float(dd.min())
+    if dmin > 0.35 * px_per_m:
+        return out
+    near = dd <= dmin + 0.05 * px_per_m
+    out[vs[near], us[near]] = True
+    return out
+
+
+def test_geodesic_seeds_and_split_on_pixel_lists_equal_the_image_forms():
+    from depth_mocap.core.detect.limbs import _geodesic_split_px, _seed_index, geodesic_split
+
+    rng = np.random.default_rng(13)
+    n_seeded = 0
+    for trial in range(150):
+        h, w = int(rng.integers(10, 60)), int(rng.integers(10, 60))
+        region = rng.random((h, w)) < rng.uniform(0.2, 0.9)
+        seed_ok = rng.random((h, w)) < 0.8
+        vv, uu = np.mgrid[0:h, 0:w]
+        px_per_m = float(rng.uniform(20, 120))
+        P = np.dstack((uu / px_per_m, vv / px_per_m, 2 + rng.normal(0, 0.02, (h, w)))).astype(np.float32)
+        vs, us = np.nonzero(region)
+        seeds_img, seeds_idx = {}, {}
+        for k in ("left_leg", "right_leg"):
+            root = rng.uniform([-5, -5], [w + 5, h + 5])
+            side = (uu - rng.uniform(0, w)) * rng.choice([-1.0, 1.0])
+            seeds_img[k] = _geodesic_seeds_image(region, seed_ok, root, side, px_per_m)
+            seeds_idx[k] = _seed_index(us, vs, seed_ok[vs, us], side[vs, us], root, px_per_m)
+            assert np.array_equal(np.nonzero(seeds_img[k][vs, us])[0], seeds_idx[k])
+            n_seeded += seeds_idx[k].size > 0
+        if vs.size:
+            _, _, want = geodesic_split(region, P, seeds_img, 0.05)
+            got = _geodesic_split_px(vs, us, region.shape, P, seeds_idx, 0.05)
+            for k in want:
+                assert np.array_equal(got[k], want[k])
+    assert n_seeded > 50

@@ -231,15 +231,22 @@ def geodesic_split(region: np.ndarray, P: np.ndarray, seeds: dict[str, np.ndarra
     for all limbs (:func:`.skeleton._grid_graph`), one Dijkstra per limb.
     """
     vs, us = np.nonzero(region)
-    out: dict[str, np.ndarray] = {}
     if vs.size == 0:
         return vs, us, {k: np.zeros(0) for k in seeds}
-    G = _grid_graph(vs, us, region.shape, P[vs, us].astype(np.float64), max_step_m)
-    for k, sd in seeds.items():
-        src = np.nonzero(sd[vs, us])[0]
+    src = {k: np.nonzero(sd[vs, us])[0] for k, sd in seeds.items()}
+    return vs, us, _geodesic_split_px(vs, us, region.shape, P, src, max_step_m)
+
+
+def _geodesic_split_px(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], P: np.ndarray,
+                       src: dict[str, np.ndarray], max_step_m: float) -> dict[str, np.ndarray]:
+    """:func:`geodesic_split` on the region's pixels (vs, us) (raster order, non-empty) with each
+    limb's seeds as indices into them."""
+    out: dict[str, np.ndarray] = {}
+    G = _grid_graph(vs, us, shape, P[vs, us].astype(np.float64), max_step_m)
+    for k, sk in src.items():
         # G is symmetric: directed=True gives the same distances without scipy transposing it
-        out[k] = np.full(vs.size, np.inf) if src.size == 0 else dijkstra(G, directed=True, indices=src, min_only=True)
-    return vs, us, out
+        out[k] = np.full(vs.size, np.inf) if sk.size == 0 else dijkstra(G, directed=True, indices=sk, min_only=True)
+    return out
 
 
 #: geodesic labeling: 3D step that still joins two neighbouring pixels of one limb (m), and the
@@ -256,23 +263,20 @@ GEO_GROUPS = ("legs",)
 SPATIAL_FLOOR = {"arms": 0.35, "legs": 0.7}
 
 
-def _geodesic_seeds(region: np.ndarray, seed_ok: np.ndarray, root_uv: np.ndarray, side: np.ndarray,
-                    px_per_m: float) -> np.ndarray:
-    """Seed pixels of one limb for :func:`geodesic_split`: the region's pixels allowed by
-    ``seed_ok``, on the limb's own side of the axis (``side`` > 2 cm), nearest to its root joint
-    (within 5 cm of the nearest one, and that one at most 0.35 m from the root)."""
-    ok = region & seed_ok & (side > 0.02 * px_per_m)
-    vs, us = np.nonzero(ok)
-    out = np.zeros(region.shape, bool)
-    if vs.size == 0:
-        return out
-    dd = np.hypot(us - root_uv[0], vs - root_uv[1])
+def _seed_index(us: np.ndarray, vs: np.ndarray, seed_ok: np.ndarray, side: np.ndarray, root_uv: np.ndarray,
+                px_per_m: float) -> np.ndarray:
+    """Seed pixels of one limb for :func:`geodesic_split` among a region's pixels (us, vs; raster
+    order): those allowed by ``seed_ok`` ((n,) bool), on the limb's own side of the axis (``side``,
+    (n,) grid px, > 2 cm), nearest to its root joint (within 5 cm of the nearest one, and that one
+    at most 0.35 m from the root). Returns their indices into us, vs (ascending)."""
+    ok = np.nonzero(seed_ok & (side > 0.02 * px_per_m))[0]
+    if ok.size == 0:
+        return ok
+    dd = np.hypot(us[ok] - root_uv[0], vs[ok] - root_uv[1])
     dmin = float(dd.min())
     if dmin > 0.35 * px_per_m:
-        return out
-    near = dd <= dmin + 0.05 * px_per_m
-    out[vs[near], us[near]] = True
-    return out
+        return ok[:0]
+    return ok[dd <= dmin + 0.05 * px_per_m]
 
 
 def front_depth_slope(z: np.ndarray, front: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -356,9 +360,11 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
         zz = z[vs, us].astype(np.float64)
         w = {}
         dist = {}
+        side_px = {}
         for k in (ka, kb):
             pr = preds.get(k)
-            sk = 0.5 + 0.5 * np.tanh(side_sign[k][vs, us] / soft_px)  # spatial context (Eq. 3.19-3.20)
+            side_px[k] = side_sign[k][vs, us]
+            sk = 0.5 + 0.5 * np.tanh(side_px[k] / soft_px)  # spatial context (Eq. 3.19-3.20)
             if pr is None:
                 w[k] = 0.05 * sk
                 dist[k] = np.full(vs.shape, np.inf)
@@ -387,10 +393,10 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
                 is_a |= clear
         if points is not None and seed_ok is not None and gname in GEO_GROUPS and preds.get(ka) is not None \
                 and preds.get(kb) is not None:
-            seeds = {k: _geodesic_seeds(sel, seed_ok, preds[k].chain_uv[0], side_sign[k], px_per_m) for k in (ka, kb)}
-            if seeds[ka].any() and seeds[kb].any():
-                _, _, gd = geodesic_split(sel, points, seeds, GEO_STEP_M)
-                # geodesic_split lists the pixels in the same (row-major) order as vs, us above
+            ok_px = seed_ok[vs, us]
+            seeds = {k: _seed_index(us, vs, ok_px, side_px[k], preds[k].chain_uv[0], px_per_m) for k in (ka, kb)}
+            if seeds[ka].size and seeds[kb].size:
+                gd = _geodesic_split_px(vs, us, sel.shape, points, seeds, GEO_STEP_M)
                 da, db = gd[ka], gd[kb]
                 is_a = np.where(da + GEO_MARGIN_M < db, True, np.where(db + GEO_MARGIN_M < da, False, is_a))
         if front_slope is not None and ka in front_slope and kb in front_slope:
