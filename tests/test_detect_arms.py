@@ -161,3 +161,36 @@ def test_side_strips_are_the_trunk_box_beyond_the_calibrated_chest():
     turned = KeypointDetector._side_strips(mask, mask, tp, body, S, 0.6)
     assert turned.sum() > both.sum()
     assert not KeypointDetector._side_strips(mask, np.zeros(shape, bool), tp, body, S, 1.0).any()
+
+
+def _pred(chain_uv, radius_px, tracked=True):
+    chain = np.asarray(chain_uv, np.float64)
+    return LimbPrediction(chain, np.full(len(chain) - 1, float(radius_px)), None, tracked, 100.0, Z0)
+
+
+def test_hands_below_the_crotch_line_go_to_the_arms():
+    # hip midline at u = 30, crotch line at v = 30 (legs' group below it); thighs straight down at
+    # u = 26 / 34 (radius 3 px); two hands hanging beside them at u = 17-19 and 41-43, v 30-36
+    shape = (60, 60)
+    vv, uu = np.mgrid[0:60, 0:60]
+    thighs = (_bar(shape, (26, 30), (26, 58), 3)[0] | _bar(shape, (34, 30), (34, 58), 3)[0])
+    hands = ((np.abs(uu - 18) <= 1) | (np.abs(uu - 42) <= 1)) & (vv >= 30) & (vv <= 36)
+    legs = (thighs | hands) & (vv >= 30)
+    preds = {"left_leg": _pred([(34, 30), (34, 44), (34, 58), (34, 59)], 3),
+             "right_leg": _pred([(26, 30), (26, 44), (26, 58), (26, 59)], 3),
+             "left_arm": _pred([(42, 2), (42, 18), (42, 28), (42, 36)], 2),
+             "right_arm": _pred([(18, 2), (18, 18), (18, 28), (18, 36)], 2)}
+    body = SimpleNamespace(pelvis_width_m=0.36, hand_m=0.18)   # zone: |u - 30| > 10 px, v < 30 + 11.5
+    crotch, aw = np.array([30.0, 30.0]), np.array([0.0, -1.0])
+    lat_hip = (uu - 30.0).astype(np.float64)
+    got = KeypointDetector._hands_below_crotch(legs, preds, crotch, aw, lat_hip, body, S, uu, vv)
+    assert got is not None
+    assert np.array_equal(got, hands & legs)                     # the hands, not a thigh pixel
+    # an untracked leg (its neutral capsule says nothing): the split stays the thesis's
+    untracked = dict(preds, left_leg=_pred([(34, 30), (34, 44), (34, 58), (34, 59)], 3, tracked=False))
+    assert KeypointDetector._hands_below_crotch(legs, untracked, crotch, aw, lat_hip, body, S, uu, vv) is None
+    # a thigh spread out to the side (the leg's own capsule covers it) stays with the legs
+    spread = _bar(shape, (34, 30), (50, 50), 3)[0] & (vv >= 30)
+    preds_spread = dict(preds, left_leg=_pred([(34, 30), (42, 40), (50, 50), (51, 51)], 3))
+    got = KeypointDetector._hands_below_crotch(spread, preds_spread, crotch, aw, lat_hip, body, S, uu, vv)
+    assert got is None or not (got & spread).any()

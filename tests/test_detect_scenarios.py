@@ -59,15 +59,16 @@ BOUNDS: dict[str, float] = {
     # scenario, whole clip: median / detection rate; "<name>.focus": rate of its focus key-points
     # during the situation (Scenario.event_frames)
     "crossing_legs.median": 4.8 * CM,             # measured 4.26 cm
-    "crossing_legs.rate": 0.78,                   # measured 81.9 %
+    "crossing_legs.rate": 0.78,                   # measured 81.9 %; 82.2 % since the hands below the crotch
     "crossing_legs.focus": 0.51,                  # measured 54.1 % of knees / ankles while crossed
     "arms_crossing_in_front.median": TARGET_MEDIAN_M,  # measured 3.13 cm
     "arms_crossing_in_front.rate": 0.85,          # measured 88.9 %
     "arms_crossing_in_front.focus": 0.55,         # measured 58.1 % of elbows / wrists while crossed
     "arm_behind_back_reappears.median": TARGET_MEDIAN_M,  # measured 2.99 cm
-    "arm_behind_back_reappears.rate": 0.84,       # measured 87.3 %
+    "arm_behind_back_reappears.rate": 0.84,       # measured 87.3 %; 87.6 % since the hands below the crotch
     "arm_behind_back_reappears.after.median": TARGET_MEDIAN_M,  # measured 2.82 cm
-    "arm_behind_back_reappears.after.rate": 0.45,  # measured 48.8 % of the right arm after it is back
+    "arm_behind_back_reappears.after.rate": 0.50,  # measured 48.8 % of the right arm after it is back;
+                                                  # 53.7 % since the hands below the crotch (14 Dec)
     "hands_over_head_touching.median": TARGET_MEDIAN_M,  # measured 3.63 cm
     "hands_over_head_touching.rate": 0.87,        # measured 90.6 %
     "hands_over_head_touching.focus": 0.11,       # measured 14.8 % of elbows / wrists over the head
@@ -76,7 +77,8 @@ BOUNDS: dict[str, float] = {
     "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.50 cm
     "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %
     "starts_mid_motion.median": 9.5 * CM,         # measured 8.94 cm; 9.41 cm since the head-top stature
-    "starts_mid_motion.rate": 0.83,               # measured 86.6 %; 85.9 % since then (crouched throughout)
+    "starts_mid_motion.rate": 0.83,               # measured 86.6 %; 85.9 % since then (crouched throughout);
+                                                  # 87.0 % since the hands below the crotch (14 Dec)
     # accuracy matrix: the worst case over its 12 clips
     "matrix.worst.median": 4.8 * CM,              # measured 4.56 cm (azure_nfov, tall_broad, swordplay)
     "matrix.worst.rate": 0.88,                    # measured 91.1 % (sr3000, tall_broad, punch)

@@ -76,8 +76,9 @@ BOUNDS: dict = {
     "no_tpose": {
         "median_cm": {"head": 2.6, "waist": 3.8, "shoulders": 4.5, "elbows": 5.8,
                      "wrists": 6.0, "hips": 6.2, "knees": 7.2, "ankles": 11.5},
+        # wrists 27.4 -> 31.6 % found on 14 Dec, when hands hanging below the crotch line went to the arms
         "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 29,
-                     "wrists": 17, "hips": 95, "knees": 92, "ankles": 77},
+                     "wrists": 26, "hips": 95, "knees": 92, "ankles": 77},
         "estimate_cm": {"head": 2.7, "waist": 4, "shoulders": 4.7, "elbows": 8.5,
                        "wrists": 14, "hips": 6.4, "knees": 7.4, "ankles": 12.5},
         "overall_cm": 5.0,

@@ -30,8 +30,8 @@ from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
 from .export import SOURCE_CONFIDENCE, KeypointHistory, evidence_factor
 from .grid import WorkGrid, reduce_factor, sanitize_depth
-from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, depth_histogram, depth_slices, fit_limbs,
-                    front_depth_slope, label_limbs, trunk_depth_model)
+from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_distance, depth_histogram, depth_slices,
+                    fit_limbs, front_depth_slope, label_limbs, trunk_depth_model)
 from .robust import median, percentile
 from .segment import FloorPlane, Segmentation, segment_person
 from .skeleton import SkeletonAnalysis, analyse_skeleton
@@ -46,6 +46,10 @@ _HEAD, _WAIST, _LSH, _RSH, _LHIP, _RHIP = 0, 1, 2, 3, 8, 9
 _ARMS = ("left_arm", "right_arm")
 #: how far beyond half the calibrated chest width an arm alongside the trunk starts (m; :meth:`_side_strips`)
 _STRIP_MARGIN_M = 0.015
+#: the hands' zone below the crotch line (:meth:`_hands_below_crotch`): how far beyond half the
+#: calibrated pelvis width it starts, how far past a hand's length below the line it reaches, and
+#: how far clear of both legs' predicted capsules its pixels lie (m)
+_HAND_ZONE_LAT_M, _HAND_ZONE_BELOW_M, _HAND_ZONE_CLEAR_M = 0.02, 0.05, 0.03
 _LEGS = ("left_leg", "right_leg")
 
 
@@ -359,6 +363,11 @@ class KeypointDetector:
         # raised to the face, which recedes towards the face): the side it recedes to, its elbow's
         below_sh = -((uu - tp.shoulder_mid[0]) * ax[0] + (vv - tp.shoulder_mid[1]) * ax[1]) > 0.15 * s
         slope = front_depth_slope(z, front & below_sh, f * tp.side)
+        if "legs" in groups:
+            hands = self._hands_below_crotch(groups["legs"], preds, crotch, aw, lat_hip, body, s, uu, vv)
+            if hands is not None:
+                groups["legs"] = groups["legs"] & ~hands
+                groups["arms"] = groups["arms"] | hands
         labels = label_limbs(cand, z, groups, preds, side_sign, s, cfg.label_gamma_per_m,
                              min_region_px=0.004 * s * s, max_dist_px=0.25 * s, points=P, seed_ok=mask,
                              front_slope={"left_arm": slope, "right_arm": -slope})
@@ -586,6 +595,45 @@ class KeypointDetector:
         along = -(ru * tp.axis[0] + rv * tp.axis[1])
         half = (0.5 * body.torso_width_m * max(yaw_cos, 0.5) + _STRIP_MARGIN_M) * s
         return trunk & mask & (lat > half) & (along > 0.05 * s) & (along < tp.params[4])
+
+    @staticmethod
+    def _hands_below_crotch(legs: np.ndarray, preds: dict, crotch: np.ndarray, aw: np.ndarray, lat_hip: np.ndarray,
+                            body: BodyCalibration, s: float, uu: np.ndarray, vv: np.ndarray) -> np.ndarray | None:
+        """Pixels of the legs' group (``legs``, (h, w) bool) that are a hanging hand: the thesis's
+        upper / lower body split at the crotch line (Sec. 3.2.6) gives the legs everything below
+        it, but hands hanging at the sides reach a hand's length below it, beside the thighs (on the
+        simulated walk 53 of the 83 missed wrists were labelled as a leg). A pixel is a hand's when
+        it lies beyond half the calibrated pelvis width (+ ``_HAND_ZONE_LAT_M``) from the hip
+        midline (``lat_hip``, grid px), at most a hand's length (+ ``_HAND_ZONE_BELOW_M``) below the
+        crotch line (through ``crotch`` across the waist axis ``aw``), clear of both legs' predicted
+        capsules by ``_HAND_ZONE_CLEAR_M`` and nearer an arm's predicted capsule than a leg's; only
+        while both legs are tracked (an untracked leg's neutral capsule says nothing of where a
+        raised thigh is). None when there is no such pixel."""
+        if not all(preds.get(k) is not None and preds[k].tracked for k in _LEGS):
+            return None
+        below = -((uu - crotch[0]) * aw[0] + (vv - crotch[1]) * aw[1])
+        zone = legs & (np.abs(lat_hip) > (0.5 * body.pelvis_width_m + _HAND_ZONE_LAT_M) * s) \
+            & (below < (body.hand_m + _HAND_ZONE_BELOW_M) * s)
+        zv, zu = np.nonzero(zone)
+        if zv.size == 0:
+            return None
+        fu, fv = zu.astype(np.float64), zv.astype(np.float64)
+        d_leg = np.full(zv.size, np.inf)
+        d_arm = np.full(zv.size, np.inf)
+        for k in LIMBS:
+            pr = preds.get(k)
+            if pr is not None:
+                d = capsule_distance(fu, fv, pr.chain_uv, pr.radii_px)
+                if k in _LEGS:
+                    np.minimum(d_leg, d, out=d_leg)
+                else:
+                    np.minimum(d_arm, d, out=d_arm)
+        keep = (d_leg > _HAND_ZONE_CLEAR_M * s) & (d_arm < d_leg)
+        if not keep.any():
+            return None
+        out = np.zeros(legs.shape, bool)
+        out[zv[keep], zu[keep]] = True
+        return out
 
     def _trunk_fore(self, z, mask, tp: HNTTemplate, s: float) -> float | None:
         """Cosine of the trunk's lean out of the image plane: the depth slope along the trunk axis of
