@@ -132,10 +132,35 @@ def test_capsule_distance_segment_major_equals_the_pixel_major_form_exactly():
         assert np.array_equal(capsule_distance(u, v, pts, radii), _capsule_distance_pixel_major(u, v, pts, radii))
 
 
+def _limb_sources_image(limb_mask, P, root_uv, has_depth):
+    """limb_sources as it was: on the full (h, w) images, the form the pixel lists replace."""
+    from depth_mocap.core.detect.robust import median
+
+    vs, us = np.nonzero(limb_mask & has_depth)
+    if vs.size < 4:
+        return None
+    zl = P[vs, us, 2].astype(np.float64)
+    dd = (us - root_uv[0]) ** 2 + (vs - root_uv[1]) ** 2
+    near_root = dd <= np.partition(dd, int(0.15 * (dd.size - 1)))[int(0.15 * (dd.size - 1))] + 1.0
+    z_ref = float(median(zl[near_root]))
+    okz = np.abs(zl - z_ref) < 0.15
+    if not okz.any():
+        return None
+    dmin = float(dd[okz].min())
+    close = okz & (dd <= (math.sqrt(dmin) + 1.5) ** 2)
+    src = np.zeros(limb_mask.shape, bool)
+    src[vs[close], us[close]] = True
+    return src
+
+
 def _fit_limbs_one_at_a_time(masks, P, roots, lengths, radii, grid_px_m, depth_jump_m, end_lengths, barrier):
-    """fit_limbs as it was: the geodesic bins of each limb computed in its own fit."""
-    from depth_mocap.core.detect.limbs import fit_limb_geodesic, limb_sources
+    """fit_limbs as it was: each limb's start pixels from full-crop images (a nonzero per limb), the
+    geodesic distance by geodesic_distance on the label image, and the geodesic bins of each limb
+    computed in its own fit."""
+    from depth_mocap.core.detect.limbs import fit_limb_geodesic
     from depth_mocap.core.detect.skeleton import geodesic_distance
+
+    limb_sources = _limb_sources_image
 
     lab = np.zeros(P.shape[:2], np.int32)
     src = np.zeros(P.shape[:2], bool)
@@ -187,6 +212,13 @@ def test_fit_limbs_binning_all_limbs_at_once_equals_one_limb_at_a_time():
         z[rng.random((h, w)) < 0.03] = 0  # holes
         P = np.dstack(((uu - w / 2) * px_m * z, (vv - h / 2) * px_m * z, z)).astype(np.float32)
         P[z == 0] = 0
+        rng2 = np.random.default_rng(100 + trial)
+        for k in LIMBS:  # now and then a limb of 1-3 pixels: no start pixels, no part of the graph
+            if rng2.random() < 0.15:
+                mv, mu = np.nonzero(masks[k])
+                n_keep = int(rng2.integers(1, 4))
+                masks[k] = np.zeros((h, w), bool)
+                masks[k][mv[:n_keep], mu[:n_keep]] = True
         lengths = {k: (0.3, 0.25) for k in LIMBS}
         radii = {k: (0.05, 0.04) for k in LIMBS}
         ends = {"left_arm": 0.15, "right_arm": 0.15}
@@ -203,6 +235,27 @@ def test_fit_limbs_binning_all_limbs_at_once_equals_one_limb_at_a_time():
             assert (got[k].reach_m, got[k].n_px, got[k].coverage, got[k].bend, got[k].notes) == \
                 (want[k].reach_m, want[k].n_px, want[k].coverage, want[k].bend, want[k].notes)
     assert n_fits > 100
+
+
+def test_limb_sources_on_pixel_lists_equal_the_image_form():
+    from depth_mocap.core.detect.limbs import limb_sources
+
+    rng = np.random.default_rng(14)
+    n_found = 0
+    for trial in range(300):
+        h, w = int(rng.integers(5, 50)), int(rng.integers(5, 50))
+        m = rng.random((h, w)) < rng.uniform(0.01, 0.8)
+        z = (2 + rng.normal(0, 0.1, (h, w))).astype(np.float32)
+        z[rng.random((h, w)) < 0.1] = 0
+        P = np.dstack((rng.normal(0, 1, (h, w)), rng.normal(0, 1, (h, w)), z)).astype(np.float32)
+        root = rng.uniform([-5, -5], [w + 5, h + 5])
+        got = limb_sources(m, P, root)
+        want = _limb_sources_image(m, P, root, P[..., 2] > 0)
+        assert (got is None) == (want is None)
+        if got is not None:
+            n_found += 1
+            assert np.array_equal(got, want)
+    assert n_found > 100
 
 
 def _geodesic_seeds_image(region, seed_ok, root_uv, side, px_per_m):

@@ -39,7 +39,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..vecmath import cross, row_norms
 from .robust import median, median3
-from .skeleton import _grid_graph, geodesic_distance
+from .skeleton import _grid_graph
 
 __all__ = ["LIMBS", "LIMB_KEYPOINTS", "TrunkModel", "trunk_depth_model", "depth_slices", "LimbFit",
            "fit_limbs", "fit_limb_geodesic", "limb_sources", "label_limbs", "geodesic_split", "front_depth_slope",
@@ -482,22 +482,30 @@ def limb_sources(limb_mask: np.ndarray, P: np.ndarray, root_uv: np.ndarray,
                  has_depth: np.ndarray | None = None) -> np.ndarray | None:
     """Start pixels of a limb's geodesic distance: its pixels nearest to the root joint whose depth
     agrees with the limb near the root (a stray pixel of another depth never starts it).
-    has_depth: ``P[..., 2] > 0`` when the caller has it already."""
+    has_depth: ``P[..., 2] > 0`` when the caller has it already. Returns an (h, w) bool image or None."""
     vs, us = np.nonzero(limb_mask & (P[..., 2] > 0 if has_depth is None else has_depth))
+    close = _source_index(us, vs, P[vs, us, 2].astype(np.float64), root_uv)
+    if close is None:
+        return None
+    src = np.zeros(limb_mask.shape, bool)
+    src[vs[close], us[close]] = True
+    return src
+
+
+def _source_index(us: np.ndarray, vs: np.ndarray, zl: np.ndarray, root_uv: np.ndarray) -> np.ndarray | None:
+    """:func:`limb_sources` on a limb's pixel lists (us, vs: its pixels with depth, raster order; zl:
+    their depths, float64): the indices (ascending) of its start pixels, or None."""
     if vs.size < 4:
         return None
-    zl = P[vs, us, 2].astype(np.float64)
     dd = (us - root_uv[0]) ** 2 + (vs - root_uv[1]) ** 2
-    near_root = dd <= np.partition(dd, int(0.15 * (dd.size - 1)))[int(0.15 * (dd.size - 1))] + 1.0
+    kth = int(0.15 * (dd.size - 1))
+    near_root = dd <= np.partition(dd, kth)[kth] + 1.0
     z_ref = float(median(zl[near_root]))
     okz = np.abs(zl - z_ref) < 0.15
     if not okz.any():
         return None
     dmin = float(dd[okz].min())
-    close = okz & (dd <= (math.sqrt(dmin) + 1.5) ** 2)
-    src = np.zeros(limb_mask.shape, bool)
-    src[vs[close], us[close]] = True
-    return src
+    return np.flatnonzero(okz & (dd <= (math.sqrt(dmin) + 1.5) ** 2))
 
 
 def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths: dict, radii: dict,
@@ -507,22 +515,40 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     masks): masks, roots ((uv, cam) per limb), lengths, radii and end_lengths are keyed by limb.
     barrier: (h, w) bool pixels where a limb region is cut off (the trunk template): a medial line
     ending next to it ends there, not at the finger tips."""
-    lab = np.zeros(P.shape[:2], np.int32)
-    src = np.zeros(P.shape[:2], bool)
     names = [k for k in masks if masks[k].any() and np.all(np.isfinite(roots[k][1]))]
-    has_depth = P[..., 2] > 0
-    for i, k in enumerate(names):
-        sk = limb_sources(masks[k], P, roots[k][0], has_depth)
-        if sk is None:
-            continue
-        lab[masks[k] & has_depth] = i + 1
-        src |= sk
     out: dict = {k: None for k in masks}
-    if not src.any():
+    if not names:
         return out
-    gv, gu, g = geodesic_distance(lab > 0, src, P, max_step_m=depth_jump_m, labels=lab)
+    # every limb's pixels with depth from one label image and one nonzero (raster order, as a
+    # nonzero per limb gives them); each limb's start pixels on its pixel lists
+    lab = np.zeros(P.shape[:2], np.int32)
+    for i, k in enumerate(names):
+        lab[masks[k]] = i + 1
+    lab *= P[..., 2] > 0  # only pixels with depth
+    vs, us = np.nonzero(lab)
+    lv_all = lab[vs, us]
+    pts = P[vs, us].astype(np.float64)
+    src_parts, dropped = [], []
+    for i, k in enumerate(names):
+        mine = np.flatnonzero(lv_all == i + 1)
+        close = _source_index(us[mine], vs[mine], pts[mine, 2], roots[k][0])
+        if close is None:
+            dropped.append(i + 1)
+        else:
+            src_parts.append(mine[close])
+    if not src_parts:
+        return out
+    src = np.sort(np.concatenate(src_parts))
+    if dropped:  # a limb without start pixels is no part of the graph
+        node = ~np.isin(lv_all, dropped)
+        src = (np.cumsum(node) - 1)[src]
+        vs, us, lv_all, pts = vs[node], us[node], lv_all[node], pts[node]
+    # the geodesic distance over the limbs' 3D points, paths within one limb (geodesic_distance on
+    # the pixel lists)
+    G = _grid_graph(vs, us, lab.shape, pts, depth_jump_m, lv_all)
+    g = dijkstra(G, directed=True, indices=src, min_only=True)  # G is symmetric
     fin = np.isfinite(g)
-    lv = lab[gv[fin], gu[fin]] - 1  # limb index of each reached pixel
+    lv = lv_all[fin] - 1  # limb index of each reached pixel
     n_sel = np.bincount(lv, minlength=len(names))
     ok = n_sel >= 4
     if not ok.any():
@@ -530,9 +556,9 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     # the limbs' geodesic bins in one pass (:func:`_medial_bins`), then one fit per limb
     slot = np.cumsum(ok) - 1  # limb index -> its place among the fitted limbs
     take = ok[lv]
-    fv, fu, fg, fl = gv[fin][take], gu[fin][take], g[fin][take], slot[lv[take]]
+    fv, fu, fg, fl = vs[fin][take], us[fin][take], g[fin][take], slot[lv[take]]
     bw = max(0.025, 1.3 * grid_px_m)
-    bins = _medial_bins(fv, fu, fg, P, bw, fl, int(ok.sum()))
+    bins = _medial_bins(fv, fu, fg, P, bw, fl, int(ok.sum()), pts[fin][take])
     for i, k in enumerate(names):
         if not ok[i]:
             continue
@@ -580,7 +606,7 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
 
 
 def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, bw: float,
-                 limb: np.ndarray | None = None, n_limbs: int = 1) -> list:
+                 limb: np.ndarray | None = None, n_limbs: int = 1, pts: np.ndarray | None = None) -> list:
     """Geodesic bins of one or several limbs at once (the data of Eq. 3.24 on each limb's pixels).
 
     gv, gu, g: pixels and their geodesic distance (metres); limb: (n,) limb index 0..n_limbs-1 of
@@ -589,9 +615,10 @@ def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, b
     bin numbers, so one stable sort and one bincount per coordinate serve all limbs with the numbers
     of one limb at a time (the same elements, summed in the same order). Returns per limb
     (nb, cnt, keep, means) with means (n_kept, 5) of x, y, z, u, v, or None when fewer than two bins
-    hold inliers.
+    hold inliers. pts: ``P[gv, gu]`` as float64 when the caller has it.
     """
-    pts = P[gv, gu].astype(np.float64)
+    if pts is None:
+        pts = P[gv, gu].astype(np.float64)
     b = (g / bw).astype(np.int64)
     if limb is None:
         nbs = np.array([int(b.max()) + 1])
