@@ -301,3 +301,42 @@ def test_geodesic_seeds_and_split_on_pixel_lists_equal_the_image_forms():
             for k in want:
                 assert np.array_equal(got[k], want[k])
     assert n_seeded > 50
+
+
+def _point_at_distance_numpy(poly, centre, dist, start, d):
+    """_point_at_distance as it was: numpy scalars and np.clip."""
+    idx = np.nonzero(d[start:] >= dist)[0]
+    if idx.size == 0:
+        return None, -1
+    j = start + int(idx[0])
+    if j == 0:
+        return poly[0].copy(), 0
+    d0, d1 = d[j - 1], d[j]
+    t = 0.0 if d1 - d0 < 1e-9 else float(np.clip((dist - d0) / (d1 - d0), 0.0, 1.0))
+    return poly[j - 1] + t * (poly[j] - poly[j - 1]), j
+
+
+def test_point_at_distance_on_python_floats_equals_the_numpy_scalar_form():
+    from depth_mocap.core.detect.limbs import _point_at_distance
+    from depth_mocap.core.vecmath import row_norms
+
+    rng = np.random.default_rng(15)
+    n_hit = 0
+    for trial in range(2000):
+        n = int(rng.integers(1, 40))
+        poly = np.cumsum(rng.normal(0, 0.03, (n, 3)), axis=0) + rng.normal(0, 0.5, 3)
+        if n > 2 and trial % 5 == 0:
+            poly[1] = poly[0]  # a repeated vertex: equal distances
+        centre = rng.normal(0, 0.5, 3)
+        d = row_norms(poly - centre[None])
+        dist = float(rng.uniform(0, 1.0)) if trial % 3 else float(d[int(rng.integers(0, n))])
+        start = int(rng.integers(0, n + 1))
+        got, gj = _point_at_distance(poly, centre, dist, start, d)
+        want, wj = _point_at_distance_numpy(poly, centre, dist, start, d)
+        assert gj == wj and (got is None) == (want is None)
+        if got is not None:
+            n_hit += 1
+            assert np.array_equal(got, want)
+        got2, gj2 = _point_at_distance(poly, centre, dist, min(start, n - 1))  # distances computed inside
+        assert gj2 == _point_at_distance_numpy(poly, centre, dist, min(start, n - 1), d)[1]
+    assert n_hit > 500

@@ -447,14 +447,17 @@ def _point_at_distance(poly: np.ndarray, centre: np.ndarray, dist: float, start:
     d: the vertices' distances from ``centre`` when the caller has them."""
     if d is None:
         d = row_norms(poly - centre[None])
-    idx = np.nonzero(d[start:] >= dist)[0]
-    if idx.size == 0:
+    if start >= d.size:
         return None, -1
-    j = start + int(idx[0])
+    reached = d[start:] >= dist
+    first = int(reached.argmax())  # the first True, if any
+    if not reached[first]:
+        return None, -1
+    j = start + first
     if j == 0:
         return poly[0].copy(), 0
-    d0, d1 = d[j - 1], d[j]
-    t = 0.0 if d1 - d0 < 1e-9 else float(np.clip((dist - d0) / (d1 - d0), 0.0, 1.0))
+    d0, d1 = float(d[j - 1]), float(d[j])  # the same IEEE arithmetic as on numpy scalars
+    t = 0.0 if d1 - d0 < 1e-9 else min(max((dist - d0) / (d1 - d0), 0.0), 1.0)  # = np.clip
     return poly[j - 1] + t * (poly[j] - poly[j - 1]), j
 
 
