@@ -340,3 +340,33 @@ def test_point_at_distance_on_python_floats_equals_the_numpy_scalar_form():
         got2, gj2 = _point_at_distance(poly, centre, dist, min(start, n - 1))  # distances computed inside
         assert gj2 == _point_at_distance_numpy(poly, centre, dist, min(start, n - 1), d)[1]
     assert n_hit > 500
+
+
+def test_head_pixels_on_the_disc_window_equal_the_whole_crop():
+    from depth_mocap.core.detect.tracker import _disc_window
+
+    rng = np.random.default_rng(16)
+    n_px = 0
+    for trial in range(500):
+        h, w = int(rng.integers(5, 90)), int(rng.integers(5, 90))
+        hc = rng.uniform([-15, -15], [w + 15, h + 15])
+        rad = float(rng.uniform(0.2, 25)) if trial % 10 else float(rng.integers(1, 12))  # whole radii too
+        if trial % 17 == 0:
+            hc = hc.round()
+        ah = rng.normal(0, 1, 2)
+        ah /= np.hypot(*ah)
+        keep = rng.random((h, w)) < 0.8
+        vals = rng.normal(0, 1, (h, w))
+        vv, uu = np.ogrid[0:h, 0:w]
+        disc = ((uu - hc[0]) ** 2 + (vv - hc[1]) ** 2 <= rad * rad) & keep
+        along = (uu - hc[0]) * ah[0] + (vv - hc[1]) * ah[1]
+        win = _disc_window(hc, rad, (h, w))
+        uw, vw = uu[:, win[1]], vv[win[0]]
+        disc_w = ((uw - hc[0]) ** 2 + (vw - hc[1]) ** 2 <= rad * rad) & keep[win]
+        along_w = (uw - hc[0]) * ah[0] + (vw - hc[1]) * ah[1]
+        assert np.count_nonzero(disc_w) == np.count_nonzero(disc)
+        assert np.array_equal(along_w[disc_w], along[disc]) and np.array_equal(vals[win][disc_w], vals[disc])
+        n_px += np.count_nonzero(disc)
+    full = _disc_window(np.array([np.nan, 3.0]), 2.0, (10, 12))
+    assert (full[0].start, full[0].stop, full[1].start, full[1].stop) == (0, 10, 0, 12)
+    assert n_px > 10000

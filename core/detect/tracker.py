@@ -68,6 +68,19 @@ class _Calibrator:
     n_open: int = 0
 
 
+def _disc_window(centre: np.ndarray, radius: float, shape: tuple[int, int]) -> tuple[slice, slice]:
+    """(rows, columns) slices of an (h, w) image holding every pixel within ``radius`` (px) of
+    ``centre`` ((2,) u, v), with a pixel to spare each way; the whole image when they are not finite."""
+    h, w = shape
+    cu, cv_, r = float(centre[0]), float(centre[1]), float(radius)
+    if not (math.isfinite(cu) and math.isfinite(cv_) and math.isfinite(r)):
+        return slice(0, h), slice(0, w)
+    r = abs(r)
+    v0, v1 = min(max(math.floor(cv_ - r) - 1, 0), h), min(max(math.ceil(cv_ + r) + 2, 0), h)
+    u0, u1 = min(max(math.floor(cu - r) - 1, 0), w), min(max(math.ceil(cu + r) + 2, 0), w)
+    return slice(v0, max(v0, v1)), slice(u0, max(u0, u1))
+
+
 class KeypointDetector:
     """Frame-by-frame key-point detection and tracking (module notes).
 
@@ -411,17 +424,21 @@ class KeypointDetector:
         ah = hc - tp.neck_top
         ah = ah / max(np.hypot(*ah), 1e-9)
         rad = 1.6 * tp.head_radius
-        near_head = ((uu - hc[0]) ** 2 + (vv - hc[1]) ** 2 <= rad * rad) & mask & (z > 0) & ~front
+        # on the window holding the disc of radius rad about hc (a pixel more each way): the same
+        # per-pixel values as on the whole crop, in the same raster order
+        win = _disc_window(hc, rad, mask.shape)
+        uw, vw, zw = uu[:, win[1]], vv[win[0]], z[win]
+        near_head = ((uw - hc[0]) ** 2 + (vw - hc[1]) ** 2 <= rad * rad) & mask[win] & (zw > 0) & ~front[win]
         for lm in labels.values():
-            near_head &= ~lm
-        lat = (uu - hc[0]) * ah[1] - (vv - hc[1]) * ah[0]
-        along = (uu - hc[0]) * ah[0] + (vv - hc[1]) * ah[1]
+            near_head &= ~lm[win]
+        lat = (uw - hc[0]) * ah[1] - (vw - hc[1]) * ah[0]
+        along = (uw - hc[0]) * ah[0] + (vw - hc[1]) * ah[1]
         head_px = near_head & (np.abs(lat) <= 0.8 * tp.head_radius) & (along > -0.5 * tp.head_radius)
         if np.count_nonzero(head_px) >= 4:
             top = float(percentile(along[head_px], 97)) + 0.5
             centre_uv = hc + ah * (top - body.head_half_height_m * s)
             core_px = head_px & (np.abs(along - (top - body.head_half_height_m * s)) <= 0.6 * body.head_half_height_m * s)
-            zsel = z[core_px] if np.count_nonzero(core_px) >= 3 else z[head_px]
+            zsel = zw[core_px] if np.count_nonzero(core_px) >= 3 else zw[head_px]
             zh = float(median(zsel)) + 0.8 * body.head_half_depth_m
             points[_HEAD] = self._cam_point(grid, centre_uv + off, zh)
             observed[_HEAD] = True
