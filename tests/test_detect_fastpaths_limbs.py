@@ -370,3 +370,71 @@ def test_head_pixels_on_the_disc_window_equal_the_whole_crop():
     full = _disc_window(np.array([np.nan, 3.0]), 2.0, (10, 12))
     assert (full[0].start, full[0].stop, full[1].start, full[1].stop) == (0, 10, 0, 12)
     assert n_px > 10000
+
+
+def _medial_bins_lexsort(gv, gu, g, P, bw, limb, n_limbs):
+    """_medial_bins as it was: the pixels ordered by np.lexsort((z, bin))."""
+    pts = P[gv, gu].astype(np.float64)
+    b = (g / bw).astype(np.int64)
+    mx = np.full(n_limbs, -1, np.int64)
+    np.maximum.at(mx, limb, b)
+    nbs = mx + 1
+    base = np.zeros(n_limbs, np.int64)
+    np.cumsum(nbs[:-1], out=base[1:])
+    bb = b + base[limb]
+    nb = int(nbs.sum())
+    order = np.lexsort((pts[:, 2], bb))
+    bs = bb[order]
+    starts = np.searchsorted(bs, np.arange(nb))
+    ends = np.searchsorted(bs, np.arange(nb), side="right")
+    has = ends - starts > 0
+    zmed = np.zeros(nb)
+    zmed[has] = pts[order[(starts[has] + ends[has] - 1) // 2], 2]
+    inl = np.abs(pts[:, 2] - zmed[bb]) < 0.08
+    b_in = bb[inl]
+    cnt = np.bincount(b_in, minlength=nb).astype(np.float64)
+    p_in = pts[inl]
+    sums = np.empty((nb, 5))
+    for i in range(3):
+        sums[:, i] = np.bincount(b_in, weights=p_in[:, i], minlength=nb)
+    sums[:, 3] = np.bincount(b_in, weights=gu[inl], minlength=nb)
+    sums[:, 4] = np.bincount(b_in, weights=gv[inl], minlength=nb)
+    out = []
+    for k in range(n_limbs):
+        lo, hi = int(base[k]), int(base[k] + nbs[k])
+        ck = cnt[lo:hi]
+        keep = ck > 0
+        if hi <= lo or np.count_nonzero(keep) < 2:
+            out.append(None)
+            continue
+        out.append((hi - lo, ck, keep, sums[lo:hi][keep] / ck[keep, None]))
+    return out
+
+
+def test_medial_bins_by_radix_sort_equal_the_lexsort_form():
+    from depth_mocap.core.detect.limbs import _medial_bins
+
+    rng = np.random.default_rng(17)
+    n_bins = 0
+    for trial in range(300):
+        h, w = int(rng.integers(5, 60)), int(rng.integers(5, 60))
+        n = int(rng.integers(4, h * w + 1))
+        flat = rng.choice(h * w, n, replace=False)
+        gv, gu = np.sort(flat) // w, np.sort(flat) % w
+        z = 2 + rng.normal(0, 0.05, (h, w))
+        if trial % 4 == 0:
+            z = np.round(z, 2)  # many equal depths within a bin
+        P = np.dstack((rng.normal(0, 1, (h, w)), rng.normal(0, 1, (h, w)), z)).astype(np.float32)
+        n_limbs = int(rng.integers(1, 5))
+        limb = rng.integers(0, n_limbs, n)
+        limb[:n_limbs] = np.arange(n_limbs)[: min(n_limbs, n)]
+        g = rng.uniform(0, rng.uniform(0.05, 1.5), n)
+        bw = float(rng.uniform(0.02, 0.05))
+        got = _medial_bins(gv, gu, g, P, bw, limb, n_limbs)
+        want = _medial_bins_lexsort(gv, gu, g, P, bw, limb, n_limbs)
+        for a, b in zip(got, want):
+            assert (a is None) == (b is None)
+            if a is not None:
+                n_bins += a[0]
+                assert a[0] == b[0] and all(np.array_equal(x, y) for x, y in zip(a[1:], b[1:]))
+    assert n_bins > 3000

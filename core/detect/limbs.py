@@ -635,7 +635,14 @@ def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, b
         np.cumsum(nbs[:-1], out=base[1:])
         bb = b + base[limb]
     nb = int(nbs.sum())
-    order = np.lexsort((pts[:, 2], bb))
+    # the pixels by bin, by depth within a bin: only each bin's run of sorted depths is used (its
+    # middle value), which any such order gives; a sort by depth, then a stable (radix) sort of the
+    # bin numbers as 16-bit integers, is several times faster than np.lexsort((z, bin))
+    if nb <= 65536 and int(bb.min()) >= 0:
+        order = np.argsort(pts[:, 2])
+        order = order[np.argsort(bb[order].astype(np.uint16), kind="stable")]
+    else:
+        order = np.lexsort((pts[:, 2], bb))
     bs = bb[order]
     starts = np.searchsorted(bs, np.arange(nb))
     ends = np.searchsorted(bs, np.arange(nb), side="right")
