@@ -438,3 +438,31 @@ def test_medial_bins_by_radix_sort_equal_the_lexsort_form():
                 n_bins += a[0]
                 assert a[0] == b[0] and all(np.array_equal(x, y) for x, y in zip(a[1:], b[1:]))
     assert n_bins > 3000
+
+
+def test_side_strips_on_open_grids_equal_the_full_grid_form():
+    from types import SimpleNamespace
+
+    from depth_mocap.core.detect.tracker import _STRIP_MARGIN_M, KeypointDetector
+
+    rng = np.random.default_rng(18)
+    n_px = 0
+    for trial in range(200):
+        h, w = int(rng.integers(5, 80)), int(rng.integers(5, 80))
+        ax = rng.normal(0, 1, 2)
+        ax /= np.hypot(*ax)
+        tp = SimpleNamespace(shoulder_mid=rng.uniform([0, 0], [w, h]), side=np.array([ax[1], -ax[0]]), axis=ax,
+                             params=np.r_[np.zeros(4), rng.uniform(5, 60), np.zeros(5)])
+        body = SimpleNamespace(torso_width_m=float(rng.uniform(0.2, 0.4)))
+        s, yaw_cos = float(rng.uniform(30, 120)), float(rng.uniform(0.2, 1.0))
+        mask, trunk = rng.random((h, w)) < 0.7, rng.random((h, w)) < 0.7
+        got = KeypointDetector._side_strips(mask, trunk, tp, body, s, yaw_cos)
+        vv, uu = np.mgrid[0:h, 0:w]  # the full-grid form
+        ru, rv = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
+        lat = np.abs(ru * tp.side[0] + rv * tp.side[1])
+        along = -(ru * tp.axis[0] + rv * tp.axis[1])
+        half = (0.5 * body.torso_width_m * max(yaw_cos, 0.5) + _STRIP_MARGIN_M) * s
+        want = trunk & mask & (lat > half) & (along > 0.05 * s) & (along < tp.params[4])
+        assert np.array_equal(got, want)
+        n_px += np.count_nonzero(want)
+    assert n_px > 1000

@@ -597,7 +597,7 @@ class KeypointDetector:
         of the trunk that the template box swallowed (the thesis's open-arm step, Sec. 3.2.7, sees
         only arms beside the box). Returns (h, w) bool."""
         h, w = mask.shape
-        vv, uu = np.mgrid[0:h, 0:w]
+        vv, uu = np.ogrid[0:h, 0:w]  # (h, 1), (1, w): the same values as full grids, broadcast
         ru, rv = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
         lat = np.abs(ru * tp.side[0] + rv * tp.side[1])
         along = -(ru * tp.axis[0] + rv * tp.axis[1])
