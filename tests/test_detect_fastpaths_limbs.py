@@ -466,3 +466,63 @@ def test_side_strips_on_open_grids_equal_the_full_grid_form():
         assert np.array_equal(got, want)
         n_px += np.count_nonzero(want)
     assert n_px > 1000
+
+
+def _trunk_depth_model_stack(z, region, origin, side, px_per_m):
+    """trunk_depth_model as it was: the design matrix by np.stack, the rms by np.mean."""
+    from depth_mocap.core.detect.robust import median
+
+    vs, us = np.nonzero(region & (z > 0))
+    if vs.size < 12:
+        return None
+    zz = z[vs, us].astype(np.float64)
+    du, dv = us - origin[0], vs - origin[1]
+    s = du * side[0] + dv * side[1]
+    A = np.stack((np.ones_like(du, dtype=np.float64), du, dv, s * s), axis=1)
+    zz_med = median(zz)
+    keep = np.abs(zz - zz_med) < 0.25
+    coef = np.array([zz_med, 0, 0, 0], dtype=np.float64)
+    for _ in range(3):
+        if np.count_nonzero(keep) < 8:
+            break
+        coef, *_ = np.linalg.lstsq(A[keep], zz[keep], rcond=None)
+        coef[3] = min(max(coef[3], 0.0), 0.25 / max(px_per_m, 1e-6) ** 2 * 4)
+        r = zz - A @ coef
+        mad = 1.4826 * median(np.abs(r[keep])) + 0.01
+        keep = (r > -2.5 * mad) & (r < 3.0 * mad)
+    r = zz - A @ coef
+    rms = float(np.sqrt(np.mean(r[keep] ** 2))) if np.any(keep) else float("nan")
+    return coef, rms, int(np.count_nonzero(keep))
+
+
+def test_trunk_depth_model_equals_the_stack_and_mean_form():
+    from depth_mocap.core.detect.limbs import trunk_depth_model
+
+    rng = np.random.default_rng(19)
+    n_fit = 0
+    for trial in range(200):
+        h, w = int(rng.integers(3, 70)), int(rng.integers(3, 70))
+        vv, uu = np.mgrid[0:h, 0:w]
+        z = (2.5 + 0.003 * uu - 0.002 * vv + 1e-4 * (uu - w / 2) ** 2 + rng.normal(0, 0.01, (h, w))).astype(np.float32)
+        arm = rng.random((h, w)) < 0.15
+        z[arm] -= np.float32(0.2)  # pixels in front: outliers
+        z[rng.random((h, w)) < 0.05] = 0
+        region = rng.random((h, w)) < 0.9
+        origin, side = rng.uniform([0, 0], [w, h]), rng.normal(0, 1, 2)
+        side /= np.hypot(*side)
+        px = float(rng.uniform(20, 120))
+        got = trunk_depth_model(z, region, origin, side, px)
+        want = _trunk_depth_model_stack(z, region, origin, side, px)
+        assert (got is None) == (want is None)
+        if got is not None:
+            n_fit += 1
+            assert np.array_equal(got.coef, want[0]) and (got.n == want[2])
+            assert got.rms_m == want[1] or (math.isnan(got.rms_m) and math.isnan(want[1]))
+    assert n_fit > 150
+
+
+def test_quarter_points_equal_linspace_rounded():
+    from depth_mocap.core.detect.tracker import _quarter_points
+
+    for n in range(1, 20001):
+        assert _quarter_points(n) == np.linspace(0, n - 1, 4).round().astype(int).tolist()

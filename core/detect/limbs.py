@@ -81,7 +81,11 @@ def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, sid
     zz = z[vs, us].astype(np.float64)
     du, dv = us - origin[0], vs - origin[1]
     s = du * side[0] + dv * side[1]
-    A = np.stack((np.ones_like(du, dtype=np.float64), du, dv, s * s), axis=1)
+    A = np.empty((du.size, 4))  # columns 1, du, dv, s^2 (as np.stack of them)
+    A[:, 0] = 1.0
+    A[:, 1] = du
+    A[:, 2] = dv
+    np.multiply(s, s, out=A[:, 3])
     zz_med = median(zz)
     keep = np.abs(zz - zz_med) < 0.25
     coef = np.array([zz_med, 0, 0, 0], dtype=np.float64)
@@ -95,7 +99,12 @@ def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, sid
         mad = 1.4826 * median(np.abs(r[keep])) + 0.01
         keep = (r > -2.5 * mad) & (r < 3.0 * mad)  # arms in front (negative residual) drop out
     r = zz - A @ coef
-    rms = float(np.sqrt(np.mean(r[keep] ** 2))) if np.any(keep) else float("nan")
+    if np.any(keep):
+        rk = r[keep]
+        rk *= rk
+        rms = math.sqrt(float(np.add.reduce(rk) / rk.size))  # = np.sqrt(np.mean(r[keep] ** 2))
+    else:
+        rms = float("nan")
     return TrunkModel(coef, np.asarray(origin, np.float64), np.asarray(side, np.float64), rms,
                       int(np.count_nonzero(keep)))
 

@@ -81,6 +81,14 @@ def _disc_window(centre: np.ndarray, radius: float, shape: tuple[int, int]) -> t
     return slice(v0, max(v0, v1)), slice(u0, max(u0, u1))
 
 
+
+def _quarter_points(n: int) -> list[int]:
+    """``np.linspace(0, n - 1, 4).round().astype(int)`` as a list (the same products, rounded half
+    to even as np.round does)."""
+    step = (n - 1) / 3
+    return [0, round(step), round(2 * step), n - 1]
+
+
 class KeypointDetector:
     """Frame-by-frame key-point detection and tracking (module notes).
 
@@ -675,14 +683,13 @@ class KeypointDetector:
         r_px = np.array([body.upper_arm_r_m, body.forearm_r_m, body.forearm_r_m * 0.8] if is_arm
                         else [body.thigh_r_m, body.shin_r_m, body.shin_r_m * 0.8]) * s
         seg_len = (body.upper_arm_m + body.forearm_m + body.hand_m) if is_arm else body.leg_m
-        full_area = 2 * float(np.mean(r_px)) * seg_len * s
+        full_area = 2 * float(np.add.reduce(r_px) / r_px.size) * seg_len * s  # = np.mean(r_px)
         side = facing if limb in ("left_arm", "left_leg") else -facing
         if ana.noc:
             br = (ana.arms if is_arm else ana.legs).get(side)
             if br is not None:
                 path = br.path_uv
-                idx = np.linspace(0, len(path) - 1, 4).round().astype(int)
-                chain = np.vstack((root_uv[None], path[idx[1:]]))
+                chain = np.vstack((root_uv[None], path[_quarter_points(len(path))[1:]]))
                 return LimbPrediction(chain, r_px, None, True, full_area, float(root_cam[2]))
         st = self._limbs[limb]
         if not np.all(np.isfinite(root_cam)):
