@@ -526,3 +526,20 @@ def test_quarter_points_equal_linspace_rounded():
 
     for n in range(1, 20001):
         assert _quarter_points(n) == np.linspace(0, n - 1, 4).round().astype(int).tolist()
+
+
+def test_open_grid_equals_np_ogrid():
+    from depth_mocap.core.detect.tracker import _open_grid
+
+    for h, w in ((1, 1), (3, 7), (40, 25), (240, 320)):
+        for got, want in zip(_open_grid((h, w)), np.ogrid[0:h, 0:w]):
+            assert got.dtype == want.dtype and got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_python_clip_of_floats_equals_np_clip():
+    rng = np.random.default_rng(20)
+    xs = np.r_[rng.normal(0, 1, 5000), 0.0, 1.0, -0.05, 0.05, 0.3, np.inf, -np.inf]
+    for x in xs:
+        assert min(max(float(x), 0.0), 1.0) == float(np.clip(x, 0.0, 1.0))
+        assert min(max(float(x), -0.05), 0.05) == float(np.clip(x, -0.05, 0.05))
+    assert math.isnan(min(max(float("nan"), 0.0), 1.0)) and math.isnan(float(np.clip(np.nan, 0.0, 1.0)))

@@ -127,7 +127,7 @@ def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: Tru
         return out, math.inf
     levels = np.arange(min(0.6, float(front.max())), min_front_m - 1e-9, -step_m)
     if levels.size == 0 or levels[-1] > min_front_m + 1e-9:
-        levels = np.r_[levels, min_front_m]
+        levels = np.concatenate((levels, [min_front_m]))  # = np.r_[levels, min_front_m]
     front_img = np.full(mask.shape, -np.inf)  # metres in front of the trunk; -inf off the region
     front_img[vs, us] = front
 

@@ -82,6 +82,13 @@ def _disc_window(centre: np.ndarray, radius: float, shape: tuple[int, int]) -> t
 
 
 
+
+def _open_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """``np.ogrid[0:h, 0:w]`` (rows (h, 1), columns (1, w), intp) without its index-trick overhead."""
+    h, w = shape
+    return np.arange(h, dtype=np.intp)[:, None], np.arange(w, dtype=np.intp)[None, :]
+
+
 def _quarter_points(n: int) -> list[int]:
     """``np.linspace(0, n - 1, 4).round().astype(int)`` as a list (the same products, rounded half
     to even as np.round does)."""
@@ -309,8 +316,8 @@ class KeypointDetector:
         if fore is not None:
             # the lean changes slowly and its estimate is noisy (arms in front of the trunk): a
             # smoothed value, used from the next frame on
-            step = float(np.clip(0.3 * (fore - self._fore), -0.05, 0.05))
-            self._fore = float(np.clip(self._fore + step, 0.3, 1.0))
+            step = min(max(0.3 * (fore - self._fore), -0.05), 0.05)  # np.clip of a float
+            self._fore = min(max(self._fore + step, 0.3), 1.0)
         if self._update_stature(seg, tp, up_angle, grid, off, mask):
             body = self._body()  # this frame's key-points already use the new proportions
         points = np.full((N_KP, 3), np.nan)
@@ -356,7 +363,7 @@ class KeypointDetector:
         # upper / lower body separation at the crotch line (Sec. 3.2.6)
         aw = tp.waist_axis
         crotch = tp.waist - aw * (body.waist_to_hip_m + 0.7 * body.thigh_r_m) * s
-        vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]  # (h, 1), (1, w): broadcast below
+        vv, uu = _open_grid(mask.shape)  # (h, 1), (1, w): broadcast below
         below = ((uu - crotch[0]) * aw[0] + (vv - crotch[1]) * aw[1]) < 0
         groups = {"arms": cand & (~below | front)}
         if not cfg.upper_only:
@@ -491,7 +498,7 @@ class KeypointDetector:
                 conf[j] = SOURCE_CONFIDENCE.get(sources[j], 0.7) * (1.0 if tp.accepted else 0.6) * float(evidence[j])
             elif np.all(np.isfinite(out[j])):
                 sources[j] = "predicted"
-                conf[j] = float(np.clip(scale[j], 0.0, 1.0)) * 0.6
+                conf[j] = min(max(float(scale[j]), 0.0), 1.0) * 0.6  # np.clip of a float
             else:
                 sources[j] = "none"
                 out[j] = np.nan
@@ -605,7 +612,7 @@ class KeypointDetector:
         of the trunk that the template box swallowed (the thesis's open-arm step, Sec. 3.2.7, sees
         only arms beside the box). Returns (h, w) bool."""
         h, w = mask.shape
-        vv, uu = np.ogrid[0:h, 0:w]  # (h, 1), (1, w): the same values as full grids, broadcast
+        vv, uu = _open_grid((h, w))  # (h, 1), (1, w): the same values as full grids, broadcast
         ru, rv = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
         lat = np.abs(ru * tp.side[0] + rv * tp.side[1])
         along = -(ru * tp.axis[0] + rv * tp.axis[1])
@@ -616,7 +623,7 @@ class KeypointDetector:
         """Cosine of the trunk's lean out of the image plane: the depth slope along the trunk axis of
         the upper trunk's surface (per row across the axis the farthest central depth: arms in front
         are nearer and drop out), by a robust line fit."""
-        vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]
+        vv, uu = _open_grid(mask.shape)
         rel_u, rel_v = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
         t = -(rel_u * tp.axis[0] + rel_v * tp.axis[1])
         lat = rel_u * tp.side[0] + rel_v * tp.side[1]
