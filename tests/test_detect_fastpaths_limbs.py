@@ -543,3 +543,93 @@ def test_python_clip_of_floats_equals_np_clip():
         assert min(max(float(x), 0.0), 1.0) == float(np.clip(x, 0.0, 1.0))
         assert min(max(float(x), -0.05), 0.05) == float(np.clip(x, -0.05, 0.05))
     assert math.isnan(min(max(float("nan"), 0.0), 1.0)) and math.isnan(float(np.clip(np.nan, 0.0, 1.0)))
+
+
+def _trunk_fore_full(z, mask, tp, s):
+    """KeypointDetector._trunk_fore as it was: on the whole crop, the line-fit matrix by np.stack."""
+    from depth_mocap.core.detect.robust import median
+
+    vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]
+    rel_u, rel_v = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
+    t = -(rel_u * tp.axis[0] + rel_v * tp.axis[1])
+    lat = rel_u * tp.side[0] + rel_v * tp.side[1]
+    hT = tp.params[4]
+    band = mask & (z > 0) & (t > 0.08 * hT) & (t < 0.65 * hT) & (np.abs(lat) < 0.35 * tp.params[3])
+    tb = np.rint(t[band]).astype(np.int64)
+    if tb.size < 12:
+        return None
+    tb -= tb.min()
+    zmax = np.full(tb.max() + 1, -np.inf)
+    np.maximum.at(zmax, tb, z[band].astype(np.float64))
+    rows = np.nonzero(np.isfinite(zmax))[0]
+    if rows.size < 4:
+        return None
+    zr = zmax[rows]
+    A = np.stack((np.ones(rows.size), rows.astype(np.float64)), axis=1)
+    keep = np.ones(rows.size, bool)
+    for _ in range(2):
+        coef, *_ = np.linalg.lstsq(A[keep], zr[keep], rcond=None)
+        r = zr - A @ coef
+        keep = np.abs(r) < max(0.03, 2.5 * 1.4826 * median(np.abs(r)))
+        if np.count_nonzero(keep) < 4:
+            return None
+    tan = float(coef[1] * s)
+    return 1.0 / math.sqrt(1.0 + min(tan * tan, 8.0))
+
+
+def test_trunk_lean_on_the_band_window_equals_the_whole_crop():
+    from types import SimpleNamespace
+
+    from depth_mocap.core.detect.tracker import KeypointDetector, _band_window
+
+    rng = np.random.default_rng(21)
+    n_found = 0
+    for trial in range(400):
+        h, w = int(rng.integers(5, 100)), int(rng.integers(5, 100))
+        ang = rng.uniform(-np.pi, np.pi)
+        ax = np.array([math.sin(ang), -math.cos(ang)])
+        side = np.array([-ax[1], ax[0]]) if trial % 5 else rng.normal(0, 1, 2)  # orthonormal, or any
+        tp = SimpleNamespace(shoulder_mid=rng.uniform([-10, -10], [w + 10, h + 10]), axis=ax, side=side,
+                             params=np.r_[np.zeros(3), rng.uniform(3, 40), rng.uniform(5, 90), np.zeros(5)])
+        vv, uu = np.mgrid[0:h, 0:w]
+        z = (2.5 + rng.uniform(-0.01, 0.01) * vv + rng.normal(0, 0.005, (h, w))).astype(np.float32)
+        z[rng.random((h, w)) < 0.1] = 0
+        mask = rng.random((h, w)) < 0.9
+        s = float(rng.uniform(30, 120))
+        got = KeypointDetector._trunk_fore(None, z, mask, tp, s)
+        want = _trunk_fore_full(z, mask, tp, s)
+        assert got == want
+        n_found += got is not None
+        # the window holds every band pixel
+        rows_w, cols_w = _band_window(tp.shoulder_mid, ax, side, 0.08 * tp.params[4], 0.65 * tp.params[4],
+                                      0.35 * tp.params[3], (h, w))
+        t = -((uu - tp.shoulder_mid[0]) * ax[0] + (vv - tp.shoulder_mid[1]) * ax[1])
+        lat = (uu - tp.shoulder_mid[0]) * side[0] + (vv - tp.shoulder_mid[1]) * side[1]
+        band = (t > 0.08 * tp.params[4]) & (t < 0.65 * tp.params[4]) & (np.abs(lat) < 0.35 * tp.params[3])
+        inside = np.zeros((h, w), bool)
+        inside[rows_w, cols_w] = True
+        assert not np.any(band & ~inside)
+    assert n_found > 100
+
+
+def test_kept_region_pixels_from_the_region_mask_equal_the_label_gather():
+    """label_limbs' kept-region pixels: nonzero of the region mask less the small regions' pixels,
+    as nonzero(keep[lab]) gave them (same pixels, same raster order, same labels)."""
+    rng = np.random.default_rng(22)
+    n_dropped = 0
+    for trial in range(300):
+        h, w = int(rng.integers(3, 80)), int(rng.integers(3, 80))
+        region = rng.random((h, w)) < rng.uniform(0.05, 0.7)
+        n, lab, st, _ = cv2.connectedComponentsWithStats(region.view(np.uint8), connectivity=8)
+        keep = np.zeros(n, bool)
+        keep[1:] = st[1:, cv2.CC_STAT_AREA] >= rng.uniform(1, 30)
+        want_v, want_u = np.nonzero(keep[lab])
+        vs, us = np.nonzero(region)
+        labs = lab[vs, us]
+        if not keep[1:].all():
+            big = keep[labs]
+            vs, us, labs = vs[big], us[big], labs[big]
+            n_dropped += 1
+        assert np.array_equal(vs, want_v) and np.array_equal(us, want_u)
+        assert np.array_equal(labs, lab[want_v, want_u])
+    assert n_dropped > 100

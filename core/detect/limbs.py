@@ -362,9 +362,12 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
         keep[1:] = st[1:, cv2.CC_STAT_AREA] >= min_region_px
         if not keep.any():
             continue
-        sel = keep[lab]
-        vs, us = np.nonzero(sel)
+        # the kept regions' pixels (raster order): the region's pixels less those of small regions
+        vs, us = np.nonzero(region_mask)
         labs = lab[vs, us]
+        if not keep[1:].all():
+            big = keep[labs]
+            vs, us, labs = vs[big], us[big], labs[big]
         uf, vf = us.astype(np.float64), vs.astype(np.float64)
         zz = z[vs, us].astype(np.float64)
         w = {}
@@ -405,7 +408,7 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
             ok_px = seed_ok[vs, us]
             seeds = {k: _seed_index(us, vs, ok_px, side_px[k], preds[k].chain_uv[0], px_per_m) for k in (ka, kb)}
             if seeds[ka].size and seeds[kb].size:
-                gd = _geodesic_split_px(vs, us, sel.shape, points, seeds, GEO_STEP_M)
+                gd = _geodesic_split_px(vs, us, region_mask.shape, points, seeds, GEO_STEP_M)
                 da, db = gd[ka], gd[kb]
                 is_a = np.where(da + GEO_MARGIN_M < db, True, np.where(db + GEO_MARGIN_M < da, False, is_a))
         if front_slope is not None and ka in front_slope and kb in front_slope:

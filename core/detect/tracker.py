@@ -89,6 +89,29 @@ def _open_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     return np.arange(h, dtype=np.intp)[:, None], np.arange(w, dtype=np.intp)[None, :]
 
 
+
+def _band_window(origin: np.ndarray, axis: np.ndarray, side: np.ndarray, t_lo: float, t_hi: float, half: float,
+                 shape: tuple[int, int]) -> tuple[slice, slice]:
+    """(rows, columns) slices of an (h, w) image holding every pixel whose offset ``r`` from
+    ``origin`` has ``t_lo < -r . axis < t_hi`` and ``|r . side| < half`` (the corners of that
+    parallelogram, two pixels to spare each way); the whole image when it is degenerate or not finite."""
+    h, w = shape
+    a0, a1, s0, s1 = float(axis[0]), float(axis[1]), float(side[0]), float(side[1])
+    det = s0 * a1 - a0 * s1  # of (t, lat) = ((-a0, -a1), (s0, s1)) r
+    vals = (a0, a1, s0, s1, det, float(t_lo), float(t_hi), float(half), float(origin[0]), float(origin[1]))
+    if not all(math.isfinite(x) for x in vals) or abs(det) < 1e-6:
+        return slice(0, h), slice(0, w)
+    us_, vs_ = [], []
+    for tt in (float(t_lo), float(t_hi)):
+        for ll in (-float(half), float(half)):
+            us_.append((s1 * tt + a1 * ll) / det)
+            vs_.append((-s0 * tt - a0 * ll) / det)
+    cu, cv_ = float(origin[0]), float(origin[1])
+    u0, u1 = min(max(math.floor(cu + min(us_)) - 2, 0), w), min(max(math.ceil(cu + max(us_)) + 3, 0), w)
+    v0, v1 = min(max(math.floor(cv_ + min(vs_)) - 2, 0), h), min(max(math.ceil(cv_ + max(vs_)) + 3, 0), h)
+    return slice(v0, max(v0, v1)), slice(u0, max(u0, u1))
+
+
 def _quarter_points(n: int) -> list[int]:
     """``np.linspace(0, n - 1, 4).round().astype(int)`` as a list (the same products, rounded half
     to even as np.round does)."""
@@ -623,23 +646,29 @@ class KeypointDetector:
         """Cosine of the trunk's lean out of the image plane: the depth slope along the trunk axis of
         the upper trunk's surface (per row across the axis the farthest central depth: arms in front
         are nearer and drop out), by a robust line fit."""
+        hT = tp.params[4]
+        # on the window holding the band's parallelogram (the same per-pixel values, raster order)
+        rows_w, cols_w = _band_window(tp.shoulder_mid, tp.axis, tp.side, 0.08 * hT, 0.65 * hT, 0.35 * tp.params[3],
+                                      mask.shape)
         vv, uu = _open_grid(mask.shape)
-        rel_u, rel_v = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
+        rel_u, rel_v = uu[:, cols_w] - tp.shoulder_mid[0], vv[rows_w] - tp.shoulder_mid[1]
         t = -(rel_u * tp.axis[0] + rel_v * tp.axis[1])
         lat = rel_u * tp.side[0] + rel_v * tp.side[1]
-        hT = tp.params[4]
-        band = mask & (z > 0) & (t > 0.08 * hT) & (t < 0.65 * hT) & (np.abs(lat) < 0.35 * tp.params[3])
+        zw = z[rows_w, cols_w]
+        band = mask[rows_w, cols_w] & (zw > 0) & (t > 0.08 * hT) & (t < 0.65 * hT) & (np.abs(lat) < 0.35 * tp.params[3])
         tb = np.rint(t[band]).astype(np.int64)
         if tb.size < 12:
             return None
         tb -= tb.min()
         zmax = np.full(tb.max() + 1, -np.inf)
-        np.maximum.at(zmax, tb, z[band].astype(np.float64))
+        np.maximum.at(zmax, tb, zw[band].astype(np.float64))
         rows = np.nonzero(np.isfinite(zmax))[0]
         if rows.size < 4:
             return None
         zr = zmax[rows]
-        A = np.stack((np.ones(rows.size), rows.astype(np.float64)), axis=1)
+        A = np.empty((rows.size, 2))  # columns 1, row (as np.stack of them)
+        A[:, 0] = 1.0
+        A[:, 1] = rows
         keep = np.ones(rows.size, bool)
         for _ in range(2):
             coef, *_ = np.linalg.lstsq(A[keep], zr[keep], rcond=None)
