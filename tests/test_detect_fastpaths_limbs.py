@@ -633,3 +633,34 @@ def test_kept_region_pixels_from_the_region_mask_equal_the_label_gather():
         assert np.array_equal(vs, want_v) and np.array_equal(us, want_u)
         assert np.array_equal(labs, lab[want_v, want_u])
     assert n_dropped > 100
+
+
+def test_depth_slicing_on_the_region_box_equals_the_sweep_on_the_whole_crop():
+    """depth_slices works on the bounding box of the region's pixels; regions here cover a part
+    of the crop (the trunk box in the detector), blobs reach past them."""
+    rng = np.random.default_rng(23)
+    n_cut = n_box = 0
+    for trial in range(300):
+        h, w = int(rng.integers(20, 80)), int(rng.integers(20, 80))
+        model = TrunkModel(np.array([3.0, rng.normal(0, 2e-3), rng.normal(0, 2e-3), 0.0]),
+                           np.array([w / 2, h / 2]), np.array([1.0, 0.0]), 0.01, 100)
+        vv, uu = np.mgrid[0:h, 0:w]
+        z = (model.depth(uu.astype(float), vv.astype(float)) + rng.normal(0, 0.01, (h, w))).astype(np.float32)
+        for _ in range(int(rng.integers(1, 6))):
+            cu, cv_, r = rng.uniform(0, w), rng.uniform(0, h), rng.uniform(2, 12)
+            z[(uu - cu) ** 2 + (vv - cv_) ** 2 < r * r] -= np.float32(rng.uniform(0.02, 0.5))
+        z[rng.random((h, w)) < 0.05] = 0
+        mask = z > 0
+        a0, b0 = int(rng.integers(0, h)), int(rng.integers(0, w))
+        a1, b1 = int(rng.integers(a0, h + 1)), int(rng.integers(b0, w + 1))
+        region = np.zeros((h, w), bool)
+        region[a0:a1, b0:b1] = rng.random((a1 - a0, b1 - b0)) < 0.9
+        n_box += (a1 - a0) * (b1 - b0) < h * w
+        max_blob = float(rng.uniform(5, 120))
+        step = float(rng.choice([0.01, 0.03, 0.05]))
+        a = depth_slices(z, mask, region, model, 0.03, step, max_blob)
+        b = _sweep_slices(z, mask, region, model, 0.03, step, max_blob)
+        assert a[0].shape == (h, w)
+        assert np.array_equal(a[0], b[0]) and (a[1] == b[1] or (math.isinf(a[1]) and math.isinf(b[1]))), trial
+        n_cut += bool(b[0].any()) and b[1] > 0.03
+    assert n_cut > 15 and n_box > 250

@@ -128,8 +128,11 @@ def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: Tru
     levels = np.arange(min(0.6, float(front.max())), min_front_m - 1e-9, -step_m)
     if levels.size == 0 or levels[-1] > min_front_m + 1e-9:
         levels = np.concatenate((levels, [min_front_m]))  # = np.r_[levels, min_front_m]
-    front_img = np.full(mask.shape, -np.inf)  # metres in front of the trunk; -inf off the region
-    front_img[vs, us] = front
+    # metres in front of the trunk; -inf off the region. On the bounding box of the region's pixels:
+    # every pixel in front of a slicing plane, so every blob, lies inside it (the same blobs)
+    v0, v1, u0, u1 = int(vs[0]), int(vs[-1]) + 1, int(us.min()), int(us.max()) + 1
+    front_img = np.full((v1 - v0, u1 - u0), -np.inf)
+    front_img[vs - v0, us - u0] = front
 
     def too_big(i: int) -> bool:
         img = front_img > levels[i]  # in front of the slicing plane
@@ -151,7 +154,8 @@ def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: Tru
     img = front_img > levels[lo - 1]
     if not img.any():
         return out, math.inf
-    return img, float(levels[lo - 1])
+    out[v0:v1, u0:u1] = img
+    return out, float(levels[lo - 1])
 
 
 def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.ndarray) -> np.ndarray:
