@@ -664,3 +664,40 @@ def test_depth_slicing_on_the_region_box_equals_the_sweep_on_the_whole_crop():
         assert np.array_equal(a[0], b[0]) and (a[1] == b[1] or (math.isinf(a[1]) and math.isinf(b[1]))), trial
         n_cut += bool(b[0].any()) and b[1] > 0.03
     assert n_cut > 15 and n_box > 250
+
+
+def test_along_segment_from_an_index_equals_the_allowed_mask_form():
+    from depth_mocap.core.detect.limbs import _along_segment
+    from depth_mocap.core.vecmath import row_norms
+
+    rng = np.random.default_rng(24)
+    n_moved = 0
+    for trial in range(1000):
+        n = int(rng.integers(1, 40))
+        poly = np.cumsum(rng.normal(0, 0.03, (n, 3)), axis=0)
+        start = poly[0] + rng.normal(0, 0.02, 3)
+        d = row_norms(poly - start[None])
+        length = float(rng.uniform(0.05, 0.5))
+        j = int(rng.integers(0, n + 1))
+        allowed = np.zeros(n, bool)
+        allowed[j:] = True
+        fb = rng.normal(0, 1, 3)
+        got = _along_segment(poly, start, length, 0.15, 0.75, fb, d=d, first=j)
+        want = _along_segment(poly, start, length, 0.15, 0.75, fb, allowed, d)
+        assert np.array_equal(got, want)
+        n_moved += got is not fb
+    assert n_moved > 200
+
+
+def test_axis_radii_by_where_equal_the_fill_and_set_form():
+    rng = np.random.default_rng(25)
+    for trial in range(500):
+        nb = int(rng.integers(2, 60))
+        keep = rng.random(nb) < 0.8
+        bw, l0 = float(rng.uniform(0.02, 0.05)), float(rng.uniform(0.2, 0.5))
+        r0, r1 = np.float64(rng.uniform(0.03, 0.06)), float(rng.uniform(0.02, 0.05))
+        gm = (np.arange(nb)[keep] + 0.5) * bw
+        want = np.full(int(keep.sum()), r0)
+        want[gm > l0 * 0.9] = r1
+        got = np.where(gm > l0 * 0.9, float(r1), float(r0))
+        assert got.dtype == want.dtype and np.array_equal(got, want)

@@ -478,15 +478,18 @@ def _point_at_distance(poly: np.ndarray, centre: np.ndarray, dist: float, start:
 
 
 def _along_segment(poly: np.ndarray, start: np.ndarray, length: float, lo: float, hi: float, fallback: np.ndarray,
-                   allowed: np.ndarray | None = None, d: np.ndarray | None = None) -> np.ndarray:
+                   allowed: np.ndarray | None = None, d: np.ndarray | None = None, first: int = 0) -> np.ndarray:
     """``start + length * d`` with ``d`` the mean direction from ``start`` to the polyline vertices
     lying ``lo``-``hi`` of ``length`` away (the segment's own axis); ``fallback`` when too few.
+    allowed: (n,) bool vertices that may count; first: only vertices from this index on count.
     d: the vertices' distances from ``start`` when the caller has them."""
     if d is None:
         d = row_norms(poly - start[None])
     sel = (d >= lo * length) & (d <= hi * length)
     if allowed is not None:
         sel &= allowed
+    if first > 0:
+        sel[:first] = False
     if np.count_nonzero(sel) < 2:
         return fallback
     u = (poly[sel] - start[None]) / d[sel, None]
@@ -711,9 +714,8 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     mean, uvm = means[:, :3], means[:, 3:]
     # surface points -> axis: push back along the viewing ray by ~pi/4 of the radius (the mean
     # depth of a cylinder's visible half lies pi/4 r in front of its axis)
-    r_axis = np.full(len(mean), radii_m[0])
     gm = (np.arange(nb)[keep] + 0.5) * bw
-    r_axis[gm > lengths_m[0] * 0.9] = radii_m[1]
+    r_axis = np.where(gm > lengths_m[0] * 0.9, float(radii_m[1]), float(radii_m[0]))
     ray = mean / row_norms(mean)[:, None]
     poly = mean + ray * (0.785 * r_axis)[:, None]
     weight = cnt[keep]
@@ -722,7 +724,8 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         zp = poly[:, 2]
         med3 = median3(zp)
         good = np.abs(zp - med3) < 0.1
-        poly, uvm, weight = poly[good], uvm[good], weight[good]
+        if not good.all():
+            poly, uvm, weight = poly[good], uvm[good], weight[good]
     # drop a bin holding a single stray pixel at the far end
     if len(poly) > 3 and weight[-1] <= 1:
         poly, uvm, weight = poly[:-1], uvm[:-1], weight[:-1]
@@ -750,17 +753,17 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     if E is not None:
         d_mid = row_norms(poly - E[None])
         W, _ = _point_at_distance(poly, E, l2, max(j, 0), d_mid)
-        beyond = np.zeros(len(poly), bool)
-        beyond[max(j, 0):] = True
+        beyond = max(j, 0)  # the vertices from the middle joint's on
         if W is None:
             far = _vnorm(poly[-1] - E)
             if far >= 0.6 * l2:
-                W = _along_segment(poly, E, l2, 0.15, min(0.75, 0.85 * far / l2), poly[-1].copy(), beyond, d_mid)
+                W = _along_segment(poly, E, l2, 0.15, min(0.75, 0.85 * far / l2), poly[-1].copy(), d=d_mid,
+                                   first=beyond)
                 notes.append("end extrapolated")
         else:
             # the lower segment's direction from 15-75 % of its length: hands and feet, which bend
             # away from the segment, do not pull the end joint
-            W = _along_segment(poly, E, l2, 0.15, 0.75, W, beyond, d_mid)
+            W = _along_segment(poly, E, l2, 0.15, 0.75, W, d=d_mid, first=beyond)
     # (b) arms: the wrist a hand's length back from the finger tips along the medial line; when the
     # hand is seen (the line reaches far enough) it decides, and the elbow follows from the two
     # segment lengths (the elbow of an arm pointing at the camera is hidden behind its hand)
