@@ -701,3 +701,22 @@ def test_axis_radii_by_where_equal_the_fill_and_set_form():
         want[gm > l0 * 0.9] = r1
         got = np.where(gm > l0 * 0.9, float(r1), float(r0))
         assert got.dtype == want.dtype and np.array_equal(got, want)
+
+
+def test_capsule_distances_of_several_chains_at_once_equal_one_chain_at_a_time():
+    from depth_mocap.core.detect.limbs import capsule_distances
+
+    rng = np.random.default_rng(26)
+    for k in range(300):
+        n = int(rng.integers(1, 2000))
+        u, v = rng.uniform(-5, 80, n), rng.uniform(-5, 80, n)
+        chains = []
+        for _ in range(int(rng.integers(1, 4))):
+            pts = rng.uniform(0, 70, (int(rng.integers(2, 6)), 2))
+            if k % 5 == 0 and len(pts) > 2:
+                pts[1] = pts[0]  # a zero-length segment
+            chains.append((pts, rng.uniform(0.5, 6, len(pts) - 1)))
+        got = capsule_distances(u, v, chains)
+        assert len(got) == len(chains)
+        for g, (pts, radii) in zip(got, chains):
+            assert np.array_equal(g, _capsule_distance_pixel_major(u, v, pts, radii))

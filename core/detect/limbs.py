@@ -43,7 +43,7 @@ from .skeleton import _grid_graph
 
 __all__ = ["LIMBS", "LIMB_KEYPOINTS", "TrunkModel", "trunk_depth_model", "depth_slices", "LimbFit",
            "fit_limbs", "fit_limb_geodesic", "limb_sources", "label_limbs", "geodesic_split", "front_depth_slope",
-           "capsule_distance", "LimbPrediction", "depth_histogram"]
+           "capsule_distance", "capsule_distances", "LimbPrediction", "depth_histogram"]
 
 #: limb names in label order (label id = 3 + index; 1 = head, 2 = trunk)
 LIMBS = ("left_arm", "right_arm", "left_leg", "right_leg")
@@ -165,9 +165,28 @@ def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.nd
     (S, n) arrays (one long contiguous row per segment: an (n, S) layout runs numpy's inner loop
     over only S elements n times); every element is computed as by one segment at a time.
     """
-    pts = np.asarray(pts, dtype=np.float64)
-    a = pts[:-1]
-    ab = pts[1:] - a                                          # (S, 2), all segments at once
+    return capsule_distances(u, v, [(pts, radii)])[0]
+
+
+def capsule_distances(u: np.ndarray, v: np.ndarray, chains: list) -> list[np.ndarray]:
+    """:func:`capsule_distance` of the pixels (u, v) to each of several chains ((pts, radii) pairs)
+    at once: the segments of all chains in one (S, n) stack (each element computed as by one
+    segment at a time), then each chain's minimum over its own rows. Returns one (n,) array per chain."""
+    if len(chains) == 1:
+        pts = np.asarray(chains[0][0], dtype=np.float64)
+        a = pts[:-1]
+        ab = pts[1:] - a                                      # (S, 2), all segments at once
+        rad = np.asarray(chains[0][1], np.float64)
+        sizes = [len(a)]
+    else:
+        a_l, ab_l, r_l, sizes = [], [], [], []
+        for pts, radii in chains:
+            pts = np.asarray(pts, dtype=np.float64)
+            a_l.append(pts[:-1])
+            ab_l.append(pts[1:] - pts[:-1])
+            r_l.append(np.asarray(radii, np.float64))
+            sizes.append(len(pts) - 1)
+        a, ab, rad = np.concatenate(a_l), np.concatenate(ab_l), np.concatenate(r_l)
     ab0, ab1 = ab[:, 0, None], ab[:, 1, None]                 # (S, 1)
     a0, a1 = a[:, 0, None], a[:, 1, None]
     L2 = ab0 * ab0 + ab1 * ab1
@@ -190,9 +209,14 @@ def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.nd
     ey *= ey
     ex += ey
     d = np.sqrt(ex, out=ex)  # = np.hypot within an ulp, a third of its time
-    d -= np.asarray(radii, np.float64)[:, None]
-    m = np.minimum.reduce(d, axis=0)
-    return np.maximum(m, 0.0, out=m)
+    d -= rad[:, None]
+    out = []
+    o = 0
+    for S in sizes:  # each chain's nearest segment (a minimum: exact, in any grouping)
+        m = np.minimum.reduce(d[o:o + S], axis=0)
+        out.append(np.maximum(m, 0.0, out=m))
+        o += S
+    return out
 
 
 @dataclass(eq=False)
@@ -377,6 +401,9 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
         w = {}
         dist = {}
         side_px = {}
+        have = [k for k in (ka, kb) if preds.get(k) is not None]  # both limbs' capsules in one stack
+        caps = dict(zip(have, capsule_distances(uf, vf, [(preds[k].chain_uv, preds[k].radii_px) for k in have]))) \
+            if have else {}
         for k in (ka, kb):
             pr = preds.get(k)
             side_px[k] = side_sign[k][vs, us]
@@ -385,7 +412,7 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
                 w[k] = 0.05 * sk
                 dist[k] = np.full(vs.shape, np.inf)
                 continue
-            d = capsule_distance(uf, vf, pr.chain_uv, pr.radii_px)
+            d = caps[k]
             dist[k] = d
             if pr.tracked:  # Eq. 3.17-3.18
                 w[k] = np.exp(-gamma_px * d) * _hist_lookup(pr.depth_hist, zz - pr.root_depth_m) \
