@@ -720,3 +720,13 @@ def test_capsule_distances_of_several_chains_at_once_equal_one_chain_at_a_time()
         assert len(got) == len(chains)
         for g, (pts, radii) in zip(got, chains):
             assert np.array_equal(g, _capsule_distance_pixel_major(u, v, pts, radii))
+
+
+def test_slice_differences_and_add_reduce_equal_np_diff_and_np_sum():
+    rng = np.random.default_rng(27)
+    for trial in range(300):
+        a = rng.normal(0, 50, (int(rng.integers(2, 40)), int(rng.choice([2, 3]))))
+        assert np.array_equal(a[1:] - a[:-1], np.diff(a, axis=0))
+        x = rng.normal(0, 5, int(rng.integers(1, 300)))
+        assert float(np.add.reduce(x)) == float(np.sum(x))
+        assert np.array_equal(np.hypot(*np.diff(a[:, :2], axis=0).T), np.hypot((a[1:] - a[:-1])[:, 0], (a[1:] - a[:-1])[:, 1]))

@@ -99,7 +99,7 @@ def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, sid
         mad = 1.4826 * median(np.abs(r[keep])) + 0.01
         keep = (r > -2.5 * mad) & (r < 3.0 * mad)  # arms in front (negative residual) drop out
     r = zz - A @ coef
-    if np.any(keep):
+    if keep.any():
         rk = r[keep]
         rk *= rk
         rms = math.sqrt(float(np.add.reduce(rk) / rk.size))  # = np.sqrt(np.mean(r[keep] ** 2))
@@ -564,7 +564,7 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     masks): masks, roots ((uv, cam) per limb), lengths, radii and end_lengths are keyed by limb.
     barrier: (h, w) bool pixels where a limb region is cut off (the trunk template): a medial line
     ending next to it ends there, not at the finger tips."""
-    names = [k for k in masks if masks[k].any() and np.all(np.isfinite(roots[k][1]))]
+    names = [k for k in masks if masks[k].any() and np.isfinite(roots[k][1]).all()]
     out: dict = {k: None for k in masks}
     if not names:
         return out
@@ -803,7 +803,8 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         if truncated:
             notes.append("tip at trunk")
     if end_m is not None and len(poly) >= 2 and not truncated:
-        arc = np.concatenate((_ZERO1, np.cumsum(row_norms(np.diff(poly[::-1], axis=0)))))
+        rp = poly[::-1]
+        arc = np.concatenate((_ZERO1, np.cumsum(row_norms(rp[1:] - rp[:-1]))))  # np.diff of rp
         back = end_m - 0.5 * bw
         if arc[-1] > back:
             k = int(np.searchsorted(arc, back))

@@ -447,7 +447,7 @@ class KeypointDetector:
 
                 chain = np.stack((root_cam, fit.joints[1], fit.joints[2], fit.tip))
                 for r in range(1, 3):
-                    if not np.all(np.isfinite(chain[r])):
+                    if not np.isfinite(chain[r]).all():
                         chain[r] = chain[r - 1] + (fit.tip - chain[r - 1]) * 0.5
                 st.chain_cam = chain
                 st.visible = True
@@ -519,7 +519,7 @@ class KeypointDetector:
         for j in range(N_KP):
             if vis[j]:
                 conf[j] = SOURCE_CONFIDENCE.get(sources[j], 0.7) * (1.0 if tp.accepted else 0.6) * float(evidence[j])
-            elif np.all(np.isfinite(out[j])):
+            elif np.isfinite(out[j]).all():
                 sources[j] = "predicted"
                 conf[j] = min(max(float(scale[j]), 0.0), 1.0) * 0.6  # np.clip of a float
             else:
@@ -687,7 +687,7 @@ class KeypointDetector:
         a = grid.project(c)
         b = grid.project(c + 0.3 * seg.floor.up_cam)
         d = b - a
-        if not np.all(np.isfinite(d)) or np.hypot(*d) < 1e-6:
+        if not np.isfinite(d).all() or np.hypot(*d) < 1e-6:
             return 0.0
         return float(math.atan2(d[0], -d[1]))
 
@@ -728,7 +728,7 @@ class KeypointDetector:
                 chain = np.vstack((root_uv[None], path[_quarter_points(len(path))[1:]]))
                 return LimbPrediction(chain, r_px, None, True, full_area, float(root_cam[2]))
         st = self._limbs[limb]
-        if not np.all(np.isfinite(root_cam)):
+        if not np.isfinite(root_cam).all():
             return None
         tracked = st.chain_cam is not None and st.visible and (time_s - st.last_seen_s) <= self.config.predict_max_s
         if tracked:
@@ -736,15 +736,16 @@ class KeypointDetector:
             uv = grid.project(chain) - off
         else:
             uv = None
-        if uv is None or not np.all(np.isfinite(uv)):
+        if uv is None or not np.isfinite(uv).all():
             # neutral guess: hanging from the root along the trunk axis (spatial context only)
             down = -self._axis_cache if self._axis_cache is not None else np.array([0.0, 1.0])
             lens = np.array([0.0, body.upper_arm_m, body.upper_arm_m + body.forearm_m, body.arm_m] if is_arm
                             else [0.0, body.thigh_m, body.thigh_m + body.shin_m, body.leg_m]) * s
             uv = root_uv[None] + down[None] * lens[:, None]
             return LimbPrediction(uv, r_px * 1.5, None, False, full_area, float(root_cam[2]))
-        seglen = np.hypot(*np.diff(uv, axis=0).T)
-        area = float(np.sum(2 * r_px * seglen))
+        step = uv[1:] - uv[:-1]  # = np.diff(uv, axis=0)
+        seglen = np.hypot(step[:, 0], step[:, 1])
+        area = float(np.add.reduce(2 * r_px * seglen))  # = np.sum
         return LimbPrediction(uv, r_px, st.hist, True, max(area, 0.25 * full_area), float(root_cam[2]))
 
     def _neutral_pose(self, points, tp: HNTTemplate, grid, off, body: BodyCalibration, model: TrunkModel,
@@ -756,12 +757,12 @@ class KeypointDetector:
         mid_sh = 0.5 * (points[_LSH] + points[_RSH])
         down = points[_WAIST] - mid_sh
         n = np.linalg.norm(down)
-        if not np.all(np.isfinite(down)) or n < 1e-6:
+        if not np.isfinite(down).all() or n < 1e-6:
             return out
         down /= n
         for limb, (jr, jm, je) in LIMB_KEYPOINTS.items():
             root = points[jr]
-            if not np.all(np.isfinite(root)):
+            if not np.isfinite(root).all():
                 continue
             l1, l2 = (body.upper_arm_m, body.forearm_m) if limb in _ARMS else (body.thigh_m, body.shin_m)
             out[jr] = root
