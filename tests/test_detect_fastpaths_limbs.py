@@ -730,3 +730,17 @@ def test_slice_differences_and_add_reduce_equal_np_diff_and_np_sum():
         x = rng.normal(0, 5, int(rng.integers(1, 300)))
         assert float(np.add.reduce(x)) == float(np.sum(x))
         assert np.array_equal(np.hypot(*np.diff(a[:, :2], axis=0).T), np.hypot((a[1:] - a[:-1])[:, 0], (a[1:] - a[:-1])[:, 1]))
+
+
+def test_pixels_of_equals_np_nonzero():
+    from depth_mocap.core.detect.grid import pixels_of
+
+    rng = np.random.default_rng(29)
+    shapes = [(0, 0), (0, 5), (5, 0), (1, 1), (1, 9), (9, 1)] + [tuple(rng.integers(1, 150, 2)) for _ in range(200)]
+    for i, (h, w) in enumerate(shapes):
+        img = rng.random((h, w)) < rng.uniform(0, 1)
+        for a in (img, img.astype(np.int32) * 3, img.astype(np.float32), np.ascontiguousarray(img.T).T,
+                  img[:, ::2], img[1:, 1:]):
+            got, want = pixels_of(a), np.nonzero(a)
+            for g, wnt in zip(got, want):
+                assert g.dtype == wnt.dtype and np.array_equal(g, wnt)

@@ -15,7 +15,19 @@ import numpy as np
 
 from ..camera import Intrinsics
 
-__all__ = ["WorkGrid", "GridCamera", "reduce_factor", "sanitize_depth"]
+__all__ = ["WorkGrid", "GridCamera", "reduce_factor", "sanitize_depth", "pixels_of"]
+
+
+def pixels_of(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.nonzero(img)`` of a 2-D image: (rows, columns) of its nonzero pixels in raster order,
+    intp, from one flat nonzero and an integer division (the same arrays; numpy's 2-D nonzero
+    costs 3-4 times as much on the detector's crops)."""
+    w = img.shape[1]
+    flat = np.flatnonzero(img)
+    if w == 0:
+        return flat, flat.copy()
+    rows = flat // w
+    return rows, flat - rows * w
 
 
 def sanitize_depth(depth_m: np.ndarray, min_depth_m: float, max_depth_m: float) -> np.ndarray:

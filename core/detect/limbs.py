@@ -38,6 +38,7 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from ..vecmath import cross, row_norms
+from .grid import pixels_of
 from .robust import median, median3
 from .skeleton import _grid_graph
 
@@ -75,7 +76,7 @@ class TrunkModel:
 def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, side: np.ndarray,
                       px_per_m: float) -> TrunkModel | None:
     """Fit :class:`TrunkModel` to the valid depths ``z`` (crop) inside ``region`` (bool)."""
-    vs, us = np.nonzero(region & (z > 0))
+    vs, us = pixels_of(region & (z > 0))
     if vs.size < 12:
         return None
     zz = z[vs, us].astype(np.float64)
@@ -118,7 +119,7 @@ def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: Tru
     ``max_blob_px`` pixels (then it is the trunk itself showing through). Returns the blob mask and
     the slice depth reached (metres in front of the trunk; inf when nothing is in front).
     """
-    vs, us = np.nonzero(region & mask & (z > 0))
+    vs, us = pixels_of(region & mask & (z > 0))
     out = np.zeros(mask.shape, bool)
     if vs.size == 0:
         return out, math.inf
@@ -267,7 +268,7 @@ def geodesic_split(region: np.ndarray, P: np.ndarray, seeds: dict[str, np.ndarra
     the region pixels and per limb their distance (inf = not reachable from its seeds). One graph
     for all limbs (:func:`.skeleton._grid_graph`), one Dijkstra per limb.
     """
-    vs, us = np.nonzero(region)
+    vs, us = pixels_of(region)
     if vs.size == 0:
         return vs, us, {k: np.zeros(0) for k in seeds}
     src = {k: np.nonzero(sd[vs, us])[0] for k, sd in seeds.items()}
@@ -391,7 +392,7 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
         if not keep.any():
             continue
         # the kept regions' pixels (raster order): the region's pixels less those of small regions
-        vs, us = np.nonzero(region_mask)
+        vs, us = pixels_of(region_mask)
         labs = lab[vs, us]
         if not keep[1:].all():
             big = keep[labs]
@@ -532,7 +533,7 @@ def limb_sources(limb_mask: np.ndarray, P: np.ndarray, root_uv: np.ndarray,
     """Start pixels of a limb's geodesic distance: its pixels nearest to the root joint whose depth
     agrees with the limb near the root (a stray pixel of another depth never starts it).
     has_depth: ``P[..., 2] > 0`` when the caller has it already. Returns an (h, w) bool image or None."""
-    vs, us = np.nonzero(limb_mask & (P[..., 2] > 0 if has_depth is None else has_depth))
+    vs, us = pixels_of(limb_mask & (P[..., 2] > 0 if has_depth is None else has_depth))
     close = _source_index(us, vs, P[vs, us, 2].astype(np.float64), root_uv)
     if close is None:
         return None
@@ -574,7 +575,7 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     for i, k in enumerate(names):
         lab[masks[k]] = i + 1
     lab *= P[..., 2] > 0  # only pixels with depth
-    vs, us = np.nonzero(lab)
+    vs, us = pixels_of(lab)
     lv_all = lab[vs, us]
     pts = P[vs, us].astype(np.float64)
     src_parts, dropped = [], []

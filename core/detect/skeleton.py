@@ -17,6 +17,8 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from .grid import pixels_of
+
 __all__ = ["thin", "SkeletonGraph", "geodesic_distance", "LimbBranch", "SkeletonAnalysis", "analyse_skeleton"]
 
 # neighbour order P2..P9 (Zhang & Suen 1984): N, NE, E, SE, S, SW, W, NW as (dv, du)
@@ -181,7 +183,7 @@ def geodesic_distance(mask: np.ndarray, sources: np.ndarray, points: np.ndarray 
     are not edges); otherwise pixels. labels: (h, w) ints; paths stay within one label (several
     regions at once). Returns (vs, us, dist) for the mask pixels (inf = unreachable).
     """
-    vs, us = np.nonzero(mask)
+    vs, us = pixels_of(mask)
     if vs.size == 0:
         return vs, us, np.zeros(0)
     P = None if points is None else points[vs, us].astype(np.float64)
@@ -208,7 +210,7 @@ class SkeletonGraph:
 
     @classmethod
     def build(cls, skel: np.ndarray, start_uv: np.ndarray) -> "SkeletonGraph | None":
-        vs, us = np.nonzero(skel)
+        vs, us = pixels_of(skel)
         if vs.size < 3:
             return None
         G = _grid_graph(vs, us, skel.shape)
@@ -300,7 +302,7 @@ def analyse_skeleton(mask: np.ndarray, parts: dict[str, np.ndarray], template, c
     """
     s = px_per_m
     skel = thin(mask)
-    vs, us = np.nonzero(mask)
+    vs, us = pixels_of(mask)
     empty = SkeletonAnalysis(skel, None, (), {}, {}, False, False)
     if vs.size < 20:
         return empty

@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from .body import BodyCalibration
+from .grid import pixels_of
 
 __all__ = ["HNTTemplate", "fit_template", "thesis_initial_params", "PARAM_NAMES"]
 
@@ -477,7 +478,7 @@ def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up
     gives the torso width and (its normal) the torso axis; a segment perpendicular to the axis
     moves up from the COG until it is shorter than 90 % of the torso width: the shoulder line.
     """
-    vs, us = np.nonzero(mask)
+    vs, us = pixels_of(mask)
     if vs.size < 20:
         return None
     cog = np.array([us.mean(), vs.mean()])
@@ -558,7 +559,7 @@ def dt_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_ang
     if mx < 1.0:
         return None
     thick = dt > 0.65 * mx
-    vs, us = np.nonzero(thick)
+    vs, us = pixels_of(thick)
     c = np.array([us.mean(), vs.mean()])
     mu, _ = _priors(calib, s, False)
     up = np.array([math.sin(up_angle), -math.cos(up_angle)])
@@ -577,11 +578,11 @@ def top_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_an
     mx = float(dt.max())
     if mx < 1.0:
         return None
-    vs, us = np.nonzero(dt > 0.65 * mx)
+    vs, us = pixels_of(dt > 0.65 * mx)
     c = np.array([us.mean(), vs.mean()])
     up = np.array([math.sin(up_angle), -math.cos(up_angle)])
     side = np.array([-up[1], up[0]])
-    mv, mu_ = np.nonzero(mask)
+    mv, mu_ = pixels_of(mask)
     rel = np.stack((mu_ - c[0], mv - c[1]), axis=1)
     lat = rel @ side
     hgt = rel @ up

@@ -29,7 +29,7 @@ from .body import STATURE_RATIOS, BodyCalibration
 from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
 from .export import SOURCE_CONFIDENCE, KeypointHistory, evidence_factor
-from .grid import WorkGrid, reduce_factor, sanitize_depth
+from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, depth_histogram, depth_slices, fit_limbs,
                     front_depth_slope, label_limbs, trunk_depth_model)
 from .robust import median, percentile
@@ -603,7 +603,7 @@ class KeypointDetector:
         ah = ah / n
         y0, y1 = int(max(0, hc[1] - 2.5 * r)), int(min(mask.shape[0], hc[1] + 2.5 * r + 1))
         x0, x1 = int(max(0, hc[0] - 2.5 * r)), int(min(mask.shape[1], hc[0] + 2.5 * r + 1))
-        vv, uu = np.nonzero(mask[y0:y1, x0:x1])
+        vv, uu = pixels_of(mask[y0:y1, x0:x1])
         du, dv = uu + x0 - hc[0], vv + y0 - hc[1]
         along = du * ah[0] + dv * ah[1]
         lat = du * ah[1] - dv * ah[0]
