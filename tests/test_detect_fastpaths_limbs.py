@@ -744,3 +744,26 @@ def test_pixels_of_equals_np_nonzero():
             got, want = pixels_of(a), np.nonzero(a)
             for g, wnt in zip(got, want):
                 assert g.dtype == wnt.dtype and np.array_equal(g, wnt)
+
+
+def test_flat_index_gathers_and_puts_equal_the_two_index_forms():
+    from depth_mocap.core.detect.grid import flat_pixels_of
+
+    rng = np.random.default_rng(30)
+    for trial in range(200):
+        h, w = (int(x) for x in rng.integers(1, 120, 2))
+        m = rng.random((h, w)) < rng.uniform(0, 1)
+        fl, vs, us = flat_pixels_of(m)
+        want_v, want_u = np.nonzero(m)
+        assert np.array_equal(vs, want_v) and np.array_equal(us, want_u) and np.array_equal(fl, want_v * w + want_u)
+        a = rng.normal(0, 1, (h, w)).astype(rng.choice([np.float32, np.float64]))
+        P = rng.normal(0, 1, (h, w, 3)).astype(np.float32)
+        strided = rng.normal(0, 1, (w, h)).T  # not C-contiguous
+        assert np.array_equal(np.ravel(a).take(fl), a[vs, us])
+        assert np.array_equal(np.reshape(P, (-1, 3)).take(fl, axis=0), P[vs, us])
+        assert np.array_equal(np.ravel(strided).take(fl), strided[vs, us])
+        sel = rng.random(vs.size) < 0.5
+        got, want = np.zeros((h, w), bool), np.zeros((h, w), bool)
+        np.put(got, fl[sel], True)
+        want[vs[sel], us[sel]] = True
+        assert np.array_equal(got, want)

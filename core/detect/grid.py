@@ -15,19 +15,26 @@ import numpy as np
 
 from ..camera import Intrinsics
 
-__all__ = ["WorkGrid", "GridCamera", "reduce_factor", "sanitize_depth", "pixels_of"]
+__all__ = ["WorkGrid", "GridCamera", "reduce_factor", "sanitize_depth", "pixels_of", "flat_pixels_of"]
 
 
 def pixels_of(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``np.nonzero(img)`` of a 2-D image: (rows, columns) of its nonzero pixels in raster order,
     intp, from one flat nonzero and an integer division (the same arrays; numpy's 2-D nonzero
     costs 3-4 times as much on the detector's crops)."""
+    return flat_pixels_of(img)[1:]
+
+
+def flat_pixels_of(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`pixels_of` with the flat (raster) indices of the pixels first: (flat, rows, columns).
+    ``np.ravel(a).take(flat)`` then gathers ``a[rows, columns]`` of any (h, w, ...) image ``a`` of the
+    same height and width (several times faster than the two-index gather)."""
     w = img.shape[1]
     flat = np.flatnonzero(img)
     if w == 0:
-        return flat, flat.copy()
+        return flat, flat.copy(), flat.copy()
     rows = flat // w
-    return rows, flat - rows * w
+    return flat, rows, flat - rows * w
 
 
 def sanitize_depth(depth_m: np.ndarray, min_depth_m: float, max_depth_m: float) -> np.ndarray:

@@ -38,7 +38,7 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from ..vecmath import cross, row_norms
-from .grid import pixels_of
+from .grid import flat_pixels_of, pixels_of
 from .robust import median, median3
 from .skeleton import _grid_graph
 
@@ -76,10 +76,10 @@ class TrunkModel:
 def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, side: np.ndarray,
                       px_per_m: float) -> TrunkModel | None:
     """Fit :class:`TrunkModel` to the valid depths ``z`` (crop) inside ``region`` (bool)."""
-    vs, us = pixels_of(region & (z > 0))
+    flat, vs, us = flat_pixels_of(region & (z > 0))
     if vs.size < 12:
         return None
-    zz = z[vs, us].astype(np.float64)
+    zz = np.ravel(z).take(flat).astype(np.float64)  # = z[vs, us]
     du, dv = us - origin[0], vs - origin[1]
     s = du * side[0] + dv * side[1]
     A = np.empty((du.size, 4))  # columns 1, du, dv, s^2 (as np.stack of them)
@@ -119,11 +119,11 @@ def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: Tru
     ``max_blob_px`` pixels (then it is the trunk itself showing through). Returns the blob mask and
     the slice depth reached (metres in front of the trunk; inf when nothing is in front).
     """
-    vs, us = pixels_of(region & mask & (z > 0))
+    flat, vs, us = flat_pixels_of(region & mask & (z > 0))
     out = np.zeros(mask.shape, bool)
     if vs.size == 0:
         return out, math.inf
-    front = model.depth(us.astype(np.float64), vs.astype(np.float64)) - z[vs, us]
+    front = model.depth(us.astype(np.float64), vs.astype(np.float64)) - np.ravel(z).take(flat)  # z[vs, us]
     if not np.any(front > min_front_m):
         return out, math.inf
     levels = np.arange(min(0.6, float(front.max())), min_front_m - 1e-9, -step_m)
@@ -280,7 +280,8 @@ def _geodesic_split_px(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], P
     """:func:`geodesic_split` on the region's pixels (vs, us) (raster order, non-empty) with each
     limb's seeds as indices into them."""
     out: dict[str, np.ndarray] = {}
-    G = _grid_graph(vs, us, shape, P[vs, us].astype(np.float64), max_step_m)
+    pts = np.reshape(P, (-1, P.shape[-1])).take(vs * shape[1] + us, axis=0)  # = P[vs, us]
+    G = _grid_graph(vs, us, shape, pts.astype(np.float64), max_step_m)
     for k, sk in src.items():
         # G is symmetric: directed=True gives the same distances without scipy transposing it
         out[k] = np.full(vs.size, np.inf) if sk.size == 0 else dijkstra(G, directed=True, indices=sk, min_only=True)
@@ -392,13 +393,14 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
         if not keep.any():
             continue
         # the kept regions' pixels (raster order): the region's pixels less those of small regions
-        vs, us = pixels_of(region_mask)
-        labs = lab[vs, us]
+        # (flat raster indices too: one-index gathers np.ravel(a).take(fl) = a[vs, us])
+        fl, vs, us = flat_pixels_of(region_mask)
+        labs = np.ravel(lab).take(fl)
         if not keep[1:].all():
             big = keep[labs]
-            vs, us, labs = vs[big], us[big], labs[big]
+            fl, vs, us, labs = fl[big], vs[big], us[big], labs[big]
         uf, vf = us.astype(np.float64), vs.astype(np.float64)
-        zz = z[vs, us].astype(np.float64)
+        zz = np.ravel(z).take(fl).astype(np.float64)
         w = {}
         dist = {}
         side_px = {}
@@ -407,7 +409,7 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
             if have else {}
         for k in (ka, kb):
             pr = preds.get(k)
-            side_px[k] = side_sign[k][vs, us]
+            side_px[k] = np.ravel(side_sign[k]).take(fl)
             sk = 0.5 + 0.5 * np.tanh(side_px[k] / soft_px)  # spatial context (Eq. 3.19-3.20)
             if pr is None:
                 w[k] = 0.05 * sk
@@ -437,17 +439,17 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
                 is_a |= clear
         if points is not None and seed_ok is not None and gname in GEO_GROUPS and preds.get(ka) is not None \
                 and preds.get(kb) is not None:
-            ok_px = seed_ok[vs, us]
+            ok_px = np.ravel(seed_ok).take(fl)
             seeds = {k: _seed_index(us, vs, ok_px, side_px[k], preds[k].chain_uv[0], px_per_m) for k in (ka, kb)}
             if seeds[ka].size and seeds[kb].size:
                 gd = _geodesic_split_px(vs, us, region_mask.shape, points, seeds, GEO_STEP_M)
                 da, db = gd[ka], gd[kb]
                 is_a = np.where(da + GEO_MARGIN_M < db, True, np.where(db + GEO_MARGIN_M < da, False, is_a))
         if front_slope is not None and ka in front_slope and kb in front_slope:
-            ga = front_slope[ka][vs, us] - front_slope[kb][vs, us]
+            ga = np.ravel(front_slope[ka]).take(fl) - np.ravel(front_slope[kb]).take(fl)
             is_a = np.where(ga > 2 * FRONT_SLOPE_MIN, True, np.where(ga < -2 * FRONT_SLOPE_MIN, False, is_a))
-        out[ka][vs[is_a], us[is_a]] = True
-        out[kb][vs[~is_a], us[~is_a]] = True
+        np.put(out[ka], fl[is_a], True)  # out[ka][vs[is_a], us[is_a]] = True (C-contiguous)
+        np.put(out[kb], fl[~is_a], True)
     return out
 
 
@@ -575,9 +577,9 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     for i, k in enumerate(names):
         lab[masks[k]] = i + 1
     lab *= P[..., 2] > 0  # only pixels with depth
-    vs, us = pixels_of(lab)
-    lv_all = lab[vs, us]
-    pts = P[vs, us].astype(np.float64)
+    flat, vs, us = flat_pixels_of(lab)
+    lv_all = lab.reshape(-1).take(flat)  # = lab[vs, us]
+    pts = np.reshape(P, (-1, P.shape[-1])).take(flat, axis=0).astype(np.float64)  # = P[vs, us]
     src_parts, dropped = [], []
     for i, k in enumerate(names):
         mine = np.flatnonzero(lv_all == i + 1)
