@@ -690,11 +690,14 @@ def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, b
     if nb <= 65536 and int(bb.min()) >= 0:
         order = np.argsort(pts[:, 2])
         order = order[np.argsort(bb[order].astype(np.uint16), kind="stable")]
+        per_bin = np.bincount(bb, minlength=nb)
+        ends = np.cumsum(per_bin)  # each bin's run in the sorted order
+        starts = ends - per_bin
     else:
         order = np.lexsort((pts[:, 2], bb))
-    bs = bb[order]
-    starts = np.searchsorted(bs, np.arange(nb))
-    ends = np.searchsorted(bs, np.arange(nb), side="right")
+        bs = bb[order]
+        starts = np.searchsorted(bs, np.arange(nb))
+        ends = np.searchsorted(bs, np.arange(nb), side="right")
     cnt_all = ends - starts
     has = cnt_all > 0
     zmed = np.zeros(nb)
@@ -702,21 +705,22 @@ def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, b
     inl = np.abs(pts[:, 2] - zmed[bb]) < 0.08
     b_in = bb[inl]
     cnt = np.bincount(b_in, minlength=nb).astype(np.float64)
-    p_in = pts[inl]
     sums = np.empty((nb, 5))  # per bin: x, y, z, u, v sums
     for i in range(3):
-        sums[:, i] = np.bincount(b_in, weights=p_in[:, i], minlength=nb)
+        sums[:, i] = np.bincount(b_in, weights=pts[:, i][inl], minlength=nb)
     sums[:, 3] = np.bincount(b_in, weights=gu[inl], minlength=nb)
     sums[:, 4] = np.bincount(b_in, weights=gv[inl], minlength=nb)
+    # every bin's mean at once (an empty bin divided by 1: dropped below), the same quotients
+    keep_all = cnt > 0
+    means_all = sums / np.where(keep_all, cnt, 1.0)[:, None]
     out = []
     for k in range(len(nbs)):
         lo, hi = int(base[k]), int(base[k] + nbs[k])
-        ck = cnt[lo:hi]
-        keep = ck > 0
+        keep = keep_all[lo:hi]
         if hi <= lo or np.count_nonzero(keep) < 2:
             out.append(None)
             continue
-        out.append((hi - lo, ck, keep, sums[lo:hi][keep] / ck[keep, None]))
+        out.append((hi - lo, cnt[lo:hi], keep, means_all[lo:hi][keep]))
     return out
 
 
