@@ -666,6 +666,21 @@ def test_depth_slicing_on_the_region_box_equals_the_sweep_on_the_whole_crop():
     assert n_cut > 15 and n_box > 250
 
 
+def _along_segment_old(poly, start, length, lo, hi, fallback, allowed, d):
+    """_along_segment as it was: the vertex directions by one expression with d[sel, None]."""
+    sel = (d >= lo * length) & (d <= hi * length)
+    if allowed is not None:
+        sel &= allowed
+    if np.count_nonzero(sel) < 2:
+        return fallback
+    u = (poly[sel] - start[None]) / d[sel, None]
+    m = np.add.reduce(u, axis=0) / len(u)
+    n = math.sqrt(m.dot(m))
+    if n < 0.5:
+        return fallback
+    return start + length * m / n
+
+
 def test_along_segment_from_an_index_equals_the_allowed_mask_form():
     from depth_mocap.core.detect.limbs import _along_segment
     from depth_mocap.core.vecmath import row_norms
@@ -683,8 +698,9 @@ def test_along_segment_from_an_index_equals_the_allowed_mask_form():
         allowed[j:] = True
         fb = rng.normal(0, 1, 3)
         got = _along_segment(poly, start, length, 0.15, 0.75, fb, d=d, first=j)
-        want = _along_segment(poly, start, length, 0.15, 0.75, fb, allowed, d)
+        want = _along_segment_old(poly, start, length, 0.15, 0.75, fb, allowed, d)
         assert np.array_equal(got, want)
+        assert np.array_equal(_along_segment(poly, start, length, 0.15, 0.75, fb, allowed, d), want)
         n_moved += got is not fb
     assert n_moved > 200
 
@@ -767,3 +783,59 @@ def test_flat_index_gathers_and_puts_equal_the_two_index_forms():
         np.put(got, fl[sel], True)
         want[vs[sel], us[sel]] = True
         assert np.array_equal(got, want)
+
+
+def test_cross3_on_python_floats_equals_np_cross():
+    from depth_mocap.core.detect.limbs import _cross3
+
+    rng = np.random.default_rng(31)
+    for _ in range(5000):
+        a, b = rng.normal(0, rng.uniform(0.01, 10), 3), rng.normal(0, rng.uniform(0.01, 10), 3)
+        assert np.array_equal(_cross3(a, b), np.cross(a, b))
+
+
+def _elbow_ik_3d(S, W, l1, l2, poly):
+    """_elbow_ik as it was: the candidates' distances from an (36, n, 3) difference array."""
+    from depth_mocap.core.detect.limbs import _IK_COS, _IK_SIN, _X_AXIS, _Y_AXIS
+
+    d_vec = W - S
+    d = math.sqrt(d_vec.dot(d_vec))
+    if d < 1e-6:
+        return None
+    n = d_vec / d
+    if d >= l1 + l2:
+        return S + n * l1 * d / (l1 + l2)
+    if d <= abs(l1 - l2):
+        return None
+    a = (l1 * l1 - l2 * l2 + d * d) / (2 * d)
+    rho = math.sqrt(max(l1 * l1 - a * a, 0.0))
+    c = S + n * a
+    ref = _Y_AXIS if abs(n[1]) < 0.9 else _X_AXIS
+    u = np.cross(n, ref)
+    u /= math.sqrt(u.dot(u))
+    v = np.cross(n, u)
+    C = c[None] + rho * (_IK_COS[:, None] * u[None] + _IK_SIN[:, None] * v[None])
+    D = C[:, None, :] - poly[None]
+    dist = np.min(np.sqrt(np.add.reduce(D * D, axis=2)), axis=1)
+    if dist.min() < 0.08:
+        return C[int(np.argmin(dist))]
+    return C[int(np.argmax(C[:, 1] + 0.5 * C[:, 2]))]
+
+
+def test_elbow_ik_on_component_planes_equals_the_3d_difference_form():
+    from depth_mocap.core.detect.limbs import _elbow_ik
+
+    rng = np.random.default_rng(32)
+    n_found = 0
+    for trial in range(3000):
+        S = rng.normal(0, 0.3, 3) + np.array([0, 0, 2.5])
+        W = S + rng.normal(0, 0.3, 3)
+        l1, l2 = float(rng.uniform(0.2, 0.35)), float(rng.uniform(0.2, 0.3))
+        k = int(rng.integers(1, 40))
+        poly = S + np.cumsum(rng.normal(0, 0.03, (k, 3)), axis=0)
+        got, want = _elbow_ik(S, W, l1, l2, poly), _elbow_ik_3d(S, W, l1, l2, poly)
+        assert (got is None) == (want is None)
+        if got is not None:
+            n_found += 1
+            assert np.array_equal(got, want)
+    assert n_found > 1000

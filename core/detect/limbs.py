@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from ..vecmath import cross, row_norms
+from ..vecmath import row_norms
 from .grid import flat_pixels_of, pixels_of
 from .robust import median, median3
 from .skeleton import _grid_graph
@@ -522,7 +522,9 @@ def _along_segment(poly: np.ndarray, start: np.ndarray, length: float, lo: float
         sel[:first] = False
     if np.count_nonzero(sel) < 2:
         return fallback
-    u = (poly[sel] - start[None]) / d[sel, None]
+    u = poly[sel]  # a copy: (poly[sel] - start) / d[sel, None] in place
+    u -= start
+    u /= d[sel][:, None]
     m = np.add.reduce(u, axis=0) / len(u)  # = u.mean(axis=0)
     n = math.sqrt(m.dot(m))  # = np.linalg.norm(m)
     if n < 0.5:
@@ -630,6 +632,13 @@ _Y_AXIS, _X_AXIS = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
 _ZERO1 = np.zeros(1)
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two (3,) float vectors on Python floats (the same products and differences)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarray) -> np.ndarray | None:
     """Two-link inverse kinematics: the elbow on the circle |E - S| = l1, |E - W| = l2 nearest to the
     limb's medial line (or, with nothing near, the lowest and farthest point: hidden below / behind)."""
@@ -646,12 +655,22 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
     rho = math.sqrt(max(l1 * l1 - a * a, 0.0))
     c = S + n * a
     ref = _Y_AXIS if abs(n[1]) < 0.9 else _X_AXIS
-    u = cross(n, ref)
+    u = _cross3(n, ref)
     u /= _vnorm(u)
-    v = cross(n, u)
+    v = _cross3(n, u)
     C = c[None] + rho * (_IK_COS[:, None] * u[None] + _IK_SIN[:, None] * v[None])
-    D = C[:, None, :] - poly[None]
-    dist = np.min(np.sqrt(np.add.reduce(D * D, axis=2)), axis=1)  # = np.linalg.norm(D, axis=2)
+    # each candidate's distance to the nearest vertex: (36, n) component planes, the squares summed
+    # as (x^2 + y^2) + z^2, the order of np.add.reduce over a last axis of 3 (= np.linalg.norm)
+    pT = poly.T
+    dx = C[:, 0, None] - pT[0]
+    dy = C[:, 1, None] - pT[1]
+    dz = C[:, 2, None] - pT[2]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    dz *= dz
+    dx += dz
+    dist = np.sqrt(dx, out=dx).min(axis=1)
     if dist.min() < 0.08:
         return C[int(np.argmin(dist))]
     return C[int(np.argmax(C[:, 1] + 0.5 * C[:, 2]))]
