@@ -839,3 +839,19 @@ def test_elbow_ik_on_component_planes_equals_the_3d_difference_form():
             n_found += 1
             assert np.array_equal(got, want)
     assert n_found > 1000
+
+
+def test_lstsq_gufunc_call_equals_np_linalg_lstsq():
+    from depth_mocap.core.detect.robust import lstsq
+
+    rng = np.random.default_rng(33)
+    for trial in range(2000):
+        m, n = int(rng.integers(1, 400)), int(rng.integers(1, 6))
+        a = rng.normal(0, rng.uniform(0.1, 100), (m, n))
+        if trial % 5 == 0 and n > 1:
+            a[:, -1] = a[:, 0] * 2.0  # rank deficient
+        if trial % 7 == 0:
+            a[:, 0] = 1.0
+        b = rng.normal(2.5, 0.3, m)
+        got, want = lstsq(a, b), np.linalg.lstsq(a, b, rcond=None)[0]
+        assert got.shape == want.shape and np.array_equal(got, want)

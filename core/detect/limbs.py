@@ -39,7 +39,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..vecmath import row_norms
 from .grid import flat_pixels_of, pixels_of
-from .robust import median, median3
+from .robust import lstsq, median, median3
 from .skeleton import _grid_graph
 
 __all__ = ["LIMBS", "LIMB_KEYPOINTS", "TrunkModel", "trunk_depth_model", "depth_slices", "LimbFit",
@@ -93,7 +93,7 @@ def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, sid
     for _ in range(3):
         if np.count_nonzero(keep) < 8:
             break
-        coef, *_ = np.linalg.lstsq(A[keep], zz[keep], rcond=None)
+        coef = lstsq(A[keep], zz[keep])  # = np.linalg.lstsq(..., rcond=None)[0]
         # curvature of a human trunk: the sides recede, never bulge towards the camera
         coef[3] = min(max(coef[3], 0.0), 0.25 / max(px_per_m, 1e-6) ** 2 * 4)
         r = zz - A @ coef

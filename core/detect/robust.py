@@ -5,7 +5,8 @@
 on a few hundred values. These give the same numbers (numpy's default "linear" method, method 7
 of Hyndman & Fan; the median as the mean of the two middle values in the input's dtype) from one
 ``np.partition``. Inputs are finite 1-D arrays (NaN handling is not reproduced) and are not
-modified.
+modified. :func:`lstsq`: ``np.linalg.lstsq``'s solution from the same LAPACK call without its
+wrapper's checks and output copies.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import math
 
 import numpy as np
 
-__all__ = ["percentile", "median", "median3"]
+__all__ = ["percentile", "median", "median3", "lstsq"]
 
 
 def percentile(a: np.ndarray, q):
@@ -70,3 +71,27 @@ def median3(x: np.ndarray) -> np.ndarray:
     prv = np.concatenate((x[:1], x[:-1]))
     nxt = np.concatenate((x[1:], x[-1:]))
     return np.maximum(np.minimum(prv, x), np.minimum(np.maximum(prv, x), nxt))
+
+
+try:  # numpy 1.x: the gufunc np.linalg.lstsq calls, and its error hook
+    from numpy.linalg import _umath_linalg as _ul
+    from numpy.linalg.linalg import _raise_linalgerror_lstsq, get_linalg_error_extobj
+
+    _LSTSQ = (_ul.lstsq_m, _ul.lstsq_n, get_linalg_error_extobj(_raise_linalgerror_lstsq))
+except (ImportError, AttributeError):  # another numpy: np.linalg.lstsq itself
+    _LSTSQ = None
+_EPS64 = np.finfo(np.float64).eps
+
+
+def lstsq(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.lstsq(a, b, rcond=None)[0]`` for a real float64 (m, n) ``a`` and (m,) ``b``
+    (m > 0): numpy's own least-squares gufunc (LAPACK ``gelsd``) called as np.linalg.lstsq calls it
+    (the same default rcond, error hook and 1-column right-hand side), without the wrapper's
+    checks, result-type handling and output copies. Returns the (n,) solution."""
+    if _LSTSQ is None or a.ndim != 2 or b.ndim != 1 or a.dtype != np.float64 or b.dtype != np.float64 \
+            or a.shape[0] == 0 or a.shape[0] != b.shape[0]:
+        return np.linalg.lstsq(a, b, rcond=None)[0]
+    m, n = a.shape
+    gufunc = _LSTSQ[0] if m <= n else _LSTSQ[1]
+    x = gufunc(a, b[:, None], _EPS64 * max(n, m), signature="ddd->ddid", extobj=_LSTSQ[2])[0]
+    return x[:, 0]

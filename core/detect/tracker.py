@@ -32,7 +32,7 @@ from .export import SOURCE_CONFIDENCE, KeypointHistory, evidence_factor
 from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, depth_histogram, depth_slices, fit_limbs,
                     front_depth_slope, label_limbs, trunk_depth_model)
-from .robust import median, percentile
+from .robust import lstsq, median, percentile
 from .segment import FloorPlane, Segmentation, segment_person
 from .skeleton import SkeletonAnalysis, analyse_skeleton
 from .template import HNTTemplate, fit_template
@@ -671,7 +671,7 @@ class KeypointDetector:
         A[:, 1] = rows
         keep = np.ones(rows.size, bool)
         for _ in range(2):
-            coef, *_ = np.linalg.lstsq(A[keep], zr[keep], rcond=None)
+            coef = lstsq(A[keep], zr[keep])  # = np.linalg.lstsq(..., rcond=None)[0]
             r = zr - A @ coef
             keep = np.abs(r) < max(0.03, 2.5 * 1.4826 * median(np.abs(r)))
             if np.count_nonzero(keep) < 4:
