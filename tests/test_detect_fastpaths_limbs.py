@@ -855,3 +855,15 @@ def test_lstsq_gufunc_call_equals_np_linalg_lstsq():
         b = rng.normal(2.5, 0.3, m)
         got, want = lstsq(a, b), np.linalg.lstsq(a, b, rcond=None)[0]
         assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_row_norms_equal_np_linalg_norm_with_nan_and_inf():
+    from depth_mocap.core.vecmath import row_norms
+
+    rng = np.random.default_rng(34)
+    for trial in range(300):
+        x = rng.normal(0, rng.uniform(0.01, 100), (int(rng.integers(0, 40)), 3))
+        if x.size and trial % 3 == 0:
+            x[rng.random(x.shape) < 0.1] = np.nan
+            x[rng.random(x.shape) < 0.05] = np.inf
+        assert np.array_equal(row_norms(x), np.linalg.norm(x, axis=1), equal_nan=True)

@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from ..keypoints import KEYPOINT_NAMES
+from ..vecmath import row_norms
 
 __all__ = ["KeypointHistory", "ROOT_OF", "SEGMENT_PARENT", "SOURCE_CONFIDENCE", "evidence_factor"]
 
@@ -74,8 +75,8 @@ class KeypointHistory:
         roots = np.where(rel, ROOT_OF, 0)
         off = points - points[roots]
         pred = self.offset + self.vel * dt
-        jump = np.linalg.norm(off - pred, axis=1)
-        limit = max_jump_m + 2.0 * np.linalg.norm(self.vel, axis=1) * dt
+        jump = row_norms(off - pred)  # = np.linalg.norm(..., axis=1)
+        limit = max_jump_m + 2.0 * row_norms(self.vel) * dt
         ok = rel & observed & (self.n_missed == 0) & np.all(np.isfinite(self.offset), axis=1) \
             & np.all(np.isfinite(off), axis=1)
         out[ok] = jump[ok] > limit[ok]
@@ -201,7 +202,7 @@ def evidence_factor(points: np.ndarray, observed: np.ndarray, segment_m: np.ndar
     par = SEGMENT_PARENT
     has = (par >= 0) & obs & obs[np.where(par >= 0, par, 0)] & np.isfinite(segment_m)
     if has.any():
-        L = np.linalg.norm(P[has] - P[par[has]], axis=1)
+        L = row_norms(P[has] - P[par[has]])  # = np.linalg.norm(..., axis=1)
         excess = np.maximum(np.abs(L - segment_m[has]) - length_tol_m, 0.0)
         f[has] *= 1.0 / (1.0 + (excess / length_scale_m) ** 2)
     # (b) free space in front of the measured surface

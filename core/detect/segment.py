@@ -286,7 +286,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         codes = np.unique(l_min[two].astype(np.int64) * n_lab + l_max[two].astype(np.int64))
         pa, pb = codes // n_lab, codes % n_lab
         ok = ((area[pa] < 1.5) & (area[pb] < 1.5) & (np.abs(cen[pa, 2] - cen[pb, 2]) < 0.45)
-              & (np.linalg.norm(cen[pa] - cen[pb], axis=1) < 1.2))
+              & (row_norms(cen[pa] - cen[pb]) < 1.2))  # = np.linalg.norm(..., axis=1)
         for i, j in zip(pa[ok], pb[ok]):
             ri, rj = find(int(i)), find(int(j))
             if ri != rj:
