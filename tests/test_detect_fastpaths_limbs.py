@@ -867,3 +867,19 @@ def test_row_norms_equal_np_linalg_norm_with_nan_and_inf():
             x[rng.random(x.shape) < 0.1] = np.nan
             x[rng.random(x.shape) < 0.05] = np.inf
         assert np.array_equal(row_norms(x), np.linalg.norm(x, axis=1), equal_nan=True)
+
+
+def test_histogram_bin_clamp_and_chain_array_equal_np_clip_and_np_stack():
+    from depth_mocap.core.detect.limbs import HIST_BIN_M, HIST_LO_M, HIST_N
+
+    rng = np.random.default_rng(35)
+    for trial in range(300):
+        dz = rng.normal(0, 1.0, int(rng.integers(1, 500)))
+        x = ((dz - HIST_LO_M) / HIST_BIN_M).astype(int)
+        got = np.minimum(np.maximum(x, 0), HIST_N - 1)
+        want = np.clip(x, 0, HIST_N - 1)
+        assert got.dtype == want.dtype and np.array_equal(got, want)
+        rows = [rng.normal(0, 1, 3) for _ in range(4)]
+        rows[int(rng.integers(0, 4))][0] = np.nan
+        a, b = np.array(tuple(rows), np.float64), np.stack(tuple(rows))
+        assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b, equal_nan=True)

@@ -243,7 +243,7 @@ HIST_LO_M, HIST_BIN_M, HIST_N = -0.9, 0.03, 50
 
 def depth_histogram(dz: np.ndarray) -> np.ndarray:
     """Smoothed, normalised histogram (HIST_N,) of depths relative to the limb root (H of Eq. 3.17)."""
-    idx = np.clip(((dz - HIST_LO_M) / HIST_BIN_M).astype(int), 0, HIST_N - 1)
+    idx = np.minimum(np.maximum(((dz - HIST_LO_M) / HIST_BIN_M).astype(int), 0), HIST_N - 1)  # = np.clip
     h = np.bincount(idx, minlength=HIST_N).astype(np.float64)
     h = np.convolve(h, np.array([0.25, 0.5, 1.0, 0.5, 0.25]), mode="same")
     h /= max(h.max(), 1e-9)
@@ -253,7 +253,7 @@ def depth_histogram(dz: np.ndarray) -> np.ndarray:
 def _hist_lookup(hist: np.ndarray | None, dz: np.ndarray) -> np.ndarray:
     if hist is None:
         return np.ones(dz.shape)
-    idx = np.clip(((dz - HIST_LO_M) / HIST_BIN_M).astype(int), 0, HIST_N - 1)
+    idx = np.minimum(np.maximum(((dz - HIST_LO_M) / HIST_BIN_M).astype(int), 0), HIST_N - 1)  # = np.clip
     return hist[idx]
 
 

@@ -375,12 +375,13 @@ class KeypointDetector:
         outside |= strips
         max_blob = cfg.max_arm_area_m2 * s * s
         front, slice_m = depth_slices(z, mask, trunk_dil & ~head_mask, model, cfg.slice_min_m, cfg.slice_step_m, max_blob)
-        head_z = z[head_mask & (z > 0)]
+        has_z = z > 0
+        head_z = z[head_mask & has_z]
         head_front = np.zeros(mask.shape, bool)
         z_head = float("nan")
         if head_z.size >= 3:
             z_head = float(percentile(head_z, 70))
-            head_front = head_mask & (z > 0) & (z < z_head - cfg.slice_min_m - 0.02)
+            head_front = head_mask & has_z & (z < z_head - cfg.slice_min_m - 0.02)
         front |= head_front
         cand = outside | front
         # upper / lower body separation at the crotch line (Sec. 3.2.6)
@@ -445,13 +446,13 @@ class KeypointDetector:
                         observed[jj] = True
                         sources[jj] = src
 
-                chain = np.stack((root_cam, fit.joints[1], fit.joints[2], fit.tip))
+                chain = np.array((root_cam, fit.joints[1], fit.joints[2], fit.tip), np.float64)  # = np.stack
                 for r in range(1, 3):
                     if not np.isfinite(chain[r]).all():
                         chain[r] = chain[r - 1] + (fit.tip - chain[r - 1]) * 0.5
                 st.chain_cam = chain
                 st.visible = True
-                zz = z[lm & (z > 0)]
+                zz = z[lm & has_z]
                 st.hist = depth_histogram(zz - root_cam[2]) if zz.size else None
                 st.last_seen_s = time_s
             else:
