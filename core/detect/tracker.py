@@ -429,11 +429,12 @@ class KeypointDetector:
             fit = raw_fits.get(limb)
             pred = preds[limb]
             area = max(pred.area_px if pred is not None else 0.0, 1.0)
-            frac = float(np.count_nonzero(lm)) / area
+            n_lm = int(np.count_nonzero(lm))
+            frac = float(n_lm) / area
             vis = fit is not None and frac >= cfg.visible_fraction  # Eq. 3.22-3.23
             fits[limb] = fit if vis else None
-            from_front = float(np.count_nonzero(lm & front)) / max(np.count_nonzero(lm), 1)
-            limb_info[limb] = {"pixels": int(np.count_nonzero(lm)), "area_share": round(frac, 3), "visible": bool(vis),
+            from_front = float(np.count_nonzero(lm & front)) / max(n_lm, 1)
+            limb_info[limb] = {"pixels": n_lm, "area_share": round(frac, 3), "visible": bool(vis),
                                "from_slice": round(from_front, 3), "tracked": bool(pred is not None and pred.tracked),
                                "fit": [] if fit is None else list(fit.notes)}
             st = self._limbs[limb]
