@@ -440,7 +440,7 @@ def test_medial_bins_by_radix_sort_equal_the_lexsort_form():
     assert n_bins > 3000
 
 
-def test_side_strips_on_open_grids_equal_the_full_grid_form():
+def test_side_strips_on_the_trunk_box_equal_the_full_grid_form():
     from types import SimpleNamespace
 
     from depth_mocap.core.detect.tracker import _STRIP_MARGIN_M, KeypointDetector
@@ -456,6 +456,11 @@ def test_side_strips_on_open_grids_equal_the_full_grid_form():
         body = SimpleNamespace(torso_width_m=float(rng.uniform(0.2, 0.4)))
         s, yaw_cos = float(rng.uniform(30, 120)), float(rng.uniform(0.2, 1.0))
         mask, trunk = rng.random((h, w)) < 0.7, rng.random((h, w)) < 0.7
+        if trial % 2:  # the trunk region in a box of the crop (the template's), or nowhere
+            box = np.zeros((h, w), bool)
+            a0, b0 = int(rng.integers(0, h)), int(rng.integers(0, w))
+            box[a0:int(rng.integers(a0, h + 1)), b0:int(rng.integers(b0, w + 1))] = True
+            trunk &= box
         got = KeypointDetector._side_strips(mask, trunk, tp, body, s, yaw_cos)
         vv, uu = np.mgrid[0:h, 0:w]  # the full-grid form
         ru, rv = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]

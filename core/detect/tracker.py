@@ -637,12 +637,18 @@ class KeypointDetector:
         of the trunk that the template box swallowed (the thesis's open-arm step, Sec. 3.2.7, sees
         only arms beside the box). Returns (h, w) bool."""
         h, w = mask.shape
+        out = np.zeros((h, w), bool)
+        tm = trunk & mask
+        x, y, bw, bh = cv2.boundingRect(tm.view(np.uint8))  # every strip pixel lies in this box
+        if bw == 0 or bh == 0:
+            return out
         vv, uu = _open_grid((h, w))  # (h, 1), (1, w): the same values as full grids, broadcast
-        ru, rv = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
+        ru, rv = uu[:, x:x + bw] - tp.shoulder_mid[0], vv[y:y + bh] - tp.shoulder_mid[1]
         lat = np.abs(ru * tp.side[0] + rv * tp.side[1])
         along = -(ru * tp.axis[0] + rv * tp.axis[1])
         half = (0.5 * body.torso_width_m * max(yaw_cos, 0.5) + _STRIP_MARGIN_M) * s
-        return trunk & mask & (lat > half) & (along > 0.05 * s) & (along < tp.params[4])
+        out[y:y + bh, x:x + bw] = tm[y:y + bh, x:x + bw] & (lat > half) & (along > 0.05 * s) & (along < tp.params[4])
+        return out
 
     def _trunk_fore(self, z, mask, tp: HNTTemplate, s: float) -> float | None:
         """Cosine of the trunk's lean out of the image plane: the depth slope along the trunk axis of
