@@ -37,13 +37,14 @@ import cv2
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from ..vecmath import cross, row_norms
-from .robust import median, median3
-from .skeleton import _grid_graph, geodesic_distance
+from ..vecmath import row_norms
+from .grid import flat_pixels_of, pixels_of
+from .robust import lstsq, median, median3
+from .skeleton import _grid_graph
 
 __all__ = ["LIMBS", "LIMB_KEYPOINTS", "TrunkModel", "trunk_depth_model", "depth_slices", "LimbFit",
            "fit_limbs", "fit_limb_geodesic", "limb_sources", "label_limbs", "geodesic_split", "front_depth_slope",
-           "capsule_distance", "LimbPrediction", "depth_histogram"]
+           "capsule_distance", "capsule_distances", "LimbPrediction", "depth_histogram"]
 
 #: limb names in label order (label id = 3 + index; 1 = head, 2 = trunk)
 LIMBS = ("left_arm", "right_arm", "left_leg", "right_leg")
@@ -75,27 +76,36 @@ class TrunkModel:
 def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, side: np.ndarray,
                       px_per_m: float) -> TrunkModel | None:
     """Fit :class:`TrunkModel` to the valid depths ``z`` (crop) inside ``region`` (bool)."""
-    vs, us = np.nonzero(region & (z > 0))
+    flat, vs, us = flat_pixels_of(region & (z > 0))
     if vs.size < 12:
         return None
-    zz = z[vs, us].astype(np.float64)
+    zz = np.ravel(z).take(flat).astype(np.float64)  # = z[vs, us]
     du, dv = us - origin[0], vs - origin[1]
     s = du * side[0] + dv * side[1]
-    A = np.stack((np.ones_like(du, dtype=np.float64), du, dv, s * s), axis=1)
+    A = np.empty((du.size, 4))  # columns 1, du, dv, s^2 (as np.stack of them)
+    A[:, 0] = 1.0
+    A[:, 1] = du
+    A[:, 2] = dv
+    np.multiply(s, s, out=A[:, 3])
     zz_med = median(zz)
     keep = np.abs(zz - zz_med) < 0.25
     coef = np.array([zz_med, 0, 0, 0], dtype=np.float64)
     for _ in range(3):
         if np.count_nonzero(keep) < 8:
             break
-        coef, *_ = np.linalg.lstsq(A[keep], zz[keep], rcond=None)
+        coef = lstsq(A[keep], zz[keep])  # = np.linalg.lstsq(..., rcond=None)[0]
         # curvature of a human trunk: the sides recede, never bulge towards the camera
         coef[3] = min(max(coef[3], 0.0), 0.25 / max(px_per_m, 1e-6) ** 2 * 4)
         r = zz - A @ coef
         mad = 1.4826 * median(np.abs(r[keep])) + 0.01
         keep = (r > -2.5 * mad) & (r < 3.0 * mad)  # arms in front (negative residual) drop out
     r = zz - A @ coef
-    rms = float(np.sqrt(np.mean(r[keep] ** 2))) if np.any(keep) else float("nan")
+    if keep.any():
+        rk = r[keep]
+        rk *= rk
+        rms = math.sqrt(float(np.add.reduce(rk) / rk.size))  # = np.sqrt(np.mean(r[keep] ** 2))
+    else:
+        rms = float("nan")
     return TrunkModel(coef, np.asarray(origin, np.float64), np.asarray(side, np.float64), rms,
                       int(np.count_nonzero(keep)))
 
@@ -109,18 +119,21 @@ def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: Tru
     ``max_blob_px`` pixels (then it is the trunk itself showing through). Returns the blob mask and
     the slice depth reached (metres in front of the trunk; inf when nothing is in front).
     """
-    vs, us = np.nonzero(region & mask & (z > 0))
+    flat, vs, us = flat_pixels_of(region & mask & (z > 0))
     out = np.zeros(mask.shape, bool)
     if vs.size == 0:
         return out, math.inf
-    front = model.depth(us.astype(np.float64), vs.astype(np.float64)) - z[vs, us]
+    front = model.depth(us.astype(np.float64), vs.astype(np.float64)) - np.ravel(z).take(flat)  # z[vs, us]
     if not np.any(front > min_front_m):
         return out, math.inf
     levels = np.arange(min(0.6, float(front.max())), min_front_m - 1e-9, -step_m)
     if levels.size == 0 or levels[-1] > min_front_m + 1e-9:
-        levels = np.r_[levels, min_front_m]
-    front_img = np.full(mask.shape, -np.inf)  # metres in front of the trunk; -inf off the region
-    front_img[vs, us] = front
+        levels = np.concatenate((levels, [min_front_m]))  # = np.r_[levels, min_front_m]
+    # metres in front of the trunk; -inf off the region. On the bounding box of the region's pixels:
+    # every pixel in front of a slicing plane, so every blob, lies inside it (the same blobs)
+    v0, v1, u0, u1 = int(vs[0]), int(vs[-1]) + 1, int(us.min()), int(us.max()) + 1
+    front_img = np.full((v1 - v0, u1 - u0), -np.inf)
+    front_img[vs - v0, us - u0] = front
 
     def too_big(i: int) -> bool:
         img = front_img > levels[i]  # in front of the slicing plane
@@ -142,7 +155,8 @@ def depth_slices(z: np.ndarray, mask: np.ndarray, region: np.ndarray, model: Tru
     img = front_img > levels[lo - 1]
     if not img.any():
         return out, math.inf
-    return img, float(levels[lo - 1])
+    out[v0:v1, u0:u1] = img
+    return out, float(levels[lo - 1])
 
 
 def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -152,9 +166,28 @@ def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.nd
     (S, n) arrays (one long contiguous row per segment: an (n, S) layout runs numpy's inner loop
     over only S elements n times); every element is computed as by one segment at a time.
     """
-    pts = np.asarray(pts, dtype=np.float64)
-    a = pts[:-1]
-    ab = pts[1:] - a                                          # (S, 2), all segments at once
+    return capsule_distances(u, v, [(pts, radii)])[0]
+
+
+def capsule_distances(u: np.ndarray, v: np.ndarray, chains: list) -> list[np.ndarray]:
+    """:func:`capsule_distance` of the pixels (u, v) to each of several chains ((pts, radii) pairs)
+    at once: the segments of all chains in one (S, n) stack (each element computed as by one
+    segment at a time), then each chain's minimum over its own rows. Returns one (n,) array per chain."""
+    if len(chains) == 1:
+        pts = np.asarray(chains[0][0], dtype=np.float64)
+        a = pts[:-1]
+        ab = pts[1:] - a                                      # (S, 2), all segments at once
+        rad = np.asarray(chains[0][1], np.float64)
+        sizes = [len(a)]
+    else:
+        a_l, ab_l, r_l, sizes = [], [], [], []
+        for pts, radii in chains:
+            pts = np.asarray(pts, dtype=np.float64)
+            a_l.append(pts[:-1])
+            ab_l.append(pts[1:] - pts[:-1])
+            r_l.append(np.asarray(radii, np.float64))
+            sizes.append(len(pts) - 1)
+        a, ab, rad = np.concatenate(a_l), np.concatenate(ab_l), np.concatenate(r_l)
     ab0, ab1 = ab[:, 0, None], ab[:, 1, None]                 # (S, 1)
     a0, a1 = a[:, 0, None], a[:, 1, None]
     L2 = ab0 * ab0 + ab1 * ab1
@@ -177,9 +210,14 @@ def capsule_distance(u: np.ndarray, v: np.ndarray, pts: np.ndarray, radii: np.nd
     ey *= ey
     ex += ey
     d = np.sqrt(ex, out=ex)  # = np.hypot within an ulp, a third of its time
-    d -= np.asarray(radii, np.float64)[:, None]
-    m = np.minimum.reduce(d, axis=0)
-    return np.maximum(m, 0.0, out=m)
+    d -= rad[:, None]
+    out = []
+    o = 0
+    for S in sizes:  # each chain's nearest segment (a minimum: exact, in any grouping)
+        m = np.minimum.reduce(d[o:o + S], axis=0)
+        out.append(np.maximum(m, 0.0, out=m))
+        o += S
+    return out
 
 
 @dataclass(eq=False)
@@ -205,7 +243,7 @@ HIST_LO_M, HIST_BIN_M, HIST_N = -0.9, 0.03, 50
 
 def depth_histogram(dz: np.ndarray) -> np.ndarray:
     """Smoothed, normalised histogram (HIST_N,) of depths relative to the limb root (H of Eq. 3.17)."""
-    idx = np.clip(((dz - HIST_LO_M) / HIST_BIN_M).astype(int), 0, HIST_N - 1)
+    idx = np.minimum(np.maximum(((dz - HIST_LO_M) / HIST_BIN_M).astype(int), 0), HIST_N - 1)  # = np.clip
     h = np.bincount(idx, minlength=HIST_N).astype(np.float64)
     h = np.convolve(h, np.array([0.25, 0.5, 1.0, 0.5, 0.25]), mode="same")
     h /= max(h.max(), 1e-9)
@@ -215,7 +253,7 @@ def depth_histogram(dz: np.ndarray) -> np.ndarray:
 def _hist_lookup(hist: np.ndarray | None, dz: np.ndarray) -> np.ndarray:
     if hist is None:
         return np.ones(dz.shape)
-    idx = np.clip(((dz - HIST_LO_M) / HIST_BIN_M).astype(int), 0, HIST_N - 1)
+    idx = np.minimum(np.maximum(((dz - HIST_LO_M) / HIST_BIN_M).astype(int), 0), HIST_N - 1)  # = np.clip
     return hist[idx]
 
 
@@ -230,7 +268,7 @@ def geodesic_split(region: np.ndarray, P: np.ndarray, seeds: dict[str, np.ndarra
     the region pixels and per limb their distance (inf = not reachable from its seeds). One graph
     for all limbs (:func:`.skeleton._grid_graph`), one Dijkstra per limb.
     """
-    vs, us = np.nonzero(region)
+    vs, us = pixels_of(region)
     if vs.size == 0:
         return vs, us, {k: np.zeros(0) for k in seeds}
     src = {k: np.nonzero(sd[vs, us])[0] for k, sd in seeds.items()}
@@ -242,7 +280,8 @@ def _geodesic_split_px(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], P
     """:func:`geodesic_split` on the region's pixels (vs, us) (raster order, non-empty) with each
     limb's seeds as indices into them."""
     out: dict[str, np.ndarray] = {}
-    G = _grid_graph(vs, us, shape, P[vs, us].astype(np.float64), max_step_m)
+    pts = np.reshape(P, (-1, P.shape[-1])).take(vs * shape[1] + us, axis=0)  # = P[vs, us]
+    G = _grid_graph(vs, us, shape, pts.astype(np.float64), max_step_m)
     for k, sk in src.items():
         # G is symmetric: directed=True gives the same distances without scipy transposing it
         out[k] = np.full(vs.size, np.inf) if sk.size == 0 else dijkstra(G, directed=True, indices=sk, min_only=True)
@@ -353,23 +392,30 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
         keep[1:] = st[1:, cv2.CC_STAT_AREA] >= min_region_px
         if not keep.any():
             continue
-        sel = keep[lab]
-        vs, us = np.nonzero(sel)
-        labs = lab[vs, us]
+        # the kept regions' pixels (raster order): the region's pixels less those of small regions
+        # (flat raster indices too: one-index gathers np.ravel(a).take(fl) = a[vs, us])
+        fl, vs, us = flat_pixels_of(region_mask)
+        labs = np.ravel(lab).take(fl)
+        if not keep[1:].all():
+            big = keep[labs]
+            fl, vs, us, labs = fl[big], vs[big], us[big], labs[big]
         uf, vf = us.astype(np.float64), vs.astype(np.float64)
-        zz = z[vs, us].astype(np.float64)
+        zz = np.ravel(z).take(fl).astype(np.float64)
         w = {}
         dist = {}
         side_px = {}
+        have = [k for k in (ka, kb) if preds.get(k) is not None]  # both limbs' capsules in one stack
+        caps = dict(zip(have, capsule_distances(uf, vf, [(preds[k].chain_uv, preds[k].radii_px) for k in have]))) \
+            if have else {}
         for k in (ka, kb):
             pr = preds.get(k)
-            side_px[k] = side_sign[k][vs, us]
+            side_px[k] = np.ravel(side_sign[k]).take(fl)
             sk = 0.5 + 0.5 * np.tanh(side_px[k] / soft_px)  # spatial context (Eq. 3.19-3.20)
             if pr is None:
                 w[k] = 0.05 * sk
                 dist[k] = np.full(vs.shape, np.inf)
                 continue
-            d = capsule_distance(uf, vf, pr.chain_uv, pr.radii_px)
+            d = caps[k]
             dist[k] = d
             if pr.tracked:  # Eq. 3.17-3.18
                 w[k] = np.exp(-gamma_px * d) * _hist_lookup(pr.depth_hist, zz - pr.root_depth_m) \
@@ -393,17 +439,17 @@ def label_limbs(cand: np.ndarray, z: np.ndarray, groups: dict[str, np.ndarray], 
                 is_a |= clear
         if points is not None and seed_ok is not None and gname in GEO_GROUPS and preds.get(ka) is not None \
                 and preds.get(kb) is not None:
-            ok_px = seed_ok[vs, us]
+            ok_px = np.ravel(seed_ok).take(fl)
             seeds = {k: _seed_index(us, vs, ok_px, side_px[k], preds[k].chain_uv[0], px_per_m) for k in (ka, kb)}
             if seeds[ka].size and seeds[kb].size:
-                gd = _geodesic_split_px(vs, us, sel.shape, points, seeds, GEO_STEP_M)
+                gd = _geodesic_split_px(vs, us, region_mask.shape, points, seeds, GEO_STEP_M)
                 da, db = gd[ka], gd[kb]
                 is_a = np.where(da + GEO_MARGIN_M < db, True, np.where(db + GEO_MARGIN_M < da, False, is_a))
         if front_slope is not None and ka in front_slope and kb in front_slope:
-            ga = front_slope[ka][vs, us] - front_slope[kb][vs, us]
+            ga = np.ravel(front_slope[ka]).take(fl) - np.ravel(front_slope[kb]).take(fl)
             is_a = np.where(ga > 2 * FRONT_SLOPE_MIN, True, np.where(ga < -2 * FRONT_SLOPE_MIN, False, is_a))
-        out[ka][vs[is_a], us[is_a]] = True
-        out[kb][vs[~is_a], us[~is_a]] = True
+        np.put(out[ka], fl[is_a], True)  # out[ka][vs[is_a], us[is_a]] = True (C-contiguous)
+        np.put(out[kb], fl[~is_a], True)
     return out
 
 
@@ -447,30 +493,38 @@ def _point_at_distance(poly: np.ndarray, centre: np.ndarray, dist: float, start:
     d: the vertices' distances from ``centre`` when the caller has them."""
     if d is None:
         d = row_norms(poly - centre[None])
-    idx = np.nonzero(d[start:] >= dist)[0]
-    if idx.size == 0:
+    if start >= d.size:
         return None, -1
-    j = start + int(idx[0])
+    reached = d[start:] >= dist
+    first = int(reached.argmax())  # the first True, if any
+    if not reached[first]:
+        return None, -1
+    j = start + first
     if j == 0:
         return poly[0].copy(), 0
-    d0, d1 = d[j - 1], d[j]
-    t = 0.0 if d1 - d0 < 1e-9 else float(np.clip((dist - d0) / (d1 - d0), 0.0, 1.0))
+    d0, d1 = float(d[j - 1]), float(d[j])  # the same IEEE arithmetic as on numpy scalars
+    t = 0.0 if d1 - d0 < 1e-9 else min(max((dist - d0) / (d1 - d0), 0.0), 1.0)  # = np.clip
     return poly[j - 1] + t * (poly[j] - poly[j - 1]), j
 
 
 def _along_segment(poly: np.ndarray, start: np.ndarray, length: float, lo: float, hi: float, fallback: np.ndarray,
-                   allowed: np.ndarray | None = None, d: np.ndarray | None = None) -> np.ndarray:
+                   allowed: np.ndarray | None = None, d: np.ndarray | None = None, first: int = 0) -> np.ndarray:
     """``start + length * d`` with ``d`` the mean direction from ``start`` to the polyline vertices
     lying ``lo``-``hi`` of ``length`` away (the segment's own axis); ``fallback`` when too few.
+    allowed: (n,) bool vertices that may count; first: only vertices from this index on count.
     d: the vertices' distances from ``start`` when the caller has them."""
     if d is None:
         d = row_norms(poly - start[None])
     sel = (d >= lo * length) & (d <= hi * length)
     if allowed is not None:
         sel &= allowed
+    if first > 0:
+        sel[:first] = False
     if np.count_nonzero(sel) < 2:
         return fallback
-    u = (poly[sel] - start[None]) / d[sel, None]
+    u = poly[sel]  # a copy: (poly[sel] - start) / d[sel, None] in place
+    u -= start
+    u /= d[sel][:, None]
     m = np.add.reduce(u, axis=0) / len(u)  # = u.mean(axis=0)
     n = math.sqrt(m.dot(m))  # = np.linalg.norm(m)
     if n < 0.5:
@@ -482,22 +536,30 @@ def limb_sources(limb_mask: np.ndarray, P: np.ndarray, root_uv: np.ndarray,
                  has_depth: np.ndarray | None = None) -> np.ndarray | None:
     """Start pixels of a limb's geodesic distance: its pixels nearest to the root joint whose depth
     agrees with the limb near the root (a stray pixel of another depth never starts it).
-    has_depth: ``P[..., 2] > 0`` when the caller has it already."""
-    vs, us = np.nonzero(limb_mask & (P[..., 2] > 0 if has_depth is None else has_depth))
+    has_depth: ``P[..., 2] > 0`` when the caller has it already. Returns an (h, w) bool image or None."""
+    vs, us = pixels_of(limb_mask & (P[..., 2] > 0 if has_depth is None else has_depth))
+    close = _source_index(us, vs, P[vs, us, 2].astype(np.float64), root_uv)
+    if close is None:
+        return None
+    src = np.zeros(limb_mask.shape, bool)
+    src[vs[close], us[close]] = True
+    return src
+
+
+def _source_index(us: np.ndarray, vs: np.ndarray, zl: np.ndarray, root_uv: np.ndarray) -> np.ndarray | None:
+    """:func:`limb_sources` on a limb's pixel lists (us, vs: its pixels with depth, raster order; zl:
+    their depths, float64): the indices (ascending) of its start pixels, or None."""
     if vs.size < 4:
         return None
-    zl = P[vs, us, 2].astype(np.float64)
     dd = (us - root_uv[0]) ** 2 + (vs - root_uv[1]) ** 2
-    near_root = dd <= np.partition(dd, int(0.15 * (dd.size - 1)))[int(0.15 * (dd.size - 1))] + 1.0
+    kth = int(0.15 * (dd.size - 1))
+    near_root = dd <= np.partition(dd, kth)[kth] + 1.0
     z_ref = float(median(zl[near_root]))
     okz = np.abs(zl - z_ref) < 0.15
     if not okz.any():
         return None
     dmin = float(dd[okz].min())
-    close = okz & (dd <= (math.sqrt(dmin) + 1.5) ** 2)
-    src = np.zeros(limb_mask.shape, bool)
-    src[vs[close], us[close]] = True
-    return src
+    return np.flatnonzero(okz & (dd <= (math.sqrt(dmin) + 1.5) ** 2))
 
 
 def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths: dict, radii: dict,
@@ -507,22 +569,40 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     masks): masks, roots ((uv, cam) per limb), lengths, radii and end_lengths are keyed by limb.
     barrier: (h, w) bool pixels where a limb region is cut off (the trunk template): a medial line
     ending next to it ends there, not at the finger tips."""
-    lab = np.zeros(P.shape[:2], np.int32)
-    src = np.zeros(P.shape[:2], bool)
-    names = [k for k in masks if masks[k].any() and np.all(np.isfinite(roots[k][1]))]
-    has_depth = P[..., 2] > 0
-    for i, k in enumerate(names):
-        sk = limb_sources(masks[k], P, roots[k][0], has_depth)
-        if sk is None:
-            continue
-        lab[masks[k] & has_depth] = i + 1
-        src |= sk
+    names = [k for k in masks if masks[k].any() and np.isfinite(roots[k][1]).all()]
     out: dict = {k: None for k in masks}
-    if not src.any():
+    if not names:
         return out
-    gv, gu, g = geodesic_distance(lab > 0, src, P, max_step_m=depth_jump_m, labels=lab)
+    # every limb's pixels with depth from one label image and one nonzero (raster order, as a
+    # nonzero per limb gives them); each limb's start pixels on its pixel lists
+    lab = np.zeros(P.shape[:2], np.int32)
+    for i, k in enumerate(names):
+        lab[masks[k]] = i + 1
+    lab *= P[..., 2] > 0  # only pixels with depth
+    flat, vs, us = flat_pixels_of(lab)
+    lv_all = lab.reshape(-1).take(flat)  # = lab[vs, us]
+    pts = np.reshape(P, (-1, P.shape[-1])).take(flat, axis=0).astype(np.float64)  # = P[vs, us]
+    src_parts, dropped = [], []
+    for i, k in enumerate(names):
+        mine = np.flatnonzero(lv_all == i + 1)
+        close = _source_index(us[mine], vs[mine], pts[mine, 2], roots[k][0])
+        if close is None:
+            dropped.append(i + 1)
+        else:
+            src_parts.append(mine[close])
+    if not src_parts:
+        return out
+    src = np.sort(np.concatenate(src_parts))
+    if dropped:  # a limb without start pixels is no part of the graph
+        node = ~np.isin(lv_all, dropped)
+        src = (np.cumsum(node) - 1)[src]
+        vs, us, lv_all, pts = vs[node], us[node], lv_all[node], pts[node]
+    # the geodesic distance over the limbs' 3D points, paths within one limb (geodesic_distance on
+    # the pixel lists)
+    G = _grid_graph(vs, us, lab.shape, pts, depth_jump_m, lv_all)
+    g = dijkstra(G, directed=True, indices=src, min_only=True)  # G is symmetric
     fin = np.isfinite(g)
-    lv = lab[gv[fin], gu[fin]] - 1  # limb index of each reached pixel
+    lv = lv_all[fin] - 1  # limb index of each reached pixel
     n_sel = np.bincount(lv, minlength=len(names))
     ok = n_sel >= 4
     if not ok.any():
@@ -530,9 +610,9 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     # the limbs' geodesic bins in one pass (:func:`_medial_bins`), then one fit per limb
     slot = np.cumsum(ok) - 1  # limb index -> its place among the fitted limbs
     take = ok[lv]
-    fv, fu, fg, fl = gv[fin][take], gu[fin][take], g[fin][take], slot[lv[take]]
+    fv, fu, fg, fl = vs[fin][take], us[fin][take], g[fin][take], slot[lv[take]]
     bw = max(0.025, 1.3 * grid_px_m)
-    bins = _medial_bins(fv, fu, fg, P, bw, fl, int(ok.sum()))
+    bins = _medial_bins(fv, fu, fg, P, bw, fl, int(ok.sum()), pts[fin][take])
     for i, k in enumerate(names):
         if not ok[i]:
             continue
@@ -552,6 +632,13 @@ _Y_AXIS, _X_AXIS = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
 _ZERO1 = np.zeros(1)
 
 
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two (3,) float vectors on Python floats (the same products and differences)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarray) -> np.ndarray | None:
     """Two-link inverse kinematics: the elbow on the circle |E - S| = l1, |E - W| = l2 nearest to the
     limb's medial line (or, with nothing near, the lowest and farthest point: hidden below / behind)."""
@@ -568,19 +655,29 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
     rho = math.sqrt(max(l1 * l1 - a * a, 0.0))
     c = S + n * a
     ref = _Y_AXIS if abs(n[1]) < 0.9 else _X_AXIS
-    u = cross(n, ref)
+    u = _cross3(n, ref)
     u /= _vnorm(u)
-    v = cross(n, u)
+    v = _cross3(n, u)
     C = c[None] + rho * (_IK_COS[:, None] * u[None] + _IK_SIN[:, None] * v[None])
-    D = C[:, None, :] - poly[None]
-    dist = np.min(np.sqrt(np.add.reduce(D * D, axis=2)), axis=1)  # = np.linalg.norm(D, axis=2)
+    # each candidate's distance to the nearest vertex: (36, n) component planes, the squares summed
+    # as (x^2 + y^2) + z^2, the order of np.add.reduce over a last axis of 3 (= np.linalg.norm)
+    pT = poly.T
+    dx = C[:, 0, None] - pT[0]
+    dy = C[:, 1, None] - pT[1]
+    dz = C[:, 2, None] - pT[2]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    dz *= dz
+    dx += dz
+    dist = np.sqrt(dx, out=dx).min(axis=1)
     if dist.min() < 0.08:
         return C[int(np.argmin(dist))]
     return C[int(np.argmax(C[:, 1] + 0.5 * C[:, 2]))]
 
 
 def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, bw: float,
-                 limb: np.ndarray | None = None, n_limbs: int = 1) -> list:
+                 limb: np.ndarray | None = None, n_limbs: int = 1, pts: np.ndarray | None = None) -> list:
     """Geodesic bins of one or several limbs at once (the data of Eq. 3.24 on each limb's pixels).
 
     gv, gu, g: pixels and their geodesic distance (metres); limb: (n,) limb index 0..n_limbs-1 of
@@ -589,9 +686,10 @@ def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, b
     bin numbers, so one stable sort and one bincount per coordinate serve all limbs with the numbers
     of one limb at a time (the same elements, summed in the same order). Returns per limb
     (nb, cnt, keep, means) with means (n_kept, 5) of x, y, z, u, v, or None when fewer than two bins
-    hold inliers.
+    hold inliers. pts: ``P[gv, gu]`` as float64 when the caller has it.
     """
-    pts = P[gv, gu].astype(np.float64)
+    if pts is None:
+        pts = P[gv, gu].astype(np.float64)
     b = (g / bw).astype(np.int64)
     if limb is None:
         nbs = np.array([int(b.max()) + 1])
@@ -605,10 +703,20 @@ def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, b
         np.cumsum(nbs[:-1], out=base[1:])
         bb = b + base[limb]
     nb = int(nbs.sum())
-    order = np.lexsort((pts[:, 2], bb))
-    bs = bb[order]
-    starts = np.searchsorted(bs, np.arange(nb))
-    ends = np.searchsorted(bs, np.arange(nb), side="right")
+    # the pixels by bin, by depth within a bin: only each bin's run of sorted depths is used (its
+    # middle value), which any such order gives; a sort by depth, then a stable (radix) sort of the
+    # bin numbers as 16-bit integers, is several times faster than np.lexsort((z, bin))
+    if nb <= 65536 and int(bb.min()) >= 0:
+        order = np.argsort(pts[:, 2])
+        order = order[np.argsort(bb[order].astype(np.uint16), kind="stable")]
+        per_bin = np.bincount(bb, minlength=nb)
+        ends = np.cumsum(per_bin)  # each bin's run in the sorted order
+        starts = ends - per_bin
+    else:
+        order = np.lexsort((pts[:, 2], bb))
+        bs = bb[order]
+        starts = np.searchsorted(bs, np.arange(nb))
+        ends = np.searchsorted(bs, np.arange(nb), side="right")
     cnt_all = ends - starts
     has = cnt_all > 0
     zmed = np.zeros(nb)
@@ -616,21 +724,22 @@ def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, b
     inl = np.abs(pts[:, 2] - zmed[bb]) < 0.08
     b_in = bb[inl]
     cnt = np.bincount(b_in, minlength=nb).astype(np.float64)
-    p_in = pts[inl]
     sums = np.empty((nb, 5))  # per bin: x, y, z, u, v sums
     for i in range(3):
-        sums[:, i] = np.bincount(b_in, weights=p_in[:, i], minlength=nb)
+        sums[:, i] = np.bincount(b_in, weights=pts[:, i][inl], minlength=nb)
     sums[:, 3] = np.bincount(b_in, weights=gu[inl], minlength=nb)
     sums[:, 4] = np.bincount(b_in, weights=gv[inl], minlength=nb)
+    # every bin's mean at once (an empty bin divided by 1: dropped below), the same quotients
+    keep_all = cnt > 0
+    means_all = sums / np.where(keep_all, cnt, 1.0)[:, None]
     out = []
     for k in range(len(nbs)):
         lo, hi = int(base[k]), int(base[k] + nbs[k])
-        ck = cnt[lo:hi]
-        keep = ck > 0
+        keep = keep_all[lo:hi]
         if hi <= lo or np.count_nonzero(keep) < 2:
             out.append(None)
             continue
-        out.append((hi - lo, ck, keep, sums[lo:hi][keep] / ck[keep, None]))
+        out.append((hi - lo, cnt[lo:hi], keep, means_all[lo:hi][keep]))
     return out
 
 
@@ -658,9 +767,8 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     mean, uvm = means[:, :3], means[:, 3:]
     # surface points -> axis: push back along the viewing ray by ~pi/4 of the radius (the mean
     # depth of a cylinder's visible half lies pi/4 r in front of its axis)
-    r_axis = np.full(len(mean), radii_m[0])
     gm = (np.arange(nb)[keep] + 0.5) * bw
-    r_axis[gm > lengths_m[0] * 0.9] = radii_m[1]
+    r_axis = np.where(gm > lengths_m[0] * 0.9, float(radii_m[1]), float(radii_m[0]))
     ray = mean / row_norms(mean)[:, None]
     poly = mean + ray * (0.785 * r_axis)[:, None]
     weight = cnt[keep]
@@ -669,7 +777,8 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         zp = poly[:, 2]
         med3 = median3(zp)
         good = np.abs(zp - med3) < 0.1
-        poly, uvm, weight = poly[good], uvm[good], weight[good]
+        if not good.all():
+            poly, uvm, weight = poly[good], uvm[good], weight[good]
     # drop a bin holding a single stray pixel at the far end
     if len(poly) > 3 and weight[-1] <= 1:
         poly, uvm, weight = poly[:-1], uvm[:-1], weight[:-1]
@@ -697,17 +806,17 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     if E is not None:
         d_mid = row_norms(poly - E[None])
         W, _ = _point_at_distance(poly, E, l2, max(j, 0), d_mid)
-        beyond = np.zeros(len(poly), bool)
-        beyond[max(j, 0):] = True
+        beyond = max(j, 0)  # the vertices from the middle joint's on
         if W is None:
             far = _vnorm(poly[-1] - E)
             if far >= 0.6 * l2:
-                W = _along_segment(poly, E, l2, 0.15, min(0.75, 0.85 * far / l2), poly[-1].copy(), beyond, d_mid)
+                W = _along_segment(poly, E, l2, 0.15, min(0.75, 0.85 * far / l2), poly[-1].copy(), d=d_mid,
+                                   first=beyond)
                 notes.append("end extrapolated")
         else:
             # the lower segment's direction from 15-75 % of its length: hands and feet, which bend
             # away from the segment, do not pull the end joint
-            W = _along_segment(poly, E, l2, 0.15, 0.75, W, beyond, d_mid)
+            W = _along_segment(poly, E, l2, 0.15, 0.75, W, d=d_mid, first=beyond)
     # (b) arms: the wrist a hand's length back from the finger tips along the medial line; when the
     # hand is seen (the line reaches far enough) it decides, and the elbow follows from the two
     # segment lengths (the elbow of an arm pointing at the camera is hidden behind its hand)
@@ -720,7 +829,8 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         if truncated:
             notes.append("tip at trunk")
     if end_m is not None and len(poly) >= 2 and not truncated:
-        arc = np.concatenate((_ZERO1, np.cumsum(row_norms(np.diff(poly[::-1], axis=0)))))
+        rp = poly[::-1]
+        arc = np.concatenate((_ZERO1, np.cumsum(row_norms(rp[1:] - rp[:-1]))))  # np.diff of rp
         back = end_m - 0.5 * bw
         if arc[-1] > back:
             k = int(np.searchsorted(arc, back))

@@ -29,10 +29,10 @@ from .body import STATURE_RATIOS, BodyCalibration
 from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
 from .export import SOURCE_CONFIDENCE, KeypointHistory, evidence_factor
-from .grid import WorkGrid, reduce_factor, sanitize_depth
+from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_distance, depth_histogram, depth_slices,
                     fit_limbs, front_depth_slope, label_limbs, trunk_depth_model)
-from .robust import median, percentile
+from .robust import lstsq, median, percentile
 from .segment import FloorPlane, Segmentation, segment_person
 from .skeleton import SkeletonAnalysis, analyse_skeleton
 from .template import HNTTemplate, fit_template
@@ -70,6 +70,57 @@ class _Calibrator:
     frames: list
     n_tpose: int = 0
     n_open: int = 0
+
+
+def _disc_window(centre: np.ndarray, radius: float, shape: tuple[int, int]) -> tuple[slice, slice]:
+    """(rows, columns) slices of an (h, w) image holding every pixel within ``radius`` (px) of
+    ``centre`` ((2,) u, v), with a pixel to spare each way; the whole image when they are not finite."""
+    h, w = shape
+    cu, cv_, r = float(centre[0]), float(centre[1]), float(radius)
+    if not (math.isfinite(cu) and math.isfinite(cv_) and math.isfinite(r)):
+        return slice(0, h), slice(0, w)
+    r = abs(r)
+    v0, v1 = min(max(math.floor(cv_ - r) - 1, 0), h), min(max(math.ceil(cv_ + r) + 2, 0), h)
+    u0, u1 = min(max(math.floor(cu - r) - 1, 0), w), min(max(math.ceil(cu + r) + 2, 0), w)
+    return slice(v0, max(v0, v1)), slice(u0, max(u0, u1))
+
+
+
+
+def _open_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """``np.ogrid[0:h, 0:w]`` (rows (h, 1), columns (1, w), intp) without its index-trick overhead."""
+    h, w = shape
+    return np.arange(h, dtype=np.intp)[:, None], np.arange(w, dtype=np.intp)[None, :]
+
+
+
+def _band_window(origin: np.ndarray, axis: np.ndarray, side: np.ndarray, t_lo: float, t_hi: float, half: float,
+                 shape: tuple[int, int]) -> tuple[slice, slice]:
+    """(rows, columns) slices of an (h, w) image holding every pixel whose offset ``r`` from
+    ``origin`` has ``t_lo < -r . axis < t_hi`` and ``|r . side| < half`` (the corners of that
+    parallelogram, two pixels to spare each way); the whole image when it is degenerate or not finite."""
+    h, w = shape
+    a0, a1, s0, s1 = float(axis[0]), float(axis[1]), float(side[0]), float(side[1])
+    det = s0 * a1 - a0 * s1  # of (t, lat) = ((-a0, -a1), (s0, s1)) r
+    vals = (a0, a1, s0, s1, det, float(t_lo), float(t_hi), float(half), float(origin[0]), float(origin[1]))
+    if not all(math.isfinite(x) for x in vals) or abs(det) < 1e-6:
+        return slice(0, h), slice(0, w)
+    us_, vs_ = [], []
+    for tt in (float(t_lo), float(t_hi)):
+        for ll in (-float(half), float(half)):
+            us_.append((s1 * tt + a1 * ll) / det)
+            vs_.append((-s0 * tt - a0 * ll) / det)
+    cu, cv_ = float(origin[0]), float(origin[1])
+    u0, u1 = min(max(math.floor(cu + min(us_)) - 2, 0), w), min(max(math.ceil(cu + max(us_)) + 3, 0), w)
+    v0, v1 = min(max(math.floor(cv_ + min(vs_)) - 2, 0), h), min(max(math.ceil(cv_ + max(vs_)) + 3, 0), h)
+    return slice(v0, max(v0, v1)), slice(u0, max(u0, u1))
+
+
+def _quarter_points(n: int) -> list[int]:
+    """``np.linspace(0, n - 1, 4).round().astype(int)`` as a list (the same products, rounded half
+    to even as np.round does)."""
+    step = (n - 1) / 3
+    return [0, round(step), round(2 * step), n - 1]
 
 
 class KeypointDetector:
@@ -292,8 +343,8 @@ class KeypointDetector:
         if fore is not None:
             # the lean changes slowly and its estimate is noisy (arms in front of the trunk): a
             # smoothed value, used from the next frame on
-            step = float(np.clip(0.3 * (fore - self._fore), -0.05, 0.05))
-            self._fore = float(np.clip(self._fore + step, 0.3, 1.0))
+            step = min(max(0.3 * (fore - self._fore), -0.05), 0.05)  # np.clip of a float
+            self._fore = min(max(self._fore + step, 0.3), 1.0)
         if self._update_stature(seg, tp, up_angle, grid, off, mask):
             body = self._body()  # this frame's key-points already use the new proportions
         points = np.full((N_KP, 3), np.nan)
@@ -328,18 +379,19 @@ class KeypointDetector:
         outside |= strips
         max_blob = cfg.max_arm_area_m2 * s * s
         front, slice_m = depth_slices(z, mask, trunk_dil & ~head_mask, model, cfg.slice_min_m, cfg.slice_step_m, max_blob)
-        head_z = z[head_mask & (z > 0)]
+        has_z = z > 0
+        head_z = z[head_mask & has_z]
         head_front = np.zeros(mask.shape, bool)
         z_head = float("nan")
         if head_z.size >= 3:
             z_head = float(percentile(head_z, 70))
-            head_front = head_mask & (z > 0) & (z < z_head - cfg.slice_min_m - 0.02)
+            head_front = head_mask & has_z & (z < z_head - cfg.slice_min_m - 0.02)
         front |= head_front
         cand = outside | front
         # upper / lower body separation at the crotch line (Sec. 3.2.6)
         aw = tp.waist_axis
         crotch = tp.waist - aw * (body.waist_to_hip_m + 0.7 * body.thigh_r_m) * s
-        vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]  # (h, 1), (1, w): broadcast below
+        vv, uu = _open_grid(mask.shape)  # (h, 1), (1, w): broadcast below
         below = ((uu - crotch[0]) * aw[0] + (vv - crotch[1]) * aw[1]) < 0
         groups = {"arms": cand & (~below | front)}
         if not cfg.upper_only:
@@ -386,11 +438,12 @@ class KeypointDetector:
             fit = raw_fits.get(limb)
             pred = preds[limb]
             area = max(pred.area_px if pred is not None else 0.0, 1.0)
-            frac = float(np.count_nonzero(lm)) / area
+            n_lm = int(np.count_nonzero(lm))
+            frac = float(n_lm) / area
             vis = fit is not None and frac >= cfg.visible_fraction  # Eq. 3.22-3.23
             fits[limb] = fit if vis else None
-            from_front = float(np.count_nonzero(lm & front)) / max(np.count_nonzero(lm), 1)
-            limb_info[limb] = {"pixels": int(np.count_nonzero(lm)), "area_share": round(frac, 3), "visible": bool(vis),
+            from_front = float(np.count_nonzero(lm & front)) / max(n_lm, 1)
+            limb_info[limb] = {"pixels": n_lm, "area_share": round(frac, 3), "visible": bool(vis),
                                "from_slice": round(from_front, 3), "tracked": bool(pred is not None and pred.tracked),
                                "fit": [] if fit is None else list(fit.notes)}
             st = self._limbs[limb]
@@ -403,13 +456,13 @@ class KeypointDetector:
                         observed[jj] = True
                         sources[jj] = src
 
-                chain = np.stack((root_cam, fit.joints[1], fit.joints[2], fit.tip))
+                chain = np.array((root_cam, fit.joints[1], fit.joints[2], fit.tip), np.float64)  # = np.stack
                 for r in range(1, 3):
-                    if not np.all(np.isfinite(chain[r])):
+                    if not np.isfinite(chain[r]).all():
                         chain[r] = chain[r - 1] + (fit.tip - chain[r - 1]) * 0.5
                 st.chain_cam = chain
                 st.visible = True
-                zz = z[lm & (z > 0)]
+                zz = z[lm & has_z]
                 st.hist = depth_histogram(zz - root_cam[2]) if zz.size else None
                 st.last_seen_s = time_s
             else:
@@ -420,17 +473,21 @@ class KeypointDetector:
         ah = hc - tp.neck_top
         ah = ah / max(np.hypot(*ah), 1e-9)
         rad = 1.6 * tp.head_radius
-        near_head = ((uu - hc[0]) ** 2 + (vv - hc[1]) ** 2 <= rad * rad) & mask & (z > 0) & ~front
+        # on the window holding the disc of radius rad about hc (a pixel more each way): the same
+        # per-pixel values as on the whole crop, in the same raster order
+        win = _disc_window(hc, rad, mask.shape)
+        uw, vw, zw = uu[:, win[1]], vv[win[0]], z[win]
+        near_head = ((uw - hc[0]) ** 2 + (vw - hc[1]) ** 2 <= rad * rad) & mask[win] & (zw > 0) & ~front[win]
         for lm in labels.values():
-            near_head &= ~lm
-        lat = (uu - hc[0]) * ah[1] - (vv - hc[1]) * ah[0]
-        along = (uu - hc[0]) * ah[0] + (vv - hc[1]) * ah[1]
+            near_head &= ~lm[win]
+        lat = (uw - hc[0]) * ah[1] - (vw - hc[1]) * ah[0]
+        along = (uw - hc[0]) * ah[0] + (vw - hc[1]) * ah[1]
         head_px = near_head & (np.abs(lat) <= 0.8 * tp.head_radius) & (along > -0.5 * tp.head_radius)
         if np.count_nonzero(head_px) >= 4:
             top = float(percentile(along[head_px], 97)) + 0.5
             centre_uv = hc + ah * (top - body.head_half_height_m * s)
             core_px = head_px & (np.abs(along - (top - body.head_half_height_m * s)) <= 0.6 * body.head_half_height_m * s)
-            zsel = z[core_px] if np.count_nonzero(core_px) >= 3 else z[head_px]
+            zsel = zw[core_px] if np.count_nonzero(core_px) >= 3 else zw[head_px]
             zh = float(median(zsel)) + 0.8 * body.head_half_depth_m
             points[_HEAD] = self._cam_point(grid, centre_uv + off, zh)
             observed[_HEAD] = True
@@ -473,9 +530,9 @@ class KeypointDetector:
         for j in range(N_KP):
             if vis[j]:
                 conf[j] = SOURCE_CONFIDENCE.get(sources[j], 0.7) * (1.0 if tp.accepted else 0.6) * float(evidence[j])
-            elif np.all(np.isfinite(out[j])):
+            elif np.isfinite(out[j]).all():
                 sources[j] = "predicted"
-                conf[j] = float(np.clip(scale[j], 0.0, 1.0)) * 0.6
+                conf[j] = min(max(float(scale[j]), 0.0), 1.0) * 0.6  # np.clip of a float
             else:
                 sources[j] = "none"
                 out[j] = np.nan
@@ -557,7 +614,7 @@ class KeypointDetector:
         ah = ah / n
         y0, y1 = int(max(0, hc[1] - 2.5 * r)), int(min(mask.shape[0], hc[1] + 2.5 * r + 1))
         x0, x1 = int(max(0, hc[0] - 2.5 * r)), int(min(mask.shape[1], hc[0] + 2.5 * r + 1))
-        vv, uu = np.nonzero(mask[y0:y1, x0:x1])
+        vv, uu = pixels_of(mask[y0:y1, x0:x1])
         du, dv = uu + x0 - hc[0], vv + y0 - hc[1]
         along = du * ah[0] + dv * ah[1]
         lat = du * ah[1] - dv * ah[0]
@@ -589,12 +646,18 @@ class KeypointDetector:
         of the trunk that the template box swallowed (the thesis's open-arm step, Sec. 3.2.7, sees
         only arms beside the box). Returns (h, w) bool."""
         h, w = mask.shape
-        vv, uu = np.mgrid[0:h, 0:w]
-        ru, rv = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
+        out = np.zeros((h, w), bool)
+        tm = trunk & mask
+        x, y, bw, bh = cv2.boundingRect(tm.view(np.uint8))  # every strip pixel lies in this box
+        if bw == 0 or bh == 0:
+            return out
+        vv, uu = _open_grid((h, w))  # (h, 1), (1, w): the same values as full grids, broadcast
+        ru, rv = uu[:, x:x + bw] - tp.shoulder_mid[0], vv[y:y + bh] - tp.shoulder_mid[1]
         lat = np.abs(ru * tp.side[0] + rv * tp.side[1])
         along = -(ru * tp.axis[0] + rv * tp.axis[1])
         half = (0.5 * body.torso_width_m * max(yaw_cos, 0.5) + _STRIP_MARGIN_M) * s
-        return trunk & mask & (lat > half) & (along > 0.05 * s) & (along < tp.params[4])
+        out[y:y + bh, x:x + bw] = tm[y:y + bh, x:x + bw] & (lat > half) & (along > 0.05 * s) & (along < tp.params[4])
+        return out
 
     @staticmethod
     def _hands_below_crotch(legs: np.ndarray, preds: dict, crotch: np.ndarray, aw: np.ndarray, lat_hip: np.ndarray,
@@ -639,26 +702,32 @@ class KeypointDetector:
         """Cosine of the trunk's lean out of the image plane: the depth slope along the trunk axis of
         the upper trunk's surface (per row across the axis the farthest central depth: arms in front
         are nearer and drop out), by a robust line fit."""
-        vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]
-        rel_u, rel_v = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
+        hT = tp.params[4]
+        # on the window holding the band's parallelogram (the same per-pixel values, raster order)
+        rows_w, cols_w = _band_window(tp.shoulder_mid, tp.axis, tp.side, 0.08 * hT, 0.65 * hT, 0.35 * tp.params[3],
+                                      mask.shape)
+        vv, uu = _open_grid(mask.shape)
+        rel_u, rel_v = uu[:, cols_w] - tp.shoulder_mid[0], vv[rows_w] - tp.shoulder_mid[1]
         t = -(rel_u * tp.axis[0] + rel_v * tp.axis[1])
         lat = rel_u * tp.side[0] + rel_v * tp.side[1]
-        hT = tp.params[4]
-        band = mask & (z > 0) & (t > 0.08 * hT) & (t < 0.65 * hT) & (np.abs(lat) < 0.35 * tp.params[3])
+        zw = z[rows_w, cols_w]
+        band = mask[rows_w, cols_w] & (zw > 0) & (t > 0.08 * hT) & (t < 0.65 * hT) & (np.abs(lat) < 0.35 * tp.params[3])
         tb = np.rint(t[band]).astype(np.int64)
         if tb.size < 12:
             return None
         tb -= tb.min()
         zmax = np.full(tb.max() + 1, -np.inf)
-        np.maximum.at(zmax, tb, z[band].astype(np.float64))
+        np.maximum.at(zmax, tb, zw[band].astype(np.float64))
         rows = np.nonzero(np.isfinite(zmax))[0]
         if rows.size < 4:
             return None
         zr = zmax[rows]
-        A = np.stack((np.ones(rows.size), rows.astype(np.float64)), axis=1)
+        A = np.empty((rows.size, 2))  # columns 1, row (as np.stack of them)
+        A[:, 0] = 1.0
+        A[:, 1] = rows
         keep = np.ones(rows.size, bool)
         for _ in range(2):
-            coef, *_ = np.linalg.lstsq(A[keep], zr[keep], rcond=None)
+            coef = lstsq(A[keep], zr[keep])  # = np.linalg.lstsq(..., rcond=None)[0]
             r = zr - A @ coef
             keep = np.abs(r) < max(0.03, 2.5 * 1.4826 * median(np.abs(r)))
             if np.count_nonzero(keep) < 4:
@@ -674,7 +743,7 @@ class KeypointDetector:
         a = grid.project(c)
         b = grid.project(c + 0.3 * seg.floor.up_cam)
         d = b - a
-        if not np.all(np.isfinite(d)) or np.hypot(*d) < 1e-6:
+        if not np.isfinite(d).all() or np.hypot(*d) < 1e-6:
             return 0.0
         return float(math.atan2(d[0], -d[1]))
 
@@ -706,17 +775,16 @@ class KeypointDetector:
         r_px = np.array([body.upper_arm_r_m, body.forearm_r_m, body.forearm_r_m * 0.8] if is_arm
                         else [body.thigh_r_m, body.shin_r_m, body.shin_r_m * 0.8]) * s
         seg_len = (body.upper_arm_m + body.forearm_m + body.hand_m) if is_arm else body.leg_m
-        full_area = 2 * float(np.mean(r_px)) * seg_len * s
+        full_area = 2 * float(np.add.reduce(r_px) / r_px.size) * seg_len * s  # = np.mean(r_px)
         side = facing if limb in ("left_arm", "left_leg") else -facing
         if ana.noc:
             br = (ana.arms if is_arm else ana.legs).get(side)
             if br is not None:
                 path = br.path_uv
-                idx = np.linspace(0, len(path) - 1, 4).round().astype(int)
-                chain = np.vstack((root_uv[None], path[idx[1:]]))
+                chain = np.vstack((root_uv[None], path[_quarter_points(len(path))[1:]]))
                 return LimbPrediction(chain, r_px, None, True, full_area, float(root_cam[2]))
         st = self._limbs[limb]
-        if not np.all(np.isfinite(root_cam)):
+        if not np.isfinite(root_cam).all():
             return None
         tracked = st.chain_cam is not None and st.visible and (time_s - st.last_seen_s) <= self.config.predict_max_s
         if tracked:
@@ -724,15 +792,16 @@ class KeypointDetector:
             uv = grid.project(chain) - off
         else:
             uv = None
-        if uv is None or not np.all(np.isfinite(uv)):
+        if uv is None or not np.isfinite(uv).all():
             # neutral guess: hanging from the root along the trunk axis (spatial context only)
             down = -self._axis_cache if self._axis_cache is not None else np.array([0.0, 1.0])
             lens = np.array([0.0, body.upper_arm_m, body.upper_arm_m + body.forearm_m, body.arm_m] if is_arm
                             else [0.0, body.thigh_m, body.thigh_m + body.shin_m, body.leg_m]) * s
             uv = root_uv[None] + down[None] * lens[:, None]
             return LimbPrediction(uv, r_px * 1.5, None, False, full_area, float(root_cam[2]))
-        seglen = np.hypot(*np.diff(uv, axis=0).T)
-        area = float(np.sum(2 * r_px * seglen))
+        step = uv[1:] - uv[:-1]  # = np.diff(uv, axis=0)
+        seglen = np.hypot(step[:, 0], step[:, 1])
+        area = float(np.add.reduce(2 * r_px * seglen))  # = np.sum
         return LimbPrediction(uv, r_px, st.hist, True, max(area, 0.25 * full_area), float(root_cam[2]))
 
     def _neutral_pose(self, points, tp: HNTTemplate, grid, off, body: BodyCalibration, model: TrunkModel,
@@ -744,12 +813,12 @@ class KeypointDetector:
         mid_sh = 0.5 * (points[_LSH] + points[_RSH])
         down = points[_WAIST] - mid_sh
         n = np.linalg.norm(down)
-        if not np.all(np.isfinite(down)) or n < 1e-6:
+        if not np.isfinite(down).all() or n < 1e-6:
             return out
         down /= n
         for limb, (jr, jm, je) in LIMB_KEYPOINTS.items():
             root = points[jr]
-            if not np.all(np.isfinite(root)):
+            if not np.isfinite(root).all():
                 continue
             l1, l2 = (body.upper_arm_m, body.forearm_m) if limb in _ARMS else (body.thigh_m, body.shin_m)
             out[jr] = root
