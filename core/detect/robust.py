@@ -73,25 +73,8 @@ def median3(x: np.ndarray) -> np.ndarray:
     return np.maximum(np.minimum(prv, x), np.minimum(np.maximum(prv, x), nxt))
 
 
-try:  # numpy 1.x: the gufunc np.linalg.lstsq calls, and its error hook
-    from numpy.linalg import _umath_linalg as _ul
-    from numpy.linalg.linalg import _raise_linalgerror_lstsq, get_linalg_error_extobj
-
-    _LSTSQ = (_ul.lstsq_m, _ul.lstsq_n, get_linalg_error_extobj(_raise_linalgerror_lstsq))
-except (ImportError, AttributeError):  # another numpy: np.linalg.lstsq itself
-    _LSTSQ = None
-_EPS64 = np.finfo(np.float64).eps
-
-
 def lstsq(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.linalg.lstsq(a, b, rcond=None)[0]`` for a real float64 (m, n) ``a`` and (m,) ``b``
-    (m > 0): numpy's own least-squares gufunc (LAPACK ``gelsd``) called as np.linalg.lstsq calls it
-    (the same default rcond, error hook and 1-column right-hand side), without the wrapper's
-    checks, result-type handling and output copies. Returns the (n,) solution."""
-    if _LSTSQ is None or a.ndim != 2 or b.ndim != 1 or a.dtype != np.float64 or b.dtype != np.float64 \
-            or a.shape[0] == 0 or a.shape[0] != b.shape[0]:
-        return np.linalg.lstsq(a, b, rcond=None)[0]
-    m, n = a.shape
-    gufunc = _LSTSQ[0] if m <= n else _LSTSQ[1]
-    x = gufunc(a, b[:, None], _EPS64 * max(n, m), signature="ddd->ddid", extobj=_LSTSQ[2])[0]
-    return x[:, 0]
+    """``np.linalg.lstsq(a, b, rcond=None)[0]``: the (n,) least-squares solution of a real (m, n)
+    ``a`` and (m,) ``b``. (Calling numpy's private least-squares gufunc directly saved 13 us a call
+    on numpy 1.26 but is not there on numpy 2, which Blender 5.3 bundles: not worth it.)"""
+    return np.linalg.lstsq(a, b, rcond=None)[0]
