@@ -5,8 +5,7 @@
 on a few hundred values. These give the same numbers (numpy's default "linear" method, method 7
 of Hyndman & Fan; the median as the mean of the two middle values in the input's dtype) from one
 ``np.partition``. Inputs are finite 1-D arrays (NaN handling is not reproduced) and are not
-modified. :func:`lstsq`: ``np.linalg.lstsq``'s solution from the same LAPACK call without its
-wrapper's checks and output copies.
+modified. :func:`lstsq`: ``np.linalg.lstsq``'s solution vector.
 """
 from __future__ import annotations
 
