@@ -85,13 +85,10 @@ def _disc_window(centre: np.ndarray, radius: float, shape: tuple[int, int]) -> t
     return slice(v0, max(v0, v1)), slice(u0, max(u0, u1))
 
 
-
-
 def _open_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """``np.ogrid[0:h, 0:w]`` (rows (h, 1), columns (1, w), intp) without its index-trick overhead."""
     h, w = shape
     return np.arange(h, dtype=np.intp)[:, None], np.arange(w, dtype=np.intp)[None, :]
-
 
 
 def _band_window(origin: np.ndarray, axis: np.ndarray, side: np.ndarray, t_lo: float, t_hi: float, half: float,
