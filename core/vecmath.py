@@ -10,7 +10,12 @@ __all__ = ["cross", "row_norms"]
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.cross(a, b)`` over the last axis (length 3, broadcasting), in the inputs' common dtype:
-    ``a1 b2 - a2 b1``, ``a2 b0 - a0 b2``, ``a0 b1 - a1 b0``."""
+    ``a1 b2 - a2 b1``, ``a2 b0 - a0 b2``, ``a0 b1 - a1 b0``. Two (3,) float64 vectors: on Python
+    floats (the same double-precision products and differences, a fifth of the numpy calls' time)."""
+    if a.ndim == 1 and b.ndim == 1 and a.dtype == np.float64 and b.dtype == np.float64:
+        a0, a1, a2 = a.tolist()
+        b0, b1, b2 = b.tolist()
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
     out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]

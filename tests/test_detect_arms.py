@@ -181,16 +181,16 @@ def test_hands_below_the_crotch_line_go_to_the_arms():
              "left_arm": _pred([(42, 2), (42, 18), (42, 28), (42, 36)], 2),
              "right_arm": _pred([(18, 2), (18, 18), (18, 28), (18, 36)], 2)}
     body = SimpleNamespace(pelvis_width_m=0.36, hand_m=0.18)   # zone: |u - 30| > 10 px, v < 30 + 11.5
-    crotch, aw = np.array([30.0, 30.0]), np.array([0.0, -1.0])
+    under = (vv - 30.0).astype(np.float64)                    # px below the crotch line v = 30
     lat_hip = (uu - 30.0).astype(np.float64)
-    got = KeypointDetector._hands_below_crotch(legs, preds, crotch, aw, lat_hip, body, S, uu, vv)
+    got = KeypointDetector._hands_below_crotch(legs, preds, under, lat_hip, body, S)
     assert got is not None
     assert np.array_equal(got, hands & legs)                     # the hands, not a thigh pixel
     # an untracked leg (its neutral capsule says nothing): the split stays the thesis's
     untracked = dict(preds, left_leg=_pred([(34, 30), (34, 44), (34, 58), (34, 59)], 3, tracked=False))
-    assert KeypointDetector._hands_below_crotch(legs, untracked, crotch, aw, lat_hip, body, S, uu, vv) is None
+    assert KeypointDetector._hands_below_crotch(legs, untracked, under, lat_hip, body, S) is None
     # a thigh spread out to the side (the leg's own capsule covers it) stays with the legs
     spread = _bar(shape, (34, 30), (50, 50), 3)[0] & (vv >= 30)
     preds_spread = dict(preds, left_leg=_pred([(34, 30), (42, 40), (50, 50), (51, 51)], 3))
-    got = KeypointDetector._hands_below_crotch(spread, preds_spread, crotch, aw, lat_hip, body, S, uu, vv)
+    got = KeypointDetector._hands_below_crotch(spread, preds_spread, under, lat_hip, body, S)
     assert got is None or not (got & spread).any()

@@ -791,8 +791,6 @@ def test_flat_index_gathers_and_puts_equal_the_two_index_forms():
 
 
 def test_cross3_on_python_floats_equals_np_cross():
-    from depth_mocap.core.detect.limbs import _cross3
-
     rng = np.random.default_rng(31)
     for _ in range(5000):
         a, b = rng.normal(0, rng.uniform(0.01, 10), 3), rng.normal(0, rng.uniform(0.01, 10), 3)
@@ -844,22 +842,6 @@ def test_elbow_ik_on_component_planes_equals_the_3d_difference_form():
             n_found += 1
             assert np.array_equal(got, want)
     assert n_found > 1000
-
-
-def test_lstsq_gufunc_call_equals_np_linalg_lstsq():
-    from depth_mocap.core.detect.robust import lstsq
-
-    rng = np.random.default_rng(33)
-    for trial in range(2000):
-        m, n = int(rng.integers(1, 400)), int(rng.integers(1, 6))
-        a = rng.normal(0, rng.uniform(0.1, 100), (m, n))
-        if trial % 5 == 0 and n > 1:
-            a[:, -1] = a[:, 0] * 2.0  # rank deficient
-        if trial % 7 == 0:
-            a[:, 0] = 1.0
-        b = rng.normal(2.5, 0.3, m)
-        got, want = lstsq(a, b), np.linalg.lstsq(a, b, rcond=None)[0]
-        assert got.shape == want.shape and np.array_equal(got, want)
 
 
 def test_row_norms_equal_np_linalg_norm_with_nan_and_inf():

@@ -37,9 +37,9 @@ import cv2
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from ..vecmath import row_norms
+from ..vecmath import cross, row_norms
 from .grid import flat_pixels_of, pixels_of
-from .robust import lstsq, median, median3
+from .robust import median, median3
 from .skeleton import _grid_graph
 
 __all__ = ["LIMBS", "LIMB_KEYPOINTS", "TrunkModel", "trunk_depth_model", "depth_slices", "LimbFit",
@@ -93,7 +93,7 @@ def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, sid
     for _ in range(3):
         if np.count_nonzero(keep) < 8:
             break
-        coef = lstsq(A[keep], zz[keep])  # = np.linalg.lstsq(..., rcond=None)[0]
+        coef = np.linalg.lstsq(A[keep], zz[keep], rcond=None)[0]
         # curvature of a human trunk: the sides recede, never bulge towards the camera
         coef[3] = min(max(coef[3], 0.0), 0.25 / max(px_per_m, 1e-6) ** 2 * 4)
         r = zz - A @ coef
@@ -173,21 +173,14 @@ def capsule_distances(u: np.ndarray, v: np.ndarray, chains: list) -> list[np.nda
     """:func:`capsule_distance` of the pixels (u, v) to each of several chains ((pts, radii) pairs)
     at once: the segments of all chains in one (S, n) stack (each element computed as by one
     segment at a time), then each chain's minimum over its own rows. Returns one (n,) array per chain."""
-    if len(chains) == 1:
-        pts = np.asarray(chains[0][0], dtype=np.float64)
-        a = pts[:-1]
-        ab = pts[1:] - a                                      # (S, 2), all segments at once
-        rad = np.asarray(chains[0][1], np.float64)
-        sizes = [len(a)]
-    else:
-        a_l, ab_l, r_l, sizes = [], [], [], []
-        for pts, radii in chains:
-            pts = np.asarray(pts, dtype=np.float64)
-            a_l.append(pts[:-1])
-            ab_l.append(pts[1:] - pts[:-1])
-            r_l.append(np.asarray(radii, np.float64))
-            sizes.append(len(pts) - 1)
-        a, ab, rad = np.concatenate(a_l), np.concatenate(ab_l), np.concatenate(r_l)
+    a_l, ab_l, r_l, sizes = [], [], [], []
+    for pts, radii in chains:
+        pts = np.asarray(pts, dtype=np.float64)
+        a_l.append(pts[:-1])
+        ab_l.append(pts[1:] - pts[:-1])                       # (S, 2), all segments at once
+        r_l.append(np.asarray(radii, np.float64))
+        sizes.append(len(pts) - 1)
+    a, ab, rad = np.concatenate(a_l), np.concatenate(ab_l), np.concatenate(r_l)
     ab0, ab1 = ab[:, 0, None], ab[:, 1, None]                 # (S, 1)
     a0, a1 = a[:, 0, None], a[:, 1, None]
     L2 = ab0 * ab0 + ab1 * ab1
@@ -632,13 +625,6 @@ _Y_AXIS, _X_AXIS = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
 _ZERO1 = np.zeros(1)
 
 
-def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` of two (3,) float vectors on Python floats (the same products and differences)."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
 def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarray) -> np.ndarray | None:
     """Two-link inverse kinematics: the elbow on the circle |E - S| = l1, |E - W| = l2 nearest to the
     limb's medial line (or, with nothing near, the lowest and farthest point: hidden below / behind)."""
@@ -655,9 +641,9 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
     rho = math.sqrt(max(l1 * l1 - a * a, 0.0))
     c = S + n * a
     ref = _Y_AXIS if abs(n[1]) < 0.9 else _X_AXIS
-    u = _cross3(n, ref)
+    u = cross(n, ref)
     u /= _vnorm(u)
-    v = _cross3(n, u)
+    v = cross(n, u)
     C = c[None] + rho * (_IK_COS[:, None] * u[None] + _IK_SIN[:, None] * v[None])
     # each candidate's distance to the nearest vertex: (36, n) component planes, the squares summed
     # as (x^2 + y^2) + z^2, the order of np.add.reduce over a last axis of 3 (= np.linalg.norm)

@@ -5,7 +5,7 @@
 on a few hundred values. These give the same numbers (numpy's default "linear" method, method 7
 of Hyndman & Fan; the median as the mean of the two middle values in the input's dtype) from one
 ``np.partition``. Inputs are finite 1-D arrays (NaN handling is not reproduced) and are not
-modified. :func:`lstsq`: ``np.linalg.lstsq``'s solution vector.
+modified.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-__all__ = ["percentile", "median", "median3", "lstsq"]
+__all__ = ["percentile", "median", "median3"]
 
 
 def percentile(a: np.ndarray, q):
@@ -71,9 +71,3 @@ def median3(x: np.ndarray) -> np.ndarray:
     nxt = np.concatenate((x[1:], x[-1:]))
     return np.maximum(np.minimum(prv, x), np.minimum(np.maximum(prv, x), nxt))
 
-
-def lstsq(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.linalg.lstsq(a, b, rcond=None)[0]``: the (n,) least-squares solution of a real (m, n)
-    ``a`` and (m,) ``b``. (Calling numpy's private least-squares gufunc directly saved 13 us a call
-    on numpy 1.26 but is not there on numpy 2, which Blender 5.3 bundles: not worth it.)"""
-    return np.linalg.lstsq(a, b, rcond=None)[0]

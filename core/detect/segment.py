@@ -22,7 +22,7 @@ import numpy as np
 
 from ..vecmath import cross, row_norms
 from .config import DetectConfig
-from .grid import WorkGrid
+from .grid import WorkGrid, flat_pixels_of
 from .robust import median, percentile
 
 __all__ = ["FloorPlane", "Segmentation", "surface_normals", "estimate_floor", "segment_person"]
@@ -236,8 +236,8 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
                 floor = FloorPlane(up, float(0.8 * floor_prior.offset_m + 0.2 * d_new), area)
                 hgt = P @ up.astype(np.float32) + np.float32(floor.offset_m)
         mid = valid & (hgt >= cfg.floor_band_m) & (hgt < cfg.floor_normal_band_m)
-        mi = np.flatnonzero(mid)
-        nrm, nok_m = normals_at(P, valid, mi // w, mi % w, step)
+        mi, mv, mu_ = flat_pixels_of(mid)
+        nrm, nok_m = normals_at(P, valid, mv, mu_, step)
         flat = nok_m & (nrm @ floor.up_cam > cos_a)  # Eq. 3.9
         floor_mask = valid & (hgt < cfg.floor_band_m)
         floor_mask.ravel()[mi[flat]] = True

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -125,11 +126,6 @@ def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3
     if weights3d is None:
         wt = None  # pixel steps: column k's edge is _NB8_LEN[k] (the table reads the same backwards)
         np.less(fwd, n, out=ok_f)
-        if labels is not None:
-            lab_x = np.empty(n1, labels.dtype)
-            lab_x[:n] = labels
-            lab_x[n] = 0  # any value: the sentinel is excluded by fwd < n
-            ok_f &= np.take(lab_x, fwd, mode="clip") == labels[None, :]
     else:
         p = np.empty((3, n1))
         p[:, :n] = weights3d.T
@@ -149,12 +145,12 @@ def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3
                 sq += dk
         np.sqrt(sq, out=sq)
         np.less_equal(sq, max_step_m, out=ok_f)
-        if labels is not None:
-            lab_x = np.empty(n1, labels.dtype)
-            lab_x[:n] = labels
-            lab_x[n] = 0  # any value: the sentinel's NaN length excludes it already
-            ok_f &= np.take(lab_x, fwd, mode="clip") == labels[None, :]
         np.maximum(sq, 1e-6, out=sq)
+    if labels is not None:
+        lab_x = np.empty(n1, labels.dtype)
+        lab_x[:n] = labels
+        lab_x[n] = 0  # any value: the sentinel is excluded already (fwd < n, or its NaN length)
+        ok_f &= np.take(lab_x, fwd, mode="clip") == labels[None, :]
     mirror = nb[:4, :n] + _BACK_ROW[:, None] * n1  # flat index of the neighbour's forward entry
     np.take(ok, mirror, out=ok[:4, :n], mode="clip")
     okr = np.ascontiguousarray(ok[:, :n].T)  # node-major (n, 8): the CSR rows
@@ -226,10 +222,7 @@ class SkeletonGraph:
 
     def path_to_start(self, node: int) -> np.ndarray:
         """Node indices from ``node`` back to the start (inclusive)."""
-        pred = self.__dict__.get("_pred_list")
-        if pred is None:  # a Python list walks much faster than numpy scalars
-            pred = self.pred.tolist()
-            object.__setattr__(self, "_pred_list", pred)
+        pred = self._pred_list
         out = [node]
         p = pred[node]
         guard = self.vs.size + 1
@@ -239,13 +232,19 @@ class SkeletonGraph:
             guard -= 1
         return np.array(out, dtype=np.int64)
 
+    @cached_property
+    def _pred_list(self) -> list:
+        """The predecessors as a Python list (walks much faster than numpy scalars)."""
+        return self.pred.tolist()
+
+    @cached_property
+    def _uv(self) -> np.ndarray:
+        """Every node's (u, v), float (n, 2)."""
+        return np.stack((self.us, self.vs), axis=-1).astype(np.float64)
+
     def uv(self, nodes: np.ndarray) -> np.ndarray:
         """(len(nodes), 2) float (u, v) of the nodes."""
-        uv = self.__dict__.get("_uv")
-        if uv is None:  # every node's (u, v) once
-            uv = np.stack((self.us, self.vs), axis=-1).astype(np.float64)
-            object.__setattr__(self, "_uv", uv)
-        return uv.take(nodes, axis=0)
+        return self._uv.take(nodes, axis=0)
 
 
 @dataclass(frozen=True, eq=False)

@@ -30,9 +30,9 @@ from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
 from .export import SOURCE_CONFIDENCE, KeypointHistory, evidence_factor
 from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth
-from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_distance, depth_histogram, depth_slices,
+from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_distances, depth_histogram, depth_slices,
                     fit_limbs, front_depth_slope, label_limbs, trunk_depth_model)
-from .robust import lstsq, median, percentile
+from .robust import median, percentile
 from .segment import FloorPlane, Segmentation, segment_person
 from .skeleton import SkeletonAnalysis, analyse_skeleton
 from .template import HNTTemplate, fit_template
@@ -389,7 +389,8 @@ class KeypointDetector:
         aw = tp.waist_axis
         crotch = tp.waist - aw * (body.waist_to_hip_m + 0.7 * body.thigh_r_m) * s
         vv, uu = _open_grid(mask.shape)  # (h, 1), (1, w): broadcast below
-        below = ((uu - crotch[0]) * aw[0] + (vv - crotch[1]) * aw[1]) < 0
+        under = -((uu - crotch[0]) * aw[0] + (vv - crotch[1]) * aw[1])  # grid px below the crotch line
+        below = under > 0
         groups = {"arms": cand & (~below | front)}
         if not cfg.upper_only:
             groups["legs"] = cand & below & ~front
@@ -413,7 +414,7 @@ class KeypointDetector:
         below_sh = -((uu - tp.shoulder_mid[0]) * ax[0] + (vv - tp.shoulder_mid[1]) * ax[1]) > 0.15 * s
         slope = front_depth_slope(z, front & below_sh, f * tp.side)
         if "legs" in groups:
-            hands = self._hands_below_crotch(groups["legs"], preds, crotch, aw, lat_hip, body, s, uu, vv)
+            hands = self._hands_below_crotch(groups["legs"], preds, under, lat_hip, body, s)
             if hands is not None:
                 groups["legs"] = groups["legs"] & ~hands
                 groups["arms"] = groups["arms"] | hands
@@ -657,37 +658,33 @@ class KeypointDetector:
         return out
 
     @staticmethod
-    def _hands_below_crotch(legs: np.ndarray, preds: dict, crotch: np.ndarray, aw: np.ndarray, lat_hip: np.ndarray,
-                            body: BodyCalibration, s: float, uu: np.ndarray, vv: np.ndarray) -> np.ndarray | None:
+    def _hands_below_crotch(legs: np.ndarray, preds: dict, under: np.ndarray, lat_hip: np.ndarray,
+                            body: BodyCalibration, s: float) -> np.ndarray | None:
         """Pixels of the legs' group (``legs``, (h, w) bool) that are a hanging hand: the thesis's
         upper / lower body split at the crotch line (Sec. 3.2.6) gives the legs everything below
         it, but hands hanging at the sides reach a hand's length below it, beside the thighs (on the
         simulated walk 53 of the 83 missed wrists were labelled as a leg). A pixel is a hand's when
         it lies beyond half the calibrated pelvis width (+ ``_HAND_ZONE_LAT_M``) from the hip
         midline (``lat_hip``, grid px), at most a hand's length (+ ``_HAND_ZONE_BELOW_M``) below the
-        crotch line (through ``crotch`` across the waist axis ``aw``), clear of both legs' predicted
+        crotch line (``under``: grid px below it, (h, w) or broadcasting), clear of both legs' predicted
         capsules by ``_HAND_ZONE_CLEAR_M`` and nearer an arm's predicted capsule than a leg's; only
         while both legs are tracked (an untracked leg's neutral capsule says nothing of where a
         raised thigh is). None when there is no such pixel."""
         if not all(preds.get(k) is not None and preds[k].tracked for k in _LEGS):
             return None
-        below = -((uu - crotch[0]) * aw[0] + (vv - crotch[1]) * aw[1])
         zone = legs & (np.abs(lat_hip) > (0.5 * body.pelvis_width_m + _HAND_ZONE_LAT_M) * s) \
-            & (below < (body.hand_m + _HAND_ZONE_BELOW_M) * s)
-        zv, zu = np.nonzero(zone)
+            & (under < (body.hand_m + _HAND_ZONE_BELOW_M) * s)
+        zv, zu = pixels_of(zone)
         if zv.size == 0:
             return None
-        fu, fv = zu.astype(np.float64), zv.astype(np.float64)
+        have = [k for k in LIMBS if preds.get(k) is not None]
+        dists = capsule_distances(zu.astype(np.float64), zv.astype(np.float64),
+                                  [(preds[k].chain_uv, preds[k].radii_px) for k in have])
         d_leg = np.full(zv.size, np.inf)
         d_arm = np.full(zv.size, np.inf)
-        for k in LIMBS:
-            pr = preds.get(k)
-            if pr is not None:
-                d = capsule_distance(fu, fv, pr.chain_uv, pr.radii_px)
-                if k in _LEGS:
-                    np.minimum(d_leg, d, out=d_leg)
-                else:
-                    np.minimum(d_arm, d, out=d_arm)
+        for k, d in zip(have, dists):
+            acc = d_leg if k in _LEGS else d_arm
+            np.minimum(acc, d, out=acc)
         keep = (d_leg > _HAND_ZONE_CLEAR_M * s) & (d_arm < d_leg)
         if not keep.any():
             return None
@@ -724,7 +721,7 @@ class KeypointDetector:
         A[:, 1] = rows
         keep = np.ones(rows.size, bool)
         for _ in range(2):
-            coef = lstsq(A[keep], zr[keep])  # = np.linalg.lstsq(..., rcond=None)[0]
+            coef = np.linalg.lstsq(A[keep], zr[keep], rcond=None)[0]
             r = zr - A @ coef
             keep = np.abs(r) < max(0.03, 2.5 * 1.4826 * median(np.abs(r)))
             if np.count_nonzero(keep) < 4:
