@@ -194,3 +194,87 @@ def test_hands_below_the_crotch_line_go_to_the_arms():
     preds_spread = dict(preds, left_leg=_pred([(34, 30), (42, 40), (50, 50), (51, 51)], 3))
     got = KeypointDetector._hands_below_crotch(spread, preds_spread, under, lat_hip, body, S)
     assert got is None or not (got & spread).any()
+
+
+# -- elbows placed by inverse kinematics ----------------------------------------------------------
+def test_ik_elbow_off_the_medial_line_stays_unreliable():
+    # an arm whose upper arm is hidden: only the forearm (u 15-29 at v = 25) and the hand are seen.
+    # The wrist comes from the finger tips, the elbow from the two lengths on the circle about the
+    # shoulder-wrist line; it lands at the seen line's first vertex, which is no bend: a guess
+    from depth_mocap.core.detect.limbs import fit_limbs
+
+    shape = (60, 60)
+    fore = _bar(shape, (10, 25), (29, 25), 2.2)[0] & (np.arange(60)[None, :] > 14)
+    z = np.where(fore, Z0 - 0.2, 0.0)
+    root = (np.array([10.0, 10.0]), np.array([0.2, 0.2, Z0 - 0.17]))
+    fit = fit_limbs({"left_arm": fore}, _points(z), {"left_arm": root}, {"left_arm": (0.3, 0.3)},
+                    {"left_arm": (0.04, 0.035)}, PX_M, 0.12, {"left_arm": 0.08}, None)["left_arm"]
+    assert "mid by IK" in fit.notes and fit.found[1]
+    assert not fit.reliable[1]
+
+
+def test_ik_elbow_on_the_medial_line_is_reported():
+    # the first second of a clip, the T-pose before the body is calibrated: with the guessed
+    # lengths the elbow by length and the wrist from the finger tips disagree, and the elbow on
+    # the two lengths' circle is placed where the straight arm's medial line runs through it
+    from depth_mocap.core.detect.limbs import LIMB_KEYPOINTS
+    from depth_mocap.core.sim import BodyShape, SimulationConfig, simulate_in_memory
+    from depth_mocap.core.sim import scenarios as S
+
+    clip, res = simulate_in_memory(S.cmu_window("02_05", 210, 240), SimulationConfig(
+        camera="sr3000", fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5,
+        subject=BodyShape.from_height(1.92, 1.3), noise=True, seed=7))
+    det = KeypointDetector(res.intrinsics)
+    errors = []
+    for i in range(len(clip)):
+        fk = det.process(clip.depth_m(i), float(clip.timestamps_s[i]), i)
+        for limb in ("left_arm", "right_arm"):
+            fit = det._last["fits"].get(limb)
+            jm = LIMB_KEYPOINTS[limb][1]
+            if fit is not None and "mid by IK" in fit.notes and fit.reliable[1] and res.keypoints_visible[i, jm]:
+                assert fk.visible[jm]
+                errors.append(float(np.linalg.norm(fk.points_cam_m[jm] - res.keypoints_cam_m[i, jm])))
+    errors = np.array(errors)
+    print(f"\nelbows by inverse kinematics on the medial line: {errors.size}, error median "
+          f"{100 * np.median(errors):.1f} cm, max {100 * errors.max():.1f} cm")
+    assert errors.size >= 5  # measured 9
+    assert np.median(errors) < 0.07 and errors.max() < 0.10  # measured 4.9 / 8.0 cm
+
+
+# -- where an arm's geodesic starts ---------------------------------------------------------------
+def _folded_arm():
+    """A fist raised to the shoulder: the upper arm hangs from v = 16 (its top hidden by the trunk)
+    to the elbow at (20, 28) at the shoulder's depth; the forearm comes back up, 25 cm towards the
+    camera, to the fist at (24, 10), which is nearer the shoulder (20, 10) in the image than the
+    upper arm's top. Returns (mask, points, root (uv, camera))."""
+    shape = (50, 50)
+    up, _ = _bar(shape, (20, 16), (20, 28), 2.0)
+    fore, t = _bar(shape, (20, 28), (24, 10), 2.0)
+    z = np.zeros(shape)
+    z[up] = Z0 - 0.02
+    z_fore = Z0 - 0.02 - 0.25 * t
+    z[fore] = np.where(up[fore], np.minimum(z[fore], z_fore[fore]), z_fore[fore])
+    return up | fore, _points(z), (np.array([20.0, 10.0]), np.array([20 * PX_M, 10 * PX_M, Z0]))
+
+
+def _fit_folded(mask, P, root):
+    from depth_mocap.core.detect.limbs import fit_limbs
+
+    return fit_limbs({"left_arm": mask}, P, {"left_arm": root}, {"left_arm": (0.36, 0.40)},
+                     {"left_arm": (0.04, 0.035)}, PX_M, 0.12, {"left_arm": 0.08}, None)["left_arm"]
+
+
+def test_folded_arm_starts_at_the_shoulder_in_3d(monkeypatch):
+    import depth_mocap.core.detect.limbs as limbs
+
+    mask, P, root = _folded_arm()
+    elbow = np.array([20 * PX_M, 28 * PX_M, Z0])
+    fit = _fit_folded(mask, P, root)
+    assert np.linalg.norm(fit.polyline[0] - root[1]) < 0.2     # the line starts at the upper arm
+    assert fit.found[1] and np.linalg.norm(fit.joints[1] - elbow) < 0.08   # measured 6.3 cm
+    assert fit.joints[2][2] < Z0 - 0.15                         # the wrist by the fist, in front
+    # started where the image puts the shoulder, at the fist, the line runs the arm backwards
+    monkeypatch.setattr(limbs, "SOURCES_3D", ())
+    back = _fit_folded(mask, P, root)
+    assert np.linalg.norm(back.polyline[0] - root[1]) > 0.2
+    assert np.linalg.norm(back.joints[1] - elbow) > 0.2

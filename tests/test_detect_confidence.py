@@ -123,8 +123,11 @@ def _ranks(clip_dir):
 
 def test_sample_clip_confidence_ranks_errors_better():
     r = _ranks(SAMPLE)
-    # measured: arms -0.713 -> -0.766, legs -0.526 -> -0.552
-    assert r["arms"][0] < r["arms"][1] - 0.03
+    # measured: arms -0.734 -> -0.764, legs -0.490 -> -0.506 (before the session-7 detector changes
+    # -0.713 -> -0.766 and -0.526 -> -0.552: the source alone ranks the arms better now that fewer
+    # bad arm points are reported, and evidence adds less on top)
+    assert r["arms"][0] < r["arms"][1] - 0.02
+    assert r["arms"][0] < -0.74
     assert r["legs"][0] < r["legs"][1] - 0.01
 
 
@@ -132,5 +135,8 @@ def test_sample_clip_confidence_ranks_errors_better():
 def test_arms_crossing_confidence_ranks_errors_better(tmp_path):
     S.write_scenario(S.build_scenario("arms_crossing_in_front"), tmp_path / "clip")
     r = _ranks(tmp_path / "clip")
-    # measured: arms -0.411 -> -0.501 (legs -0.478 -> -0.486)
-    assert r["arms"][0] < r["arms"][1] - 0.06
+    # measured: arms -0.547 -> -0.591 (legs -0.498 -> -0.509). Before the session-7 detector
+    # changes -0.411 -> -0.501: fewer bad arm points are reported now, so the source alone ranks
+    # better and evidence adds less
+    assert r["arms"][0] < r["arms"][1] - 0.03
+    assert r["arms"][0] < -0.56

@@ -153,11 +153,41 @@ def _limb_sources_image(limb_mask, P, root_uv, has_depth):
     return src
 
 
+def _limb_sources_image_3d(limb_mask, P, root_cam, grid_px_m, has_depth, image_src):
+    """The arms' start pixels on the full (h, w) images: those nearest to the root joint in 3D when
+    the image start ``image_src`` ((h, w) bool or None) lies SOURCE_SWITCH_M farther from it."""
+    from depth_mocap.core.detect.limbs import SOURCE_MIN_PX, SOURCE_SWITCH_M
+    from depth_mocap.core.detect.robust import median
+    from depth_mocap.core.vecmath import row_norms
+
+    vs, us = np.nonzero(limb_mask & has_depth)
+    if vs.size < 4:
+        return image_src
+    pts = P[vs, us].astype(np.float64)
+    dd = row_norms(pts - root_cam[None, :])
+    near_root = dd <= np.partition(dd, int(0.15 * (dd.size - 1)))[int(0.15 * (dd.size - 1))] + grid_px_m
+    z_ref = float(median(pts[near_root, 2]))
+    okz = np.abs(pts[:, 2] - z_ref) < 0.15
+    if not okz.any():
+        return image_src
+    lim = float(dd[okz].min()) + 1.5 * grid_px_m
+    if okz.sum() >= SOURCE_MIN_PX:
+        lim = max(lim, float(np.sort(dd[okz])[SOURCE_MIN_PX - 1]))
+    close = okz & (dd <= lim)
+    if image_src is not None:
+        d_img = float(median(row_norms(P[image_src].astype(np.float64) - root_cam[None, :])))
+        if d_img <= float(dd[close].min()) + SOURCE_SWITCH_M:
+            return image_src
+    src = np.zeros(limb_mask.shape, bool)
+    src[vs[close], us[close]] = True
+    return src
+
+
 def _fit_limbs_one_at_a_time(masks, P, roots, lengths, radii, grid_px_m, depth_jump_m, end_lengths, barrier):
     """fit_limbs as it was: each limb's start pixels from full-crop images (a nonzero per limb), the
     geodesic distance by geodesic_distance on the label image, and the geodesic bins of each limb
     computed in its own fit."""
-    from depth_mocap.core.detect.limbs import fit_limb_geodesic
+    from depth_mocap.core.detect.limbs import SOURCES_3D, fit_limb_geodesic
     from depth_mocap.core.detect.skeleton import geodesic_distance
 
     limb_sources = _limb_sources_image
@@ -168,6 +198,8 @@ def _fit_limbs_one_at_a_time(masks, P, roots, lengths, radii, grid_px_m, depth_j
     has_depth = P[..., 2] > 0
     for i, k in enumerate(names):
         sk = limb_sources(masks[k], P, roots[k][0], has_depth)
+        if k in SOURCES_3D:
+            sk = _limb_sources_image_3d(masks[k], P, roots[k][1], grid_px_m, has_depth, sk)
         if sk is None:
             continue
         lab[masks[k] & has_depth] = i + 1
@@ -494,7 +526,7 @@ def _trunk_depth_model_stack(z, region, origin, side, px_per_m):
         coef[3] = min(max(coef[3], 0.0), 0.25 / max(px_per_m, 1e-6) ** 2 * 4)
         r = zz - A @ coef
         mad = 1.4826 * median(np.abs(r[keep])) + 0.01
-        keep = (r > -2.5 * mad) & (r < 3.0 * mad)
+        keep = (r > -mad) & (r < 3.0 * mad)
     r = zz - A @ coef
     rms = float(np.sqrt(np.mean(r[keep] ** 2))) if np.any(keep) else float("nan")
     return coef, rms, int(np.count_nonzero(keep))

@@ -346,3 +346,43 @@ def test_resolution_independence(tpose_sim):
         results.append(err)
     for err in results:
         assert np.median(err) < 0.06
+
+
+
+# -- trunk depth model ----------------------------------------------------------------------------
+def test_trunk_surface_stays_on_the_trunk_behind_the_arms():
+    """The trunk's front surface (limbs.trunk_depth_model) against the simulator's true trunk
+    pixels, on a clip where a broad subject's arms and hands cover much of the trunk (swordplay):
+    the arms in front must not pull the surface towards the camera, or depth slicing misses the
+    forearms lying on it and the shoulders', waist's and hips' depths follow the arms."""
+    from depth_mocap.core.sim import BodyShape
+    from depth_mocap.core.sim import scenarios as S
+
+    frames, res = collect(simulate(S.cmu_window("02_07", 180, 300), SimulationConfig(
+        camera="kinect_v1", scale=0.5, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5,
+        subject=BodyShape.from_height(1.92, 1.3), noise=True, seed=7)))
+    det = KeypointDetector(res.intrinsics)
+    trunk_ids = [BODY_PART_NAMES.index(n) for n in ("chest", "abdomen", "pelvis")]
+    bias = []
+    for f in frames:
+        det.process(f.depth_m, f.time_s, f.index)
+        last = det._last
+        if last is None or "trunk" not in last:
+            continue
+        grid, (u0, v0), mask = last["grid"], last["off"].astype(int), last["mask"]
+        h, w = mask.shape
+        vv, uu = np.mgrid[0:h, 0:w]
+        k, (ox, oy) = grid.k, grid.origin  # grid pixel -> the full image pixel at its centre
+        fv, fu = oy + (vv + v0) * k + (k - 1) // 2, ox + (uu + u0) * k + (k - 1) // 2
+        on_trunk = mask & np.isin(f.label[fv, fu], trunk_ids) & (f.depth_clean_m[fv, fu] > 0)
+        if on_trunk.sum() < 10:
+            continue
+        model = last["trunk"]
+        r = model.depth(uu[on_trunk].astype(float), vv[on_trunk].astype(float)) - f.depth_clean_m[fv, fu][on_trunk]
+        bias.append(float(np.median(r)))  # metres; < 0: the surface in front of the true trunk
+    bias = np.abs(np.array(bias))
+    print(f"\ntrunk surface bias on {bias.size} frames: p90 {100 * np.percentile(bias, 90):.1f} cm, "
+          f"max {100 * bias.max():.1f} cm")
+    assert bias.size >= 50
+    # measured 1.7 / 2.7 cm (the symmetric outlier cut before: 3.9 / 6.8 cm)
+    assert np.percentile(bias, 90) < 0.025 and bias.max() < 0.035

@@ -2,8 +2,9 @@
 plain ICP, LP-ICP and the Bayesian fusion: the depth stream breaks down for 3 s (a burst of
 corrupt frames: every pixel invalid) while the subject keeps moving, so when it comes back the
 subject's pose is far from the last one tracked. Plain ICP restarts from that stale pose and stays
-in a wrong local minimum; the fusion's key-point IK hypotheses (Table 6.2) re-acquire the subject
-within a few frames (figures printed with ``pytest -s``)."""
+in a wrong local minimum for over a second (with earlier detectors for good); the fusion's
+key-point IK hypotheses (Table 6.2) re-acquire the subject within a few frames (figures printed
+with ``pytest -s``)."""
 from __future__ import annotations
 
 import numpy as np
@@ -49,7 +50,7 @@ def _run(frames, res, method):
     return med
 
 
-def test_fused_recovers_after_a_burst_of_corrupt_frames_where_icp_and_lpicp_do_not(swordplay_with_burst):
+def test_fused_recovers_after_a_burst_of_corrupt_frames_sooner_than_icp_and_lpicp(swordplay_with_burst):
     frames, res = swordplay_with_burst
     a, b = BURST
     out = {m: _run(frames, res, m) for m in ("icp", "lpicp", "fused")}
@@ -66,13 +67,20 @@ def test_fused_recovers_after_a_burst_of_corrupt_frames_where_icp_and_lpicp_do_n
     # Re-measured in session 4 (girth from the chest width, highspy): before the burst 1.3 / 1.6 /
     # 1.5 cm; ICP last 20 frames 68 cm; LP-ICP lost (21.7 cm); fused under 5 cm from the 3rd frame
     # on, last 20 frames 2.3 cm
+    # Session 7 (one-sided outlier cut of the detector's trunk surface, 14 Dec): before the burst
+    # 1.3 / 1.5 / 1.4 cm; plain ICP, whose first pose and trunk key-points come from the detector,
+    # now finds the subject again, but only 42 frames after the burst (39 of the 80 frames over
+    # 10 cm); LP-ICP lost (last 20 frames 14.6 cm, 63 frames over 10 cm); fused under 5 cm from the
+    # 3rd frame on, 1 frame over 10 cm, last 20 frames 2.1 cm
     for m in ("icp", "lpicp", "fused"):
         assert np.nanmedian(out[m][:a]) < 0.04, f"{m} does not even track before the burst"
     fused = out["fused"][b:]
-    # plain ICP stays lost (the test bites); LP-ICP, whose labeling also takes the detected limbs,
-    # comes back after 2-3 s with one detector version and not with another: reported, not asserted
-    assert np.nanmedian(out["icp"][-20:]) > max(0.08, 3 * np.nanmedian(fused[-20:])), "plain ICP recovered"
-    assert not np.any(out["icp"][b:] < 0.05)
+    # plain ICP does not find the subject again within the 10 frames fused needs at most, and it
+    # is off by over 10 cm in far more frames (the test bites); LP-ICP, whose labeling also takes
+    # the detected limbs, comes back after 2-3 s with one detector version and not with another:
+    # reported, not asserted
+    assert not np.any(out["icp"][b:b + 10] < 0.05), "plain ICP recovered as fast as fused"
+    assert np.sum(out["icp"][b:] > 0.10) >= 4 * max(1, int(np.sum(fused > 0.10)))
     assert np.nanmedian(fused[-20:]) < 0.05
     assert np.flatnonzero(fused < 0.05)[0] <= 10             # back on track within 10 frames
     assert np.nanmedian(fused[10:]) < 0.05

@@ -98,7 +98,10 @@ def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, sid
         coef[3] = min(max(coef[3], 0.0), 0.25 / max(px_per_m, 1e-6) ** 2 * 4)
         r = zz - A @ coef
         mad = 1.4826 * median(np.abs(r[keep])) + 0.01
-        keep = (r > -2.5 * mad) & (r < 3.0 * mad)  # arms in front (negative residual) drop out
+        # arms in front (negative residual) drop out. Occluders only ever lie in front of the
+        # trunk, so the cut is one-sided: one robust sigma in front, three behind. A symmetric
+        # cut keeps arms covering much of the trunk, which pull the surface towards the camera
+        keep = (r > -mad) & (r < 3.0 * mad)
     r = zz - A @ coef
     if keep.any():
         rk = r[keep]
@@ -454,10 +457,11 @@ class LimbFit:
     found: (3,) bool which joints were observed; polyline: (n, 3) medial axis points;
     polyline_uv: (n, 2) their grid-crop pixels; reach_m: 3D distance from the root to the tip;
     n_px: labelled pixels used; coverage: length of the medial line over the two segments' (<= 1);
-    reliable: (3,) bool, joints found by the lengths along a medial line that reaches them (the
-    others, placed at the tip, extrapolated or by inverse kinematics, are kept for tracking but
-    not reported as observed: measured on simulated clips they are wrong by over 15 cm in 40-100 %
-    of the frames).
+    reliable: (3,) bool, joints found by the lengths along a medial line that reaches them, and an
+    elbow placed by inverse kinematics where the medial line bends at it (:data:`IK_SEEN_M`)
+    (the others, placed at the tip, extrapolated or by inverse kinematics off the line, are kept
+    for tracking but not reported as observed: measured on simulated clips they are wrong by over
+    15 cm in 40-100 % of the frames).
     """
 
     joints: np.ndarray
@@ -555,13 +559,65 @@ def _source_index(us: np.ndarray, vs: np.ndarray, zl: np.ndarray, root_uv: np.nd
     return np.flatnonzero(okz & (dd <= (math.sqrt(dmin) + 1.5) ** 2))
 
 
+#: the limbs whose geodesic may start at the pixels nearest to the root joint in 3D rather than in
+#: the image: a fist raised to the shoulder lies next to the shoulder in the image, and a medial
+#: line started there runs the arm backwards. The 3D start is taken when the image start lies
+#: SOURCE_SWITCH_M farther from the root in 3D than the limb's nearest pixel does. Only then: always
+#: starting in 3D cost the arm coming back from behind the back 10 points of its elbows and wrists
+#: found, and the upper-body mode 1 cm of wrist error on the sample clip. Legs keep the image start:
+#: the hip's depth is only the trunk model's, and on the accuracy matrix a 3D start gave 1.9 % more
+#: ankles, 15.8 cm off in the median
+SOURCES_3D = ("left_arm", "right_arm")
+SOURCE_SWITCH_M = 0.15
+#: the 3D start takes at least this many pixels (one stray pixel nearest to the root would start a
+#: geodesic that reaches nothing)
+SOURCE_MIN_PX = 10
+
+
+def _source_index_3d(pts: np.ndarray, root_cam: np.ndarray, grid_px_m: float) -> np.ndarray | None:
+    """:func:`_source_index` by 3D distance: the indices (ascending) of a limb's start pixels among
+    its points ``pts`` ((n, 3) camera metres, raster order) whose depth agrees (15 cm) with the
+    median depth of the 15 % of the limb nearest to the root joint ``root_cam`` (3,): those within
+    1.5 grid pixels (``grid_px_m``) of the nearest one to the root, and at least the
+    :data:`SOURCE_MIN_PX` nearest. None below 4 points."""
+    if pts.shape[0] < 4:
+        return None
+    dd = row_norms(pts - root_cam[None, :])
+    kth = int(0.15 * (dd.size - 1))
+    near_root = dd <= np.partition(dd, kth)[kth] + grid_px_m
+    z_ref = float(median(pts[near_root, 2]))
+    okz = np.abs(pts[:, 2] - z_ref) < 0.15
+    if not okz.any():
+        return None
+    dz = dd[okz]
+    lim = float(dz.min()) + 1.5 * grid_px_m
+    if dz.size >= SOURCE_MIN_PX:
+        lim = max(lim, float(np.partition(dz, SOURCE_MIN_PX - 1)[SOURCE_MIN_PX - 1]))
+    return np.flatnonzero(okz & (dd <= lim))
+
+
+def _start_in_3d(close: np.ndarray | None, pts: np.ndarray, root_cam: np.ndarray, grid_px_m: float
+                 ) -> np.ndarray | None:
+    """A limb's start pixels (indices into its points ``pts`` (n, 3)): the image start ``close``
+    (:func:`_source_index`, or None), or the 3D start (:func:`_source_index_3d`) when there is no
+    image start or it lies :data:`SOURCE_SWITCH_M` farther from ``root_cam`` than the 3D one."""
+    c3 = _source_index_3d(pts, root_cam, grid_px_m)
+    if c3 is None or close is None:
+        return close if c3 is None else c3
+    d_img = float(median(row_norms(pts[close] - root_cam[None, :])))
+    d_3d = float(row_norms(pts[c3] - root_cam[None, :]).min())
+    return c3 if d_img > d_3d + SOURCE_SWITCH_M else close
+
+
 def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths: dict, radii: dict,
               grid_px_m: float, depth_jump_m: float, end_lengths: dict | None = None,
               barrier: np.ndarray | None = None) -> dict[str, "LimbFit | None"]:
     """:func:`fit_limb_geodesic` for several limbs with one geodesic-distance computation (disjoint
     masks): masks, roots ((uv, cam) per limb), lengths, radii and end_lengths are keyed by limb.
     barrier: (h, w) bool pixels where a limb region is cut off (the trunk template): a medial line
-    ending next to it ends there, not at the finger tips."""
+    ending next to it ends there, not at the finger tips. The geodesic starts at each limb's pixels
+    nearest to its root in the image, or in 3D for the limbs of :data:`SOURCES_3D` when the image's
+    are far from the root in 3D (:func:`_start_in_3d`)."""
     names = [k for k in masks if masks[k].any() and np.isfinite(roots[k][1]).all()]
     out: dict = {k: None for k in masks}
     if not names:
@@ -579,6 +635,8 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     for i, k in enumerate(names):
         mine = np.flatnonzero(lv_all == i + 1)
         close = _source_index(us[mine], vs[mine], pts[mine, 2], roots[k][0])
+        if k in SOURCES_3D:
+            close = _start_in_3d(close, pts[mine], roots[k][1], grid_px_m)
         if close is None:
             dropped.append(i + 1)
         else:
@@ -616,6 +674,28 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
         out[k] = fit_limb_geodesic(fv[mine], fu[mine], fg[mine], P, roots[k][1], lengths[k], radii[k], grid_px_m,
                                    None if end_lengths is None else end_lengths.get(k), barrier, _bins=bk)
     return out
+
+
+#: an elbow placed by inverse kinematics within IK_SEEN_M of the limb's medial line is where the
+#: line bends, seen, not guessed, when the line starts within IK_SEEN_SPAN of the upper arm's
+#: length from the root and runs on for IK_SEEN_SPAN of each segment's length before and after
+#: the elbow (not the line's first vertex, where a hidden upper arm would join, nor a forearm
+#: in front of the shoulder pointing back at it)
+IK_SEEN_M, IK_SEEN_SPAN = 0.03, 0.3
+
+
+def _polyline_locate(poly: np.ndarray, p: np.ndarray) -> tuple[float, float, float]:
+    """The point of the polyline ``poly`` (n, 3), n >= 2, nearest to ``p`` (3,): (its distance from
+    ``p``, its arc length from ``poly[0]``, the polyline's whole length), metres."""
+    a = poly[:-1]
+    d = poly[1:] - a
+    seg = row_norms(d)
+    t = np.einsum("ij,ij->i", p[None, :] - a, d) / np.maximum(seg * seg, 1e-18)
+    np.clip(t, 0.0, 1.0, out=t)
+    dist = row_norms(a + t[:, None] * d - p[None, :])
+    k = int(np.argmin(dist))
+    before = float(np.add.reduce(seg[:k])) + float(t[k] * seg[k])
+    return float(dist[k]), before, float(np.add.reduce(seg))
 
 
 #: the 36 candidate angles of the elbow circle in :func:`_elbow_ik`, and the reference axes
@@ -855,7 +935,13 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     if "mid at tip" in notes_checked:
         reliable[1:] = False
     if "mid by IK" in notes:
-        reliable[1] = False
+        # an elbow on the circle of the two lengths that the medial line passes through is seen
+        # there (the line bends at it); elsewhere the circle's point is a guess
+        dist, before, total = _polyline_locate(poly, E)
+        lead = _vnorm(poly[0] - root_cam)  # the line should start at the root
+        if dist > IK_SEEN_M or lead > IK_SEEN_SPAN * l1 or before < IK_SEEN_SPAN * l1 \
+                or total - before < IK_SEEN_SPAN * l2:
+            reliable[1] = False
         if "end from tip" in notes and reach < l1 + 0.8 * l2:
             reliable[2] = False
     if "end extrapolated" in notes_checked:

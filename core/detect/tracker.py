@@ -536,7 +536,7 @@ class KeypointDetector:
                 out[j] = np.nan
         timing["export"] = time.perf_counter() - t3
         self._last = {"grid": grid, "seg": seg, "off": off, "mask": mask, "template": tp, "parts": parts,
-                      "analysis": ana, "labels": labels, "front": front, "fits": fits, "points": out,
+                      "analysis": ana, "trunk": model, "labels": labels, "front": front, "fits": fits, "points": out,
                       "visible": vis, "sources": tuple(sources), "config": configuration}
         diag = {"config": configuration, "timing_s": timing, "template_logp": round(float(tp.logp), 3),
                 "template_accepted": bool(tp.accepted), "grid_factor": int(grid.k),
