@@ -71,12 +71,18 @@ BOUNDS: dict[str, float] = {
                                                   # 53.7 % since the hands below the crotch (14 Dec)
     "hands_over_head_touching.median": TARGET_MEDIAN_M,  # measured 3.63 cm
     "hands_over_head_touching.rate": 0.87,        # measured 90.6 %
-    "hands_over_head_touching.focus": 0.11,       # measured 14.8 % of elbows / wrists over the head
+    "hands_over_head_touching.focus": 0.08,       # measured 14.8 % of elbows / wrists over the head;
+                                                  # 11.5 % (7 of 61, those found 15 cm off in the
+                                                  # median, 10 cm before) since the template's
+                                                  # constant-velocity prediction (14 Dec), which
+                                                  # fixed the jumps of the Kinect v2 clip
     "second_person_behind.median": TARGET_MEDIAN_M,  # measured 3.22 cm
     "second_person_behind.rate": 0.91,            # measured 94.0 %
     "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.50 cm
     "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %
-    "starts_mid_motion.median": 9.5 * CM,         # measured 8.94 cm; 9.41 cm since the head-top stature
+    "starts_mid_motion.median": 6.4 * CM,         # measured 8.94 cm; 9.41 cm since the head-top stature;
+                                                  # 5.9 cm since the one-sided trunk surface and the
+                                                  # template's velocity prediction (14 Dec)
     "starts_mid_motion.rate": 0.83,               # measured 86.6 %; 85.9 % since then (crouched throughout);
                                                   # 87.0 % since the hands below the crotch (14 Dec)
     # accuracy matrix: the worst case over its 12 clips

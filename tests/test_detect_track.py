@@ -198,6 +198,12 @@ def test_azure_with_walls_and_clutter(azure_clip):
 def test_kinect_v2_bvh_motion(kinect_v2_clip):
     _, stats, overall = _evaluate(kinect_v2_clip)
     _check(stats, overall, BOUNDS["kinect_v2"])
+    # CMU 01_01 jumps twice here: the trunk template must follow the body up (its position is
+    # predicted at constant velocity in fast motion). It stayed behind before, with the head,
+    # waist and shoulders 15-40 cm off for 25 frames (p90 25.0 / 15.8 / 22.6 cm; now 2.0 / 6.1 /
+    # 6.9 cm)
+    for g, p90_cm in (("head", 4), ("waist", 8), ("shoulders", 8)):
+        assert 100 * stats[g][1] <= p90_cm, (g, "p90 of observed", stats[g])
 
 
 def test_clip_without_tpose_initialises_mid_motion(no_tpose_clip):

@@ -386,3 +386,29 @@ def test_trunk_surface_stays_on_the_trunk_behind_the_arms():
     assert bias.size >= 50
     # measured 1.7 / 2.7 cm (the symmetric outlier cut before: 3.9 / 6.8 cm)
     assert np.percentile(bias, 90) < 0.025 and bias.max() < 0.035
+
+
+def test_template_position_is_predicted_in_fast_motion_only():
+    """KeypointDetector._template_to_crop: last frame's template moved on at its image velocity
+    when that is over TEMPLATE_MIN_SPEED_M_S, at most TEMPLATE_MAX_STEP_M ahead; slower, or
+    without a time, it stays where it was."""
+    from depth_mocap.core.detect.tracker import TEMPLATE_MAX_STEP_M, TEMPLATE_MIN_SPEED_M_S
+
+    intr = camera_preset("kinect_v1")
+    det = KeypointDetector(intr)
+    grid = WorkGrid.build(np.zeros((intr.height, intr.width), np.float32), intr, 1)
+    det._tpl_full = np.array([100.0, 80.0, 0.0, 20, 30, 0, 10, 8, 0, 5])
+    det._tpl_time, det._person_c = 1.0, np.array([0.0, 0.0, 3.0])
+    px_per_m = intr.fx / 3.0
+    off = np.zeros(2)
+    slow = 0.5 * TEMPLATE_MIN_SPEED_M_S * px_per_m  # px / s
+    det._tpl_vel = np.array([0.0, -slow])
+    assert np.allclose(det._template_to_crop(grid, off, 1.0 + 1 / 30)[:2], [100, 80])
+    det._tpl_vel = np.array([0.0, -2.0 * px_per_m])  # rising at 2 m/s (a jump)
+    got = det._template_to_crop(grid, off, 1.0 + 1 / 30)
+    assert np.allclose(got[:2], [100, 80 - 2.0 * px_per_m / 30])
+    assert np.allclose(det._template_to_crop(grid, off)[:2], [100, 80])  # no time: no prediction
+    det._tpl_vel = np.array([0.0, -20.0 * px_per_m])  # absurd: capped
+    got = det._template_to_crop(grid, off, 1.0 + 1 / 30)
+    assert np.isclose(80 - got[1], TEMPLATE_MAX_STEP_M * px_per_m)
+    assert np.allclose(det._template_to_crop(grid, off, 1.5)[:2], [100, 80])  # a gap: no prediction

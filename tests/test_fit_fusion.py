@@ -67,11 +67,12 @@ def test_fused_recovers_after_a_burst_of_corrupt_frames_sooner_than_icp_and_lpic
     # Re-measured in session 4 (girth from the chest width, highspy): before the burst 1.3 / 1.6 /
     # 1.5 cm; ICP last 20 frames 68 cm; LP-ICP lost (21.7 cm); fused under 5 cm from the 3rd frame
     # on, last 20 frames 2.3 cm
-    # Session 7 (one-sided outlier cut of the detector's trunk surface, 14 Dec): before the burst
-    # 1.3 / 1.5 / 1.4 cm; plain ICP, whose first pose and trunk key-points come from the detector,
-    # now finds the subject again, but only 42 frames after the burst (39 of the 80 frames over
-    # 10 cm); LP-ICP lost (last 20 frames 14.6 cm, 63 frames over 10 cm); fused under 5 cm from the
-    # 3rd frame on, 1 frame over 10 cm, last 20 frames 2.1 cm
+    # Session 7 (one-sided outlier cut of the detector's trunk surface, the template's velocity
+    # prediction, 14 Dec): before the burst 1.3 / 1.5 / 1.4 cm; plain ICP, whose first pose and
+    # trunk key-points come from the detector, now finds the subject again, but only 42 frames
+    # after the burst (39 of the 80 frames over 10 cm); LP-ICP back under 5 cm only after 75
+    # frames (44 over 10 cm, last 20 frames 8.4 cm); fused under 5 cm from the 3rd frame on, 1 frame
+    # over 10 cm, last 20 frames 2.2 cm
     for m in ("icp", "lpicp", "fused"):
         assert np.nanmedian(out[m][:a]) < 0.04, f"{m} does not even track before the burst"
     fused = out["fused"][b:]

@@ -72,6 +72,16 @@ class _Calibrator:
     n_open: int = 0
 
 
+#: the template's position is predicted at constant velocity when it moves faster than this in
+#: the image plane (m/s at the subject's depth), at most TEMPLATE_MAX_STEP_M ahead of the last
+#: frame's: the local hypotheses (3 cm steps) and the temporal prior around the last position
+#: cannot follow a jump. Slower, the prediction only amplifies the template's own jitter: with
+#: every motion predicted the accuracy matrix lost 0.5 points of found key-points and 1 mm of
+#: median; from 0.8 m/s on it gained 0.1 points and 0.3 mm, and the jumps of CMU 01_01 (the
+#: Kinect v2 clip) stopped losing the trunk (head, waist and shoulders 15-40 cm off for 25 frames)
+TEMPLATE_MIN_SPEED_M_S, TEMPLATE_MAX_STEP_M = 0.8, 0.10
+
+
 def _disc_window(centre: np.ndarray, radius: float, shape: tuple[int, int]) -> tuple[slice, slice]:
     """(rows, columns) slices of an (h, w) image holding every pixel within ``radius`` (px) of
     ``centre`` ((2,) u, v), with a pixel to spare each way; the whole image when they are not finite."""
@@ -148,6 +158,8 @@ class KeypointDetector:
         self._roi: tuple[int, int, int, int] | None = None
         self._k: int | None = None
         self._tpl_full: np.ndarray | None = None  # template params in full-image pixels (abs alpha)
+        self._tpl_time = -math.inf  # when _tpl_full was fitted (s)
+        self._tpl_vel = np.zeros(2)  # its image velocity (full px / s), for the next frame's prediction
         self._limbs = {k: _LimbState() for k in LIMBS}
         self._hist = KeypointHistory()
         self._last_person_s = -math.inf
@@ -264,6 +276,7 @@ class KeypointDetector:
 
     def _restart_tracking(self) -> None:
         self._tpl_full = None
+        self._tpl_vel = np.zeros(2)
         self._limbs = {k: _LimbState() for k in LIMBS}
         self._hist.reset()
 
@@ -299,7 +312,7 @@ class KeypointDetector:
         P[..., 2] = z
         up_angle = self._up_angle(grid, seg)
         # -- HNT template (Sec. 3.2.3) on the mask with its ragged edges and sensor holes closed
-        prev = self._template_to_crop(grid, off)
+        prev = self._template_to_crop(grid, off, time_s)
         mask_t = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_CLOSE,
                                   cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))).view(bool)  # 0 / 1 bytes
         # the detection hypotheses every frame until tracking is steady, then every third frame
@@ -323,9 +336,19 @@ class KeypointDetector:
         timing["skeleton"] = t2 - t1
         if not tp.accepted and not ana.noc:
             self._tpl_full = None
+            self._tpl_vel = np.zeros(2)
             self._fore = 1.0
             return self._lost(grid, seg, index, time_s, timing, f"template rejected (log p {tp.logp:.1f})", tp, mask, off)
-        self._tpl_full = self._template_to_full(grid, off, tp.params)
+        full = self._template_to_full(grid, off, tp.params)
+        dt = time_s - self._tpl_time
+        if self._tpl_full is not None and 0.0 < dt <= 0.2:
+            # the template's image velocity (the trunk's position; a jump or a crouch moves it
+            # faster than the local hypotheses reach from the last frame's position), smoothed
+            self._tpl_vel = 0.5 * self._tpl_vel + 0.5 * (full[0:2] - self._tpl_full[0:2]) / dt
+        else:
+            self._tpl_vel = np.zeros(2)
+        self._tpl_full = full
+        self._tpl_time = time_s
         configuration = "tpose" if ana.tpose else ("open" if ana.noc else "occluded")
         self._last_config = configuration
         # -- trunk depth and the root joints
@@ -745,10 +768,20 @@ class KeypointDetector:
         r = grid.ray(np.asarray(uv_grid, np.float64))
         return r * z
 
-    def _template_to_crop(self, grid: WorkGrid, off: np.ndarray) -> np.ndarray | None:
+    def _template_to_crop(self, grid: WorkGrid, off: np.ndarray, time_s: float | None = None) -> np.ndarray | None:
+        """Last frame's template parameters in this frame's crop (grid px), or None. With ``time_s``
+        its position moves on at its image velocity when that is over TEMPLATE_MIN_SPEED_M_S
+        (a constant-velocity prediction, at most TEMPLATE_MAX_STEP_M ahead)."""
         if self._tpl_full is None:
             return None
         p = self._tpl_full.copy()
+        dt = -1.0 if time_s is None else time_s - self._tpl_time
+        if 0.0 < dt <= 0.2:
+            px_per_m = self.intrinsics.fx / max(float(self._person_c[2]) if self._person_c is not None else 3.0, 0.3)
+            step = self._tpl_vel * dt
+            n = math.hypot(float(step[0]), float(step[1]))
+            if n > TEMPLATE_MIN_SPEED_M_S * px_per_m * dt:
+                p[0:2] += step * min(1.0, TEMPLATE_MAX_STEP_M * px_per_m / n)
         k = grid.k
         p[0:2] = grid.to_grid_px(p[0:2]) - off
         p[[3, 4, 6, 7, 9]] /= k
