@@ -218,3 +218,24 @@ def test_upper_body_mode(sample_clip):
     assert np.all(np.isnan(P[:, 8:])) and not track.visible()[:, 8:].any()
     assert track.body == "upper"
     _check(stats, overall, BOUNDS["upper"])
+
+
+def test_held_out_take_keeps_the_trunk_while_bending():
+    """CMU 02_09 (washing: the subject bends over), which no bound was tuned on: after a few poor
+    template fits in a row the template is detected afresh instead of staying in the trap of the
+    tracked configuration (tracker.TEMPLATE_RESTART_AFTER). Before, the waist was more than 12 cm
+    off in 55 of the 166 frames (head p90 28.5 cm); measured now 2 (head p90 2.0 cm)."""
+    from depth_mocap.core.detect import KeypointDetector
+    from depth_mocap.core.sim import simulate_in_memory
+    from depth_mocap.core.sim.scenarios import cmu_motion
+
+    clip, res = simulate_in_memory(cmu_motion("02_09"), SimulationConfig(camera="kinect_v2", start_s=0.5,
+                                                                           duration_s=4.0, seed=2, noise=True))
+    det = KeypointDetector(res.intrinsics)
+    err = np.array([np.linalg.norm(det.process(clip.depth_m(i), float(clip.timestamps_s[i]), i).points_cam_m
+                                   - res.keypoints_cam_m[i], axis=1) for i in range(len(clip))])
+    lost = int(np.sum(err[:, 1] > 0.12))
+    print(f"\n02_09: waist over 12 cm off in {lost} of {len(clip)} frames, head p90 "
+          f"{100 * np.nanpercentile(err[:, 0], 90):.1f} cm")
+    assert lost <= 10
+    assert np.nanpercentile(err[:, 0], 90) < 0.05

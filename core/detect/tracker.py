@@ -80,6 +80,12 @@ class _Calibrator:
 #: median; from 0.8 m/s on it gained 0.1 points and 0.3 mm, and the jumps of CMU 01_01 (the
 #: Kinect v2 clip) stopped losing the trunk (head, waist and shoulders 15-40 cm off for 25 frames)
 TEMPLATE_MIN_SPEED_M_S, TEMPLATE_MAX_STEP_M = 0.8, 0.10
+#: template fits in a row below 0.35 of the acceptance log-likelihood after which the template is
+#: detected afresh, without the last frame's configuration and its prior. Measured on the held-out
+#: CMU takes (benchmarks/accuracy_takes.py, frames with the waist over 12 cm off): 02_09 55 -> 2,
+#: 02_06 106 -> 58, but 02_10 36 -> 45 and 02_07 19 -> 35; the accuracy matrix and the named
+#: scenarios unchanged but for crossing legs (rate 82.6 -> 82.4 %, focus 53.2 -> 55.0 %)
+TEMPLATE_RESTART_AFTER = 3
 
 
 def _disc_window(centre: np.ndarray, radius: float, shape: tuple[int, int]) -> tuple[slice, slice]:
@@ -167,6 +173,7 @@ class KeypointDetector:
         self._heights: list = []
         self._fore = 1.0
         self._steady = 0
+        self._poor = 0  # template fits in a row below 0.35 of the acceptance log-likelihood
         self._last_config = ""
         self._n_frames = getattr(self, "_n_frames", 0)
         self._axis_cache: np.ndarray | None = None
@@ -312,7 +319,9 @@ class KeypointDetector:
         P[..., 2] = z
         up_angle = self._up_angle(grid, seg)
         # -- HNT template (Sec. 3.2.3) on the mask with its ragged edges and sensor holes closed
-        prev = self._template_to_crop(grid, off, time_s)
+        # after TEMPLATE_RESTART_AFTER poor fits in a row the tracked configuration is a trap: the
+        # template is detected afresh, without the temporal prior
+        prev = self._template_to_crop(grid, off, time_s) if self._poor < TEMPLATE_RESTART_AFTER else None
         mask_t = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_CLOSE,
                                   cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))).view(bool)  # 0 / 1 bytes
         # the detection hypotheses every frame until tracking is steady, then every third frame
@@ -320,6 +329,7 @@ class KeypointDetector:
         tp = fit_template(mask_t, body, s, up_angle, prev, self.calibration is not None, cfg.template_accept_logp,
                           self._rng, fore=self._fore, detect=not steady or index % 3 == 0)
         self._steady = self._steady + 1 if tp is not None and tp.logp > 0.35 * cfg.template_accept_logp else 0
+        self._poor = 0 if self._steady else self._poor + 1
         t1 = time.perf_counter()
         timing["template"] = t1 - t0
         if tp is None:
