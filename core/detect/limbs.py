@@ -574,19 +574,18 @@ SOURCE_SWITCH_M = 0.15
 SOURCE_MIN_PX = 10
 
 
-def _source_index_3d(pts: np.ndarray, root_cam: np.ndarray, grid_px_m: float) -> np.ndarray | None:
+def _source_index_3d(dd: np.ndarray, zl: np.ndarray, grid_px_m: float) -> np.ndarray | None:
     """:func:`_source_index` by 3D distance: the indices (ascending) of a limb's start pixels among
-    its points ``pts`` ((n, 3) camera metres, raster order) whose depth agrees (15 cm) with the
-    median depth of the 15 % of the limb nearest to the root joint ``root_cam`` (3,): those within
-    1.5 grid pixels (``grid_px_m``) of the nearest one to the root, and at least the
-    :data:`SOURCE_MIN_PX` nearest. None below 4 points."""
-    if pts.shape[0] < 4:
+    its points, given their distances ``dd`` (n,) from the root joint and depths ``zl`` (n,) (m,
+    raster order): of those whose depth agrees (15 cm) with the median depth of the 15 % of the
+    limb nearest to the root, the ones within 1.5 grid pixels (``grid_px_m``) of the nearest one,
+    and at least the :data:`SOURCE_MIN_PX` nearest. None below 4 points."""
+    if dd.size < 4:
         return None
-    dd = row_norms(pts - root_cam[None, :])
     kth = int(0.15 * (dd.size - 1))
     near_root = dd <= np.partition(dd, kth)[kth] + grid_px_m
-    z_ref = float(median(pts[near_root, 2]))
-    okz = np.abs(pts[:, 2] - z_ref) < 0.15
+    z_ref = float(median(zl[near_root]))
+    okz = np.abs(zl - z_ref) < 0.15
     if not okz.any():
         return None
     dz = dd[okz]
@@ -601,12 +600,11 @@ def _start_in_3d(close: np.ndarray | None, pts: np.ndarray, root_cam: np.ndarray
     """A limb's start pixels (indices into its points ``pts`` (n, 3)): the image start ``close``
     (:func:`_source_index`, or None), or the 3D start (:func:`_source_index_3d`) when there is no
     image start or it lies :data:`SOURCE_SWITCH_M` farther from ``root_cam`` than the 3D one."""
-    c3 = _source_index_3d(pts, root_cam, grid_px_m)
+    dd = row_norms(pts - root_cam[None, :])  # each point's distance from the root, once
+    c3 = _source_index_3d(dd, pts[:, 2], grid_px_m)
     if c3 is None or close is None:
         return close if c3 is None else c3
-    d_img = float(median(row_norms(pts[close] - root_cam[None, :])))
-    d_3d = float(row_norms(pts[c3] - root_cam[None, :]).min())
-    return c3 if d_img > d_3d + SOURCE_SWITCH_M else close
+    return c3 if float(median(dd[close])) > float(dd[c3].min()) + SOURCE_SWITCH_M else close
 
 
 def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths: dict, radii: dict,
@@ -901,7 +899,6 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         if arc[-1] > back:
             k = int(np.searchsorted(arc, back))
             t = (back - arc[k - 1]) / max(arc[k] - arc[k - 1], 1e-9)
-            rp = poly[::-1]
             Wb = rp[k - 1] + t * (rp[k] - rp[k - 1])
             hand_seen = reach >= l1 + 0.6 * l2
             if W is None or (hand_seen and _vnorm(Wb - W) > 0.06):

@@ -70,4 +70,3 @@ def median3(x: np.ndarray) -> np.ndarray:
     prv = np.concatenate((x[:1], x[:-1]))
     nxt = np.concatenate((x[1:], x[-1:]))
     return np.maximum(np.minimum(prv, x), np.minimum(np.maximum(prv, x), nxt))
-

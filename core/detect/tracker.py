@@ -80,6 +80,8 @@ class _Calibrator:
 #: median; from 0.8 m/s on it gained 0.1 points and 0.3 mm, and the jumps of CMU 01_01 (the
 #: Kinect v2 clip) stopped losing the trunk (head, waist and shoulders 15-40 cm off for 25 frames)
 TEMPLATE_MIN_SPEED_M_S, TEMPLATE_MAX_STEP_M = 0.8, 0.10
+#: frames further apart than this (s) neither measure the template's velocity nor predict by it
+TEMPLATE_VELOCITY_MAX_GAP_S = 0.2
 #: template fits in a row below 0.35 of the acceptance log-likelihood after which the template is
 #: detected afresh, without the last frame's configuration and its prior. Measured on the held-out
 #: CMU takes (benchmarks/accuracy_takes.py, frames with the waist over 12 cm off): 02_09 55 -> 2,
@@ -283,7 +285,6 @@ class KeypointDetector:
 
     def _restart_tracking(self) -> None:
         self._tpl_full = None
-        self._tpl_vel = np.zeros(2)
         self._limbs = {k: _LimbState() for k in LIMBS}
         self._hist.reset()
 
@@ -345,13 +346,12 @@ class KeypointDetector:
         t2 = time.perf_counter()
         timing["skeleton"] = t2 - t1
         if not tp.accepted and not ana.noc:
-            self._tpl_full = None
-            self._tpl_vel = np.zeros(2)
+            self._tpl_full = None  # (the next accepted fit starts its velocity afresh)
             self._fore = 1.0
             return self._lost(grid, seg, index, time_s, timing, f"template rejected (log p {tp.logp:.1f})", tp, mask, off)
         full = self._template_to_full(grid, off, tp.params)
         dt = time_s - self._tpl_time
-        if self._tpl_full is not None and 0.0 < dt <= 0.2:
+        if self._tpl_full is not None and 0.0 < dt <= TEMPLATE_VELOCITY_MAX_GAP_S:
             # the template's image velocity (the trunk's position; a jump or a crouch moves it
             # faster than the local hypotheses reach from the last frame's position), smoothed
             self._tpl_vel = 0.5 * self._tpl_vel + 0.5 * (full[0:2] - self._tpl_full[0:2]) / dt
@@ -786,7 +786,7 @@ class KeypointDetector:
             return None
         p = self._tpl_full.copy()
         dt = -1.0 if time_s is None else time_s - self._tpl_time
-        if 0.0 < dt <= 0.2:
+        if 0.0 < dt <= TEMPLATE_VELOCITY_MAX_GAP_S:
             px_per_m = self.intrinsics.fx / max(float(self._person_c[2]) if self._person_c is not None else 3.0, 0.3)
             step = self._tpl_vel * dt
             n = math.hypot(float(step[0]), float(step[1]))
