@@ -96,10 +96,10 @@ def test_capsule_distance_matches_fcl():
         ref = fcl_capsule_distances(m, st)
         sep = (ours > 1e-4) & (ref > 1e-4)
         worst = max(worst, float(np.abs(ours[sep] - ref[sep]).max()))
-        assert np.all(ours[sep] <= ref[sep] + 1e-7)  # fcl's GJK converges from above; ours is exact
+        assert np.all(ours[sep] <= ref[sep] + 1e-7)  # an iterative solver would converge from above
         assert np.all(((ours > 1e-3) == (ref > 1e-3)) | (np.abs(ours) < 2e-3))  # same side of contact
     print(f"capsule distance vs python-fcl: max |diff| {worst * 1e6:.2f} um over separated pairs")
-    assert worst < 1e-3  # GJK tolerance: up to ~0.7 mm on near-parallel capsules (thigh vs thigh)
+    assert worst < 1e-9  # fcl's closed form for capsule pairs (not GJK): the same segment distance
 
 
 def _min_fcl_distance(model, track, pair_names=None):

@@ -1,6 +1,7 @@
 """Build the linux-x64 extension zips and install each into a clean pip bpy (no other packages):
 Blender 4.2 LTS and 5.0 on Python 3.11, Blender 5.3 on Python 3.13."""
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -45,8 +46,13 @@ def test_zips_bundle_wheels_for_their_python_only(built_zips):
 def test_zip_installs_enables_and_imports_in_blender(built_zips, sample_clip, tmp_path, env, line, version):
     py = ROOT / ".venv" / env / "bin" / "python"
     assert py.exists(), f"{py} missing: run tools/setup_env.sh"
-    proc = subprocess.run([str(py), str(ROOT / "tools" / "zip_smoke.py"), str(built_zips[line]), str(sample_clip),
-                           str(tmp_path)], capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    free = shutil.disk_usage(tmp_path).free
+    assert free > 2e9, f"only {free / 1e9:.2f} GB free under {tmp_path}: the extension unpacks about 1 GB of wheels"
+    try:
+        proc = subprocess.run([str(py), str(ROOT / "tools" / "zip_smoke.py"), str(built_zips[line]), str(sample_clip),
+                               str(tmp_path)], capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    finally:  # the installed extension and its unpacked wheels, whatever the outcome
+        shutil.rmtree(tmp_path / "extensions", ignore_errors=True)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("SMOKE_RESULT ")]
     assert lines, proc.stdout[-3000:] + proc.stderr[-3000:]
     res = json.loads(lines[-1][len("SMOKE_RESULT "):])

@@ -133,8 +133,8 @@ def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3
         wt = np.empty((8, n1))
         sq = wt[4:, :n]
         dk = np.empty((4, n))
-        # the squared 3D step, summed as (x^2 + z^2) + y^2: the order of np.einsum("ijk,ijk->ij") and
-        # of a 3-vector dot product, so the lengths are the same to the last bit
+        # the squared 3D step, summed as (x^2 + z^2) + y^2: the order of np.einsum("ijk,ijk->ij"), so
+        # the lengths are the same to the last bit (a 3-vector dot product's order depends on the CPU)
         for c, first in ((0, True), (2, False), (1, False)):
             np.take(p[c], fwd, out=dk, mode="clip")
             dk -= p[c, None, :n]

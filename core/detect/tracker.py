@@ -88,6 +88,9 @@ TEMPLATE_VELOCITY_MAX_GAP_S = 0.2
 #: 02_06 106 -> 58, but 02_10 36 -> 45 and 02_07 19 -> 35; the accuracy matrix and the named
 #: scenarios unchanged but for crossing legs (rate 82.6 -> 82.4 %, focus 53.2 -> 55.0 %)
 TEMPLATE_RESTART_AFTER = 3
+#: the trunk's foreshortening (cosine of its lean out of the image plane) follows each frame's
+#: estimate by this gain, at most this step a frame, and never below this
+FORE_GAIN, FORE_MAX_STEP, FORE_MIN = 0.3, 0.05, 0.3
 
 
 def _disc_window(centre: np.ndarray, radius: float, shape: tuple[int, int]) -> tuple[slice, slice]:
@@ -373,8 +376,8 @@ class KeypointDetector:
         if fore is not None:
             # the lean changes slowly and its estimate is noisy (arms in front of the trunk): a
             # smoothed value, used from the next frame on
-            step = min(max(0.3 * (fore - self._fore), -0.05), 0.05)  # np.clip of a float
-            self._fore = min(max(self._fore + step, 0.3), 1.0)
+            step = min(max(FORE_GAIN * (fore - self._fore), -FORE_MAX_STEP), FORE_MAX_STEP)  # np.clip of a float
+            self._fore = min(max(self._fore + step, FORE_MIN), 1.0)
         if self._update_stature(seg, tp, up_angle, grid, off, mask):
             body = self._body()  # this frame's key-points already use the new proportions
         points = np.full((N_KP, 3), np.nan)

@@ -81,7 +81,12 @@ def min_pair_distance(model: HumanModel, state: KinematicState) -> float:
 
 def fcl_capsule_distances(model: HumanModel, state: KinematicState) -> np.ndarray:
     """(P,) surface distances of the collision pairs computed by python-fcl (negative: penetration
-    depth from fcl's signed distance when the capsules overlap)."""
+    depth when the capsules overlap).
+
+    fcl's capsule-capsule distance is its closed form (axis segments' distance minus the radii),
+    signed by itself. Its generic signed distance (``enable_signed_distance``, libccd's EPA) is not
+    asked for: on some overlapping pairs (two mirror-image forearms crossing, seen on an AMD EPYC)
+    it throws a C++ exception python-fcl does not catch, which aborts the whole process."""
     import fcl
 
     seg = capsule_segments(model, state)
@@ -102,7 +107,7 @@ def fcl_capsule_distances(model: HumanModel, state: KinematicState) -> np.ndarra
         objs.append(fcl.CollisionObject(geom, fcl.Transform(R, 0.5 * (p + q))))
     out = np.empty(len(model.collision_pairs))
     for k, (i, j) in enumerate(model.collision_pairs):
-        req = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True,
+        req = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=False,
                                   gjk_solver_type=fcl.GJKSolverType.GST_INDEP)
         res = fcl.DistanceResult()
         out[k] = fcl.distance(objs[i], objs[j], req, res)
