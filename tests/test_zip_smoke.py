@@ -47,7 +47,9 @@ def test_zip_installs_enables_and_imports_in_blender(built_zips, sample_clip, tm
     py = ROOT / ".venv" / env / "bin" / "python"
     assert py.exists(), f"{py} missing: run tools/setup_env.sh"
     free = shutil.disk_usage(tmp_path).free
-    assert free > 2e9, f"only {free / 1e9:.2f} GB free under {tmp_path}: the extension unpacks about 1 GB of wheels"
+    # measured: the extension unpacks about 0.45 GB of wheels (the smoke stage peaks at 0.85 GB
+    # under pytest's folder, the zips and their wheel cache included)
+    assert free > 1e9, f"only {free / 1e9:.2f} GB free under {tmp_path}: installing the extension needs about 0.5 GB"
     try:
         proc = subprocess.run([str(py), str(ROOT / "tools" / "zip_smoke.py"), str(built_zips[line]), str(sample_clip),
                                str(tmp_path)], capture_output=True, text=True, timeout=600, cwd=tmp_path)
