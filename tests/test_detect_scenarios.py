@@ -85,6 +85,13 @@ BOUNDS: dict[str, float] = {
                                                   # template's velocity prediction (14 Dec)
     "starts_mid_motion.rate": 0.83,               # measured 86.6 %; 85.9 % since then (crouched throughout);
                                                   # 87.0 % since the hands below the crotch (14 Dec)
+    "deep_forward_bend.median": 7.7 * CM,         # measured 7.21 cm (23 Dec): the template loses the
+                                                  # trunk while it leans over 60 degrees, then stays
+                                                  # on a wrong, well-fitting configuration
+    "deep_forward_bend.rate": 0.80,               # measured 83.1 %
+    "deep_forward_bend.focus": TARGET_RATE,       # measured 100 %: the trunk points are reported ...
+    "deep_forward_bend.focus.median": 0.40,       # ... but 36.7 cm off in the median (the fused
+                                                  # tracker keeps them: tests/test_fit_fusion.py)
     # accuracy matrix: the worst case over its 12 clips
     "matrix.worst.median": 4.8 * CM,              # measured 4.56 cm (azure_nfov, tall_broad, swordplay)
     "matrix.worst.rate": 0.88,                    # measured 91.1 % (sr3000, tall_broad, punch)
@@ -259,7 +266,7 @@ def test_second_person_settings_are_checked():
 #: the scenarios the detector is run on (single_frames has its own test)
 DETECT_SCENARIOS = ("crossing_legs", "arms_crossing_in_front", "arm_behind_back_reappears",
                     "hands_over_head_touching", "second_person_behind", "cluttered_room_with_floor",
-                    "starts_mid_motion")
+                    "starts_mid_motion", "deep_forward_bend")
 
 
 def _evaluate_slice(track, gt, a, b, names=KEYPOINT_NAMES):
@@ -309,6 +316,8 @@ def test_detector_on_scenario(scenario_runs, name):
     _check(f"{name}.rate", e.detection_rate)
     if sc.focus and ev.overall.n_visible:  # (arm_behind_back: the focus is hidden then; see below)
         _check(f"{name}.focus", ev.detection_rate)
+        if f"{name}.focus.median" in BOUNDS:
+            _check(f"{name}.focus.median", ev.median_m)
 
 
 @needs_detector

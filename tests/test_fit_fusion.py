@@ -118,3 +118,49 @@ def test_fused_with_two_posterior_modes_carries_them_and_recovers(swordplay_with
     assert np.median(med[-20:]) < 0.05
     with pytest.raises(ConfigError):
         DenseConfig(modes=0)
+
+
+def _trunk_errors(clip, res, trusted: bool):
+    """(frames, 4) fused errors of head, waist and shoulders, and the detector's template_poor flags;
+    ``trusted``: the detection labels the points even when its template fit poorly (the old way)."""
+    tr = DenseTracker(clip.intrinsics, DenseConfig(method="fused"))
+    if trusted:
+        process = tr.detector.process
+
+        def always_trusted(*args):
+            f = process(*args)
+            f.diagnostics.pop("template_poor", None)
+            return f
+
+        tr.detector.process = always_trusted
+    err, poor = [], []
+    for i in range(len(clip)):
+        f = tr.process(clip.depth_m(i), float(clip.timestamps_s[i]), i)
+        assert f.pose is not None and np.all(np.isfinite(f.keypoints_m))
+        err.append(np.linalg.norm(f.keypoints_m[:4] - res.keypoints_cam_m[i, :4], axis=1))
+        poor.append(bool(f.detection.diagnostics.get("template_poor", False)))
+    return np.array(err), np.array(poor)
+
+
+@pytest.mark.skipif(_CMU_MISSING is not None, reason=str(_CMU_MISSING))
+def test_fused_keeps_the_trunk_through_a_deep_forward_bend():
+    """The named scenario deep_forward_bend (02_10, the trunk leaning up to 101 degrees towards the
+    camera, kinect_v1 at 320x240): the detector's head-neck-trunk template loses the trunk and says
+    so (``template_poor``); the dense tracker then labels the points without the detection and the
+    fusion keeps head, waist and shoulders. With the detection trusted regardless, its wrong trunk
+    takes the labels and every hypothesis with them."""
+    sc = S.build_scenario("deep_forward_bend")
+    clip, res = simulate_in_memory(sc.motion, sc.config)
+    a, b = sc.clip_event_frames
+    new, poor = _trunk_errors(clip, res, trusted=False)
+    old, _ = _trunk_errors(clip, res, trusted=True)
+    ev_new, ev_old = new[a:b], old[a:b]
+    print(f"\ndeep_forward_bend, frames {a}-{b} (lean over 60 degrees), head / waist / shoulders: fused median "
+          f"{100 * np.median(ev_new):.1f} cm, p90 {100 * np.percentile(ev_new, 90):.1f} cm; with the detection "
+          f"trusted {100 * np.median(ev_old):.1f} / {100 * np.percentile(ev_old, 90):.1f} cm; template poor on "
+          f"{int(poor[a:b].sum())} of {b - a} frames")
+    assert poor[a:b].mean() > 0.5            # measured 23 of 29
+    assert not poor[: a - 20].any()          # upright before the bend: never
+    assert np.median(ev_new) < 0.04          # measured 2.9 cm
+    assert np.percentile(ev_new, 90) < 0.12  # measured 9.6 cm
+    assert np.median(ev_old) > 0.2           # measured 35.6 cm: the test bites

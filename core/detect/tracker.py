@@ -91,6 +91,10 @@ TEMPLATE_RESTART_AFTER = 3
 #: the trunk's foreshortening (cosine of its lean out of the image plane) follows each frame's
 #: estimate by this gain, at most this step a frame, and never below this
 FORE_GAIN, FORE_MAX_STEP, FORE_MIN = 0.3, 0.05, 0.3
+#: a template fit whose log posterior is below this fraction of the acceptance threshold (Eq. 3.14)
+#: is poor: it counts towards TEMPLATE_RESTART_AFTER, and the frame's diagnostics say
+#: ``template_poor`` (the dense tracker then labels the points without the detection)
+TEMPLATE_POOR_FRACTION = 0.35
 
 
 def _disc_window(centre: np.ndarray, radius: float, shape: tuple[int, int]) -> tuple[slice, slice]:
@@ -332,7 +336,7 @@ class KeypointDetector:
         steady = prev is not None and self._steady >= 5
         tp = fit_template(mask_t, body, s, up_angle, prev, self.calibration is not None, cfg.template_accept_logp,
                           self._rng, fore=self._fore, detect=not steady or index % 3 == 0)
-        self._steady = self._steady + 1 if tp is not None and tp.logp > 0.35 * cfg.template_accept_logp else 0
+        self._steady = self._steady + 1 if tp is not None and tp.logp > TEMPLATE_POOR_FRACTION * cfg.template_accept_logp else 0
         self._poor = 0 if self._steady else self._poor + 1
         t1 = time.perf_counter()
         timing["template"] = t1 - t0
@@ -575,7 +579,9 @@ class KeypointDetector:
                       "analysis": ana, "trunk": model, "labels": labels, "front": front, "fits": fits, "points": out,
                       "visible": vis, "sources": tuple(sources), "config": configuration}
         diag = {"config": configuration, "timing_s": timing, "template_logp": round(float(tp.logp), 3),
-                "template_accepted": bool(tp.accepted), "grid_factor": int(grid.k),
+                "template_accepted": bool(tp.accepted),
+                "template_poor": bool(tp.logp <= TEMPLATE_POOR_FRACTION * cfg.template_accept_logp),
+                "grid_factor": int(grid.k),
                 "slice_depth_m": None if not math.isfinite(slice_m) else round(slice_m, 3),
                 "limbs": limb_info, "trunk_yaw_deg": round(math.degrees(math.acos(min(1.0, yaw_cos))), 1),
                 "skeleton": ana.reason or ("tpose" if ana.tpose else "noc" if ana.noc else "")}

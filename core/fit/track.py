@@ -285,8 +285,14 @@ class DenseTracker:
     def _labels(self, cloud: PersonCloud, det: FrameKeypoints, poses: list, timing: dict):
         """Point labels of ``cloud``: LP labeling (Sec. 5.2.2) with costs from the model surface at the
         given poses (the smallest distance over them) and the detected limbs, or nearest-part labels
-        of the first pose for plain ICP. Returns (labels (N,), LabelingResult or None)."""
+        of the first pose for plain ICP. Returns (labels (N,), LabelingResult or None).
+
+        When the detector's trunk template fit poorly (``template_poor``: a deep forward bend, the
+        trunk lost) the detection does not enter the labels: no feature costs, no detected head /
+        shoulders / hips in the constraints. Its wrong trunk otherwise takes the labels, and with them
+        every hypothesis' fit (CMU 02_10, picking up a suitcase, Kinect v2: fused p90 36 -> 13 cm)."""
         t1 = time.perf_counter()
+        trusted = not det.diagnostics.get("template_poor", False)
         states = [forward_kinematics(self.model, p) for p in poses]
         if self.config.method == "icp":
             labels = np.argmin(self.skin.part_distances(states[0], cloud.points_m), axis=1)
@@ -300,7 +306,7 @@ class DenseTracker:
         idx, valid = segment_samples(seg, lc.samples_per_segment)
         Ps = cloud.points_m[idx.reshape(-1)]
         dist = np.min([self.skin.part_distances(st, Ps) for st in states], axis=0)
-        if self.config.feature_costs:
+        if self.config.feature_costs and trusted:
             dist = np.minimum(dist, feature_part_distances(self.skin, det, Ps))
         costs = segment_costs(seg, dist.reshape(idx.shape + (-1,)), valid, lc.cost_cap_m)
         fb = labeling_constraints(self.model, self.skin, states[0], seg.centre_m, det, lc)
@@ -471,7 +477,9 @@ class DenseTracker:
         for _ in range(c.n_samples if full else 0):
             starts.append(("sample", self._sample(self._rng)))
         timing["hypotheses"] = time.perf_counter() - t0
-        labels, lab_res = self._labels(cloud, det, [starts[0][1], pred], timing)
+        # the key-point hypothesis' surface proposes labels too, unless the detection is not trusted
+        lab_poses = [pred] if det.diagnostics.get("template_poor", False) else [starts[0][1], pred]
+        labels, lab_res = self._labels(cloud, det, lab_poses, timing)
         P, lab = self._thin(cloud.points_m, labels)
         # coarse: every hypothesis refined and scored on a quarter of the points; fine: the MAP alone
         sel = np.arange(0, len(P), 4) if len(P) >= 200 else np.arange(len(P))

@@ -15,7 +15,8 @@ frame: the subject's left / forward / up axes at the heading of the motion's fir
   8 cm in front of the chest centre and below the neck;
 - :func:`wrist_behind_torso`: a wrist at least 6 cm behind the chest centre and within 15 cm
   of the midline sideways (behind the back, hidden by the torso);
-- :func:`hands_over_head_together`: both wrists above the top of the head and under 12 cm apart.
+- :func:`hands_over_head_together`: both wrists above the top of the head and under 12 cm apart;
+- :func:`trunk_lean_deg`: the angle of the pelvis-to-neck line from upright.
 
 What the eleven CMU takes in ``../shared/data/mocap/cmu`` contain (measured with these tests over
 every window of 1.5-2 s whose heading stays within 35-40 degrees of its start, so the camera keeps
@@ -43,6 +44,7 @@ Take windows (frame numbers at the take's 120 Hz):
   65 degrees), second person 02_01 ("walk") from frame 0, turned to walk across the view behind;
 - cluttered room: 02_09 ("wash self") frames 240-600 (pelvis within 15 cm, turning 50 degrees);
 - starts mid motion: 02_07 frames 180-450, starting mid-swing with the arms low in front, no T-pose;
+- deep forward bend: 02_10 frames 0-400, bending down to a suitcase and up again, facing the camera;
 - single frames: :data:`SINGLE_FRAME_POSES`, nine frames of 02_01, 02_03, 02_04, 02_05, 02_06 (two),
   02_07, 02_09 and 01_01.
 """
@@ -72,7 +74,7 @@ __all__ = [
     "write_scenario", "SINGLE_FRAME_POSES", "edit_limb", "body_axes", "feet_crossed", "wrists_crossed_in_front", "wrist_behind_torso",
     "hands_over_head_together", "crossing_legs", "arms_crossing_in_front", "arm_behind_back_reappears",
     "hands_over_head_touching", "second_person_behind", "cluttered_room_with_floor", "starts_mid_motion",
-    "single_frames",
+    "deep_forward_bend", "trunk_lean_deg", "single_frames",
 ]
 
 #: environment variable naming the folder of the CMU takes (default: ``../shared/data/mocap/cmu``
@@ -167,6 +169,13 @@ def hands_over_head_together(standard_positions_m: np.ndarray, max_gap_m: float 
     top = P[:, _J["head_top"], 2]
     gap = np.linalg.norm(P[:, _J["left_wrist"]] - P[:, _J["right_wrist"]], axis=1)
     return (P[:, _J["left_wrist"], 2] > top) & (P[:, _J["right_wrist"], 2] > top) & (gap < max_gap_m)
+
+
+def trunk_lean_deg(standard_positions_m: np.ndarray) -> np.ndarray:
+    """(N,) angle (degrees) of the line from the pelvis to the neck from the world's up (+z)."""
+    t = standard_positions_m[:, _J["neck"]] - standard_positions_m[:, _J["pelvis"]]
+    cos = t[:, 2] / np.maximum(np.linalg.norm(t, axis=1), 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -514,6 +523,24 @@ def starts_mid_motion(cmu_dir: str | os.PathLike | None = None, **config) -> Sce
                     f"{take}.amc frames {a}-{b} (frame 0 is {100 * d:.0f} cm from the T-pose)", (0, m.n_frames), ())
 
 
+def deep_forward_bend(cmu_dir: str | os.PathLike | None = None, **config) -> Scenario:
+    """Bending far forward to a suitcase and up again, facing the camera (02_10 frames 0-400).
+
+    The trunk leans up to about 100 degrees from upright, towards the camera: in the image the head
+    drops to the hips' height and below, half a metre nearer than them, and the back hides the
+    belly. The situation: the frames whose trunk leans more than 60 degrees (:func:`trunk_lean_deg`).
+    The head-neck-trunk template of Sec. 3.2.3 assumes a roughly upright trunk.
+    """
+    take, a, b = "02_10", 0, 400
+    m = cmu_window(take, a, b, cmu=cmu_dir)
+    lean = trunk_lean_deg(m.standard_positions_m)
+    ev = _span(lean > 60.0, "a trunk leaning more than 60 degrees")
+    return Scenario("deep_forward_bend", deep_forward_bend.__doc__.strip().splitlines()[0], _config(**config),
+                    dataclasses.replace(m, name="deep_forward_bend"),
+                    f"{take}.amc frames {a}-{b} (trunk lean up to {lean.max():.0f} degrees)", ev,
+                    ("head", "waist", "left_shoulder", "right_shoulder"))
+
+
 #: the poses of :func:`single_frames`: (take, frame at 120 Hz, what it shows)
 SINGLE_FRAME_POSES: tuple[tuple[str, int, str], ...] = (
     ("02_01", 150, "mid-stride walking"),
@@ -542,7 +569,7 @@ def single_frames(cmu_dir: str | os.PathLike | None = None, **config) -> tuple[S
 
 _BUILDERS = {f.__name__: f for f in (crossing_legs, arms_crossing_in_front, arm_behind_back_reappears,
                                      hands_over_head_touching, second_person_behind, cluttered_room_with_floor,
-                                     starts_mid_motion, single_frames)}
+                                     starts_mid_motion, deep_forward_bend, single_frames)}
 #: every scenario builder's name
 SCENARIO_NAMES: tuple[str, ...] = tuple(_BUILDERS)
 
