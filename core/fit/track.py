@@ -288,9 +288,10 @@ class DenseTracker:
         of the first pose for plain ICP. Returns (labels (N,), LabelingResult or None).
 
         When the detector's trunk template fit poorly (``template_poor``: a deep forward bend, the
-        trunk lost) the detection does not enter the labels: no feature costs, no detected head /
-        shoulders / hips in the constraints. Its wrong trunk otherwise takes the labels, and with them
-        every hypothesis' fit (CMU 02_10, picking up a suitcase, Kinect v2: fused p90 36 -> 13 cm)."""
+        trunk lost) the detected limbs propose no labels (no feature costs): its wrong trunk otherwise
+        takes the labels, and with them every hypothesis' fit (CMU 02_10, picking up a suitcase,
+        Kinect v2: fused p90 36 -> 13 cm). The constraints keep its head, shoulders and hips: leaving
+        them out too was measured worse (p90 27 cm)."""
         t1 = time.perf_counter()
         trusted = not det.diagnostics.get("template_poor", False)
         states = [forward_kinematics(self.model, p) for p in poses]
