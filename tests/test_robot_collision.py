@@ -47,10 +47,11 @@ def test_primitive_distances_are_exact():
     c = RobotCollision(m)
     T = m.fk(m.neutral_q())
     k = c.pairs.index(("left_thigh", "right_thigh"))
-    # parallel vertical capsules of radius 0.06, 0.17 apart (fcl's GJK is accurate to ~1e-5 m)
-    assert abs(c.min_distances(T)[0, k] - (0.17 - 0.12)) < 1e-5
+    # parallel vertical capsules of radius 0.06, 0.17 apart (capsule pairs: fcl's closed form, exact;
+    # its GJK, which the other shapes go through, is accurate to ~1e-5 m)
+    assert abs(c.min_distances(T)[0, k] - (0.17 - 0.12)) < 1e-12
     r = c.query(T, points=True)
-    assert np.allclose(np.linalg.norm(r.points_a[0, k] - r.points_b[0, k]), 0.05, atol=1e-5)
+    assert np.allclose(np.linalg.norm(r.points_a[0, k] - r.points_b[0, k]), 0.05, atol=1e-12)
 
 
 def test_cutoff_gives_lower_bounds_and_exact_near_pairs():
@@ -129,3 +130,40 @@ def test_bad_input():
     assert ("torso", "left_hand") not in c.pairs
     with pytest.raises(RobotModelError, match="fk_T must be"):
         c.min_distances(np.zeros((3, 4, 4)))
+
+
+_CROSSING_URDF = """<robot name="crossing">
+  <link name="base"/>
+  <link name="a"><collision><geometry><capsule radius="0.03" length="0.35"/></geometry></collision></link>
+  <link name="b"><collision><geometry><capsule radius="0.03" length="0.35"/></geometry></collision></link>
+  <joint name="ja" type="prismatic"><parent link="base"/><child link="a"/>
+    <origin xyz="0.001 -0.18 2.71" rpy="2.0008 -0.5606 -1.5708"/>
+    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="jb" type="prismatic"><parent link="base"/><child link="b"/>
+    <origin xyz="-0.001 -0.18 2.71" rpy="-2.0008 -0.5606 -1.5708"/>
+    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>"""
+
+
+def test_crossing_mirror_image_capsules_use_the_closed_form(tmp_path):
+    """Two mirror-image capsules (forearms) sliding through each other: capsule pairs are measured by
+    fcl's closed form, not its generic signed distance (libccd's EPA), which aborted the process on
+    such a pair on an AMD EPYC; the distance is the segments' distance minus the radii to 1e-12 and
+    the nearest points say which way the pair separates."""
+    p = tmp_path / "crossing.urdf"
+    p.write_text(_CROSSING_URDF)
+    m = load_urdf(p)
+    c = RobotCollision(m, rest_q=np.array([0.5, -0.5]))
+    assert c.pairs == (("a", "b"),)
+    qs = np.linspace(-0.2, 0.2, 241)
+    T = m.fk(np.stack([qs, np.zeros_like(qs)], 1))                    # a slides through b
+    r = c.query(T, points=True)
+    ends = []
+    for name in ("a", "b"):
+        Tl = T[:, m.link_index[name]]
+        ends.append((Tl[:, :3, 3] - 0.175 * Tl[:, :3, 2], Tl[:, :3, 3] + 0.175 * Tl[:, :3, 2]))
+    want = _segment_distances(ends[0][0], ends[0][1], ends[1][0], ends[1][1]) - 0.06
+    assert want.min() < -0.05 and want.max() > 0.0                   # through each other and apart
+    np.testing.assert_allclose(r.distances_m[:, 0], want, rtol=0, atol=1e-12)
+    sep = r.points_b[:, 0] - r.points_a[:, 0]
+    assert np.allclose(np.linalg.norm(sep, axis=1), np.abs(want), atol=1e-9)

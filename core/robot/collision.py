@@ -168,7 +168,7 @@ class RobotCollision:
         self.model = model
         self.simplify = simplify
         self._fcl = fcl
-        link_ids, objs, offsets, centres, radii, owner = [], [], [], [], [], []
+        link_ids, objs, offsets, centres, radii, owner, capsule = [], [], [], [], [], [], []
         for li, lk in enumerate(model.links):
             if not lk.collisions:
                 continue
@@ -181,13 +181,20 @@ class RobotCollision:
                 centres.append([R @ p0 + t, R @ p1 + t])       # bounding capsule in the link frame
                 radii.append(r)
                 owner.append(li)
+                capsule.append(g.kind == "capsule")
         self.links = tuple(model.link_names[i] for i in link_ids)
         self._objs = objs
         self._owner = np.array(owner, dtype=np.int64)
         self._offsets = np.array(offsets).reshape(-1, 4, 4)
         self._caps = np.array(centres).reshape(-1, 2, 3)
         self._radii = np.array(radii, dtype=np.float64)
+        self._capsule = np.array(capsule, dtype=bool)
         self._req = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+        # capsule against capsule: fcl's closed form (axis segments' distance minus the radii), signed
+        # by itself, with the same nearest points' direction; its generic signed distance (libccd's
+        # EPA) throws a C++ exception python-fcl does not catch on some overlapping pairs (two
+        # mirror-image capsules crossing), which aborts the whole process, Blender included
+        self._req_closed = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=False)
 
         adjacent = model.adjacent_link_pairs()
         names = model.link_names
@@ -246,6 +253,7 @@ class RobotCollision:
         self._oa = np.array(oa, dtype=np.int64)
         self._ob = np.array(ob, dtype=np.int64)
         self._pi = np.array(pi, dtype=np.int64)
+        self._closed = self._capsule[self._oa] & self._capsule[self._ob]
 
     @property
     def n_pairs(self) -> int:
@@ -289,7 +297,8 @@ class RobotCollision:
                 objs[o].setTransform(fcl.Transform(TO[f, o, :3, :3], TO[f, o, :3, 3]))
             for s in need:
                 res = fcl.DistanceResult()
-                d = fcl.distance(objs[self._oa[s]], objs[self._ob[s]], self._req, res)
+                d = fcl.distance(objs[self._oa[s]], objs[self._ob[s]], self._req_closed if self._closed[s] else self._req,
+                                 res)
                 k = self._pi[s]
                 if d < dist[f, k]:
                     dist[f, k] = d
