@@ -336,7 +336,8 @@ class KeypointDetector:
         steady = prev is not None and self._steady >= 5
         tp = fit_template(mask_t, body, s, up_angle, prev, self.calibration is not None, cfg.template_accept_logp,
                           self._rng, fore=self._fore, detect=not steady or index % 3 == 0)
-        self._steady = self._steady + 1 if tp is not None and tp.logp > TEMPLATE_POOR_FRACTION * cfg.template_accept_logp else 0
+        poor_logp = TEMPLATE_POOR_FRACTION * cfg.template_accept_logp
+        self._steady = self._steady + 1 if tp is not None and tp.logp > poor_logp else 0
         self._poor = 0 if self._steady else self._poor + 1
         t1 = time.perf_counter()
         timing["template"] = t1 - t0
@@ -580,7 +581,7 @@ class KeypointDetector:
                       "visible": vis, "sources": tuple(sources), "config": configuration}
         diag = {"config": configuration, "timing_s": timing, "template_logp": round(float(tp.logp), 3),
                 "template_accepted": bool(tp.accepted),
-                "template_poor": bool(tp.logp <= TEMPLATE_POOR_FRACTION * cfg.template_accept_logp),
+                "template_poor": bool(tp.logp <= poor_logp),
                 "grid_factor": int(grid.k),
                 "slice_depth_m": None if not math.isfinite(slice_m) else round(slice_m, 3),
                 "limbs": limb_info, "trunk_yaw_deg": round(math.degrees(math.acos(min(1.0, yaw_cos))), 1),

@@ -136,6 +136,11 @@ _LIMB_CHAINS = {"left_arm": ("left_shoulder", "left_elbow", "left_wrist"),
                 "right_leg": ("right_hip", "right_knee", "right_ankle")}
 
 
+def _detection_trusted(det: FrameKeypoints) -> bool:
+    """Whether the detection may propose labels: not when its trunk template fit poorly."""
+    return not det.diagnostics.get("template_poor", False)
+
+
 def feature_part_distances(skin: SkinModel, detection: FrameKeypoints, points_m: np.ndarray) -> np.ndarray:
     """(N, M) distance of each point to each limb as the detector sees it (the segments between its
     visible key-points, minus the limb's skin radius; inf for parts without two visible key-points).
@@ -293,7 +298,7 @@ class DenseTracker:
         Kinect v2: fused p90 36 -> 13 cm). The constraints keep its head, shoulders and hips: leaving
         them out too was measured worse (p90 27 cm)."""
         t1 = time.perf_counter()
-        trusted = not det.diagnostics.get("template_poor", False)
+        trusted = _detection_trusted(det)
         states = [forward_kinematics(self.model, p) for p in poses]
         if self.config.method == "icp":
             labels = np.argmin(self.skin.part_distances(states[0], cloud.points_m), axis=1)
@@ -479,7 +484,7 @@ class DenseTracker:
             starts.append(("sample", self._sample(self._rng)))
         timing["hypotheses"] = time.perf_counter() - t0
         # the key-point hypothesis' surface proposes labels too, unless the detection is not trusted
-        lab_poses = [pred] if det.diagnostics.get("template_poor", False) else [starts[0][1], pred]
+        lab_poses = [starts[0][1], pred] if _detection_trusted(det) else [pred]
         labels, lab_res = self._labels(cloud, det, lab_poses, timing)
         P, lab = self._thin(cloud.points_m, labels)
         # coarse: every hypothesis refined and scored on a quarter of the points; fine: the MAP alone

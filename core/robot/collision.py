@@ -297,8 +297,8 @@ class RobotCollision:
                 objs[o].setTransform(fcl.Transform(TO[f, o, :3, :3], TO[f, o, :3, 3]))
             for s in need:
                 res = fcl.DistanceResult()
-                d = fcl.distance(objs[self._oa[s]], objs[self._ob[s]], self._req_closed if self._closed[s] else self._req,
-                                 res)
+                req = self._req_closed if self._closed[s] else self._req
+                d = fcl.distance(objs[self._oa[s]], objs[self._ob[s]], req, res)
                 k = self._pi[s]
                 if d < dist[f, k]:
                     dist[f, k] = d
