@@ -82,12 +82,15 @@ BOUNDS: dict[str, float] = {
     "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %
     "starts_mid_motion.median": 6.4 * CM,         # measured 8.94 cm; 9.41 cm since the head-top stature;
                                                   # 5.9 cm since the one-sided trunk surface and the
-                                                  # template's velocity prediction (14 Dec)
+                                                  # template's velocity prediction (14 Dec); 6.5-7.0 cm
+                                                  # with the template sampling seeded 1-4 (23 Dec)
     "starts_mid_motion.rate": 0.83,               # measured 86.6 %; 85.9 % since then (crouched throughout);
                                                   # 87.0 % since the hands below the crotch (14 Dec)
     "deep_forward_bend.median": 7.7 * CM,         # measured 7.21 cm (23 Dec): the template loses the
                                                   # trunk while it leans over 60 degrees, then stays
-                                                  # on a wrong, well-fitting configuration
+                                                  # on a wrong, well-fitting configuration; with the
+                                                  # detector's template sampling seeded 1-4 instead
+                                                  # of 0: 9.7-11.2 cm (see the README)
     "deep_forward_bend.rate": 0.80,               # measured 83.1 %
     "deep_forward_bend.focus": TARGET_RATE,       # measured 100 %: the trunk points are reported ...
     "deep_forward_bend.focus.median": 0.40,       # ... but 36.7 cm off in the median (the fused
