@@ -43,6 +43,10 @@ def sanitize_depth(depth_m: np.ndarray, min_depth_m: float, max_depth_m: float) 
     # one test for everything: NaN fails both comparisons, +-inf one of them
     ok = d >= min_depth_m
     ok &= d <= max_depth_m
+    if d.ndim == 2 and d.size and d.flags.c_contiguous:
+        # = np.copyto(np.zeros(...), d, where=ok): cv2.copyTo into a new array zero-fills it first
+        # (documented), then copies the masked pixels' bits; a third less time
+        return cv2.copyTo(d, ok.view(np.uint8))
     out = np.zeros(d.shape, np.float32)  # a new array: the input is never modified
     np.copyto(out, d, where=ok)
     return out
@@ -69,7 +73,8 @@ def _block_reduce(d: np.ndarray, k: int) -> np.ndarray:
     mn_up = cv2.resize(mn, (w * k, h * k), interpolation=cv2.INTER_NEAREST)
     keep = d < mn_up + np.float32(0.08)
     keep &= valid
-    s = cv2.resize(np.where(keep, d, np.float32(0)), (w, h), interpolation=cv2.INTER_AREA)
+    # np.where(keep, d, 0) as cv2.copyTo into a new (zero-filled) array: the same bits, a fifth of the time
+    s = cv2.resize(cv2.copyTo(d, keep.view(np.uint8)), (w, h), interpolation=cv2.INTER_AREA)
     n = cv2.resize(keep.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
     frac = cv2.resize(valid.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
     out = np.zeros((h, w), np.float32)
