@@ -81,3 +81,55 @@ def test_block_reduce_masked_copy_equals_np_where_to_the_bit():
         ok = (frac * 3 >= 1 - 1e-6) & (n > 0)
         want[ok] = s[ok] / n[ok]
         assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+
+
+def test_crop_depth_masked_copy_equals_np_where_to_the_bit():
+    """The np.where form replaced by a masked cv2.copyTo: the tracker's crop depth
+    (np.where(mask, depth[v0:v1, u0:u1], 0).astype(np.float32), a strided slice)."""
+    import cv2
+
+    rng = np.random.default_rng(45)
+    for trial in range(300):
+        shape = tuple(int(x) for x in rng.integers(1, 70, 2))
+        z = _garbage(rng, shape)
+        fg = rng.random(shape) < rng.uniform(0, 1)
+        v0, u0 = (int(x) for x in rng.integers(0, 3, 2))
+        sl = z[v0:, u0:]
+        if sl.size == 0:
+            continue
+        m = np.ascontiguousarray(fg[v0:, u0:])
+        got = cv2.copyTo(sl, m.view(np.uint8)).astype(np.float32, copy=False)
+        want = np.where(m, sl, 0).astype(np.float32)
+        assert got.dtype == want.dtype and np.array_equal(got.view(np.uint32), want.view(np.uint32))
+
+
+def _old_front_depth_slope(z, front, direction):
+    """limbs.front_depth_slope before the round (np.where(..., g, 0).astype(np.float32))."""
+    import cv2
+
+    wgt = (front & (z > 0)).astype(np.float32)
+    if not wgt.any():
+        return np.zeros(z.shape, np.float32)
+    zs = cv2.GaussianBlur(z.astype(np.float32) * wgt, (5, 5), 1.0) \
+        / np.maximum(cv2.GaussianBlur(wgt, (5, 5), 1.0), 1e-6)
+    gx = cv2.Sobel(zs, cv2.CV_32F, 1, 0, ksize=3) * 0.125
+    gy = cv2.Sobel(zs, cv2.CV_32F, 0, 1, ksize=3) * 0.125
+    dx, dy = np.float32(direction[0]), np.float32(direction[1])
+    g = gx * dx + gy * dy
+    across = gy * dx - gx * dy
+    return np.where((wgt > 0) & (np.abs(g) > np.abs(across)), g, 0).astype(np.float32)
+
+
+def test_front_depth_slope_equals_the_np_where_form():
+    from depth_mocap.core.detect.limbs import front_depth_slope
+
+    rng = np.random.default_rng(46)
+    for trial in range(200):
+        shape = tuple(int(x) for x in rng.integers(1, 60, 2))
+        z = rng.uniform(1.5, 3.5, shape).astype(np.float32)
+        z[rng.random(shape) < 0.2] = 0.0
+        front = rng.random(shape) < rng.uniform(0, 1)
+        ang = rng.uniform(-np.pi, np.pi)
+        d = np.array([np.cos(ang), np.sin(ang)])
+        got, want = front_depth_slope(z, front, d), _old_front_depth_slope(z, front, d)
+        assert got.dtype == np.float32 and np.array_equal(got.view(np.uint32), want.view(np.uint32))

@@ -336,7 +336,8 @@ def front_depth_slope(z: np.ndarray, front: np.ndarray, direction: np.ndarray) -
     across = gy * dx - gx * dy
     # only where the limb recedes mostly across the trunk axis (a forearm swinging in the sagittal
     # plane recedes along it: its small lateral slope is noise)
-    return np.where((wgt > 0) & (np.abs(g) > np.abs(across)), g, 0).astype(np.float32)
+    # = np.where(..., g, 0).astype(np.float32) (g is float32): cv2.copyTo into a new, zero-filled array
+    return cv2.copyTo(g, ((wgt > 0) & (np.abs(g) > np.abs(across))).view(np.uint8))
 
 
 #: least depth slope (m per grid pixel) across the trunk axis that assigns a pixel in front of the

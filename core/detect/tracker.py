@@ -320,7 +320,9 @@ class KeypointDetector:
         u0, v0, u1, v1 = max(0, u0 - margin), max(0, v0 - margin), min(W, u1 + margin), min(H, v1 + margin)
         off = np.array([u0, v0], np.float64)
         mask = np.ascontiguousarray(seg.mask[v0:v1, u0:u1])
-        z = np.where(mask, grid.depth_m[v0:v1, u0:u1], 0).astype(np.float32)
+        # = np.where(mask, depth, 0).astype(np.float32): cv2.copyTo into a new (zero-filled) array
+        z = cv2.copyTo(grid.depth_m[v0:v1, u0:u1], mask.view(np.uint8)).astype(np.float32, copy=False) \
+            if mask.size else np.zeros(mask.shape, np.float32)
         P = np.empty(z.shape + (3,), np.float32)  # the crop's points (x, y, z)
         np.multiply(z, grid.ray_x[None, u0:u1], out=P[..., 0])
         np.multiply(z, grid.ray_y[v0:v1, None], out=P[..., 1])
