@@ -164,3 +164,22 @@ def test_fused_keeps_the_trunk_through_a_deep_forward_bend():
     assert np.median(ev_new) < 0.04          # measured 2.9 cm
     assert np.percentile(ev_new, 90) < 0.12  # measured 9.6 cm
     assert np.median(ev_old) > 0.2           # measured 35.6 cm: the test bites
+
+
+@pytest.mark.skipif(_CMU_MISSING is not None, reason=str(_CMU_MISSING))
+def test_fused_goes_on_through_frames_where_the_detector_sees_no_keypoint():
+    """CMU 02_06 (striking low) at the Kinect v2, with the detector's template sampling seeded 1:
+    in frame 58 the detector finds the person but loses the trunk and observes no key-point. The
+    rest-pose hypothesis (Table 6.2 q^2) needs one to stand on; it raised ConfigError there and
+    ended the whole run. It now waits for a frame with one; every frame gets a finite pose."""
+    clip, res = simulate_in_memory(S.cmu_motion("02_06"), SimulationConfig(camera="kinect_v2", start_s=0.5,
+                                                                          duration_s=2.6, seed=2, noise=True))
+    tr = DenseTracker(clip.intrinsics, DenseConfig(method="fused"))
+    tr.detector._rng = np.random.default_rng(1)
+    blind = 0
+    for i in range(len(clip)):
+        f = tr.process(clip.depth_m(i), float(clip.timestamps_s[i]), i)
+        blind += bool(f.detection.person_found and not f.detection.visible.any())
+        assert f.pose is not None and np.all(np.isfinite(f.keypoints_m))
+    print(f"\n02_06: {blind} frames with the person found and no key-point observed")
+    assert blind >= 1  # the case is met

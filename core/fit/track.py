@@ -474,7 +474,10 @@ class DenseTracker:
         if full and (det.visible[[K["left_elbow"], K["right_elbow"]]]).any():     # else q^3 equals q^1
             starts.append(("no_elbows", self._ik_hypothesis(self.pose, det, ("left_elbow", "right_elbow"))))
         self._frames_since_rest += 1
-        if self._frames_since_rest >= c.rest_every or self._last_error > c.rest_error_m:
+        # q^2 needs a detected key-point to stand on: a frame where the detector found the person but
+        # lost the trunk may have none (it then waits for the next frame that has one)
+        seen = bool((det.visible & np.isfinite(det.points_cam_m).all(1)).any())
+        if seen and (self._frames_since_rest >= c.rest_every or self._last_error > c.rest_error_m):
             starts.append(("rest", self._ik_hypothesis(self._rest_start(det), det)))
             self._frames_since_rest = 0
         starts.append(("temporal", pred))
