@@ -278,3 +278,75 @@ def test_folded_arm_starts_at_the_shoulder_in_3d(monkeypatch):
     back = _fit_folded(mask, P, root)
     assert np.linalg.norm(back.polyline[0] - root[1]) > 0.2
     assert np.linalg.norm(back.joints[1] - elbow) > 0.2
+
+
+# -- a forearm cut off from its upper arm in front of the trunk -----------------------------------
+def _arm_across_the_belly(gap_px=3):
+    """An upper arm hanging beside the trunk from the shoulder (10, 5) to the elbow (10, 20), 2 cm in
+    front of the trunk's depth, and its forearm across the belly to the wrist (25, 22) and on to the
+    finger tips (29, 22.5), 5 cm in front of it. The forearm's first ``gap_px`` pixels from the elbow
+    lie too near the trunk for a depth slice and are not labelled: the labelled forearm is a blob of
+    its own. Returns (mask, points, root (uv, camera), elbow, wrist (camera), barrier)."""
+    shape = (40, 40)
+    up, _ = _bar(shape, (10, 5), (10, 20), 2.0)
+    fore, t = _bar(shape, (10, 20), (29, 22.5), 2.0)
+    uu = np.arange(40)[None, :]
+    fore &= ~up & (uu > 10 + 2 + gap_px)
+    z = np.zeros(shape)
+    z[up] = Z0 - 0.02
+    z[fore] = Z0 - 0.05
+    trunk = np.zeros(shape, bool)
+    trunk[5:38, 12:38] = True
+    P = _points(z)
+    root = (np.array([10.0, 5.0]), np.array([10 * PX_M, 5 * PX_M, Z0 - 0.02]))
+    elbow = np.array([10 * PX_M, 20 * PX_M, Z0 - 0.02 + 0.785 * 0.035])
+    wrist = np.array([25 * PX_M, 22 * PX_M, Z0 - 0.05 + 0.785 * 0.03])
+    return up | fore, P, root, elbow, wrist, trunk & ~fore & ~up
+
+
+def _fit_across(mask, P, root, barrier):
+    from depth_mocap.core.detect.limbs import fit_limbs
+
+    return fit_limbs({"left_arm": mask}, P, {"left_arm": root}, {"left_arm": (0.30, 0.31)},
+                     {"left_arm": (0.035, 0.03)}, PX_M, 0.12, {"left_arm": 0.08}, barrier)["left_arm"]
+
+
+def test_forearm_cut_off_in_front_of_the_trunk_joins_its_upper_arm(monkeypatch):
+    import depth_mocap.core.detect.limbs as limbs
+
+    mask, P, root, elbow, wrist, barrier = _arm_across_the_belly()
+    fit = _fit_across(mask, P, root, barrier)
+    assert "bridged" in fit.notes and fit.found[2] and fit.reliable[2]
+    print(f"\njoined forearm: elbow {100 * np.linalg.norm(fit.joints[1] - elbow):.1f} cm off, wrist "
+          f"{100 * np.linalg.norm(fit.joints[2] - wrist):.1f} cm ({100 * np.linalg.norm((fit.joints[2] - wrist)[:2]):.1f} "
+          "across the image)")
+    assert np.linalg.norm(fit.joints[1] - elbow) < 0.04
+    # the step in depth across the gap tilts the forearm's line towards the camera: the wrist is
+    # off mostly in depth
+    assert np.linalg.norm(fit.joints[2] - wrist) < 0.07
+    assert np.linalg.norm((fit.joints[2] - wrist)[:2]) < 0.025
+    # without the join the medial line ends at the elbow, where the trunk cuts it off: no wrist
+    monkeypatch.setattr(limbs, "BRIDGE_ROUNDS", 0)
+    cut = _fit_across(mask, P, root, barrier)
+    assert "bridged" not in cut.notes and "tip at trunk" in cut.notes
+    assert not (cut.found[2] and cut.reliable[2])
+
+
+def test_far_or_tiny_blobs_do_not_join_an_arm():
+    import depth_mocap.core.detect.limbs as limbs
+
+    # a gap of 8 pixels (16 cm in the image) is beyond BRIDGE_M
+    mask, P, root, _, _, barrier = _arm_across_the_belly(gap_px=8)
+    assert limbs.BRIDGE_M < 0.16
+    fit = _fit_across(mask, P, root, barrier)
+    assert "bridged" not in fit.notes
+    # a stray labelled pixel pair near the elbow is no blob (BRIDGE_MIN_AREA_M2)
+    mask, P, root, _, _, barrier = _arm_across_the_belly()
+    up, _ = _bar(mask.shape, (10, 5), (10, 20), 2.0)
+    stray = np.zeros_like(mask)
+    stray[21, 14:16] = True
+    assert 2 * PX_M * PX_M < limbs.BRIDGE_MIN_AREA_M2
+    P2 = P.copy()
+    P2[..., 2] = np.where(up, Z0 - 0.02, np.where(stray, Z0 - 0.05, 0.0))
+    fit = _fit_across(up | stray, P2, root, barrier & ~stray)
+    assert "bridged" not in fit.notes

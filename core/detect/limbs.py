@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from ..vecmath import cross, row_norms
 from .grid import flat_pixels_of, pixels_of
@@ -608,15 +609,69 @@ def _start_in_3d(close: np.ndarray | None, pts: np.ndarray, root_cam: np.ndarray
     return c3 if float(median(dd[close])) > float(dd[c3].min()) + SOURCE_SWITCH_M else close
 
 
+#: an arm's labelled pixels that the geodesic from its root does not reach, in blobs of at least
+#: BRIDGE_MIN_AREA_M2 (image-plane area at the limb), join its medial line across a 3D gap of at
+#: most BRIDGE_M from the reached pixels within BRIDGE_FAR_M (geodesic) of its far end; at most
+#: BRIDGE_ROUNDS joins one after another. This is the forearm in front of the trunk. It is cut off
+#: from the upper arm beside the trunk where it lies within the slicing's first step of the trunk
+#: surface (the elbow and wrist held against the belly): without the join the medial line ends at
+#: the trunk and the wrist is not reported. The fit's notes then say "bridged". Measured on the
+#: accuracy matrix over five seeds of the template's sampling: found 93.14 -> 94.25 %, limb joints
+#: within 10 cm 79.42 -> 80.43 %, more than 15 cm off 3.90 -> 4.35 % (the joined forearms' joints
+#: are 10 cm off in the median; README, Tracking)
+BRIDGE_M, BRIDGE_FAR_M, BRIDGE_ROUNDS, BRIDGE_MIN_AREA_M2 = 0.10, 0.08, 2, 0.002
+
+
+def _bridges(g: np.ndarray, fin: np.ndarray, lv_all: np.ndarray, pts: np.ndarray, limbs: list, G,
+             min_px: float):
+    """Edges for :func:`fit_limbs`' graph that join each of ``limbs`` (indices; pixel labels are
+    index + 1) to its unreached blobs (see BRIDGE_M): (symmetric sparse matrix of 3D lengths, the
+    limbs joined), or None when no blob is within reach."""
+    rows, cols, joined = [], [], []
+    comp = None
+    for i in limbs:
+        mine = lv_all == i + 1
+        unr = np.flatnonzero(mine & ~fin)
+        if unr.size < min_px:
+            continue
+        if comp is None:
+            comp = connected_components(G, directed=False)[1]
+        cu = comp[unr]
+        unr = unr[np.bincount(cu)[cu] >= min_px]  # blobs, not stray labelled pixels
+        if unr.size == 0:
+            continue
+        rea = np.flatnonzero(mine & fin)
+        if rea.size == 0:
+            continue
+        gr = g[rea]
+        far = rea[gr >= gr.max() - BRIDGE_FAR_M]
+        diff = pts[far][:, None, :] - pts[unr][None, :, :]
+        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        a, b = np.nonzero(d < BRIDGE_M)
+        if a.size == 0:
+            continue
+        rows.append(far[a])
+        cols.append(unr[b])
+        joined.append(i)
+    if not rows:
+        return None
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    w = np.maximum(row_norms(pts[r] - pts[c]), 1e-6)
+    n = len(lv_all)
+    M = csr_matrix((np.concatenate((w, w)), (np.concatenate((r, c)), np.concatenate((c, r)))), shape=(n, n))
+    return M, joined
+
+
 def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths: dict, radii: dict,
               grid_px_m: float, depth_jump_m: float, end_lengths: dict | None = None,
-              barrier: np.ndarray | None = None) -> dict[str, "LimbFit | None"]:
+              barrier: np.ndarray | None = None, bridge: bool = True) -> dict[str, "LimbFit | None"]:
     """:func:`fit_limb_geodesic` for several limbs with one geodesic-distance computation (disjoint
     masks): masks, roots ((uv, cam) per limb), lengths, radii and end_lengths are keyed by limb.
     barrier: (h, w) bool pixels where a limb region is cut off (the trunk template): a medial line
     ending next to it ends there, not at the finger tips. The geodesic starts at each limb's pixels
     nearest to its root in the image, or in 3D for the limbs of :data:`SOURCES_3D` when the image's
-    are far from the root in 3D (:func:`_start_in_3d`)."""
+    are far from the root in 3D (:func:`_start_in_3d`). bridge: the arms (the limbs with an end
+    length) join their unreached blobs (BRIDGE_M)."""
     names = [k for k in masks if masks[k].any() and np.isfinite(roots[k][1]).all()]
     out: dict = {k: None for k in masks}
     if not names:
@@ -652,6 +707,18 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
     G = _grid_graph(vs, us, lab.shape, pts, depth_jump_m, lv_all)
     g = dijkstra(G, directed=True, indices=src, min_only=True)  # G is symmetric
     fin = np.isfinite(g)
+    # arms: the blobs of a limb's pixels that the geodesic does not reach join it across a short
+    # 3D gap (:func:`_bridges`), at most BRIDGE_ROUNDS times
+    arms = [i for i, k in enumerate(names) if end_lengths is not None and end_lengths.get(k) is not None]
+    bridged = np.zeros(len(names), bool)
+    for _ in range(BRIDGE_ROUNDS if arms and bridge else 0):
+        extra = _bridges(g, fin, lv_all, pts, arms, G, BRIDGE_MIN_AREA_M2 / (grid_px_m * grid_px_m))
+        if extra is None:
+            break
+        G = G + extra[0]
+        bridged[extra[1]] = True
+        g = dijkstra(G, directed=True, indices=src, min_only=True)
+        fin = np.isfinite(g)
     lv = lv_all[fin] - 1  # limb index of each reached pixel
     n_sel = np.bincount(lv, minlength=len(names))
     ok = n_sel >= 4
@@ -672,6 +739,8 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
         mine = fl == slot[i]
         out[k] = fit_limb_geodesic(fv[mine], fu[mine], fg[mine], P, roots[k][1], lengths[k], radii[k], grid_px_m,
                                    None if end_lengths is None else end_lengths.get(k), barrier, _bins=bk)
+        if bridged[i] and out[k] is not None:
+            out[k].notes.insert(0, "bridged")
     return out
 
 

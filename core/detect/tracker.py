@@ -472,7 +472,8 @@ class KeypointDetector:
                  for k in preds}
         barrier = trunk_dil & ~front & ~strips  # a medial line ending in a strip is not cut off
         raw_fits = fit_limbs({k: labels[k] for k in preds}, P, roots, lens, radii, px_m, cfg.depth_jump_m,
-                             {k: body.hand_m for k in preds if k in _ARMS}, barrier=barrier)
+                             {k: body.hand_m for k in preds if k in _ARMS}, barrier=barrier,
+                             bridge=tp.logp > poor_logp)  # a poor template's trunk is no barrier to trust
         for limb in preds:
             lm = labels[limb]
             root_uv, root_cam = roots[limb]
