@@ -340,13 +340,20 @@ def test_far_or_tiny_blobs_do_not_join_an_arm():
     assert limbs.BRIDGE_M < 0.16
     fit = _fit_across(mask, P, root, barrier)
     assert "bridged" not in fit.notes
-    # a stray labelled pixel pair near the elbow is no blob (BRIDGE_MIN_AREA_M2)
+    # three stray labelled pixel pairs near the elbow are no blob (BRIDGE_MIN_AREA_M2: 5 pixels
+    # here); the same six pixels in one patch are
     mask, P, root, _, _, barrier = _arm_across_the_belly()
     up, _ = _bar(mask.shape, (10, 5), (10, 20), 2.0)
-    stray = np.zeros_like(mask)
-    stray[21, 14:16] = True
-    assert 2 * PX_M * PX_M < limbs.BRIDGE_MIN_AREA_M2
-    P2 = P.copy()
-    P2[..., 2] = np.where(up, Z0 - 0.02, np.where(stray, Z0 - 0.05, 0.0))
-    fit = _fit_across(up | stray, P2, root, barrier & ~stray)
-    assert "bridged" not in fit.notes
+    assert 4 * PX_M * PX_M < limbs.BRIDGE_MIN_AREA_M2 <= 6 * PX_M * PX_M
+
+    def fit_with(extra):
+        P2 = P.copy()
+        P2[..., 2] = np.where(up, Z0 - 0.02, np.where(extra, Z0 - 0.05, 0.0))
+        return _fit_across(up | extra, P2, root, barrier & ~extra)
+
+    pairs = np.zeros_like(mask)
+    pairs[19, 14:16] = pairs[22, 14:16] = pairs[20, 17:19] = True
+    patch = np.zeros_like(mask)
+    patch[20:22, 14:17] = True
+    assert "bridged" not in fit_with(pairs).notes
+    assert "bridged" in fit_with(patch).notes
