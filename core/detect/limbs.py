@@ -634,12 +634,6 @@ def _bridges(g: np.ndarray, fin: np.ndarray, lv_all: np.ndarray, pts: np.ndarray
         unr = np.flatnonzero(mine & ~fin)
         if unr.size < min_px:
             continue
-        if comp is None:
-            comp = connected_components(G, directed=False)[1]
-        cu = comp[unr]
-        unr = unr[np.bincount(cu)[cu] >= min_px]  # blobs, not stray labelled pixels
-        if unr.size == 0:
-            continue
         rea = np.flatnonzero(mine & fin)
         if rea.size == 0:
             continue
@@ -647,7 +641,16 @@ def _bridges(g: np.ndarray, fin: np.ndarray, lv_all: np.ndarray, pts: np.ndarray
         far = rea[gr >= gr.max() - BRIDGE_FAR_M]
         diff = pts[far][:, None, :] - pts[unr][None, :, :]
         d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        a, b = np.nonzero(d < BRIDGE_M)
+        near = d < BRIDGE_M
+        if not near.any():
+            continue
+        if comp is None:
+            # G is symmetric: its strongly connected components are its connected components,
+            # found without the transposed copy that directed=False makes
+            comp = connected_components(G, directed=True, connection="strong")[1]
+        cu = comp[unr]
+        near &= (np.bincount(cu)[cu] >= min_px)[None, :]  # blobs, not stray labelled pixels
+        a, b = np.nonzero(near)
         if a.size == 0:
             continue
         rows.append(far[a])
