@@ -340,6 +340,34 @@ def test_arm_reappears_after_being_behind_the_back(scenario_runs):
     _check("arm_behind_back_reappears.after.median", after.median_m)
 
 
+@needs_detector
+@needs_cmu
+def test_forearms_join_only_on_a_trusted_trunk(scenario_runs, tmp_path, monkeypatch):
+    """The forearm join (limbs.BRIDGE_M) runs on every frame but those whose template fit is poor
+    (``template_poor``: the trunk, and so the barrier the join crosses, is wrong)."""
+    import depth_mocap.core.detect.tracker as tracker
+
+    def bridged_and_poor(track):
+        poor = {f.index for f in track.frames if f.diagnostics.get("template_poor")}
+        joined = {f.index for f in track.frames for v in f.diagnostics.get("limbs", {}).values()
+                  if "bridged" in v.get("fit", [])}
+        return joined, poor
+
+    for name in DETECT_SCENARIOS:
+        joined, poor = bridged_and_poor(scenario_runs[name]["track"])
+        assert not joined & poor, name
+    joined, poor = bridged_and_poor(scenario_runs["arms_crossing_in_front"]["track"])
+    assert len(joined) >= 5  # measured 18 frames
+    # the deep bend has poor fits (measured 23 frames); without the gate some of them are joined
+    joined, poor = bridged_and_poor(scenario_runs["deep_forward_bend"]["track"])
+    assert len(poor) >= 10
+    fit_limbs = tracker.fit_limbs
+    monkeypatch.setattr(tracker, "fit_limbs", lambda *a, **k: fit_limbs(*a, **{**k, "bridge": True}))
+    ungated = _run(S.build_scenario("deep_forward_bend"), tmp_path / "clip", DetectConfig(body="full"))
+    joined_u, poor_u = bridged_and_poor(ungated["track"])
+    assert joined_u & poor_u
+
+
 # ============================================================================================
 # accuracy matrix: camera presets x body shapes x motions
 # ============================================================================================
