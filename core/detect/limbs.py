@@ -627,7 +627,7 @@ def _bridges(g: np.ndarray, fin: np.ndarray, lv_all: np.ndarray, pts: np.ndarray
     """Edges for :func:`fit_limbs`' graph that join each of ``limbs`` (indices; pixel labels are
     index + 1) to its unreached blobs (see BRIDGE_M): (symmetric sparse matrix of 3D lengths, the
     limbs joined), or None when no blob is within reach."""
-    rows, cols, joined = [], [], []
+    rows, cols, gaps, joined = [], [], [], []
     comp = None
     for i in limbs:
         mine = lv_all == i + 1
@@ -639,8 +639,7 @@ def _bridges(g: np.ndarray, fin: np.ndarray, lv_all: np.ndarray, pts: np.ndarray
             continue
         gr = g[rea]
         far = rea[gr >= gr.max() - BRIDGE_FAR_M]
-        diff = pts[far][:, None, :] - pts[unr][None, :, :]
-        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        d = row_norms(pts[far][:, None, :] - pts[unr][None, :, :])  # (far, unreached) 3D gaps
         near = d < BRIDGE_M
         if not near.any():
             continue
@@ -655,11 +654,12 @@ def _bridges(g: np.ndarray, fin: np.ndarray, lv_all: np.ndarray, pts: np.ndarray
             continue
         rows.append(far[a])
         cols.append(unr[b])
+        gaps.append(d[a, b])
         joined.append(i)
     if not rows:
         return None
     r, c = np.concatenate(rows), np.concatenate(cols)
-    w = np.maximum(row_norms(pts[r] - pts[c]), 1e-6)
+    w = np.maximum(np.concatenate(gaps), 1e-6)
     n = len(lv_all)
     M = csr_matrix((np.concatenate((w, w)), (np.concatenate((r, c)), np.concatenate((c, r)))), shape=(n, n))
     return M, joined
