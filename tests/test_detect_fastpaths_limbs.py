@@ -886,6 +886,16 @@ def test_row_norms_equal_np_linalg_norm_with_nan_and_inf():
             x[rng.random(x.shape) < 0.1] = np.nan
             x[rng.random(x.shape) < 0.05] = np.inf
         assert np.array_equal(row_norms(x), np.linalg.norm(x, axis=1), equal_nan=True)
+    # the column-by-column path for rows of three: long, float32, strided, Fortran-ordered and
+    # (far, unreached, 3) stacks as _bridges makes them; other widths and one vector as before
+    for trial in range(60):
+        n = int(rng.integers(1, 5000))
+        x = rng.normal(0, rng.uniform(0.01, 100), (n, 3)).astype(np.float32 if trial % 2 else np.float64)
+        for y in (x, x[::3], np.asfortranarray(x), x[: n // 2 + 1, None, :] - x[None, :7, :]):
+            got = row_norms(y)
+            assert got.dtype == y.dtype and np.array_equal(got, np.linalg.norm(y, axis=-1))
+    for y in (rng.normal(size=(50, 2)), rng.normal(size=(50, 5)), rng.normal(size=3), np.arange(12).reshape(4, 3)):
+        assert np.array_equal(row_norms(y), np.linalg.norm(y, axis=-1))
 
 
 def test_histogram_bin_clamp_and_chain_array_equal_np_clip_and_np_stack():
