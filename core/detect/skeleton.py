@@ -71,16 +71,18 @@ def thin(mask: np.ndarray, max_iter: int = 100) -> np.ndarray:
 
 
 def _thin_box(img: np.ndarray, max_iter: int) -> np.ndarray:
-    """:func:`thin` of a contiguous 0/1 uint8 image, in place; returns it as bool."""
+    """:func:`thin` of a contiguous 0/1 uint8 image, in place; returns it as bool.
+
+    The rule's verdict is subtracted with saturation: a background pixel the table marks stays 0,
+    so no masking with the image is needed, and a sub-iteration deleted something when the pixel
+    count fell."""
+    n = cv2.countNonZero(img)
     for _ in range(max_iter):
-        changed = False
+        n_before = n
         for lut in (_ZS1_LUT, _ZS2_LUT):
-            kill = cv2.LUT(_codes(img), lut)  # the deletion rule looked up per pixel
-            cv2.bitwise_and(kill, img, dst=kill)
-            if cv2.countNonZero(kill):
-                cv2.subtract(img, kill, dst=img)
-                changed = True
-        if not changed:
+            cv2.subtract(img, cv2.LUT(_codes(img), lut), dst=img)  # the deletion rule looked up per pixel
+        n = cv2.countNonZero(img)
+        if n == n_before:
             break
     return img.astype(bool)
 
