@@ -79,7 +79,8 @@ BOUNDS: dict[str, float] = {
     "second_person_behind.median": TARGET_MEDIAN_M,  # measured 3.22 cm
     "second_person_behind.rate": 0.91,            # measured 94.0 %
     "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.50 cm
-    "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %
+    "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %; 97.9 % since the elbows along
+                                                  # a straight medial line (24 Dec)
     "starts_mid_motion.median": 6.4 * CM,         # measured 8.94 cm; 9.41 cm since the head-top stature;
                                                   # 5.9 cm since the one-sided trunk surface and the
                                                   # template's velocity prediction (14 Dec); 6.5-7.0 cm
@@ -100,8 +101,8 @@ BOUNDS: dict[str, float] = {
     "deep_forward_bend.focus.median": 0.40,       # ... but 36.7 cm off in the median (the fused
                                                   # tracker keeps them: tests/test_fit_fusion.py)
     # accuracy matrix: the worst case over its 12 clips
-    "matrix.worst.median": 4.8 * CM,              # measured 4.56 cm (azure_nfov, tall_broad, swordplay)
-    "matrix.worst.rate": 0.88,                    # measured 91.1 % (sr3000, tall_broad, punch)
+    "matrix.worst.median": 4.8 * CM,              # measured 4.6 cm (kinect_v2, tall_broad, punch)
+    "matrix.worst.rate": 0.88,                    # measured 92.1 % (kinect_v1 x0.5, tall_broad, swordplay)
     # the nine one-frame clips pooled (no T-pose, no history)
     "single.median": 6.4 * CM,                    # measured 5.91 cm (7.10 before the head-top stature)
     "single.rate": 0.83,                          # measured 84.4 % (86.2 % before it: longer, right limbs

@@ -753,6 +753,16 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
 #: the elbow (not the line's first vertex, where a hidden upper arm would join, nor a forearm
 #: in front of the shoulder pointing back at it)
 IK_SEEN_M, IK_SEEN_SPAN = 0.03, 0.3
+#: an arm's elbow the checks above withhold (the inverse kinematics' elbow off the medial line, or
+#: no elbow at an upper arm's 3D length) is seen an upper arm's length along the medial line when
+#: the line runs straight there: it starts within IK_SEEN_SPAN of the upper arm's length from the
+#: shoulder, the point is at least ALONG_STRAIGHT of that length from the shoulder in 3D (the chord
+#: over the arc: 1 for a straight line), and the line runs on IK_SEEN_SPAN of the forearm past it.
+#: The elbow is then placed an upper arm's length from the shoulder towards that point (on the
+#: matrix's withheld elbows of five template seeds: 4.9 cm off in the median, 172 of 174 within
+#: 10 cm, against 7.3 cm for the point on the line itself). Not where the line ends at the trunk.
+#: The fit's notes then say "mid along line"
+ALONG_STRAIGHT = 0.85
 
 
 def _polyline_locate(poly: np.ndarray, p: np.ndarray) -> tuple[float, float, float]:
@@ -1016,4 +1026,29 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
             reliable[2] = False
     if "end extrapolated" in notes_checked:
         reliable[2] = False
+    if end_m is not None and not reliable[1] and not truncated:
+        Ea = _elbow_along_line(poly, root_cam, l1, l2)
+        if Ea is not None:
+            joints[1] = Ea
+            found[1] = reliable[1] = True
+            notes.append("mid along line")
     return LimbFit(joints, tip, found, poly, uvm, reach, n_px, coverage, bend=bend, notes=notes, reliable=reliable)
+
+
+def _elbow_along_line(poly: np.ndarray, root_cam: np.ndarray, l1: float, l2: float) -> np.ndarray | None:
+    """The elbow from the medial line ``poly`` where it runs straight along the upper arm (see
+    ALONG_STRAIGHT): the upper arm's length ``l1`` from the shoulder ``root_cam`` towards the line's
+    point an upper arm's length along it (its first vertex counted from the shoulder); None where
+    the line does not run straight there."""
+    lead = _vnorm(poly[0] - root_cam)
+    if lead > IK_SEEN_SPAN * l1:
+        return None
+    arc = np.concatenate((_ZERO1, np.cumsum(row_norms(poly[1:] - poly[:-1]))))
+    arc += lead
+    if arc[-1] - l1 < IK_SEEN_SPAN * l2:
+        return None
+    k = max(int(np.searchsorted(arc, l1)), 1)
+    t = (l1 - arc[k - 1]) / max(arc[k] - arc[k - 1], 1e-9)
+    ray = poly[k - 1] + t * (poly[k] - poly[k - 1]) - root_cam
+    chord = _vnorm(ray)
+    return root_cam + ray * (l1 / chord) if chord >= ALONG_STRAIGHT * l1 else None
