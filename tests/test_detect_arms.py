@@ -359,33 +359,47 @@ def test_far_or_tiny_blobs_do_not_join_an_arm():
     assert "bridged" in fit_with(patch).notes
 
 
-# -- an elbow along a straight medial line --------------------------------------------------------
-def test_elbow_along_a_straight_line_an_upper_arm_from_the_shoulder():
-    from depth_mocap.core.detect.limbs import ALONG_STRAIGHT, IK_SEEN_SPAN, _elbow_along_line
+# -- elbows and wrists along a straight medial line ------------------------------------------------
+def test_joints_along_a_straight_line_the_segment_lengths_from_the_shoulder():
+    from depth_mocap.core.detect.limbs import ALONG_STRAIGHT, _joints_along_line
 
     root = np.array([0.0, 0.0, 2.0])
     l1, l2 = 0.30, 0.26
-    # a straight arm down the image, its line starting 3 cm from the shoulder and 2 cm each vertex
-    down = root + np.array([0.0, 1.0, 0.0]) * np.arange(0.03, 0.62, 0.02)[:, None]
-    assert np.allclose(_elbow_along_line(down, root, l1, l2), root + [0.0, l1, 0.0])
+    down = np.array([0.0, 1.0, 0.0])
+    # a straight arm down the image, its line starting 3 cm from the shoulder, a vertex every 2 cm
+    line = root + down * np.arange(0.03, 0.62, 0.02)[:, None]
+    elbow, wrist = _joints_along_line(line, root, l1, l2)
+    assert np.allclose(elbow, root + l1 * down) and np.allclose(wrist, root + (l1 + l2) * down)
+    # bent 60 degrees at the elbow, both segments straight: the wrist a forearm from the elbow
+    side = np.array([np.sin(np.radians(60)), np.cos(np.radians(60)), 0.0])
+    bent = np.vstack((root + down * np.arange(0.03, 0.31, 0.02)[:, None],
+                      root + l1 * down + side * np.arange(0.01, 0.4, 0.02)[:, None]))
+    elbow, wrist = _joints_along_line(bent, root, l1, l2)
+    assert np.linalg.norm(elbow - (root + l1 * down)) < 0.005
+    assert np.linalg.norm(wrist - (root + l1 * down + l2 * side)) < 0.01
+    # the forearm folds back along the upper arm: its point a forearm along the line is near the
+    # elbow's, so no wrist; the elbow stands
+    folded = np.vstack((line[:15], line[14:3:-1] + [0.01, 0.0, -0.02]))
+    elbow, wrist = _joints_along_line(folded, root, l1, l2)
+    assert elbow is not None and wrist is None
+    # the line stops half a forearm past the elbow: an elbow, no wrist; a tenth past: neither
+    assert _joints_along_line(line[: int((l1 + 0.5 * l2) / 0.02)], root, l1, l2)[1] is None
+    assert _joints_along_line(line[: int((l1 + 0.5 * l2) / 0.02)], root, l1, l2)[0] is not None
+    assert _joints_along_line(line[: int((l1 + 0.1 * l2) / 0.02)], root, l1, l2) == (None, None)
     # a zig-zag upper arm: its point an upper arm's length along the line is 0.74 of that from the
-    # shoulder, the line is no straight upper arm
-    zig = down.copy()
+    # shoulder, no straight upper arm
+    zig = line.copy()
     zig[1:15:2, 0] += 0.02
-    arc = np.linalg.norm(zig[0] - root) + np.cumsum(np.linalg.norm(np.diff(zig, axis=0), axis=1))
-    assert arc[-1] > l1 and _elbow_along_line(zig, root, l1, l2) is None
-    # the line starts too far from the shoulder (the upper arm hidden), or stops at the elbow
-    assert _elbow_along_line(down[6:], root, l1, l2) is None      # 15 cm > 0.3 x 30 cm
-    assert _elbow_along_line(down[: int((l1 + IK_SEEN_SPAN * l2 * 0.5) / 0.02)], root, l1, l2) is None
-    # an upper arm bent at a right angle halfway: the chord is 0.71 of the arc
-    bent = np.vstack((down[:7], down[6] + np.array([1.0, 0.0, 0.0]) * np.arange(0.02, 0.5, 0.02)[:, None]))
-    assert 0.71 < ALONG_STRAIGHT and _elbow_along_line(bent, root, l1, l2) is None
+    assert 0.74 < ALONG_STRAIGHT and _joints_along_line(zig, root, l1, l2) == (None, None)
+    # the line starts too far from the shoulder (the upper arm hidden): 15 cm > 0.3 x 30 cm
+    assert _joints_along_line(line[6:], root, l1, l2) == (None, None)
 
 
-def test_withheld_elbows_on_a_straight_line_are_reported(monkeypatch):
+def test_withheld_elbows_and_wrists_on_a_straight_line_are_reported(monkeypatch):
     # swordplay (CMU 02_07), short and slim subject, Azure Kinect NFOV: while the arms swing, the
-    # elbow by inverse kinematics from the finger tips falls off the medial line and is withheld;
-    # where the line runs straight along the upper arm the elbow is there
+    # elbow by inverse kinematics from the finger tips falls off the medial line, or the line ends
+    # at the trunk, and the joint is withheld; where the line runs straight along the arm the
+    # joints are there
     import depth_mocap.core.detect.limbs as limbs
     from depth_mocap.core.detect.limbs import LIMB_KEYPOINTS
     from depth_mocap.core.sim import BodyShape, SimulationConfig, simulate_in_memory
@@ -395,27 +409,33 @@ def test_withheld_elbows_on_a_straight_line_are_reported(monkeypatch):
         camera="azure_nfov", fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5,
         subject=BodyShape.from_height(1.55, 0.85), noise=True, seed=7))
 
-    def elbows():
+    def along_line():
         det = KeypointDetector(res.intrinsics)
-        along, n_found = [], 0
+        errors = {"mid along line": [], "end along line": []}
+        n_found = 0
         for i in range(len(clip)):
             fk = det.process(clip.depth_m(i), float(clip.timestamps_s[i]), i)
             for limb in ("left_arm", "right_arm"):
-                jm = LIMB_KEYPOINTS[limb][1]
-                if not res.keypoints_visible[i, jm]:
-                    continue
-                n_found += bool(fk.visible[jm])
                 fit = det._last["fits"].get(limb) if "fits" in det._last else None
-                if fit is not None and "mid along line" in fit.notes:
-                    assert fk.visible[jm]
-                    along.append(float(np.linalg.norm(fk.points_cam_m[jm] - res.keypoints_cam_m[i, jm])))
-        return np.array(along), n_found
+                for note, j in zip(errors, LIMB_KEYPOINTS[limb][1:]):
+                    if not res.keypoints_visible[i, j]:
+                        continue
+                    n_found += bool(fk.visible[j])
+                    if fit is not None and note in fit.notes:
+                        assert fk.visible[j]
+                        errors[note].append(float(np.linalg.norm(fk.points_cam_m[j] - res.keypoints_cam_m[i, j])))
+        return {k: np.array(v) for k, v in errors.items()}, n_found
 
-    along, n_found = elbows()
-    print(f"\nelbows along a straight line: {along.size}, error median {100 * np.median(along):.1f} cm, "
-          f"max {100 * along.max():.1f} cm; visible elbows found {n_found}")
-    assert along.size >= 5                                   # measured 7
-    assert np.median(along) < 0.05 and along.max() < 0.06   # measured 3.2 / 3.8 cm
+    errors, n_found = along_line()
+    elbows, wrists = errors["mid along line"], errors["end along line"]
+    print(f"\nalong a straight line: {elbows.size} elbows (median {100 * np.median(elbows):.1f} cm, max "
+          f"{100 * elbows.max():.1f}), {wrists.size} wrists (median {100 * np.median(wrists):.1f} cm, max "
+          f"{100 * wrists.max():.1f}); visible elbows and wrists found {n_found}")
+    assert elbows.size >= 5 and wrists.size >= 3                  # measured 7 and 4
+    assert np.median(elbows) < 0.05 and elbows.max() < 0.06      # measured 3.2 / 3.8 cm
+    assert np.median(wrists) < 0.05 and wrists.max() < 0.06      # measured 2.0 / 3.0 cm
     monkeypatch.setattr(limbs, "ALONG_STRAIGHT", 2.0)  # no chord is twice its arc: the rule off
-    off, n_off = elbows()
-    assert off.size == 0 and n_off <= n_found - along.size
+    off, n_off = along_line()
+    assert all(v.size == 0 for v in off.values())
+    # 10 fewer found without the rule (its 11 joints; the tracker's next frames differ a little)
+    assert n_found - n_off >= 8

@@ -79,8 +79,8 @@ BOUNDS: dict[str, float] = {
     "second_person_behind.median": TARGET_MEDIAN_M,  # measured 3.22 cm
     "second_person_behind.rate": 0.91,            # measured 94.0 %
     "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.50 cm
-    "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %; 97.9 % since the elbows along
-                                                  # a straight medial line (24 Dec)
+    "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %; 97.8 % since the elbows and
+                                                  # wrists along a straight medial line (24 Dec)
     "starts_mid_motion.median": 6.4 * CM,         # measured 8.94 cm; 9.41 cm since the head-top stature;
                                                   # 5.9 cm since the one-sided trunk surface and the
                                                   # template's velocity prediction (14 Dec); 6.5-7.0 cm

@@ -753,15 +753,18 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
 #: the elbow (not the line's first vertex, where a hidden upper arm would join, nor a forearm
 #: in front of the shoulder pointing back at it)
 IK_SEEN_M, IK_SEEN_SPAN = 0.03, 0.3
-#: an arm's elbow the checks above withhold (the inverse kinematics' elbow off the medial line, or
-#: no elbow at an upper arm's 3D length) is seen an upper arm's length along the medial line when
-#: the line runs straight there: it starts within IK_SEEN_SPAN of the upper arm's length from the
-#: shoulder, the point is at least ALONG_STRAIGHT of that length from the shoulder in 3D (the chord
-#: over the arc: 1 for a straight line), and the line runs on IK_SEEN_SPAN of the forearm past it.
-#: The elbow is then placed an upper arm's length from the shoulder towards that point (on the
-#: matrix's withheld elbows of five template seeds: 4.9 cm off in the median, 172 of 174 within
-#: 10 cm, against 7.3 cm for the point on the line itself). Not where the line ends at the trunk.
-#: The fit's notes then say "mid along line"
+#: an arm's elbow or wrist the checks above withhold (the inverse kinematics' elbow off the medial
+#: line, no elbow at an upper arm's 3D length, a wrist extrapolated or cut off at the trunk) is seen
+#: along the medial line where the line runs straight along the arm: it starts within IK_SEEN_SPAN
+#: of the upper arm's length from the shoulder, its point an upper arm's length along it is at least
+#: ALONG_STRAIGHT of that length from the shoulder in 3D (the chord over the arc: 1 for a straight
+#: line), and the line runs on IK_SEEN_SPAN of the forearm past it. The elbow is then placed an
+#: upper arm's length from the shoulder towards that point; the wrist a forearm's length from the
+#: elbow towards the line's point a forearm further along, when that point is at least
+#: ALONG_STRAIGHT of a forearm from the elbow's point on the line. On the matrix's withheld joints of
+#: five template seeds: 174 elbows 4.9 cm off in the median, 172 within 10 cm (the points on the
+#: line themselves: 7.3 cm, 152), 85 wrists 3.9 cm off, all within 10 cm. The fit's notes then say
+#: "mid along line" / "end along line"
 ALONG_STRAIGHT = 0.85
 
 
@@ -1026,29 +1029,51 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
             reliable[2] = False
     if "end extrapolated" in notes_checked:
         reliable[2] = False
-    if end_m is not None and not reliable[1] and not truncated:
-        Ea = _elbow_along_line(poly, root_cam, l1, l2)
-        if Ea is not None:
-            joints[1] = Ea
+    if end_m is not None and not (reliable[1] and reliable[2]):
+        Es, Ws = _joints_along_line(poly, root_cam, l1, l2)
+        if Es is not None and not reliable[1]:
+            joints[1] = Es
             found[1] = reliable[1] = True
             notes.append("mid along line")
+        if Ws is not None and not reliable[2]:
+            joints[2] = Ws
+            found[2] = reliable[2] = True
+            notes.append("end along line")
     return LimbFit(joints, tip, found, poly, uvm, reach, n_px, coverage, bend=bend, notes=notes, reliable=reliable)
 
 
-def _elbow_along_line(poly: np.ndarray, root_cam: np.ndarray, l1: float, l2: float) -> np.ndarray | None:
-    """The elbow from the medial line ``poly`` where it runs straight along the upper arm (see
-    ALONG_STRAIGHT): the upper arm's length ``l1`` from the shoulder ``root_cam`` towards the line's
-    point an upper arm's length along it (its first vertex counted from the shoulder); None where
-    the line does not run straight there."""
+def _point_along(poly: np.ndarray, arc: np.ndarray, length: float) -> np.ndarray:
+    """The point of the polyline ``poly`` at arc length ``length`` (``arc``: each vertex's, rising;
+    arc[0] <= length <= arc[-1])."""
+    k = max(int(np.searchsorted(arc, length)), 1)
+    t = (length - arc[k - 1]) / max(arc[k] - arc[k - 1], 1e-9)
+    return poly[k - 1] + t * (poly[k] - poly[k - 1])
+
+
+def _joints_along_line(poly: np.ndarray, root_cam: np.ndarray, l1: float, l2: float
+                       ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(elbow, wrist) from the medial line ``poly`` where it runs straight along the arm (see
+    ALONG_STRAIGHT), each None where it does not: the elbow the upper arm's length ``l1`` from the
+    shoulder ``root_cam`` towards the line's point an upper arm's length along it (its first vertex
+    counted from the shoulder), the wrist the forearm's length ``l2`` from that elbow towards the
+    line's point a forearm further along."""
     lead = _vnorm(poly[0] - root_cam)
     if lead > IK_SEEN_SPAN * l1:
-        return None
+        return None, None
     arc = np.concatenate((_ZERO1, np.cumsum(row_norms(poly[1:] - poly[:-1]))))
     arc += lead
     if arc[-1] - l1 < IK_SEEN_SPAN * l2:
-        return None
-    k = max(int(np.searchsorted(arc, l1)), 1)
-    t = (l1 - arc[k - 1]) / max(arc[k] - arc[k - 1], 1e-9)
-    ray = poly[k - 1] + t * (poly[k] - poly[k - 1]) - root_cam
+        return None, None
+    on_line = _point_along(poly, arc, l1)
+    ray = on_line - root_cam
     chord = _vnorm(ray)
-    return root_cam + ray * (l1 / chord) if chord >= ALONG_STRAIGHT * l1 else None
+    if chord < ALONG_STRAIGHT * l1:
+        return None, None
+    elbow = root_cam + ray * (l1 / chord)
+    if arc[-1] < l1 + l2:
+        return elbow, None
+    w_line = _point_along(poly, arc, l1 + l2)
+    if _vnorm(w_line - on_line) < ALONG_STRAIGHT * l2:
+        return elbow, None
+    to_w = w_line - elbow
+    return elbow, elbow + to_w * (l2 / _vnorm(to_w))
