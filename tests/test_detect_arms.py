@@ -386,11 +386,11 @@ def test_joints_along_a_straight_line_the_segment_lengths_from_the_shoulder():
     assert _joints_along_line(line[: int((l1 + 0.5 * l2) / 0.02)], root, l1, l2)[1] is None
     assert _joints_along_line(line[: int((l1 + 0.5 * l2) / 0.02)], root, l1, l2)[0] is not None
     assert _joints_along_line(line[: int((l1 + 0.1 * l2) / 0.02)], root, l1, l2) == (None, None)
-    # a zig-zag upper arm: its point an upper arm's length along the line is 0.74 of that from the
+    # a zig-zag upper arm: its point an upper arm's length along the line is 0.60 of that from the
     # shoulder, no straight upper arm
     zig = line.copy()
-    zig[1:15:2, 0] += 0.02
-    assert 0.74 < ALONG_STRAIGHT and _joints_along_line(zig, root, l1, l2) == (None, None)
+    zig[1:15:2, 0] += 0.03
+    assert 0.60 < ALONG_STRAIGHT and _joints_along_line(zig, root, l1, l2) == (None, None)
     # the line starts too far from the shoulder (the upper arm hidden): 15 cm > 0.3 x 30 cm
     assert _joints_along_line(line[6:], root, l1, l2) == (None, None)
 
@@ -431,11 +431,11 @@ def test_withheld_elbows_and_wrists_on_a_straight_line_are_reported(monkeypatch)
     print(f"\nalong a straight line: {elbows.size} elbows (median {100 * np.median(elbows):.1f} cm, max "
           f"{100 * elbows.max():.1f}), {wrists.size} wrists (median {100 * np.median(wrists):.1f} cm, max "
           f"{100 * wrists.max():.1f}); visible elbows and wrists found {n_found}")
-    assert elbows.size >= 5 and wrists.size >= 3                  # measured 7 and 4
-    assert np.median(elbows) < 0.05 and elbows.max() < 0.06      # measured 3.2 / 3.8 cm
-    assert np.median(wrists) < 0.05 and wrists.max() < 0.06      # measured 2.0 / 3.0 cm
+    assert elbows.size >= 8 and wrists.size >= 5                  # measured 11 and 7
+    assert np.median(elbows) < 0.05 and elbows.max() < 0.07      # measured 3.3 / 4.7 cm
+    assert np.median(wrists) < 0.05 and wrists.max() < 0.06      # measured 2.2 / 3.9 cm
     monkeypatch.setattr(limbs, "ALONG_STRAIGHT", 2.0)  # no chord is twice its arc: the rule off
     off, n_off = along_line()
     assert all(v.size == 0 for v in off.values())
-    # 10 fewer found without the rule (its 11 joints; the tracker's next frames differ a little)
-    assert n_found - n_off >= 8
+    # 17 fewer found without the rule (its 18 joints; the tracker's next frames differ a little)
+    assert n_found - n_off >= 14

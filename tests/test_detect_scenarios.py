@@ -79,7 +79,7 @@ BOUNDS: dict[str, float] = {
     "second_person_behind.median": TARGET_MEDIAN_M,  # measured 3.22 cm
     "second_person_behind.rate": 0.91,            # measured 94.0 %
     "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.50 cm
-    "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %; 97.8 % since the elbows and
+    "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %; 98.8 % since the elbows and
                                                   # wrists along a straight medial line (24 Dec)
     "starts_mid_motion.median": 6.4 * CM,         # measured 8.94 cm; 9.41 cm since the head-top stature;
                                                   # 5.9 cm since the one-sided trunk surface and the
@@ -100,9 +100,13 @@ BOUNDS: dict[str, float] = {
     "deep_forward_bend.focus": TARGET_RATE,       # measured 100 %: the trunk points are reported ...
     "deep_forward_bend.focus.median": 0.40,       # ... but 36.7 cm off in the median (the fused
                                                   # tracker keeps them: tests/test_fit_fusion.py)
-    # accuracy matrix: the worst case over its 12 clips
+    # accuracy matrix: all 12 clips pooled, and the worst case over them
+    "matrix.pooled.median": TARGET_MEDIAN_M,      # measured 3.24 cm
+    "matrix.pooled.rate": TARGET_RATE,            # measured 95.46 % (the template sampling seeded 1-4
+                                                  # instead of 0: 95.01-95.37 %) since the elbows and
+                                                  # wrists along a straight medial line (24 Dec)
     "matrix.worst.median": 4.8 * CM,              # measured 4.6 cm (kinect_v2, tall_broad, punch)
-    "matrix.worst.rate": 0.88,                    # measured 92.1 % (kinect_v1 x0.5, tall_broad, swordplay)
+    "matrix.worst.rate": 0.88,                    # measured 92.5 % (kinect_v1 x0.5, tall_broad, swordplay)
     # the nine one-frame clips pooled (no T-pose, no history)
     "single.median": 6.4 * CM,                    # measured 5.91 cm (7.10 before the head-top stature)
     "single.rate": 0.83,                          # measured 84.4 % (86.2 % before it: longer, right limbs
@@ -421,6 +425,16 @@ def test_accuracy_matrix_over_presets_shapes_and_motions():
     assert all(r[1].frames_without_person == 0 for r in rows)
     _check("matrix.worst.median", worst_med)
     _check("matrix.worst.rate", worst_rate)
+    # all 12 clips pooled: the aims of the issue (median under 4 cm, 95 % of the visible key-points)
+    runs = [run for key in (p[0] for p in PRESETS) for run in pooled[key]]
+    e = evaluate_keypoints(np.concatenate([t.points() for t, _ in runs]),
+                           np.concatenate([r.keypoints_cam_m for _, r in runs]),
+                           np.concatenate([r.keypoints_visible for _, r in runs]),
+                           visible=np.concatenate([t.visible() for t, _ in runs]),
+                           person_found=np.concatenate([[f.person_found for f in t.frames] for t, _ in runs]))
+    _report(f"== accuracy matrix, all 12 clips: {e.summary()}")
+    _check("matrix.pooled.median", e.median_m)
+    _check("matrix.pooled.rate", e.detection_rate)
 
 
 # ============================================================================================

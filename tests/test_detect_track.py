@@ -83,13 +83,19 @@ BOUNDS: dict = {
                        "wrists": 14, "hips": 6.4, "knees": 7.4, "ankles": 12.5},
         "overall_cm": 5.0,
     },
+    # 24 Dec (session 10), the elbows and wrists along a straight medial line (limbs.ALONG_STRAIGHT):
+    # elbows found 90.9 -> 94.5 %, wrists 84.5 -> 87.7 %; the joints it adds are harder ones, so the
+    # median of the observed elbows rose 3.5 -> 3.7 cm and of the wrists 2.8 -> 3.5 cm (p90 14.3 cm
+    # either way), while the median of all wrist estimates fell 5.4 -> 5.0 cm (elbows 3.8 cm either
+    # way): the median bounds 3.7 -> 3.9 and 3.2 -> 3.8 cm, the found and estimate bounds tightened
+    # to the new figures
     "upper": {
-        "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 3.7,
-                     "wrists": 3.2},
-        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 69,
-                     "wrists": 60},
-        "estimate_cm": {"head": 3, "waist": 5.2, "shoulders": 5.4, "elbows": 5,
-                       "wrists": 10},
+        "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 3.9,
+                     "wrists": 3.8},
+        "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 90,
+                     "wrists": 84},
+        "estimate_cm": {"head": 3, "waist": 5.2, "shoulders": 5.4, "elbows": 4.2,
+                       "wrists": 5.5},
         "overall_cm": 3.2,
     },
 }

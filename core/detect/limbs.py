@@ -762,10 +762,11 @@ IK_SEEN_M, IK_SEEN_SPAN = 0.03, 0.3
 #: upper arm's length from the shoulder towards that point; the wrist a forearm's length from the
 #: elbow towards the line's point a forearm further along, when that point is at least
 #: ALONG_STRAIGHT of a forearm from the elbow's point on the line. On the matrix's withheld joints of
-#: five template seeds: 174 elbows 4.9 cm off in the median, 172 within 10 cm (the points on the
-#: line themselves: 7.3 cm, 152), 85 wrists 3.9 cm off, all within 10 cm. The fit's notes then say
-#: "mid along line" / "end along line"
-ALONG_STRAIGHT = 0.85
+#: five template seeds (the fits before the rule): 291 elbows 4.9 cm off in the median, 283 within
+#: 10 cm, none over 15 cm; 169 wrists 4.1 cm off, 168 within 10 cm (with 0.85: 175 and 85 joints,
+#: with 0.7: 5 elbows and 5 wrists more than 15 cm off; the points on the line themselves, not at
+#: the lengths: 7.3 / 8.6 cm). The fit's notes then say "mid along line" / "end along line"
+ALONG_STRAIGHT = 0.75
 
 
 def _polyline_locate(poly: np.ndarray, p: np.ndarray) -> tuple[float, float, float]:
