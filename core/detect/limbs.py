@@ -998,17 +998,12 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
             if Ei is not None and (E is None or abs(_vnorm(W - E) - l2) > 0.06):
                 E = Ei
                 notes.append("mid by IK")
-    bend = 0.0
     if E is not None:
         joints[1] = E
         found[1] = True
     if W is not None and E is not None:
         joints[2] = W
         found[2] = True
-        u1, u2 = E - root_cam, W - E
-        den = _vnorm(u1) * _vnorm(u2)
-        if den > 1e-9:
-            bend = math.degrees(math.acos(min(1.0, max(-1.0, float(u1 @ u2) / den))))
     # coverage: how much of the two segments the medial line spans (a crude stand-in for N01 + N10)
     coverage = float(min(1.0, len(poly) * bw / max(l1 + l2, 1e-6)))
     reliable = found.copy()
@@ -1040,6 +1035,12 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
             joints[2] = Ws
             found[2] = reliable[2] = True
             notes.append("end along line")
+    bend = 0.0  # the angle at the middle joint
+    if found[1] and found[2]:
+        u1, u2 = joints[1] - root_cam, joints[2] - joints[1]
+        den = _vnorm(u1) * _vnorm(u2)
+        if den > 1e-9:
+            bend = math.degrees(math.acos(min(1.0, max(-1.0, float(u1 @ u2) / den))))
     return LimbFit(joints, tip, found, poly, uvm, reach, n_px, coverage, bend=bend, notes=notes, reliable=reliable)
 
 
