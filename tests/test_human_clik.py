@@ -102,6 +102,28 @@ def test_capsule_distance_matches_fcl():
     assert worst < 1e-9  # fcl's closed form for capsule pairs (not GJK): the same segment distance
 
 
+def test_overlapping_capsules_match_fcl_also_for_the_head_ball():
+    # the python-fcl reference reads overlapping pairs' depth too, also where one capsule is the
+    # head's ball (a zero-length segment): as an fcl sphere, fcl reported -1 for any such overlap
+    from depth_mocap.core.human import capsule_segments
+
+    m = HumanModel.build(BodyDimensions.from_height(1.68))
+    rng = np.random.default_rng(5)
+    n_overlaps = n_ball = 0
+    for _ in range(300):
+        st = forward_kinematics(m, m.random_pose(rng))
+        ours = capsule_distances(m, st).distance_m
+        ref = fcl_capsule_distances(m, st)
+        seg = capsule_segments(m, st)
+        over = np.nonzero(ours < 0)[0]
+        n_overlaps += over.size
+        n_ball += sum(min(np.linalg.norm(seg[i][1] - seg[i][0]), np.linalg.norm(seg[j][1] - seg[j][0])) < 1e-9
+                      for i, j in m.collision_pairs[over])
+        assert np.allclose(ref[over], ours[over], rtol=0, atol=1e-9)
+    print(f"\noverlapping capsule pairs over 300 random poses: {n_overlaps}, {n_ball} with the head's ball")
+    assert n_ball >= 10  # measured 26 (of 261)
+
+
 def _min_fcl_distance(model, track, pair_names=None):
     out = np.inf
     for i in range(len(track)):

@@ -86,7 +86,10 @@ def fcl_capsule_distances(model: HumanModel, state: KinematicState) -> np.ndarra
     fcl's capsule-capsule distance is its closed form (axis segments' distance minus the radii),
     signed by itself. Its generic signed distance (``enable_signed_distance``, libccd's EPA) is not
     asked for: on some overlapping pairs (two mirror-image forearms crossing, seen on an AMD EPYC)
-    it throws a C++ exception python-fcl does not catch, which aborts the whole process."""
+    it throws a C++ exception python-fcl does not catch, which aborts the whole process. A
+    zero-length segment (the head's ball) is an fcl capsule of length 0, not an fcl sphere: fcl's
+    sphere-capsule distance without the signed request reports -1 for any overlap, not its depth
+    (a 7 mm overlap of the head and an upper arm read -1.0 m)."""
     import fcl
 
     seg = capsule_segments(model, state)
@@ -95,7 +98,7 @@ def fcl_capsule_distances(model: HumanModel, state: KinematicState) -> np.ndarra
         axis = q - p
         length = float(np.linalg.norm(axis))
         if length < 1e-9:
-            geom, R = fcl.Sphere(float(r)), np.eye(3)
+            geom, R = fcl.Capsule(float(r), 0.0), np.eye(3)
         else:
             z = axis / length
             x = np.cross(z, [1.0, 0.0, 0.0])
