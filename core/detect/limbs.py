@@ -769,6 +769,19 @@ IK_SEEN_M, IK_SEEN_SPAN = 0.03, 0.3
 ALONG_STRAIGHT = 0.75
 
 
+def _arc_lengths(poly: np.ndarray) -> np.ndarray:
+    """(n,) arc length of each vertex of the polyline ``poly`` (n, 3) from its first, metres."""
+    return np.concatenate((_ZERO1, np.cumsum(row_norms(poly[1:] - poly[:-1]))))  # np.diff of poly
+
+
+def _point_along(poly: np.ndarray, arc: np.ndarray, length: float) -> np.ndarray:
+    """The point of the polyline ``poly`` at arc length ``length`` (``arc``: each vertex's, rising;
+    arc[0] <= length <= arc[-1])."""
+    k = max(int(np.searchsorted(arc, length)), 1)
+    t = (length - arc[k - 1]) / max(arc[k] - arc[k - 1], 1e-9)
+    return poly[k - 1] + t * (poly[k] - poly[k - 1])
+
+
 def _polyline_locate(poly: np.ndarray, p: np.ndarray) -> tuple[float, float, float]:
     """The point of the polyline ``poly`` (n, 3), n >= 2, nearest to ``p`` (3,): (its distance from
     ``p``, its arc length from ``poly[0]``, the polyline's whole length), metres."""
@@ -981,12 +994,10 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
             notes.append("tip at trunk")
     if end_m is not None and len(poly) >= 2 and not truncated:
         rp = poly[::-1]
-        arc = np.concatenate((_ZERO1, np.cumsum(row_norms(rp[1:] - rp[:-1]))))  # np.diff of rp
+        arc = _arc_lengths(rp)
         back = end_m - 0.5 * bw
         if arc[-1] > back:
-            k = int(np.searchsorted(arc, back))
-            t = (back - arc[k - 1]) / max(arc[k] - arc[k - 1], 1e-9)
-            Wb = rp[k - 1] + t * (rp[k] - rp[k - 1])
+            Wb = _point_along(rp, arc, back)
             hand_seen = reach >= l1 + 0.6 * l2
             if W is None or (hand_seen and _vnorm(Wb - W) > 0.06):
                 W = Wb
@@ -1044,14 +1055,6 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
     return LimbFit(joints, tip, found, poly, uvm, reach, n_px, coverage, bend=bend, notes=notes, reliable=reliable)
 
 
-def _point_along(poly: np.ndarray, arc: np.ndarray, length: float) -> np.ndarray:
-    """The point of the polyline ``poly`` at arc length ``length`` (``arc``: each vertex's, rising;
-    arc[0] <= length <= arc[-1])."""
-    k = max(int(np.searchsorted(arc, length)), 1)
-    t = (length - arc[k - 1]) / max(arc[k] - arc[k - 1], 1e-9)
-    return poly[k - 1] + t * (poly[k] - poly[k - 1])
-
-
 def _joints_along_line(poly: np.ndarray, root_cam: np.ndarray, l1: float, l2: float
                        ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """(elbow, wrist) from the medial line ``poly`` where it runs straight along the arm (see
@@ -1062,7 +1065,7 @@ def _joints_along_line(poly: np.ndarray, root_cam: np.ndarray, l1: float, l2: fl
     lead = _vnorm(poly[0] - root_cam)
     if lead > IK_SEEN_SPAN * l1:
         return None, None
-    arc = np.concatenate((_ZERO1, np.cumsum(row_norms(poly[1:] - poly[:-1]))))
+    arc = _arc_lengths(poly)
     arc += lead
     if arc[-1] - l1 < IK_SEEN_SPAN * l2:
         return None, None
