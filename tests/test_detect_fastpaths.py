@@ -1,7 +1,7 @@
 """The detector's fast paths give the same numbers as the plain implementations they replace.
 
 Issue 3's speed work swapped numpy's generic reductions and per-pixel graph building for cheaper
-equivalents (:mod:`core.detect.robust`, :func:`core.detect.skeleton._grid_graph`, ``thin``, the
+equivalents (:mod:`core.detect.robust`, :func:`core.detect.graphs.grid_graph`, ``thin``, the
 template's mask look-up, the key-point history). Each test compares one of them with a direct,
 slow reference on random input, exactly (equal floats), so a speed-up can never shift a result.
 """
@@ -18,7 +18,8 @@ from depth_mocap.core.camera import Intrinsics
 from depth_mocap.core.detect.export import ROOT_OF, KeypointHistory
 from depth_mocap.core.detect.grid import WorkGrid, sanitize_depth
 from depth_mocap.core.detect.robust import median, median3, percentile
-from depth_mocap.core.detect.skeleton import SkeletonGraph, _grid_graph, geodesic_distance, thin
+from depth_mocap.core.detect.graphs import BACKENDS, grid_graph, use_backend
+from depth_mocap.core.detect.skeleton import SkeletonGraph, geodesic_distance, thin
 from depth_mocap.core.detect.template import _lookup, _rot
 
 
@@ -84,7 +85,8 @@ def _reference_graph(vs, us, shape, pts=None, max_step=np.inf, labels=None):
     return dense
 
 
-def test_grid_graph_matches_a_dense_reference_and_is_canonical():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_grid_graph_matches_a_dense_reference_and_is_canonical(backend):
     rng = np.random.default_rng(3)
     for trial in range(40):
         h, w = (int(x) for x in rng.integers(4, 30, 2))
@@ -95,21 +97,24 @@ def test_grid_graph_matches_a_dense_reference_and_is_canonical():
         pts = rng.random((vs.size, 3)) * 0.1
         labels = rng.integers(0, 3, vs.size)
         for args in ((), (pts, 0.07), (pts, 0.07, labels), (None, np.inf, labels)):
-            G = _grid_graph(vs, us, m.shape, *args)
+            with use_backend(backend):
+                G = grid_graph(vs, us, m.shape, *args).csr
             ref = _reference_graph(vs, us, m.shape, *args)
             assert np.array_equal(G.toarray(), ref)
             assert G.has_canonical_format  # sorted columns, no duplicates
             assert (abs(G - G.T)).nnz == 0  # symmetric: directed Dijkstra on it is the undirected one
 
 
-def test_geodesic_distance_equals_undirected_dijkstra_on_the_reference():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_geodesic_distance_equals_undirected_dijkstra_on_the_reference(backend):
     rng = np.random.default_rng(4)
     m = _blobs(rng, 40, 30)
     P = np.dstack((rng.random((40, 30)), rng.random((40, 30)), 1 + rng.random((40, 30)))).astype(np.float32) * 0.05
     src = np.zeros(m.shape, bool)
     vs0, us0 = np.nonzero(m)
     src[vs0[0], us0[0]] = True
-    vs, us, d = geodesic_distance(m, src, P, max_step_m=0.06)
+    with use_backend(backend):
+        vs, us, d = geodesic_distance(m, src, P, max_step_m=0.06)
     ref = _reference_graph(vs, us, m.shape, P[vs, us].astype(np.float64), 0.06)
     want = dijkstra(ref, directed=False, indices=np.nonzero(src[vs, us])[0], min_only=True)
     assert np.allclose(d, want, rtol=0, atol=1e-12, equal_nan=True)

@@ -54,6 +54,10 @@ PLATFORMS = {
                   "macosx_11_0_x86_64", "macosx_12_0_x86_64", "macosx_13_0_x86_64"],
 }
 
+# Requirements a platform has no wheels for (the code runs without them: numba only speeds up the
+# detector's graph searches, core/detect/graphs.py falls back to numpy + scipy with the same results).
+SKIP_ON_PLATFORM = {"macos-x64": ("numba", "llvmlite")}
+
 # What goes into the zip (everything else of the checkout stays out).
 PACKAGE_ITEMS = ["__init__.py", "cli.py", "blender_manifest.toml", "LICENSE", "README.md",
                  "addon", "core", "operators", "rigs", "sample_depth"]
@@ -72,13 +76,16 @@ def blender_ext(env: str) -> tuple[str, str]:
 
 def download_wheels(line: Line, platform: str, cache: Path) -> list[Path]:
     out = cache / line.name / platform
-    req = ROOT / line.requirements
+    skip = SKIP_ON_PLATFORM.get(platform, ())
+    lines = (ROOT / line.requirements).read_text().splitlines(keepends=True)
+    want = "".join(ln for ln in lines if re.split(r"[=<>!~ ;]", ln.strip(), maxsplit=1)[0].lower() not in skip)
     stamp = out / ".stamp"
-    want = req.read_text()
     if stamp.exists() and stamp.read_text() == want:
         return sorted(out.glob("*.whl"))
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
+    req = out / "requirements.txt"  # the line's pins less what this platform has no wheels for
+    req.write_text(want)
     cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:",
            "--python-version", line.python_version, "--implementation", "cp", "-d", str(out), "-r", str(req)]
     for tag in PLATFORMS[platform]:

@@ -42,7 +42,7 @@ def main() -> int:
     result["enabled"] = pkg in bpy.context.preferences.addons.keys()
     mods = {}
     for name in ("fcl", "fcl.fcl", "cv2", "scipy", "scipy.spatial", "scipy.optimize", "highspy", "trimesh",
-                 "rosbags.rosbag1", "rosbags.typesys", "numpy"):
+                 "rosbags.rosbag1", "rosbags.typesys", "numba", "numpy"):
         try:
             m = __import__(name, fromlist=["_"])
             mods[name] = {"ok": True, "file": getattr(m, "__file__", None)}
@@ -58,7 +58,10 @@ def main() -> int:
     result["fcl_distance"] = dist  # 2 - 0.5 - 0.5 = 1.0
     result["cv2_version"] = __import__("cv2").__version__
     result["bundled_from_extension"] = all(
-        "extensions" in (mods[n]["file"] or "") for n in ("fcl", "cv2", "scipy", "highspy", "trimesh") if mods[n]["ok"])
+        "extensions" in (mods[n]["file"] or "") for n in ("fcl", "cv2", "scipy", "highspy", "trimesh", "numba")
+        if mods[n]["ok"])
+    # the detector's compiled graph kernels (core/detect/graphs.py) load inside this Blender
+    result["graph_backend"] = __import__(pkg + ".core.detect.graphs", fromlist=["_"]).backend()
     result["labeling"] = _labeling_lp(pkg)
     ret = bpy.ops.mocap.import_clip(filepath=str(clip))
     result["import_operator"] = sorted(ret)

@@ -36,12 +36,12 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import connected_components
 
 from ..vecmath import cross, row_norms
 from .grid import flat_pixels_of, pixels_of
 from .robust import median, median3
-from .skeleton import _grid_graph
+from .graphs import geodesic_min, grid_graph
 
 __all__ = ["LIMBS", "LIMB_KEYPOINTS", "TrunkModel", "trunk_depth_model", "depth_slices", "LimbFit",
            "fit_limbs", "fit_limb_geodesic", "limb_sources", "label_limbs", "geodesic_split", "front_depth_slope",
@@ -263,7 +263,7 @@ def geodesic_split(region: np.ndarray, P: np.ndarray, seeds: dict[str, np.ndarra
     pixels (inside ``region``); max_step_m: neighbours farther apart in 3D are not joined (a forearm
     crossing in front of the other one, a hand in front of the body). Returns (vs, us, dist) with
     the region pixels and per limb their distance (inf = not reachable from its seeds). One graph
-    for all limbs (:func:`.skeleton._grid_graph`), one Dijkstra per limb.
+    for all limbs (:func:`.graphs.grid_graph`), one Dijkstra per limb.
     """
     vs, us = pixels_of(region)
     if vs.size == 0:
@@ -278,10 +278,9 @@ def _geodesic_split_px(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], P
     limb's seeds as indices into them."""
     out: dict[str, np.ndarray] = {}
     pts = np.reshape(P, (-1, P.shape[-1])).take(vs * shape[1] + us, axis=0)  # = P[vs, us]
-    G = _grid_graph(vs, us, shape, pts.astype(np.float64), max_step_m)
+    G = grid_graph(vs, us, shape, pts.astype(np.float64), max_step_m)
     for k, sk in src.items():
-        # G is symmetric: directed=True gives the same distances without scipy transposing it
-        out[k] = np.full(vs.size, np.inf) if sk.size == 0 else dijkstra(G, directed=True, indices=sk, min_only=True)
+        out[k] = geodesic_min(G, sk)
     return out
 
 
@@ -646,7 +645,7 @@ def _bridges(g: np.ndarray, fin: np.ndarray, lv_all: np.ndarray, pts: np.ndarray
         if comp is None:
             # G is symmetric: its strongly connected components are its connected components,
             # found without the transposed copy that directed=False makes
-            comp = connected_components(G, directed=True, connection="strong")[1]
+            comp = connected_components(G.csr, directed=True, connection="strong")[1]
         cu = comp[unr]
         near &= (np.bincount(cu)[cu] >= min_px)[None, :]  # blobs, not stray labelled pixels
         a, b = np.nonzero(near)
@@ -707,8 +706,8 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
         vs, us, lv_all, pts = vs[node], us[node], lv_all[node], pts[node]
     # the geodesic distance over the limbs' 3D points, paths within one limb (geodesic_distance on
     # the pixel lists)
-    G = _grid_graph(vs, us, lab.shape, pts, depth_jump_m, lv_all)
-    g = dijkstra(G, directed=True, indices=src, min_only=True)  # G is symmetric
+    G = grid_graph(vs, us, lab.shape, pts, depth_jump_m, lv_all)
+    g = geodesic_min(G, src)
     fin = np.isfinite(g)
     # arms: the blobs of a limb's pixels that the geodesic does not reach join it across a short
     # 3D gap (:func:`_bridges`), at most BRIDGE_ROUNDS times
@@ -718,9 +717,9 @@ def fit_limbs(masks: dict[str, np.ndarray], P: np.ndarray, roots: dict, lengths:
         extra = _bridges(g, fin, lv_all, pts, arms, G, BRIDGE_MIN_AREA_M2 / (grid_px_m * grid_px_m))
         if extra is None:
             break
-        G = G + extra[0]
+        G = G.plus(extra[0])
         bridged[extra[1]] = True
-        g = dijkstra(G, directed=True, indices=src, min_only=True)
+        g = geodesic_min(G, src)
         fin = np.isfinite(g)
     lv = lv_all[fin] - 1  # limb index of each reached pixel
     n_sel = np.bincount(lv, minlength=len(names))

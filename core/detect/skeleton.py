@@ -15,9 +15,9 @@ from functools import cached_property
 
 import cv2
 import numpy as np
-from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from .graphs import geodesic_min, grid_graph
 from .grid import pixels_of
 
 __all__ = ["thin", "SkeletonGraph", "geodesic_distance", "LimbBranch", "SkeletonAnalysis", "analyse_skeleton"]
@@ -87,91 +87,6 @@ def _thin_box(img: np.ndarray, max_iter: int) -> np.ndarray:
     return img.astype(bool)
 
 
-# the 8 neighbours (dv, du) in raster order, so each node's CSR columns come out sorted
-_NB8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
-_NB8_LEN = np.array([math.sqrt(2.0) if dv and du else 1.0 for dv, du in _NB8])
-_BACK_ROW = np.array([7, 6, 5, 4], np.intp)  # backward neighbour k's edge is its forward row 7 - k
-_NB8_DV = np.array([dv for dv, _ in _NB8], np.intp)
-_NB8_DU = np.array([du for _, du in _NB8], np.intp)
-_BYTE_ONES = np.uint64(0x0101010101010101)
-
-
-def _grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3d: np.ndarray | None = None,
-                max_step_m: float = np.inf, labels: np.ndarray | None = None) -> csr_matrix:
-    """Sparse symmetric 8-neighbour graph over pixels (vs, us) (canonical CSR: sorted columns, no
-    duplicates); edge lengths in pixels or, with ``weights3d`` ((N, 3) points of the nodes), in
-    metres (edges longer than ``max_step_m`` dropped); with ``labels`` ((N,) ints) only pixels of
-    the same label are joined. Built directly as CSR from one (8, N) neighbour gather.
-
-    The tables are neighbour-major ((8, N + 1): row k holds every node's neighbour k, so each
-    numpy call runs over one long contiguous row instead of N rows of 4 or 8); column N is a
-    sentinel, the node index of pixels that are no node, whose entries read "no edge". Every index
-    is in range, so ``np.take(..., mode="clip")`` (no bounds check, no buffered output) is exact."""
-    n = vs.size
-    h, w = shape
-    W2 = w + 2
-    n1 = n + 1
-    index = np.full((h + 2) * W2, n, np.int32)  # node index image with a one-pixel border of n
-    flat = np.empty(n1, np.intp)
-    np.multiply(vs, W2, out=flat[:n])
-    flat[:n] += us
-    flat[:n] += W2 + 1  # (vs + 1) * W2 + (us + 1)
-    flat[n] = 0  # the sentinel's column: a border pixel (its entries are never used)
-    index[flat[:n]] = np.arange(n, dtype=np.int32)
-    nb = np.take(index, _NB8_DV[:, None] * W2 + _NB8_DU[:, None] + flat[None, :], mode="clip")  # (8, n + 1) node or n
-    # edges are tested and weighed once, towards the 4 forward neighbours (rows 4-7); a backward
-    # edge (row k < 4) is the forward edge 7 - k of that neighbour
-    fwd = nb[4:, :n]
-    ok = np.empty((8, n1), bool)
-    ok[:, n] = False
-    ok_f = ok[4:, :n]
-    if weights3d is None:
-        wt = None  # pixel steps: column k's edge is _NB8_LEN[k] (the table reads the same backwards)
-        np.less(fwd, n, out=ok_f)
-    else:
-        p = np.empty((3, n1))
-        p[:, :n] = weights3d.T
-        p[:, n] = np.nan  # the sentinel's edges are NaN long: never <= max_step_m
-        wt = np.empty((8, n1))
-        sq = wt[4:, :n]
-        dk = np.empty((4, n))
-        # the squared 3D step, summed as (x^2 + z^2) + y^2: the order of np.einsum("ijk,ijk->ij"), so
-        # the lengths are the same to the last bit (a 3-vector dot product's order depends on the CPU)
-        for c, first in ((0, True), (2, False), (1, False)):
-            np.take(p[c], fwd, out=dk, mode="clip")
-            dk -= p[c, None, :n]
-            if first:
-                np.multiply(dk, dk, out=sq)
-            else:
-                dk *= dk
-                sq += dk
-        np.sqrt(sq, out=sq)
-        np.less_equal(sq, max_step_m, out=ok_f)
-        np.maximum(sq, 1e-6, out=sq)
-    if labels is not None:
-        lab_x = np.empty(n1, labels.dtype)
-        lab_x[:n] = labels
-        lab_x[n] = 0  # any value: the sentinel is excluded already (fwd < n, or its NaN length)
-        ok_f &= np.take(lab_x, fwd, mode="clip") == labels[None, :]
-    mirror = nb[:4, :n] + _BACK_ROW[:, None] * n1  # flat index of the neighbour's forward entry
-    np.take(ok, mirror, out=ok[:4, :n], mode="clip")
-    okr = np.ascontiguousarray(ok[:, :n].T)  # node-major (n, 8): the CSR rows
-    # edges per node: a row's 8 bytes (0 or 1 each) read as one uint64 and summed by a multiplication
-    # (the byte sum lands in the top byte; at most 8, so no carry)
-    indptr = np.zeros(n1, np.int32)
-    np.cumsum((okr.view(np.uint64)[:, 0] * _BYTE_ONES) >> np.uint64(56), out=indptr[1:])
-    sel = np.flatnonzero(okr)  # row-major: each node's columns in raster order
-    col = sel & 7
-    at = col * n1
-    at += sel >> 3  # the entries' flat index in the (8, n + 1) tables
-    if wt is None:
-        data = _NB8_LEN.take(col)
-    else:
-        np.take(wt, mirror, out=wt[:4, :n], mode="clip")
-        data = np.take(wt, at, mode="clip")
-    return csr_matrix((data, np.take(nb, at, mode="clip"), indptr), shape=(n, n))
-
-
 def geodesic_distance(mask: np.ndarray, sources: np.ndarray, points: np.ndarray | None = None,
                       max_step_m: float = np.inf, labels: np.ndarray | None = None
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -186,12 +101,8 @@ def geodesic_distance(mask: np.ndarray, sources: np.ndarray, points: np.ndarray 
         return vs, us, np.zeros(0)
     P = None if points is None else points[vs, us].astype(np.float64)
     lab = None if labels is None else labels[vs, us]
-    G = _grid_graph(vs, us, mask.shape, P, max_step_m, lab)
-    src = np.nonzero(sources[vs, us])[0]
-    if src.size == 0:
-        return vs, us, np.full(vs.size, np.inf)
-    d = dijkstra(G, directed=True, indices=src, min_only=True)  # G is symmetric
-    return vs, us, d
+    G = grid_graph(vs, us, mask.shape, P, max_step_m, lab)
+    return vs, us, geodesic_min(G, np.nonzero(sources[vs, us])[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -211,10 +122,11 @@ class SkeletonGraph:
         vs, us = pixels_of(skel)
         if vs.size < 3:
             return None
-        G = _grid_graph(vs, us, skel.shape)
-        deg = np.diff(G.indptr)
+        G = grid_graph(vs, us, skel.shape)
+        deg = G.degree
         start = int(np.argmin((us - start_uv[0]) ** 2 + (vs - start_uv[1]) ** 2))
-        dist, pred = dijkstra(G, directed=True, indices=start, return_predecessors=True)  # symmetric
+        # scipy's search: the predecessors (unlike the distances) depend on its tie order
+        dist, pred = dijkstra(G.csr, directed=True, indices=start, return_predecessors=True)  # symmetric
         return cls(vs, us, deg, dist, pred, start)
 
     def endpoints(self, min_dist_px: float) -> np.ndarray:

@@ -1,0 +1,142 @@
+"""The detector's pixel graphs (core.detect.graphs): the numba and numpy backends agree to the bit.
+
+The numba backend is the one the extension bundles (not on macOS x86-64, which has no numba
+wheels); the numpy + scipy backend is the fallback. Key-points must not depend on which one runs,
+so every test here compares them exactly (equal floats, equal arrays), on random graphs and on
+whole simulated clips.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from depth_mocap.core.detect import DetectConfig, KeypointDetector
+from depth_mocap.core.detect import graphs
+from depth_mocap.core.detect.graphs import BACKENDS, PixelGraph, geodesic_min, grid_graph, use_backend
+from depth_mocap.core.sim import SimulationConfig, simulate_in_memory
+from depth_mocap.core.sim.scenarios import cmu_window
+
+
+def _blobs(rng, h, w, sigma=2.0, level=0.45):
+    return cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), sigma) > level
+
+
+def _random_graph_inputs(rng):
+    h, w = (int(x) for x in rng.integers(3, 60, 2))
+    m = _blobs(rng, h, w, float(rng.uniform(1.0, 3.0)), float(rng.uniform(0.4, 0.55)))
+    vs, us = np.nonzero(m)
+    # depths like a body's (metres), with jumps that max_step cuts
+    pts = np.column_stack((us * 0.02, vs * 0.02, 2.0 + rng.normal(0, 0.02, vs.size)
+                           + 0.3 * (rng.random(vs.size) < 0.05)))
+    labels = rng.integers(1, 4, vs.size)
+    return m, vs, us, pts, labels
+
+
+def test_the_backends_build_the_same_graph_arrays():
+    rng = np.random.default_rng(11)
+    n_edges = 0
+    for trial in range(150):
+        m, vs, us, pts, labels = _random_graph_inputs(rng)
+        for args in ((), (pts,), (pts, 0.05), (pts, 0.05, labels), (None, np.inf, labels), (pts.astype(np.float32), 0.05)):
+            got = {}
+            for b in BACKENDS:
+                with use_backend(b):
+                    got[b] = grid_graph(vs, us, m.shape, *args)
+            a, c = got["numba"], got["numpy"]
+            assert a.n == c.n == vs.size
+            for field in ("indptr", "indices", "data"):
+                x, y = getattr(a, field), getattr(c, field)
+                assert x.dtype == y.dtype and np.array_equal(x, y), (trial, field, len(args))
+            n_edges += a.data.size
+    assert n_edges > 100_000  # the graphs were not trivially empty
+
+
+def test_the_backends_give_the_same_geodesic_distances():
+    rng = np.random.default_rng(12)
+    n_inf = n_fin = 0
+    for trial in range(200):
+        m, vs, us, pts, labels = _random_graph_inputs(rng)
+        if vs.size == 0:
+            continue
+        G = grid_graph(vs, us, m.shape, pts, 0.05, labels if trial % 2 else None)
+        k = int(rng.integers(0, 6))
+        src = np.unique(rng.integers(0, vs.size, k))
+        want = dijkstra(G.csr, directed=False, indices=src, min_only=True) if src.size else np.full(vs.size, np.inf)
+        for b in BACKENDS:
+            with use_backend(b):
+                got = geodesic_min(G, src)
+            assert got.dtype == np.float64 and np.array_equal(got, want), (trial, b)
+        n_inf += int(np.isinf(want).sum())
+        n_fin += int(np.isfinite(want).sum())
+    assert n_inf > 1000 and n_fin > 10_000  # unreachable nodes and long paths both occurred
+
+
+def test_added_edges_join_unreached_nodes_in_both_backends():
+    # two blobs far apart: the second is unreached until an edge joins them
+    m = np.zeros((10, 30), bool)
+    m[2:8, 2:8] = True
+    m[2:8, 20:26] = True
+    vs, us = np.nonzero(m)
+    pts = np.column_stack((us * 0.02, vs * 0.02, np.full(vs.size, 2.0)))
+    G = grid_graph(vs, us, m.shape, pts, 0.05)
+    a = int(np.flatnonzero((vs == 4) & (us == 7))[0])
+    b = int(np.flatnonzero((vs == 4) & (us == 20))[0])
+    extra = csr_matrix(([0.26, 0.26], ([a, b], [b, a])), shape=(G.n, G.n))
+    G2 = G.plus(extra)
+    assert G2.csr.nnz == G.csr.nnz + 2
+    for be in BACKENDS:
+        with use_backend(be):
+            d0 = geodesic_min(G, [0])
+            d1 = geodesic_min(G2, [0])
+        assert np.isinf(d0[b]) and np.isfinite(d0[a])
+        assert d1[b] == d1[a] + 0.26  # the added edge's length, summed in the same order
+        assert np.array_equal(d1[us < 10], d0[us < 10])
+
+
+def test_bad_sources_and_backends_are_refused():
+    G = grid_graph(np.array([0, 0]), np.array([0, 1]), (1, 2))
+    with pytest.raises(ValueError, match="source nodes"):
+        geodesic_min(G, [2])
+    with pytest.raises(ValueError, match="numba, numpy"):
+        with use_backend("cuda"):
+            pass
+    empty = PixelGraph(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0), 0)
+    assert geodesic_min(empty, []).shape == (0,)
+
+
+def test_the_environment_variable_selects_the_numpy_backend():
+    code = "from depth_mocap.core.detect import graphs; print(graphs.backend())"
+    out = {}
+    for val in ("0", "1"):
+        env = dict(os.environ, DEPTH_MOCAP_NUMBA=val)
+        out[val] = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                                  check=True).stdout.strip()
+    assert out == {"0": "numpy", "1": "numba"}  # numba is a pinned dependency of the test environment
+
+
+def test_key_points_do_not_depend_on_the_backend():
+    """A swordplay clip (limbs in front of the trunk: every geodesic search of the detector runs,
+    the forearm joins too) tracked with each backend: equal key-points, visibility and confidence."""
+    clip, res = simulate_in_memory(cmu_window("02_07", 180, 270),
+                                   SimulationConfig(camera="kinect_v1", scale=0.5, fps=30.0, tpose_hold_s=0.3,
+                                                    tpose_blend_s=0.3, seed=3))
+    out = {}
+    for b in BACKENDS:
+        with use_backend(b):
+            det = KeypointDetector(res.intrinsics, DetectConfig())
+            fks = [det.process(clip.depth_m(i), float(clip.timestamps_s[i]), i) for i in range(len(clip))]
+        out[b] = (np.array([f.points_cam_m for f in fks]), np.array([f.visible for f in fks]),
+                  np.array([f.confidence for f in fks]), [f.source for f in fks],
+                  [f.diagnostics.get("config") for f in fks])
+    a, c = out["numba"], out["numpy"]
+    assert np.array_equal(a[0], c[0], equal_nan=True)
+    assert np.array_equal(a[1], c[1]) and np.array_equal(a[2], c[2]) and a[3] == c[3] and a[4] == c[4]
+    assert a[1].mean() > 0.7 and "occluded" in a[4]  # the clip was tracked, through occlusions
+    assert graphs.backend() in BACKENDS
