@@ -41,7 +41,7 @@ import numpy as np  # noqa: E402
 
 cv2.setNumThreads(1)
 
-from depth_mocap.core.detect import DetectConfig, KeypointDetector, graphs  # noqa: E402
+from depth_mocap.core.detect import DetectConfig, KeypointDetector, accel  # noqa: E402
 from depth_mocap.core.evaluate import evaluate_keypoints  # noqa: E402
 from depth_mocap.core.keypoints import KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS  # noqa: E402
 from depth_mocap.core.sim import SimulationConfig, simulate_in_memory  # noqa: E402
@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     motion = cmu_window(args.take, args.start, args.start + int(round(args.seconds * 120)))
     print(f"key-point detector benchmark: {args.take} from frame {args.start}, {args.seconds:g} s + 1 s T-pose, "
           f"single thread, {args.repeat} timed pass(es) per configuration (fastest shown), numpy {np.__version__}, "
-          f"opencv {cv2.__version__}, python {sys.version.split()[0]}, compiled kernels: {graphs.backend()} "
+          f"opencv {cv2.__version__}, python {sys.version.split()[0]}, compiled kernels: {accel.backend()} "
           f"(DEPTH_MOCAP_NUMBA=0 selects numpy)")
     head = (f"{'image':8s} {'body':5s} {'frames':>6s} " + " ".join(f"{s + ' fps':>13s}" for s in STAGES)
             + f" {'total fps':>9s} {'ms/frame':>8s} {'median fps':>10s} {'cpu ms/fr':>9s} {'median cm':>9s}"

@@ -18,7 +18,8 @@ from depth_mocap.core.camera import Intrinsics
 from depth_mocap.core.detect.export import ROOT_OF, KeypointHistory
 from depth_mocap.core.detect.grid import WorkGrid, sanitize_depth
 from depth_mocap.core.detect.robust import median, median3, percentile
-from depth_mocap.core.detect.graphs import BACKENDS, grid_graph, use_backend
+from depth_mocap.core.detect.accel import BACKENDS, use_backend
+from depth_mocap.core.detect.graphs import grid_graph
 from depth_mocap.core.detect.skeleton import SkeletonGraph, geodesic_distance, thin
 from depth_mocap.core.detect.template import _lookup, _rot
 
@@ -163,18 +164,50 @@ def _reference_thin(mask):
     return img[1:-1, 1:-1].astype(bool)
 
 
-def test_thin_equals_pixelwise_zhang_suen():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_thin_equals_pixelwise_zhang_suen(backend):
     rng = np.random.default_rng(6)
     for trial in range(12):
         m = _blobs(rng, int(rng.integers(8, 40)), int(rng.integers(8, 40)), float(rng.uniform(1, 3)), 0.5)
         before = m.copy()
-        assert np.array_equal(thin(m), _reference_thin(m))
+        with use_backend(backend):
+            got = thin(m)
+        assert np.array_equal(got, _reference_thin(m))
         assert np.array_equal(m, before)
+    # the max_iter cut-off: the same partial skeleton after each number of iterations
+    m = _blobs(rng, 40, 40, 3.0, 0.4)
+    parts = []
+    for it in (1, 2, 3, 100):
+        with use_backend(backend):
+            parts.append(thin(m, max_iter=it))
+        with use_backend("numpy"):
+            assert np.array_equal(parts[-1], thin(m, max_iter=it))
+    assert not np.array_equal(parts[0], parts[-1])
 
 
-def test_thin_on_the_bounding_box_equals_thinning_the_whole_image():
+def test_thin_kernel_equals_the_table_form_on_body_sized_masks():
+    """The compiled loop (border pixels only) against the table form (every pixel), on 300 random
+    masks the size of a subject's crop, with holes and thin strands."""
+    rng = np.random.default_rng(26)
+    for trial in range(300):
+        h, w = int(rng.integers(20, 130)), int(rng.integers(20, 80))
+        m = _blobs(rng, h, w, float(rng.uniform(0.8, 4)), float(rng.uniform(0.35, 0.6)))
+        with use_backend("numba"):
+            a = thin(m)
+        with use_backend("numpy"):
+            b = thin(m)
+        assert np.array_equal(a, b), trial
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_thin_on_the_bounding_box_equals_thinning_the_whole_image(backend):
     """``thin`` works on the foreground's bounding box: blobs far inside a large empty image, blobs
     touching each image edge, single pixels and an empty image give the pixel-wise result."""
+    with use_backend(backend):
+        _thin_on_boxes()
+
+
+def _thin_on_boxes():
     rng = np.random.default_rng(16)
     for trial in range(10):
         h, w = int(rng.integers(10, 30)), int(rng.integers(10, 30))

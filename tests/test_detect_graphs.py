@@ -18,8 +18,9 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from depth_mocap.core.detect import DetectConfig, KeypointDetector
-from depth_mocap.core.detect import graphs
-from depth_mocap.core.detect.graphs import BACKENDS, PixelGraph, geodesic_min, grid_graph, use_backend
+from depth_mocap.core.detect import accel
+from depth_mocap.core.detect.accel import BACKENDS, use_backend
+from depth_mocap.core.detect.graphs import PixelGraph, geodesic_min, grid_graph
 from depth_mocap.core.sim import SimulationConfig, simulate_in_memory
 from depth_mocap.core.sim.scenarios import cmu_window
 
@@ -112,7 +113,7 @@ def test_bad_sources_and_backends_are_refused():
 
 
 def test_the_environment_variable_selects_the_numpy_backend():
-    code = "from depth_mocap.core.detect import graphs; print(graphs.backend())"
+    code = "from depth_mocap.core.detect import accel; print(accel.backend())"
     out = {}
     for val in ("0", "1"):
         env = dict(os.environ, DEPTH_MOCAP_NUMBA=val)
@@ -139,4 +140,4 @@ def test_key_points_do_not_depend_on_the_backend():
     assert np.array_equal(a[0], c[0], equal_nan=True)
     assert np.array_equal(a[1], c[1]) and np.array_equal(a[2], c[2]) and a[3] == c[3] and a[4] == c[4]
     assert a[1].mean() > 0.7 and "occluded" in a[4]  # the clip was tracked, through occlusions
-    assert graphs.backend() in BACKENDS
+    assert accel.backend() in BACKENDS

@@ -67,7 +67,7 @@ def test_zip_installs_enables_and_imports_in_blender(built_zips, sample_clip, tm
     assert not failed, failed
     assert res["bundled_from_extension"], "dependencies must load from the extension's bundled wheels"
     assert res["fcl_distance"] == pytest.approx(1.0)
-    assert res["graph_backend"] == "numba"  # the bundled numba runs the detector's graph searches
+    assert res["kernel_backend"] == "numba"  # the bundled numba runs the detector's compiled kernels
     # the LP-ICP labeling LP solved by the bundled highspy inside this Blender
     assert res["labeling"]["ok"], res["labeling"]
     assert res["import_operator"] == ["FINISHED"]

@@ -60,8 +60,8 @@ def main() -> int:
     result["bundled_from_extension"] = all(
         "extensions" in (mods[n]["file"] or "") for n in ("fcl", "cv2", "scipy", "highspy", "trimesh", "numba")
         if mods[n]["ok"])
-    # the detector's compiled graph kernels (core/detect/graphs.py) load inside this Blender
-    result["graph_backend"] = __import__(pkg + ".core.detect.graphs", fromlist=["_"]).backend()
+    # the detector's compiled kernels (core/detect/accel.py: numba) load inside this Blender
+    result["kernel_backend"] = __import__(pkg + ".core.detect.accel", fromlist=["_"]).backend()
     result["labeling"] = _labeling_lp(pkg)
     ret = bpy.ops.mocap.import_clip(filepath=str(clip))
     result["import_operator"] = sorted(ret)

@@ -6,34 +6,29 @@ metres). The graphs are small (a few hundred to a few thousand nodes a frame), s
 with numpy and searching them with scipy's Dijkstra costs mostly per-call overhead: about 0.3 ms
 to build one graph and 0.15 ms per search at 320x240, some 1.7 ms of a frame.
 
-Two backends give the same numbers to the last bit:
+The two backends of :mod:`.accel` give the same numbers to the last bit:
 
-- ``"numba"`` (when numba imports): one compiled loop builds the CSR arrays, a compiled binary-heap
-  Dijkstra searches them. numba is a bundled dependency of the extension where its wheels exist
-  (not macOS x86-64); compiled code is cached next to this file (or in numba's user cache).
-- ``"numpy"``: the neighbour-major numpy construction and :func:`scipy.sparse.csgraph.dijkstra`.
+- numba: one compiled loop builds the CSR arrays, a compiled binary-heap Dijkstra searches them;
+- numpy: the neighbour-major numpy construction and :func:`scipy.sparse.csgraph.dijkstra`.
 
 Why the results are identical: each edge length is computed by the same floating-point operations
 in the same order (``sqrt((dx^2 + dz^2) + dy^2)``, floored at 1e-6 m), and a Dijkstra distance is
 ``min over in-neighbours u settled earlier of fl(d[u] + w)`` whatever the heap or tie order, since
 every edge is longer than 0. Predecessors do depend on tie order, so the one search that needs
-them (:class:`.skeleton.SkeletonGraph`) stays on scipy. ``DEPTH_MOCAP_NUMBA=0`` in the environment,
-or :func:`use_backend`, selects the numpy backend.
+them (:class:`.skeleton.SkeletonGraph`) stays on scipy.
 """
 from __future__ import annotations
 
 import math
-import os
-from contextlib import contextmanager
 from functools import cached_property
 
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-__all__ = ["PixelGraph", "grid_graph", "geodesic_min", "backend", "use_backend", "BACKENDS"]
+from .accel import compiled
 
-BACKENDS = ("numba", "numpy")
+__all__ = ["PixelGraph", "grid_graph", "geodesic_min"]
 
 # the 8 neighbours (dv, du) in raster order, so each node's CSR columns come out sorted
 _NB8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
@@ -73,48 +68,6 @@ class PixelGraph:
         return g
 
 
-# -- backend selection ---------------------------------------------------------------------------------
-_state = {"backend": None, "kernels": None}
-
-
-def _load_numba():
-    """(grid_kernel, dijkstra_kernel) compiled with numba, or None when numba does not import."""
-    try:
-        import numba
-    except Exception:  # not installed, or too old / new for this numpy (numba raises ImportError)
-        return None
-    jit = numba.njit(cache=True, nogil=True)
-    return jit(_grid_graph_loop), jit(_dijkstra_loop)
-
-
-def backend() -> str:
-    """The backend in use: "numba" or "numpy" (module notes)."""
-    if _state["backend"] is None:
-        kernels = None if os.environ.get("DEPTH_MOCAP_NUMBA", "1").strip() == "0" else _load_numba()
-        _state["kernels"] = kernels
-        _state["backend"] = "numpy" if kernels is None else "numba"
-    return _state["backend"]
-
-
-@contextmanager
-def use_backend(name: str):
-    """Run a block with the given backend ("numba" needs numba installed)."""
-    if name not in BACKENDS:
-        raise ValueError(f"unknown graph backend {name!r}; use one of {', '.join(BACKENDS)}")
-    backend()
-    saved = (_state["backend"], _state["kernels"])
-    if name == "numba":
-        kernels = _state["kernels"] or _load_numba()
-        if kernels is None:
-            raise RuntimeError("the numba backend needs numba installed (pip install numba)")
-        _state["kernels"] = kernels
-    _state["backend"] = name
-    try:
-        yield
-    finally:
-        _state["backend"], _state["kernels"] = saved
-
-
 # -- construction --------------------------------------------------------------------------------------
 def grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3d: np.ndarray | None = None,
                max_step_m: float = np.inf, labels: np.ndarray | None = None) -> PixelGraph:
@@ -123,8 +76,8 @@ def grid_graph(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int], weights3d
     nodes), in metres (``sqrt((dx^2 + dz^2) + dy^2)``, at least 1e-6; edges longer than
     ``max_step_m`` dropped); with ``labels`` ((N,) ints) only pixels of the same label are joined."""
     n = int(vs.size)
-    if backend() == "numba" and n:
-        kern = _state["kernels"][0]
+    kern = compiled(_grid_graph_loop) if n else None
+    if kern is not None:
         vs64 = np.ascontiguousarray(vs, dtype=np.int64)
         us64 = np.ascontiguousarray(us, dtype=np.int64)
         has_p = weights3d is not None
@@ -255,8 +208,9 @@ def geodesic_min(graph: PixelGraph, sources: np.ndarray) -> np.ndarray:
         return np.zeros(0)
     if src.size and (src.min() < 0 or src.max() >= graph.n):
         raise ValueError(f"source nodes must lie in 0..{graph.n - 1}")
-    if backend() == "numba":
-        return _state["kernels"][1](graph.indptr, graph.indices, graph.data, src, graph.n)
+    kern = compiled(_dijkstra_loop)
+    if kern is not None:
+        return kern(graph.indptr, graph.indices, graph.data, src, graph.n)
     if src.size == 0:
         return np.full(graph.n, np.inf)
     return dijkstra(graph.csr, directed=True, indices=src, min_only=True)  # the graph is symmetric

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
+from .accel import compiled
 from .graphs import geodesic_min, grid_graph
 from .grid import pixels_of
 
@@ -60,14 +61,87 @@ def thin(mask: np.ndarray, max_iter: int = 100) -> np.ndarray:
 
     Works on the bounding box of the foreground only: thinning only deletes pixels, and the
     neighbours of the box's edge pixels outside it are background, as ``_codes``'s constant zero
-    border makes them, so the result is the same as on the whole image."""
+    border makes them, so the result is the same as on the whole image. Under the numba backend
+    (:mod:`.accel`) the compiled :func:`_thin_loop` does the same sub-iterations."""
     full = np.ascontiguousarray(mask, dtype=np.uint8)
     x, y, bw, bh = cv2.boundingRect(full)
     out = np.zeros(full.shape, bool)
     if bw == 0 or bh == 0:
         return out
-    out[y:y + bh, x:x + bw] = _thin_box(full[y:y + bh, x:x + bw].copy(), max_iter)
+    kern = compiled(_thin_loop)
+    if kern is None:
+        out[y:y + bh, x:x + bw] = _thin_box(full[y:y + bh, x:x + bw].copy(), max_iter)
+    else:
+        box = np.zeros((bh + 2, bw + 2), np.uint8)  # a background border: no bounds checks
+        box[1:-1, 1:-1] = full[y:y + bh, x:x + bw]
+        kern(box.reshape(-1), bw + 2, int(max_iter), _ZS1_LUT, _ZS2_LUT, _NB_OFFSETS_UNIT)
+        out[y:y + bh, x:x + bw] = box[1:-1, 1:-1].view(bool)
     return out
+
+
+#: _NB's neighbours as (dv, du) rows; _thin_loop turns them into flat offsets
+_NB_OFFSETS_UNIT = np.array(_NB, np.int64)
+
+
+def _thin_loop(a, w, max_iter, lut1, lut2, nb):
+    """numba kernel of :func:`thin` on ``a``, a flat 0/1 uint8 image ``w`` wide with a background
+    border, in place. Each sub-iteration codes the pixels' neighbours (bit k = neighbour k of
+    ``_NB``) as they were before it and then deletes what the rule marks, as :func:`_thin_box`
+    does; only pixels with a background neighbour can be deleted (the rule needs one), so each
+    sub-iteration visits the foreground's border: the last border's survivors and the foreground
+    neighbours of the pixels just deleted."""
+    size = a.shape[0]
+    off = np.empty(8, np.int64)
+    for k in range(8):
+        off[k] = nb[k, 0] * w + nb[k, 1]
+    front = np.empty(size, np.int64)
+    nxt = np.empty(size, np.int64)
+    dels = np.empty(size, np.int64)
+    mark = np.zeros(size, np.int64)
+    nf = 0
+    for i in range(size):
+        if a[i]:
+            for k in range(8):
+                if a[i + off[k]] == 0:
+                    front[nf] = i
+                    nf += 1
+                    break
+    stamp = 0
+    for _ in range(max_iter):
+        deleted = 0
+        for sub in range(2):
+            lut = lut1 if sub == 0 else lut2
+            nd = 0
+            for j in range(nf):
+                i = front[j]
+                code = 0
+                for k in range(8):
+                    code |= a[i + off[k]] << k
+                if lut[code]:
+                    dels[nd] = i
+                    nd += 1
+            for j in range(nd):
+                a[dels[j]] = 0
+            deleted += nd
+            stamp += 1
+            nn = 0
+            for j in range(nf):
+                i = front[j]
+                if a[i] and mark[i] != stamp:
+                    mark[i] = stamp
+                    nxt[nn] = i
+                    nn += 1
+            for j in range(nd):
+                for k in range(8):
+                    q = dels[j] + off[k]
+                    if a[q] and mark[q] != stamp:
+                        mark[q] = stamp
+                        nxt[nn] = q
+                        nn += 1
+            front, nxt = nxt, front
+            nf = nn
+        if deleted == 0:
+            break
 
 
 def _thin_box(img: np.ndarray, max_iter: int) -> np.ndarray:
