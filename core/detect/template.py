@@ -29,6 +29,7 @@ from functools import cached_property
 import cv2
 import numpy as np
 
+from .accel import compiled
 from .body import BodyCalibration
 from .grid import pixels_of
 
@@ -362,6 +363,22 @@ class _Scorer:
         trig = np.empty((2, n, 3))
         np.sin(ang, out=trig[0])
         np.cos(ang, out=trig[1])
+        kern = compiled(_score_loop)
+        if kern is not None:
+            # the angles' sines and cosines stay numpy's (libraries differ in their last bit); the
+            # rest is the compiled loop, the same operations in the same order
+            A = trig[:, :, 0:1] * _SGN
+            AH = trig[1, :, 1:2] * A
+            AH += trig[0, :, 1:2] * trig[::-1, :, 0:1]
+            angb = np.arctan2(AH[1], AH[0])
+            angb = angb + _HB_ANG
+            has_pred = self.predicted is not None
+            lp, N, temporal = kern(P, trig, np.cos(angb), np.sin(angb), self.mask_flat, self.w, self.sentinel // self.w,
+                                   self.s_coef, self.t_waist, self.mu8, self.sig8, has_pred,
+                                   self.pred_e.reshape(2, 2) if has_pred else _NO_PRED_E,
+                                   float(self.pred_al) if has_pred else 0.0,
+                                   self.t_div if has_pred else _NO_T_DIV, _SCORE_CONSTS)
+            return (lp, N, temporal) if with_temporal else (lp, N)
         A = trig[:, :, 0:1] * _SGN                 # torso axis (up): (sin, -cos)
         B = trig[::-1, :, 0:1]                     # image right of the axis: (-a_y, a_x)
         AHW = trig[1, :, 1:3] * A                  # head axis and waist axis: rotations of A
@@ -451,6 +468,139 @@ class _Scorer:
         if with_temporal:
             return lp, N, temporal
         return lp, N
+
+
+_NO_PRED_E = np.zeros((2, 2))
+_NO_T_DIV = np.ones(3)
+# _score_loop's constant tables, one tuple (numba takes a tuple of arrays as one argument)
+_SCORE_CONSTS = (_T_HT, _T_NH, _NT_WT, _OFF_NW, _BS_NW, _R_COEF, np.ascontiguousarray(_HA_CS[:, 0, :]), _LAMBDA,
+                 _N_COLS.astype(np.int64), _COUNTS)
+
+
+def _score_loop(P, trig, cb, sb, mask_flat, w, h, s_coef, t_waist, mu8, sig8, has_pred, pred_e, pred_al,
+                t_div, consts):
+    """numba kernel of :meth:`_Scorer.__call__` after the sines and cosines: row by row, every value
+    by the same floating-point operations in the same order as the array form (products and sums of
+    two commute exactly; x * -1 == -x; a part's sample count is an exact integer, so the order of
+    the samples within a part does not matter; numpy sums a row of 6 or 7 values from left to
+    right). trig: (2, n, 3) sin / cos of (absolute alpha, phi, beta); cb / sb: (n, 14) cos / sin of
+    the head buffer's angles. Returns (log posterior (n,), N (n, 7), temporal prior (n,))."""
+    T_HT, T_NH, NT_WT, OFF_NW, BS_NW, R_COEF, HA_CS, LAMBDA, N_COLS, COUNTS = consts
+    n = P.shape[0]
+    lp = np.empty(n)
+    N = np.empty((n, 7))
+    temporal = np.zeros(n)
+    S = np.empty(87)
+    Tc = np.empty(55)
+    R = np.empty(31)
+    G = np.empty(20)
+    cnt = np.zeros(9)
+    q = np.empty(8)
+    for i in range(n):
+        sa = trig[0, i, 0]
+        ca = trig[1, i, 0]
+        a0 = sa * 1.0  # torso axis A = (sin, -cos); B = (-a_y, a_x) = (cos, sin)
+        a1 = ca * -1.0
+        b0 = ca
+        b1 = sa
+        ah0 = trig[1, i, 1] * a0 + trig[0, i, 1] * b0  # head axis
+        ah1 = trig[1, i, 1] * a1 + trig[0, i, 1] * b1
+        aw0 = trig[1, i, 2] * a0 + trig[0, i, 2] * b0  # waist axis
+        aw1 = trig[1, i, 2] * a1 + trig[0, i, 2] * b1
+        bw0 = aw1 * -1.0
+        bw1 = aw0 * 1.0
+        x = P[i, 0]
+        y = P[i, 1]
+        wt = P[i, 3]
+        ht = P[i, 4]
+        c = P[i, 6]
+        r0 = P[i, 7]
+        hn = P[i, 9]
+        hx = (a0 * hn + x) + ah0 * c  # head centre
+        hy = (a1 * hn + y) + ah1 * c
+        wx = x - a0 * ht  # waist hinge
+        wy = y - a1 * ht
+        for j in range(87):
+            S[j] = wt * s_coef[j]
+        for j in range(31):
+            Tc[j] = ht * T_HT[j]
+        for j in range(24):
+            Tc[31 + j] = hn * T_NH[j]
+        for j in range(43, 55):
+            Tc[j] = Tc[j] + Tc[0]
+        for t in range(2):  # neck (t = 0) and waist trapezoids, then their buffers
+            base = 31 + 24 * t
+            for k in range(12):
+                half = (((S[79 + t] - S[81 + t]) * NT_WT[t, k]) + S[81 + t]) * 0.5
+                S[base + k] = OFF_NW[t, k] * half
+            edge = S[81 + t] / 2 + S[83 + t]
+            for k in range(6):
+                v = S[85 + t] * BS_NW[t, k] + edge
+                S[base + 12 + k] = v
+                S[base + 18 + k] = -v
+        for j in range(31):
+            R[j] = r0 * R_COEF[j]
+        for p in range(9):
+            cnt[p] = 0.0
+        for k in range(109):
+            if k < 54:  # torso, neck, neck buffers
+                u = (S[1 + k] * b0 + x) + Tc[1 + k] * a0
+                v = (S[1 + k] * b1 + y) + Tc[1 + k] * a1
+                part = 0 if k < 30 else (1 if k < 42 else (2 if k < 48 else 3))
+            elif k < 71:  # head circle
+                u = R[k - 54] * HA_CS[0, k - 54] + hx
+                v = R[k - 54] * HA_CS[1, k - 54] + hy
+                part = 4
+            elif k < 85:  # head buffer
+                u = cb[i, k - 71] * R[k - 54] + hx
+                v = sb[i, k - 71] * R[k - 54] + hy
+                part = 5
+            else:  # waist, waist buffers
+                u = (S[k - 30] * bw0 + wx) + t_waist[k - 85] * aw0
+                v = (S[k - 30] * bw1 + wy) + t_waist[k - 85] * aw1
+                part = 6 if k < 97 else (7 if k < 103 else 8)
+            ru = np.rint(u)
+            rv = np.rint(v)
+            if ru >= 0.0 and ru < w and rv >= 0.0 and rv < h:  # False for NaN
+                if mask_flat[int(rv) * w + int(ru)]:
+                    cnt[part] += 1.0
+        for p in range(9):
+            G[p] = cnt[p] / COUNTS[p]
+            G[9 + p] = 1.0 - G[p]
+        G[18] = (G[2] + G[3]) * 0.5
+        G[19] = (G[7] + G[8]) * 0.5
+        ll = 0.0
+        for j in range(7):
+            N[i, j] = G[N_COLS[j]]
+            if j == 0:
+                ll = N[i, j] * LAMBDA[j]
+            else:
+                ll = ll + N[i, j] * LAMBDA[j]
+        q[0] = r0
+        q[1] = wt
+        q[2] = ht
+        q[3] = c
+        q[4] = hn
+        q[5] = (c + hn) + ht
+        q[6] = P[i, 5]
+        q[7] = P[i, 8]
+        for j in range(8):
+            d = (q[j] - mu8[j]) / sig8[j]
+            q[j] = d * d
+        s6 = q[0]
+        for j in range(1, 6):
+            s6 = s6 + q[j]
+        prior = -0.5 * s6
+        prior = prior - 0.5 * (q[6] + q[7])
+        tm = 0.0
+        if has_pred:
+            d0 = math.hypot(x - pred_e[0, 0], y - pred_e[1, 0]) / t_div[0]
+            d1 = math.hypot(hx - pred_e[0, 1], hy - pred_e[1, 1]) / t_div[1]
+            d2 = (P[i, 2] - pred_al) / t_div[2]
+            tm = ((d0 * d0 + d1 * d1) + d2 * d2) * -0.5
+            temporal[i] = tm
+        lp[i] = (-ll + prior) + tm
+    return lp, N, temporal
 
 
 def score_params(P: np.ndarray, mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float,

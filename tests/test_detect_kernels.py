@@ -1,9 +1,11 @@
-"""The detector's pixel graphs (core.detect.graphs): the numba and numpy backends agree to the bit.
+"""The detector's compiled kernels (core.detect.accel): the numba and numpy backends agree to the bit.
 
 The numba backend is the one the extension bundles (not on macOS x86-64, which has no numba
 wheels); the numpy + scipy backend is the fallback. Key-points must not depend on which one runs,
-so every test here compares them exactly (equal floats, equal arrays), on random graphs and on
-whole simulated clips.
+so every test here compares them exactly (equal floats, equal arrays): the pixel graphs and their
+geodesic distances (core.detect.graphs), the template scorer (core.detect.template) and whole
+simulated clips. The thinning's kernel is tested with the other thinning tests
+(test_detect_fastpaths.py).
 """
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from depth_mocap.core.detect import DetectConfig, KeypointDetector
+from depth_mocap.core.detect import template as tpl
+from depth_mocap.core.detect.body import BodyCalibration
 from depth_mocap.core.detect import accel
 from depth_mocap.core.detect.accel import BACKENDS, use_backend
 from depth_mocap.core.detect.graphs import PixelGraph, geodesic_min, grid_graph
@@ -110,6 +114,39 @@ def test_bad_sources_and_backends_are_refused():
             pass
     empty = PixelGraph(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0), 0)
     assert geodesic_min(empty, []).shape == (0,)
+
+
+def test_the_template_scorer_is_the_same_in_both_backends():
+    """Random hypotheses (one to 44 rows, some NaN or far outside the image) on random masks, with
+    and without the temporal prior: equal log posteriors, part fractions and temporal terms."""
+    rng = np.random.default_rng(13)
+    calib = BodyCalibration.from_height(1.75)
+    n_rows = n_pred = 0
+    for trial in range(300):
+        h, w = int(rng.integers(30, 130)), int(rng.integers(20, 90))
+        mask = _blobs(rng, h, w, 3.0, 0.45)
+        n = int(rng.integers(1, 45))
+        P = np.column_stack([rng.uniform(0, w, n), rng.uniform(0, h, n), rng.normal(0, 0.3, n), rng.uniform(5, 30, n),
+                             rng.uniform(5, 40, n), rng.normal(0, 0.3, n), rng.uniform(2, 10, n),
+                             rng.uniform(2, 8, n), rng.normal(0, 0.3, n), rng.uniform(1, 5, n)])
+        if trial % 7 == 0:
+            P[0, 0] = np.nan
+        if trial % 5 == 0:
+            P[-1, 1] = 1e30
+        pred = None if trial % 2 else np.r_[P[0] + rng.normal(0, 1, 10), rng.uniform(0, w), rng.uniform(0, h)]
+        scorer = tpl._Scorer(mask, calib, float(rng.uniform(20, 60)), float(rng.normal(0, 0.2)), bool(trial % 3),
+                             pred, float(rng.uniform(0.7, 1.0)))
+        out = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                out[b] = scorer(P, with_temporal=True)
+        for x, y in zip(out["numba"], out["numpy"]):
+            assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), trial
+        lp, N, temporal = out["numpy"]
+        assert np.all((N >= 0) & (N <= 1))
+        n_rows += n
+        n_pred += int(pred is not None and np.any(temporal != 0))
+    assert n_rows > 5000 and n_pred > 100
 
 
 def test_the_environment_variable_selects_the_numpy_backend():
