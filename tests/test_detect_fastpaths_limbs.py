@@ -9,8 +9,10 @@ import math
 
 import cv2
 import numpy as np
+import pytest
 
 from depth_mocap.core.camera import Intrinsics
+from depth_mocap.core.detect.accel import BACKENDS, use_backend
 from depth_mocap.core.detect.grid import WorkGrid
 from depth_mocap.core.detect.limbs import TrunkModel, depth_slices
 from depth_mocap.core.vecmath import cross as _cross3
@@ -118,7 +120,8 @@ def _capsule_distance_pixel_major(u, v, pts, radii):
     return np.maximum(d.min(axis=1), 0.0)
 
 
-def test_capsule_distance_segment_major_equals_the_pixel_major_form_exactly():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_capsule_distance_segment_major_equals_the_pixel_major_form_exactly(backend):
     from depth_mocap.core.detect.limbs import capsule_distance
 
     rng = np.random.default_rng(11)
@@ -129,7 +132,35 @@ def test_capsule_distance_segment_major_equals_the_pixel_major_form_exactly():
         if k % 7 == 0 and len(pts) > 2:
             pts[2] = pts[1]  # a zero-length segment
         radii = rng.uniform(0.5, 6, len(pts) - 1)
-        assert np.array_equal(capsule_distance(u, v, pts, radii), _capsule_distance_pixel_major(u, v, pts, radii))
+        with use_backend(backend):
+            got = capsule_distance(u, v, pts, radii)
+        assert np.array_equal(got, _capsule_distance_pixel_major(u, v, pts, radii))
+
+
+def test_capsule_distances_of_several_chains_are_the_same_in_both_backends():
+    """Several chains at once (the labeling's four limbs), zero-length segments, and a chain with a
+    NaN vertex (NaN where it decides, as np.minimum gives)."""
+    from depth_mocap.core.detect.limbs import capsule_distances
+
+    rng = np.random.default_rng(21)
+    n_nan = 0
+    for k in range(200):
+        n = int(rng.integers(1, 2000))
+        u, v = rng.uniform(-5, 80, n), rng.uniform(-5, 80, n)
+        chains = []
+        for c in range(int(rng.integers(1, 5))):
+            pts = rng.uniform(0, 70, (int(rng.integers(2, 5)), 2))
+            if k % 5 == c:
+                pts[int(rng.integers(0, len(pts)))] = pts[0] if rng.random() < 0.5 else np.nan
+            chains.append((pts, rng.uniform(0.5, 6, len(pts) - 1)))
+        out = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                out[b] = capsule_distances(u, v, chains)
+        for x, y in zip(out["numba"], out["numpy"]):
+            assert np.array_equal(x, y, equal_nan=True), k
+            n_nan += int(np.isnan(y).any())
+    assert n_nan > 5
 
 
 def _limb_sources_image(limb_mask, P, root_uv, has_depth):

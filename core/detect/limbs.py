@@ -41,6 +41,7 @@ from scipy.sparse.csgraph import connected_components
 from ..vecmath import cross, row_norms
 from .grid import flat_pixels_of, pixels_of
 from .robust import median, median3
+from .accel import compiled
 from .graphs import geodesic_min, grid_graph
 
 __all__ = ["LIMBS", "LIMB_KEYPOINTS", "TrunkModel", "trunk_depth_model", "depth_slices", "LimbFit",
@@ -185,6 +186,11 @@ def capsule_distances(u: np.ndarray, v: np.ndarray, chains: list) -> list[np.nda
         r_l.append(np.asarray(radii, np.float64))
         sizes.append(len(pts) - 1)
     a, ab, rad = np.concatenate(a_l), np.concatenate(ab_l), np.concatenate(r_l)
+    kern = compiled(_capsule_loop)
+    if kern is not None:
+        d = kern(np.ascontiguousarray(u, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64), a, ab, rad,
+                 np.array(sizes, np.int64))
+        return list(d)
     ab0, ab1 = ab[:, 0, None], ab[:, 1, None]                 # (S, 1)
     a0, a1 = a[:, 0, None], a[:, 1, None]
     L2 = ab0 * ab0 + ab1 * ab1
@@ -214,6 +220,40 @@ def capsule_distances(u: np.ndarray, v: np.ndarray, chains: list) -> list[np.nda
         m = np.minimum.reduce(d[o:o + S], axis=0)
         out.append(np.maximum(m, 0.0, out=m))
         o += S
+    return out
+
+
+def _capsule_loop(u, v, a, ab, rad, sizes):
+    """numba kernel of :func:`capsule_distances`: pixel by pixel, segment by segment, each value by
+    the array form's operations in its order; a chain's minimum propagates NaN as np.minimum does.
+    Returns (chains, n)."""
+    n = u.shape[0]
+    out = np.empty((sizes.shape[0], n))
+    o = 0
+    for ci in range(sizes.shape[0]):
+        for j in range(n):
+            m = 0.0
+            for s in range(o, o + sizes[ci]):
+                ab0 = ab[s, 0]
+                ab1 = ab[s, 1]
+                L2 = ab0 * ab0 + ab1 * ab1
+                if L2 < 1e-9:  # a point, not a segment
+                    t = 0.0
+                else:
+                    t = ((u[j] - a[s, 0]) * ab0 + (v[j] - a[s, 1]) * ab1) / L2
+                    if t < 0.0:
+                        t = 0.0
+                    elif t > 1.0:
+                        t = 1.0
+                ex = u[j] - (t * ab0 + a[s, 0])
+                ey = v[j] - (t * ab1 + a[s, 1])
+                d = math.sqrt(ex * ex + ey * ey) - rad[s]
+                if s == o or d != d:
+                    m = d
+                elif m == m and d < m:
+                    m = d
+            out[ci, j] = m if m != m or m > 0.0 else 0.0
+        o += sizes[ci]
     return out
 
 
