@@ -149,6 +149,40 @@ def test_the_template_scorer_is_the_same_in_both_backends():
     assert n_rows > 5000 and n_pred > 100
 
 
+def test_segmentation_is_the_same_in_both_backends():
+    """Cluttered rooms (walls, furniture, a floor) and noise frames: the same person mask, centroid,
+    area and every other figure of the segmentation with either backend."""
+    from depth_mocap.core.detect.grid import WorkGrid, reduce_factor, sanitize_depth
+    from depth_mocap.core.detect.segment import segment_person
+    from depth_mocap.core.progress import collect
+    from depth_mocap.core.sim import SceneConfig, simulate
+
+    cfg = DetectConfig()
+    frames, res = collect(simulate(cmu_window("02_07", 180, 200),
+                                   SimulationConfig(camera="kinect_v1", scale=0.5, fps=30.0, tpose_hold_s=0.0,
+                                                    seed=5, scene=SceneConfig(back_wall=True, side_walls=True,
+                                                                              clutter=5))))
+    intr = res.intrinsics
+    rng = np.random.default_rng(14)
+    depths = [f.depth_m for f in frames] + [rng.random((intr.height, intr.width)).astype(np.float32) * 6]
+    n_found = 0
+    for depth in depths:
+        d = sanitize_depth(depth, cfg.min_depth_m, cfg.max_depth_m)
+        grid = WorkGrid.build(d, intr, reduce_factor(intr, 3.0, cfg.grid_m))
+        out = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                out[b] = segment_person(grid, cfg)
+        a, c = out["numba"], out["numpy"]
+        assert a.found == c.found and a.reason == c.reason and a.n_candidates == c.n_candidates
+        assert np.array_equal(a.mask, c.mask) and a.bbox == c.bbox
+        for name in ("centroid_cam_m", "depth_median_m", "depth_lo_m", "depth_hi_m", "area_m2", "height_m",
+                     "top_above_floor_m", "bottom_above_floor_m"):
+            assert np.array_equal(getattr(a, name), getattr(c, name), equal_nan=True), name
+        n_found += a.found
+    assert n_found >= len(frames) - 1
+
+
 def test_the_environment_variable_selects_the_numpy_backend():
     code = "from depth_mocap.core.detect import accel; print(accel.backend())"
     out = {}

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from ..vecmath import cross, row_norms
+from .accel import compiled
 from .config import DetectConfig
 from .grid import WorkGrid, flat_pixels_of
 from .robust import median, percentile
@@ -194,6 +195,21 @@ def estimate_floor(P: np.ndarray, normals: np.ndarray, normals_ok: np.ndarray, f
     return FloorPlane(n, float(d), float(px_area[inl].sum()))
 
 
+def _component_sums_loop(labels, z, P3, f, n_lab):
+    """numba kernel of segment_person's per-component sums: the image-plane area (sum of (z / f)^2)
+    and the sums of the points' x, y, z, each label's values added in pixel order from 0 as
+    np.bincount adds its weights (float64). Returns (area (n_lab,), sums (n_lab, 3))."""
+    area = np.zeros(n_lab)
+    sums = np.zeros((n_lab, 3))
+    for i in range(labels.shape[0]):
+        lab = labels[i]
+        a = np.float64(z[i]) / f
+        area[lab] += a * a
+        for c in range(3):
+            sums[lab, c] += np.float64(P3[i, c])
+    return area, sums
+
+
 def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | None = None,
                    person_prior_cam_m: np.ndarray | None = None, refit_floor: bool = True) -> Segmentation:
     """Segment the main person on ``grid`` (module notes). Never raises on empty input.
@@ -260,12 +276,17 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     if n_lab <= 1:
         return Segmentation(empty, False, floor=floor, floor_mask=floor_mask, reason="no foreground")
     lab_flat = labels.ravel()
-    zf = z.ravel().astype(np.float64)
-    area = np.bincount(lab_flat, weights=(zf / f) ** 2, minlength=n_lab)
     cnt = np.maximum(cc[:, cv2.CC_STAT_AREA], 1).astype(np.float64)
-    cen = np.empty((n_lab, 3))
-    for i in range(3):  # bincount takes the float32 column as float64 itself
-        np.divide(np.bincount(lab_flat, weights=P3[:, i], minlength=n_lab), cnt, out=cen[:, i])
+    kern = compiled(_component_sums_loop)
+    if kern is not None:
+        area, sums = kern(lab_flat, z.ravel(), P3, float(f), n_lab)
+        cen = sums / cnt[:, None]
+    else:
+        zf = z.ravel().astype(np.float64)
+        area = np.bincount(lab_flat, weights=(zf / f) ** 2, minlength=n_lab)
+        cen = np.empty((n_lab, 3))
+        for i in range(3):  # bincount takes the float32 column as float64 itself
+            np.divide(np.bincount(lab_flat, weights=P3[:, i], minlength=n_lab), cnt, out=cen[:, i])
     area[0] = 0.0
     hgt_img = (hgt - np.float32(floor.offset_m)) if hgt is not None else P @ up.astype(np.float32)
     # group the pieces depth jumps cut a body into (an arm across the trunk cuts the trunk behind
