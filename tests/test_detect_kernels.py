@@ -183,6 +183,34 @@ def test_segmentation_is_the_same_in_both_backends():
     assert n_found >= len(frames) - 1
 
 
+def test_floor_normals_are_the_same_in_both_backends():
+    """Eq. 3.7-3.8 normals at scattered pixels (holes, flat and noisy surfaces, pixels at the
+    border): the same float32 normals and validity."""
+    from depth_mocap.core.detect.segment import normals_at
+
+    rng = np.random.default_rng(15)
+    n_ok = n_bad = 0
+    for trial in range(300):
+        h, w = int(rng.integers(9, 120)), int(rng.integers(9, 120))
+        z = (2 + rng.normal(0, 0.05, (h, w))).astype(np.float32)
+        z[rng.random((h, w)) < 0.1] = 0
+        if trial % 4 == 0:
+            z[:] = 2.0  # a plane facing the camera, degenerate rows of points below
+        P = np.dstack((z * rng.normal(0, 1, (1, w)).astype(np.float32), z * rng.normal(0, 1, (h, 1)).astype(np.float32),
+                       z)).astype(np.float32)
+        vs, us = np.nonzero(rng.random((h, w)) < 0.3)
+        step = int(rng.integers(1, 4))
+        out = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                out[b] = normals_at(P, z > 0, vs, us, step)
+        (na, oka), (nc, okc) = out["numba"], out["numpy"]
+        assert na.dtype == nc.dtype == np.float32 and np.array_equal(na, nc, equal_nan=True) and np.array_equal(oka, okc)
+        n_ok += int(okc.sum())
+        n_bad += int((~okc).sum())
+    assert n_ok > 10_000 and n_bad > 1000
+
+
 def test_the_environment_variable_selects_the_numpy_backend():
     code = "from depth_mocap.core.detect import accel; print(accel.backend())"
     out = {}

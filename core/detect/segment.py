@@ -107,6 +107,10 @@ def normals_at(P: np.ndarray, valid: np.ndarray, vs: np.ndarray, us: np.ndarray,
     """Eq. 3.7-3.8 normals (N, 3) and validity (N,) at the pixels (vs, us) only."""
     h, w = valid.shape
     s = max(1, int(step))
+    kern = compiled(_normals_loop) if h > 2 * s and w > 2 * s else None  # (else every pixel is at the border)
+    if kern is not None:
+        return kern(np.ascontiguousarray(P, dtype=np.float32).reshape(-1, 3), valid.reshape(-1),
+                    np.ascontiguousarray(vs, dtype=np.int64), np.ascontiguousarray(us, dtype=np.int64), h, w, s)
     ok = (vs >= s) & (vs < h - s) & (us >= s) & (us < w - s)
     # flat pixel indices (pixels too near the border are read at (s, s) and marked invalid)
     flat = np.where(ok, vs, s)
@@ -127,6 +131,37 @@ def normals_at(P: np.ndarray, valid: np.ndarray, vs: np.ndarray, us: np.ndarray,
     n = row_norms(c)
     ok &= n > 1e-12
     return c / np.maximum(n, 1e-12)[:, None], ok
+
+
+def _normals_loop(P3, valid, vs, us, h, w, s):
+    """numba kernel of :func:`normals_at` for float32 points P3 (h w, 3): the same float32 differences,
+    cross product (a1 b2 - a2 b1, ...), norm ((x^2 + y^2) + z^2, square root) and division; pixels
+    too near the border are computed at (s, s) and marked invalid, as there."""
+    n = vs.shape[0]
+    out = np.empty((n, 3), np.float32)
+    ok = np.empty(n, np.bool_)
+    sw = s * w
+    tiny = np.float32(1e-12)
+    for i in range(n):
+        inside = vs[i] >= s and vs[i] < h - s and us[i] >= s and us[i] < w - s
+        f = vs[i] * w + us[i] if inside else s * w + s
+        good = inside and valid[f + sw] and valid[f - sw] and valid[f + s] and valid[f - s]
+        dv0 = P3[f + sw, 0] - P3[f - sw, 0]
+        dv1 = P3[f + sw, 1] - P3[f - sw, 1]
+        dv2 = P3[f + sw, 2] - P3[f - sw, 2]
+        du0 = P3[f + s, 0] - P3[f - s, 0]
+        du1 = P3[f + s, 1] - P3[f - s, 1]
+        du2 = P3[f + s, 2] - P3[f - s, 2]
+        c0 = dv1 * du2 - dv2 * du1
+        c1 = dv2 * du0 - dv0 * du2
+        c2 = dv0 * du1 - dv1 * du0
+        nn = np.float32(math.sqrt((c0 * c0 + c1 * c1) + c2 * c2))
+        ok[i] = good and nn > tiny
+        d = nn if nn > tiny else tiny
+        out[i, 0] = c0 / d
+        out[i, 1] = c1 / d
+        out[i, 2] = c2 / d
+    return out, ok
 
 
 def _fit_plane(pts: np.ndarray, up_hint: np.ndarray) -> tuple[np.ndarray, float]:
