@@ -474,7 +474,10 @@ def _medial_bins_lexsort(gv, gu, g, P, bw, limb, n_limbs):
     return out
 
 
-def test_medial_bins_by_radix_sort_equal_the_lexsort_form():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_medial_bins_by_radix_sort_equal_the_lexsort_form(backend):
+    """The radix-sorted array form (backend numpy) and the compiled per-bin sort (numba) against
+    the lexsort form."""
     from depth_mocap.core.detect.limbs import _medial_bins
 
     rng = np.random.default_rng(17)
@@ -493,7 +496,8 @@ def test_medial_bins_by_radix_sort_equal_the_lexsort_form():
         limb[:n_limbs] = np.arange(n_limbs)[: min(n_limbs, n)]
         g = rng.uniform(0, rng.uniform(0.05, 1.5), n)
         bw = float(rng.uniform(0.02, 0.05))
-        got = _medial_bins(gv, gu, g, P, bw, limb, n_limbs)
+        with use_backend(backend):
+            got = _medial_bins(gv, gu, g, P, bw, limb, n_limbs)
         want = _medial_bins_lexsort(gv, gu, g, P, bw, limb, n_limbs)
         for a, b in zip(got, want):
             assert (a is None) == (b is None)

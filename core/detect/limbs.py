@@ -906,6 +906,29 @@ def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, b
         np.cumsum(nbs[:-1], out=base[1:])
         bb = b + base[limb]
     nb = int(nbs.sum())
+    kern = compiled(_bin_sums_loop) if int(bb.min()) >= 0 else None
+    if kern is not None:
+        cnt, sums = kern(bb, pts, np.ascontiguousarray(gu, dtype=np.float64), np.ascontiguousarray(gv, dtype=np.float64),
+                         nb)
+    else:
+        cnt, sums = _bin_sums(bb, pts, gu, gv, nb)
+    # every bin's mean at once (an empty bin divided by 1: dropped below), the same quotients
+    keep_all = cnt > 0
+    means_all = sums / np.where(keep_all, cnt, 1.0)[:, None]
+    out = []
+    for k in range(len(nbs)):
+        lo, hi = int(base[k]), int(base[k] + nbs[k])
+        keep = keep_all[lo:hi]
+        if hi <= lo or np.count_nonzero(keep) < 2:
+            out.append(None)
+            continue
+        out.append((hi - lo, cnt[lo:hi], keep, means_all[lo:hi][keep]))
+    return out
+
+
+def _bin_sums(bb: np.ndarray, pts: np.ndarray, gu: np.ndarray, gv: np.ndarray, nb: int):
+    """:func:`_medial_bins`' per-bin pixel counts (nb,) and sums (nb, 5) of x, y, z, u, v over each
+    bin's inliers (within 8 cm of the bin's median depth: the lower middle of its sorted depths)."""
     # the pixels by bin, by depth within a bin: only each bin's run of sorted depths is used (its
     # middle value), which any such order gives; a sort by depth, then a stable (radix) sort of the
     # bin numbers as 16-bit integers, is several times faster than np.lexsort((z, bin))
@@ -932,18 +955,41 @@ def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, b
         sums[:, i] = np.bincount(b_in, weights=pts[:, i][inl], minlength=nb)
     sums[:, 3] = np.bincount(b_in, weights=gu[inl], minlength=nb)
     sums[:, 4] = np.bincount(b_in, weights=gv[inl], minlength=nb)
-    # every bin's mean at once (an empty bin divided by 1: dropped below), the same quotients
-    keep_all = cnt > 0
-    means_all = sums / np.where(keep_all, cnt, 1.0)[:, None]
-    out = []
-    for k in range(len(nbs)):
-        lo, hi = int(base[k]), int(base[k] + nbs[k])
-        keep = keep_all[lo:hi]
-        if hi <= lo or np.count_nonzero(keep) < 2:
-            out.append(None)
-            continue
-        out.append((hi - lo, cnt[lo:hi], keep, means_all[lo:hi][keep]))
-    return out
+    return cnt, sums
+
+
+def _bin_sums_loop(bb, pts, gu, gv, nb):
+    """numba kernel of :func:`_bin_sums`: the bins' depths gathered and sorted bin by bin, then the
+    inliers' counts and sums added in pixel order from 0 (as np.bincount adds its weights)."""
+    n = bb.shape[0]
+    per = np.zeros(nb, np.int64)
+    for i in range(n):
+        per[bb[i]] += 1
+    start = np.zeros(nb + 1, np.int64)
+    for b in range(nb):
+        start[b + 1] = start[b] + per[b]
+    fill = start[:nb].copy()
+    zs = np.empty(n)
+    for i in range(n):
+        zs[fill[bb[i]]] = pts[i, 2]
+        fill[bb[i]] += 1
+    zmed = np.zeros(nb)
+    for b in range(nb):
+        if per[b] > 0:
+            run = np.sort(zs[start[b]:start[b + 1]])
+            zmed[b] = run[(per[b] - 1) // 2]
+    cnt = np.zeros(nb)
+    sums = np.zeros((nb, 5))
+    for i in range(n):
+        b = bb[i]
+        if abs(pts[i, 2] - zmed[b]) < 0.08:
+            cnt[b] += 1.0
+            sums[b, 0] += pts[i, 0]
+            sums[b, 1] += pts[i, 1]
+            sums[b, 2] += pts[i, 2]
+            sums[b, 3] += gu[i]
+            sums[b, 4] += gv[i]
+    return cnt, sums
 
 
 def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, root_cam: np.ndarray,
