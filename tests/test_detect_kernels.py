@@ -211,6 +211,34 @@ def test_floor_normals_are_the_same_in_both_backends():
     assert n_ok > 10_000 and n_bad > 1000
 
 
+def test_key_point_evidence_is_the_same_in_both_backends():
+    """The confidence's evidence factor (segment lengths, free space in front of the surface) on
+    random key-points, depth images with holes, points off the image, behind the camera and NaN."""
+    from depth_mocap.core.detect.export import evidence_factor
+
+    rng = np.random.default_rng(16)
+    n_low = 0
+    for trial in range(500):
+        h, w = int(rng.integers(20, 130)), int(rng.integers(20, 130))
+        depth = (2.5 + rng.normal(0, 0.3, (h, w))).astype(np.float32)
+        depth[rng.random((h, w)) < 0.2] = 0
+        fx = fy = float(rng.uniform(50, 150))
+        cx, cy = w / 2, h / 2
+        P = np.column_stack((rng.normal(0, 0.5, 14), rng.normal(0, 0.5, 14), rng.uniform(1.5, 3.5, 14)))
+        P[rng.random(14) < 0.1, 2] = -0.5  # behind the camera
+        P[rng.random(14) < 0.1] = np.nan
+        P[rng.random(14) < 0.1, 0] = 40.0  # far off the image
+        obs = rng.random(14) < 0.85
+        seg = np.where(rng.random(14) < 0.8, rng.uniform(0.2, 0.5, 14), np.nan)
+        out = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                out[b] = evidence_factor(P, obs, seg, depth, fx, fy, cx, cy)
+        assert out["numba"].shape == (14,) and np.array_equal(out["numba"], out["numpy"]), trial
+        n_low += int((out["numpy"] < 0.9).sum())
+    assert n_low > 500  # both checks lowered many points
+
+
 def test_the_environment_variable_selects_the_numpy_backend():
     code = "from depth_mocap.core.detect import accel; print(accel.backend())"
     out = {}

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..keypoints import KEYPOINT_NAMES
 from ..vecmath import row_norms
+from .accel import compiled
 
 __all__ = ["KeypointHistory", "ROOT_OF", "SEGMENT_PARENT", "SOURCE_CONFIDENCE", "evidence_factor"]
 
@@ -197,6 +198,10 @@ def evidence_factor(points: np.ndarray, observed: np.ndarray, segment_m: np.ndar
     """
     P = np.asarray(points, dtype=np.float64)
     obs = np.asarray(observed, dtype=bool) & np.all(np.isfinite(P), axis=1)
+    kern = compiled(_evidence_loop)
+    if kern is not None:
+        return kern(np.ascontiguousarray(P), obs, np.asarray(segment_m, dtype=np.float64), depth_m, float(fx), float(fy),
+                    float(cx), float(cy), length_tol_m, length_scale_m, front_tol_m, front_scale_m, floor, SEGMENT_PARENT)
     f = np.ones(N_KP)
     # (a) segment-length consistency
     par = SEGMENT_PARENT
@@ -220,3 +225,51 @@ def evidence_factor(points: np.ndarray, observed: np.ndarray, segment_m: np.ndar
         excess = np.where(np.isfinite(d), np.maximum(d - zf - front_tol_m, 0.0), 0.0)
         f[front] *= 1.0 / (1.0 + (excess / front_scale_m) ** 2)
     return floor + (1.0 - floor) * f
+
+
+def _evidence_loop(P, obs, segment_m, depth_m, fx, fy, cx, cy, length_tol_m, length_scale_m, front_tol_m,
+                   front_scale_m, floor, parent):
+    """numba kernel of :func:`evidence_factor`, key-point by key-point, each value by the array
+    form's operations in its order."""
+    n = P.shape[0]
+    h, w = depth_m.shape
+    f = np.ones(n)
+    for j in range(n):  # (a) segment-length consistency
+        p = parent[j]
+        if p >= 0 and obs[j] and obs[p] and np.isfinite(segment_m[j]):
+            dx = P[j, 0] - P[p, 0]
+            dy = P[j, 1] - P[p, 1]
+            dz = P[j, 2] - P[p, 2]
+            L = math.sqrt((dx * dx + dy * dy) + dz * dz)
+            excess = abs(L - segment_m[j]) - length_tol_m
+            if not excess > 0.0:
+                excess = 0.0
+            q = excess / length_scale_m
+            f[j] = f[j] * (1.0 / (1.0 + q * q))
+    for j in range(n):  # (b) free space in front of the measured surface
+        z = P[j, 2]
+        if not (obs[j] and z > 1e-3):
+            continue
+        ru = np.rint(fx * P[j, 0] / z + cx)
+        rv = np.rint(fy * P[j, 1] / z + cy)
+        d = np.inf
+        for dv in range(-1, 2):
+            for du in range(-1, 2):
+                uu = ru + du
+                vv = rv + dv
+                if uu >= 0 and uu < w and vv >= 0 and vv < h:
+                    val = np.float64(depth_m[int(vv), int(uu)])
+                    if val > 0 and val < d:
+                        d = val
+        excess = 0.0
+        if np.isfinite(d):
+            excess = d - z - front_tol_m
+            if not excess > 0.0:
+                excess = 0.0
+        q = excess / front_scale_m
+        f[j] = f[j] * (1.0 / (1.0 + q * q))
+    out = np.empty(n)
+    for j in range(n):
+        out[j] = floor + (1.0 - floor) * f[j]
+    return out
+
