@@ -300,7 +300,8 @@ def test_fit_limbs_binning_all_limbs_at_once_equals_one_limb_at_a_time():
     assert n_fits > 100
 
 
-def test_limb_sources_on_pixel_lists_equal_the_image_form():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_limb_sources_on_pixel_lists_equal_the_image_form(backend):
     from depth_mocap.core.detect.limbs import limb_sources
 
     rng = np.random.default_rng(14)
@@ -312,13 +313,45 @@ def test_limb_sources_on_pixel_lists_equal_the_image_form():
         z[rng.random((h, w)) < 0.1] = 0
         P = np.dstack((rng.normal(0, 1, (h, w)), rng.normal(0, 1, (h, w)), z)).astype(np.float32)
         root = rng.uniform([-5, -5], [w + 5, h + 5])
-        got = limb_sources(m, P, root)
+        with use_backend(backend):
+            got = limb_sources(m, P, root)
         want = _limb_sources_image(m, P, root, P[..., 2] > 0)
         assert (got is None) == (want is None)
         if got is not None:
             n_found += 1
             assert np.array_equal(got, want)
     assert n_found > 100
+
+
+def test_limb_start_pixels_are_the_same_in_both_backends():
+    """The image start (_source_index) and the 3D start (_source_index_3d) of random limbs: depths
+    in one or two layers (the median's depth test keeps one), ties in the distances, even and odd
+    counts near the root, fewer and more than SOURCE_MIN_PX candidates."""
+    from depth_mocap.core.detect.limbs import _source_index, _source_index_3d
+
+    rng = np.random.default_rng(24)
+    n_some = n_none = 0
+    for trial in range(1500):
+        n = int(rng.integers(1, 400))
+        us, vs = rng.integers(0, 60, n), rng.integers(0, 60, n)
+        zl = 2 + rng.normal(0, 0.05, n) + np.where(rng.random(n) < 0.3, rng.uniform(-0.5, 0.5), 0.0)
+        if trial % 6 == 0:
+            zl = np.round(zl, 1)
+        root = rng.uniform(-5, 65, 2)
+        dd = np.round(rng.uniform(0, 0.6, n), 2 if trial % 3 == 0 else 6)
+        g = float(rng.uniform(0.01, 0.04))
+        out = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                out[b] = (_source_index(us, vs, zl, root), _source_index_3d(dd, zl, g))
+        for x, y in zip(out["numba"], out["numpy"]):
+            assert (x is None) == (y is None), trial
+            if y is not None:
+                assert x.dtype == y.dtype and np.array_equal(x, y), trial
+                n_some += 1
+            else:
+                n_none += 1
+    assert n_some > 2000 and n_none > 10  # measured: 2972 starts, 28 None
 
 
 def _geodesic_seeds_image(region, seed_ok, root_uv, side, px_per_m):
