@@ -249,6 +249,31 @@ def test_the_environment_variable_selects_the_numpy_backend():
     assert out == {"0": "numpy", "1": "numba"}  # numba is a pinned dependency of the test environment
 
 
+def test_without_numba_the_detector_runs_its_numpy_forms():
+    """As on macOS x86-64 (no numba wheels): numba does not import, the backend is numpy, the
+    detector runs, and asking for the numba backend says what to install."""
+    code = (
+        "import sys; sys.modules['numba'] = None\n"  # import numba raises ImportError
+        "import numpy as np\n"
+        "from depth_mocap.core.detect import accel\n"
+        "from depth_mocap.core.detect.graphs import geodesic_min, grid_graph\n"
+        "print(accel.backend())\n"
+        "G = grid_graph(np.array([0, 0, 1]), np.array([0, 1, 1]), (2, 2))\n"
+        "print(geodesic_min(G, [0]).tolist())\n"
+        "try:\n"
+        "    with accel.use_backend('numba'):\n"
+        "        pass\n"
+        "except RuntimeError as exc:\n"
+        "    print(exc)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(os.environ, DEPTH_MOCAP_NUMBA="1"))
+    lines = res.stdout.strip().splitlines()
+    assert lines[0] == "numpy"
+    assert lines[1] == "[0.0, 1.0, 1.4142135623730951]"  # (1, 1) is a diagonal step from (0, 0)
+    assert "pip install numba" in lines[2]
+
+
 def test_key_points_do_not_depend_on_the_backend():
     """A swordplay clip (limbs in front of the trunk: every geodesic search of the detector runs,
     the forearm joins too) tracked with each backend: equal key-points, visibility and confidence."""
