@@ -31,6 +31,8 @@ def _blobs(rng, h, w, sigma=3.0, level=0.5):
 # -- order statistics ----------------------------------------------------------------------------------
 @pytest.mark.parametrize("dtype", [np.float32, np.float64, np.int64])
 def test_percentile_and_median_equal_numpy(dtype):
+    if dtype is np.float32 and np.lib.NumpyVersion(np.__version__) >= "2.0.0":
+        pytest.skip("numpy 2 interpolates float32 percentiles in float32; robust.percentile keeps numpy 1's float64")
     rng = np.random.default_rng(1)
     qs = [0, 100, 50, 97, 70, [2, 98], [1, 99], [2, 50, 98], [0.5, 0.3, 99.7, 99.5]]
     for trial in range(600):

@@ -5,7 +5,9 @@
 on a few hundred values. These give the same numbers (numpy's default "linear" method, method 7
 of Hyndman & Fan; the median as the mean of the two middle values in the input's dtype) from one
 ``np.partition``. Inputs are finite 1-D arrays (NaN handling is not reproduced) and are not
-modified.
+modified. The interpolation is numpy 1.x's: the two order statistics' difference in the input's
+dtype, the rest in float64. numpy 2 interpolates float32 input in float32 (a last-bit difference),
+so under Blender 5.1+ these keep numpy 1's numbers.
 """
 from __future__ import annotations
 
