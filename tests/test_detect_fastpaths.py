@@ -124,10 +124,12 @@ def test_geodesic_distance_equals_undirected_dijkstra_on_the_reference(backend):
     assert np.array_equal(np.isinf(d), np.isinf(want))
 
 
-def test_skeleton_graph_paths_follow_the_predecessors():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_skeleton_graph_paths_follow_the_predecessors(backend):
     rng = np.random.default_rng(5)
     sk = thin(_blobs(rng, 60, 50))
-    g = SkeletonGraph.build(sk, np.array([25.0, 30.0]))
+    with use_backend(backend):
+        g = SkeletonGraph.build(sk, np.array([25.0, 30.0]))
     assert g is not None
     for node in np.nonzero(np.isfinite(g.dist))[0][:50]:
         path = g.path_to_start(int(node))

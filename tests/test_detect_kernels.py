@@ -24,7 +24,7 @@ from depth_mocap.core.detect import template as tpl
 from depth_mocap.core.detect.body import BodyCalibration
 from depth_mocap.core.detect import accel
 from depth_mocap.core.detect.accel import BACKENDS, use_backend
-from depth_mocap.core.detect.graphs import PixelGraph, geodesic_min, grid_graph
+from depth_mocap.core.detect.graphs import NO_PREDECESSOR, PixelGraph, geodesic_min, grid_graph, shortest_path_tree
 from depth_mocap.core.sim import SimulationConfig, simulate_in_memory
 from depth_mocap.core.sim.scenarios import cmu_window
 
@@ -81,6 +81,49 @@ def test_the_backends_give_the_same_geodesic_distances():
         n_inf += int(np.isinf(want).sum())
         n_fin += int(np.isfinite(want).sum())
     assert n_inf > 1000 and n_fin > 10_000  # unreachable nodes and long paths both occurred
+
+
+def test_shortest_path_trees_are_the_same_in_both_backends_and_valid():
+    """Skeleton-like graphs (thinned blobs, pixel steps: many equal path lengths) and 3D-weighted
+    ones: equal distances (scipy's) and predecessors in both backends; each predecessor is strictly
+    nearer the source and on a shortest path; where several are, the rule's (nearest, then lowest
+    index) is taken."""
+    from depth_mocap.core.detect.skeleton import thin
+
+    rng = np.random.default_rng(17)
+    n_ties = n_nodes = 0
+    for trial in range(200):
+        m, vs, us, pts, _ = _random_graph_inputs(rng)
+        if trial % 2:
+            m = thin(m)
+            vs, us = np.nonzero(m)
+            pts = None
+        if vs.size == 0:
+            continue
+        G = grid_graph(vs, us, m.shape, pts, 0.05) if pts is not None else grid_graph(vs, us, m.shape)
+        src = int(rng.integers(0, vs.size))
+        out = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                out[b] = shortest_path_tree(G, src)
+        (da, pa), (dc, pc) = out["numba"], out["numpy"]
+        assert np.array_equal(da, dc) and np.array_equal(pa, pc) and pa.dtype == pc.dtype == np.int32
+        assert np.array_equal(dc, dijkstra(G.csr, directed=True, indices=src))
+        reach = np.isfinite(dc)
+        assert pc[src] == NO_PREDECESSOR and np.all(pc[~reach] == NO_PREDECESSOR)
+        A = G.csr.tocsr()
+        for v in np.flatnonzero(reach):
+            if v == src:
+                continue
+            nb, w = A.indices[A.indptr[v]:A.indptr[v + 1]], A.data[A.indptr[v]:A.indptr[v + 1]]
+            ok = (dc[nb] + w == dc[v]) & (dc[nb] < dc[v])
+            cand = nb[ok]
+            assert cand.size >= 1 and pc[v] in cand
+            best = cand[dc[cand] == dc[cand].min()].min()
+            assert pc[v] == best
+            n_ties += int(cand.size > 1)
+        n_nodes += int(reach.sum())
+    assert n_nodes > 20_000 and n_ties > 100
 
 
 def test_added_edges_join_unreached_nodes_in_both_backends():

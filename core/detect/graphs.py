@@ -14,8 +14,9 @@ The two backends of :mod:`.accel` give the same numbers to the last bit:
 Why the results are identical: each edge length is computed by the same floating-point operations
 in the same order (``sqrt((dx^2 + dz^2) + dy^2)``, floored at 1e-6 m), and a Dijkstra distance is
 ``min over in-neighbours u settled earlier of fl(d[u] + w)`` whatever the heap or tie order, since
-every edge is longer than 0. Predecessors do depend on tie order, so the one search that needs
-them (:class:`.skeleton.SkeletonGraph`) stays on scipy.
+every edge is longer than 0. Predecessors do depend on tie order, so :func:`shortest_path_tree`
+chooses them by a rule of its own that both backends follow: of the neighbours a node's shortest
+distance is reached from, the nearest to the source, then the lowest index.
 """
 from __future__ import annotations
 
@@ -28,7 +29,10 @@ from scipy.sparse.csgraph import dijkstra
 
 from .accel import compiled
 
-__all__ = ["PixelGraph", "grid_graph", "geodesic_min"]
+__all__ = ["PixelGraph", "grid_graph", "geodesic_min", "shortest_path_tree", "NO_PREDECESSOR"]
+
+#: predecessor of the source and of unreachable nodes (scipy's value)
+NO_PREDECESSOR = -9999
 
 # the 8 neighbours (dv, du) in raster order, so each node's CSR columns come out sorted
 _NB8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
@@ -214,6 +218,48 @@ def geodesic_min(graph: PixelGraph, sources: np.ndarray) -> np.ndarray:
     if src.size == 0:
         return np.full(graph.n, np.inf)
     return dijkstra(graph.csr, directed=True, indices=src, min_only=True)  # the graph is symmetric
+
+
+def shortest_path_tree(graph: PixelGraph, source: int) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest distances from ``source`` (n,) float64 (inf = unreachable) and each node's
+    predecessor on a shortest path (n,) int32 (:data:`NO_PREDECESSOR` for the source and the
+    unreachable nodes): of the neighbours ``u`` with ``dist[u] + w(u, v) == dist[v]`` (every node
+    but the source has one), the one with the least ``dist[u]``, then the lowest index. Following
+    predecessors always reaches the source (each step is strictly nearer to it)."""
+    dist = geodesic_min(graph, [int(source)])
+    kern = compiled(_predecessor_loop)
+    if kern is not None:
+        return dist, kern(graph.indptr, graph.indices, graph.data, dist)
+    n = graph.n
+    rows = np.repeat(np.arange(n), np.diff(graph.indptr))
+    cols = graph.indices
+    via = dist[cols]
+    reach = (via + graph.data == dist[rows]) & (via < dist[rows])
+    r, c = rows[reach], cols[reach]
+    order = np.lexsort((c, dist[c], r))  # per node: nearest neighbour first, then lowest index
+    r, c = r[order], c[order]
+    first = np.ones(r.size, bool)
+    first[1:] = r[1:] != r[:-1]
+    pred = np.full(n, NO_PREDECESSOR, np.int32)
+    pred[r[first]] = c[first]
+    return dist, pred
+
+
+def _predecessor_loop(indptr, indices, data, dist):
+    """numba kernel of :func:`shortest_path_tree`'s predecessors (its rule, node by node)."""
+    n = dist.shape[0]
+    pred = np.full(n, -9999, np.int32)
+    for v in range(n):
+        best = -1
+        for e in range(indptr[v], indptr[v + 1]):
+            u = indices[e]
+            du = dist[u]
+            if du < dist[v] and du + data[e] == dist[v]:
+                if best < 0 or du < dist[best] or (du == dist[best] and u < best):
+                    best = u
+        if best >= 0:
+            pred[v] = best
+    return pred
 
 
 def _dijkstra_loop(indptr, indices, data, sources, n):

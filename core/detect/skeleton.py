@@ -5,7 +5,8 @@
   deletion rule up in a 256-entry table (``cv2.ximgproc`` is not in the headless wheel);
 - :class:`SkeletonGraph`: the skeleton pixels as a graph (8-neighbours, edge length 1 or sqrt 2),
   the distance transform *along the skeleton* ``I_D`` from the start point ``p_S`` nearest to the
-  centre of gravity (scipy's Dijkstra), end-points (one neighbour) and paths back to ``p_S``.
+  centre of gravity (:func:`.graphs.shortest_path_tree`), end-points (one neighbour) and paths
+  back to ``p_S``.
 """
 from __future__ import annotations
 
@@ -15,10 +16,9 @@ from functools import cached_property
 
 import cv2
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
 
 from .accel import compiled
-from .graphs import geodesic_min, grid_graph
+from .graphs import geodesic_min, grid_graph, shortest_path_tree
 from .grid import pixels_of
 
 __all__ = ["thin", "SkeletonGraph", "geodesic_distance", "LimbBranch", "SkeletonAnalysis", "analyse_skeleton"]
@@ -199,8 +199,7 @@ class SkeletonGraph:
         G = grid_graph(vs, us, skel.shape)
         deg = G.degree
         start = int(np.argmin((us - start_uv[0]) ** 2 + (vs - start_uv[1]) ** 2))
-        # scipy's search: the predecessors (unlike the distances) depend on its tie order
-        dist, pred = dijkstra(G.csr, directed=True, indices=start, return_predecessors=True)  # symmetric
+        dist, pred = shortest_path_tree(G, start)
         return cls(vs, us, deg, dist, pred, start)
 
     def endpoints(self, min_dist_px: float) -> np.ndarray:
