@@ -54,8 +54,8 @@ PLATFORMS = {
                   "macosx_11_0_x86_64", "macosx_12_0_x86_64", "macosx_13_0_x86_64"],
 }
 
-# Requirements a platform has no wheels for (the code runs without them: numba only speeds up the
-# detector's graph searches, core/detect/graphs.py falls back to numpy + scipy with the same results).
+# Requirements a platform has no wheels for (the code runs without them: numba only compiles the
+# detector's kernels, core/detect/accel.py falls back to their numpy forms with the same results).
 SKIP_ON_PLATFORM = {"macos-x64": ("numba", "llvmlite")}
 
 # What goes into the zip (everything else of the checkout stays out).

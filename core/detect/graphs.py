@@ -271,20 +271,12 @@ def _dijkstra_loop(indptr, indices, data, sources, n):
     hd = np.empty(cap)
     hn = np.empty(cap, np.int64)
     size = 0
-    for s in sources:
+    for s in sources:  # every source at distance 0: entries of equal keys form a heap in any order
         if dist[s] > 0.0:
             dist[s] = 0.0
-            i = size  # push (0, s): sift up
+            hd[size] = 0.0
+            hn[size] = s
             size += 1
-            while i > 0:
-                p = (i - 1) >> 1
-                if hd[p] <= 0.0:
-                    break
-                hd[i] = hd[p]
-                hn[i] = hn[p]
-                i = p
-            hd[i] = 0.0
-            hn[i] = s
     while size > 0:
         d = hd[0]
         u = hn[0]

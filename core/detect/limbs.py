@@ -589,12 +589,11 @@ def _source_index(us: np.ndarray, vs: np.ndarray, zl: np.ndarray, root_uv: np.nd
     their depths, float64): the indices (ascending) of its start pixels, or None."""
     if vs.size < 4:
         return None
-    kern = compiled(_source_index_loop)
-    if kern is not None:
-        idx = kern(np.ascontiguousarray(us, dtype=np.int64), np.ascontiguousarray(vs, dtype=np.int64),
-                   np.ascontiguousarray(zl, dtype=np.float64), float(root_uv[0]), float(root_uv[1]))
-        return idx if idx.size else None
     dd = (us - root_uv[0]) ** 2 + (vs - root_uv[1]) ** 2
+    kern = compiled(_start_pixels_loop)
+    if kern is not None:
+        idx = kern(dd, np.ascontiguousarray(zl, dtype=np.float64), 1.0, True, 0)
+        return idx if idx.size else None
     kth = int(0.15 * (dd.size - 1))
     near_root = dd <= np.partition(dd, kth)[kth] + 1.0
     z_ref = float(median(zl[near_root]))
@@ -628,10 +627,10 @@ def _source_index_3d(dd: np.ndarray, zl: np.ndarray, grid_px_m: float) -> np.nda
     and at least the :data:`SOURCE_MIN_PX` nearest. None below 4 points."""
     if dd.size < 4:
         return None
-    kern = compiled(_source_index_3d_loop)
+    kern = compiled(_start_pixels_loop)
     if kern is not None:
         idx = kern(np.ascontiguousarray(dd, dtype=np.float64), np.ascontiguousarray(zl, dtype=np.float64),
-                   float(grid_px_m), SOURCE_MIN_PX)
+                   float(grid_px_m), False, SOURCE_MIN_PX)
         return idx if idx.size else None
     kth = int(0.15 * (dd.size - 1))
     near_root = dd <= np.partition(dd, kth)[kth] + grid_px_m
@@ -646,56 +645,14 @@ def _source_index_3d(dd: np.ndarray, zl: np.ndarray, grid_px_m: float) -> np.nda
     return np.flatnonzero(okz & (dd <= lim))
 
 
-def _source_index_loop(us, vs, zl, ru, rv):
-    """numba kernel of :func:`_source_index`: the same distances, order statistic (np.partition),
-    median (the mean of the two middle values of an even count) and tests. An empty result means
-    None."""
-    n = us.shape[0]
-    dd = np.empty(n)
-    for i in range(n):
-        a = us[i] - ru
-        b = vs[i] - rv
-        dd[i] = a * a + b * b
-    kth = int(0.15 * (n - 1))
-    lim = np.partition(dd, kth)[kth] + 1.0
-    m = 0
-    for i in range(n):
-        if dd[i] <= lim:
-            m += 1
-    zn = np.empty(m)
-    m = 0
-    for i in range(n):
-        if dd[i] <= lim:
-            zn[m] = zl[i]
-            m += 1
-    h = m // 2
-    part = np.partition(zn, h)
-    if m % 2:
-        z_ref = part[h]
-    else:
-        z_ref = (part[:h].max() + part[h]) / 2
-    dmin = np.inf
-    for i in range(n):
-        if abs(zl[i] - z_ref) < 0.15 and dd[i] < dmin:
-            dmin = dd[i]
-    if dmin == np.inf:
-        return np.empty(0, np.int64)
-    r = math.sqrt(dmin) + 1.5
-    r2 = r * r
-    out = np.empty(n, np.int64)
-    k = 0
-    for i in range(n):
-        if abs(zl[i] - z_ref) < 0.15 and dd[i] <= r2:
-            out[k] = i
-            k += 1
-    return out[:k].copy()
-
-
-def _source_index_3d_loop(dd, zl, grid_px_m, min_px):
-    """numba kernel of :func:`_source_index_3d` (as :func:`_source_index_loop`)."""
+def _start_pixels_loop(dd, zl, near_pad, image, min_px):
+    """numba kernel of :func:`_source_index` (``image``: ``dd`` squared image distances in grid px,
+    near_pad 1 px) and :func:`_source_index_3d` (3D distances, near_pad the grid pixel size, at
+    least ``min_px`` pixels): the same order statistics (np.partition), median (the mean of the two
+    middle values of an even count) and tests. An empty result means None."""
     n = dd.shape[0]
     kth = int(0.15 * (n - 1))
-    lim = np.partition(dd, kth)[kth] + grid_px_m
+    lim = np.partition(dd, kth)[kth] + near_pad
     m = 0
     for i in range(n):
         if dd[i] <= lim:
@@ -721,17 +678,21 @@ def _source_index_3d_loop(dd, zl, grid_px_m, min_px):
                 dmin = dd[i]
     if nz == 0:
         return np.empty(0, np.int64)
-    lim = dmin + 1.5 * grid_px_m
-    if nz >= min_px:
-        dz = np.empty(nz)
-        nz = 0
-        for i in range(n):
-            if abs(zl[i] - z_ref) < 0.15:
-                dz[nz] = dd[i]
-                nz += 1
-        kv = np.partition(dz, min_px - 1)[min_px - 1]
-        if kv > lim:
-            lim = kv
+    if image:
+        r = math.sqrt(dmin) + 1.5
+        lim = r * r
+    else:
+        lim = dmin + 1.5 * near_pad
+        if nz >= min_px:
+            dz = np.empty(nz)
+            nz = 0
+            for i in range(n):
+                if abs(zl[i] - z_ref) < 0.15:
+                    dz[nz] = dd[i]
+                    nz += 1
+            kv = np.partition(dz, min_px - 1)[min_px - 1]
+            if kv > lim:
+                lim = kv
     out = np.empty(n, np.int64)
     k = 0
     for i in range(n):

@@ -329,7 +329,7 @@ class _Scorer:
     def __init__(self, mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float, measured: bool,
                  predicted: np.ndarray | None = None, fore: float = 1.0):
         h, w = mask.shape
-        self.w = w
+        self.w, self.h = w, h
         self.sentinel = h * w
         self.mask_flat = np.append(mask.ravel(), False)  # a False sentinel after the last pixel
         self.bounds = np.array([w, h], np.uint64).reshape(2, 1, 1)
@@ -373,7 +373,7 @@ class _Scorer:
             angb = np.arctan2(AH[1], AH[0])
             angb = angb + _HB_ANG
             has_pred = self.predicted is not None
-            lp, N, temporal = kern(P, trig, np.cos(angb), np.sin(angb), self.mask_flat, self.w, self.sentinel // self.w,
+            lp, N, temporal = kern(P, trig, np.cos(angb), np.sin(angb), self.mask_flat, self.w, self.h,
                                    self.s_coef, self.t_waist, self.mu8, self.sig8, has_pred,
                                    self.pred_e.reshape(2, 2) if has_pred else _NO_PRED_E,
                                    float(self.pred_al) if has_pred else 0.0,
