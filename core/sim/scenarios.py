@@ -67,13 +67,14 @@ from ..motion.rotations import matrix_to_quat_wxyz, quat_wxyz_continuous, quat_w
 from ..progress import drain
 from .body import BodyShape
 from .scene import SceneConfig, SecondPerson
-from .simulate import SimulationConfig, SimulationFrame, SimulationResult, simulate_to_clip
+from .simulate import SimulationConfig, SimulationFrame, SimulationResult, place_people, simulate_to_clip
 
 __all__ = [
     "Scenario", "SCENARIO_NAMES", "CMU_DIR_ENV", "cmu_dir", "cmu_motion", "cmu_window", "build_scenario",
     "write_scenario", "SINGLE_FRAME_POSES", "edit_limb", "body_axes", "feet_crossed", "wrists_crossed_in_front", "wrist_behind_torso",
     "hands_over_head_together", "crossing_legs", "arms_crossing_in_front", "arm_behind_back_reappears",
-    "hands_over_head_touching", "second_person_behind", "cluttered_room_with_floor", "starts_mid_motion",
+    "hands_over_head_touching", "second_person_behind", "two_people_crossing", "three_people_crossing",
+    "cluttered_room_with_floor", "starts_mid_motion",
     "deep_forward_bend", "trunk_lean_deg", "single_frames",
 ]
 
@@ -474,6 +475,80 @@ def second_person_behind(cmu_dir: str | os.PathLike | None = None, behind_m: flo
                     f"02_05.amc frames {a}-{b} + 02_01.amc (second person)", (0, m.n_frames), ())
 
 
+def _walker(cmu, height_m: float, girth: float, behind_m: float, side_m: float, facing_deg: float,
+            delay_s: float) -> SecondPerson:
+    """A person walking 02_01 (3.4 m in 2.85 s, then standing) across the view."""
+    return SecondPerson(cmu_motion("02_01", cmu), BodyShape.from_height(height_m, girth), behind_m=behind_m,
+                        side_m=side_m, facing_deg=facing_deg, delay_s=delay_s)
+
+
+def _crossing_frames(motion: MotionClip, cfg: SimulationConfig) -> tuple[int, int]:
+    """[first, last + 1) motion frames in which another person's image overlaps the subject's
+    (the horizontal spans of their projected joints, 10 cm of body to spare each side)."""
+    T, P, others = place_people(motion, cfg)
+    T_cam_world = np.linalg.inv(T)
+    intr = cfg.intrinsics
+
+    def span(Pw):
+        pc = Pw @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+        u = intr.fx * pc[..., 0] / pc[..., 2] + intr.cx
+        pad = intr.fx * 0.1 / pc[..., 2]
+        return (u - pad).min(axis=1), (u + pad).max(axis=1)
+
+    lo, hi = span(P)
+    over = np.zeros(len(P), bool)
+    for Q in others:
+        a, b = span(Q)
+        over |= (a < hi) & (b > lo)
+    n_tpose = len(P) - motion.n_frames
+    return _span(over[n_tpose:], "another person crossing the subject")
+
+
+#: the crossing scenarios' subject: 02_10 frames 2190-2550 (the calm window), on the floor
+_CROSS_SUBJECT_H = 1.75
+
+
+def two_people_crossing(cmu_dir: str | os.PathLike | None = None, **config) -> Scenario:
+    """A second, shorter person walks across in front of the subject, hiding it for a moment.
+
+    Subject: 02_10 frames 2190-2550 (the calm window), a 1.75 m body. Second person: 02_01
+    (walk), a 1.60 m, girth 0.9 body, its path 1.1 m in front of the subject, across the whole
+    view (facing 90 degrees from the camera), standing still for the first 1.0 s; it passes in
+    front of the subject about 2.2 s into the clip and hides most of it for a few frames. The
+    situation (``event_frames``): the motion frames while it overlaps the subject in the image.
+    """
+    m = _calm_base(cmu_dir)
+    walker = _walker(cmu_dir, 1.60, 0.9, -1.1, 0.0, 90.0, 1.0)
+    config.setdefault("subject", BodyShape.from_height(_CROSS_SUBJECT_H))
+    cfg = _config(other_people=(walker,), **config)
+    return Scenario("two_people_crossing", two_people_crossing.__doc__.strip().splitlines()[0], cfg,
+                    dataclasses.replace(m, name="two_people_crossing"),
+                    f"02_10.amc frames {_CALM[1]}-{_CALM[2]} + 02_01.amc (in front)",
+                    _crossing_frames(m, cfg), ())
+
+
+def three_people_crossing(cmu_dir: str | os.PathLike | None = None, **config) -> Scenario:
+    """A child passes in front of the subject (hiding its legs) while a tall adult walks behind.
+
+    Subject: 02_10 frames 2190-2550 (the calm window), a 1.75 m body. In front: 02_01 (walk) on
+    a 1.25 m, girth 0.85 body, its path 1.0 m in front of the subject, walking to the camera's
+    left (facing -90 degrees), standing for the first 0.9 s: it hides the subject's legs and
+    belly, the head and shoulders stay in view. Behind: 02_01 on a 1.90 m, girth 1.15 body,
+    1.2 m behind the subject, walking to the camera's right from the first frame, its path
+    0.3 m to the right. ``event_frames``: the motion frames while either overlaps the subject in
+    the image.
+    """
+    m = _calm_base(cmu_dir)
+    child = _walker(cmu_dir, 1.25, 0.85, -1.0, 0.0, -90.0, 0.9)
+    tall = _walker(cmu_dir, 1.90, 1.15, 1.2, 0.3, 90.0, 0.0)
+    config.setdefault("subject", BodyShape.from_height(_CROSS_SUBJECT_H))
+    cfg = _config(other_people=(child, tall), **config)
+    return Scenario("three_people_crossing", three_people_crossing.__doc__.strip().splitlines()[0], cfg,
+                    dataclasses.replace(m, name="three_people_crossing"),
+                    f"02_10.amc frames {_CALM[1]}-{_CALM[2]} + 02_01.amc twice (in front, behind)",
+                    _crossing_frames(m, cfg), ())
+
+
 def cluttered_room_with_floor(cmu_dir: str | os.PathLike | None = None, clutter: int = 6, **config) -> Scenario:
     """Subject washing (02_09) in a room: floor, back and side walls, seeded clutter.
 
@@ -568,8 +643,9 @@ def single_frames(cmu_dir: str | os.PathLike | None = None, **config) -> tuple[S
 
 
 _BUILDERS = {f.__name__: f for f in (crossing_legs, arms_crossing_in_front, arm_behind_back_reappears,
-                                     hands_over_head_touching, second_person_behind, cluttered_room_with_floor,
-                                     starts_mid_motion, deep_forward_bend, single_frames)}
+                                     hands_over_head_touching, second_person_behind, two_people_crossing,
+                                     three_people_crossing, cluttered_room_with_floor, starts_mid_motion,
+                                     deep_forward_bend, single_frames)}
 #: every scenario builder's name
 SCENARIO_NAMES: tuple[str, ...] = tuple(_BUILDERS)
 

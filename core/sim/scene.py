@@ -5,9 +5,10 @@ every joint of the clip plus a body margin. Walls stand outside it; clutter is p
 beside and behind the subject, never inside the working area and never in the wedge between
 the camera and the subject, so it never intersects or hides the subject by construction.
 
-:class:`SecondPerson` describes an optional second, moving body (a distractor) that
-:func:`core.sim.simulate` places behind the subject and to one side; it is labelled
-``"person"`` in the label image and has no ground truth of its own.
+:class:`SecondPerson` describes another moving body (a distractor) that
+:func:`core.sim.simulate` places behind or in front of the subject and to one side (one as
+``SimulationConfig.second_person``, more as ``SimulationConfig.other_people``); every one is
+labelled ``"person"`` in the label image and has no key-point ground truth of its own.
 """
 from __future__ import annotations
 
@@ -115,15 +116,18 @@ class SceneConfig:
 
 @dataclass(frozen=True, eq=False)
 class SecondPerson:
-    """A second body moving behind the subject (a distractor for person segmentation).
+    """Another body moving behind or in front of the subject (a distractor for person segmentation).
 
     motion: a :class:`~depth_mocap.core.motion.MotionClip` it performs from ``start_s`` seconds
-    on, resampled to the clip's rate; it holds its last pose when the motion ends before the clip
-    (the clip's T-pose hold frames included: it starts moving with the clip's first frame).
+    on, resampled to the clip's rate; it holds its first pose for the clip's first ``delay_s``
+    seconds (the clip's T-pose hold frames included: with 0 it starts moving with the clip's
+    first frame) and its last pose when the motion ends before the clip.
     subject: its :class:`BodyShape` (None = Drillis-Contini proportions at the motion's own
     stature). Placement (world, metres): the centre of its own working area (the box around its
     retargeted joints) goes ``behind_m`` beyond the subject's working-area centre along the
-    camera's horizontal viewing direction and ``side_m`` along the camera's horizontal right (+x
+    camera's horizontal viewing direction (negative: in front of the subject, between it and the
+    camera; :func:`~depth_mocap.core.sim.simulate` refuses a path that comes within 0.5 m of the
+    camera) and ``side_m`` along the camera's horizontal right (+x
     of the OpenCV camera; negative = left); it is turned so that it faces the camera in its first
     frame, plus ``facing_deg`` (positive = turned towards its own left). It stands on the same
     floor. It is not kept clear of seeded clutter, and :func:`~depth_mocap.core.sim.simulate`
@@ -136,6 +140,7 @@ class SecondPerson:
     side_m: float = 0.8
     facing_deg: float = 0.0
     start_s: float = 0.0
+    delay_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.motion, MotionClip):
@@ -143,8 +148,8 @@ class SecondPerson:
                               f"{type(self.motion).__name__}")
         if self.subject is not None and not isinstance(self.subject, BodyShape):
             raise ConfigError("second person subject must be a BodyShape (see BodyShape.from_height)")
-        for name, lo, hi in (("behind_m", 0.0, 20.0), ("side_m", -20.0, 20.0), ("facing_deg", -360.0, 360.0),
-                             ("start_s", 0.0, 1e6)):
+        for name, lo, hi in (("behind_m", -20.0, 20.0), ("side_m", -20.0, 20.0), ("facing_deg", -360.0, 360.0),
+                             ("start_s", 0.0, 1e6), ("delay_s", 0.0, 1e6)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
                 raise ConfigError(f"second person {name} = {v!r} must be a number in {lo:g}-{hi:g}")

@@ -21,9 +21,11 @@ Ground truth written by :func:`simulate_to_clip` into the clip folder:
 - optionally ``labels/000000.png`` ...: 8-bit label images holding label id + 1 (0 = nothing).
 
 With a :class:`~depth_mocap.core.sim.scene.SecondPerson` (``SimulationConfig.second_person``)
-a second body is rendered behind the subject (label ``"person"``); the ground truth stays the
-subject's, and ``ground_truth.npz`` adds ``second_person_standard_positions_world_m`` (N, 22, 3)
-and ``second_person_body_shape_json``.
+a second body is rendered behind (or in front of) the subject (label ``"person"``), and
+``SimulationConfig.other_people`` adds more of them; the ground truth stays the subject's, and
+``ground_truth.npz`` adds ``second_person_standard_positions_world_m`` (N, 22, 3) and
+``second_person_body_shape_json`` (the first other person), and for every other person
+``other_people_standard_positions_world_m`` (K, N, 22, 3) and ``other_people_body_shapes_json`` (K,).
 
 Key-point visibility (``keypoints_visible``) is decided on the exact (noise-free) render: a
 key-point ``p`` (camera frame) is visible iff (1) ``p_z > 0`` and its pixel
@@ -63,6 +65,7 @@ __all__ = [
     "SimulationFrame",
     "SimulationResult",
     "simulate",
+    "place_people",
     "simulate_to_clip",
     "simulate_cli",
     "KEYPOINT_JOINTS",
@@ -156,7 +159,8 @@ class SimulationConfig:
     proportions at the motion's own stature). ``sensor``: error model (None = the camera
     preset's, or a generic ToF for custom intrinsics); ``noise=False`` writes the exact depth.
     ``scene``: floor, walls, clutter. ``second_person``: an optional :class:`SecondPerson` moving
-    behind the subject (None = none). ``seed``: every random draw. ``with_labels``: pass the label
+    behind (or in front of) the subject (None = none); ``other_people``: more of them (rendered
+    after ``second_person``). ``seed``: every random draw. ``with_labels``: pass the label
     images on in the yielded frames (they are always rendered: the visibility test and the
     sensor's edge model use them).
     """
@@ -180,6 +184,7 @@ class SimulationConfig:
     seed: int = 0
     with_labels: bool = True
     second_person: SecondPerson | None = None
+    other_people: tuple[SecondPerson, ...] = ()
 
     def __post_init__(self) -> None:
         if isinstance(self.camera, str):
@@ -221,11 +226,22 @@ class SimulationConfig:
             raise ConfigError("scene must be a SceneConfig")
         if self.second_person is not None and not isinstance(self.second_person, SecondPerson):
             raise ConfigError("second_person must be a SecondPerson (see core.sim.scene)")
+        others = tuple(self.other_people)
+        if not all(isinstance(o, SecondPerson) for o in others):
+            raise ConfigError("other_people must be a tuple of SecondPerson (see core.sim.scene)")
+        if len(others) > 8:
+            raise ConfigError(f"other_people holds {len(others)} people; at most 8")
+        object.__setattr__(self, "other_people", others)
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ConfigError(f"seed must be a non-negative whole number, got {self.seed!r}")
         object.__setattr__(self, "seed", int(self.seed))
         object.__setattr__(self, "noise", bool(self.noise))
         object.__setattr__(self, "with_labels", bool(self.with_labels))
+
+    @property
+    def people(self) -> tuple[SecondPerson, ...]:
+        """Every person besides the subject: ``second_person`` (when set), then ``other_people``."""
+        return ((self.second_person,) if self.second_person is not None else ()) + self.other_people
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -278,8 +294,9 @@ class SimulationResult:
     joint_quat_wxyz: (N, J, 4) source local rotations of ``joint_names``; n_tpose_frames: frames
     of the prepended T-pose hold and blend; in_view_fraction: share of frames with every
     key-point projecting inside the image; render_s / sensor_s / total_s: seconds spent.
-    second_person_positions_world_m: (N, 22, 3) standard joints of the second person (None
-    without one); second_person_shape: its body shape.
+    second_person_positions_world_m: (N, 22, 3) standard joints of the first other person (None
+    without one); second_person_shape: its body shape; other_people_positions_world_m /
+    other_people_shapes: the same of every other person (``SimulationConfig.people`` order).
     """
 
     source_name: str
@@ -310,6 +327,8 @@ class SimulationResult:
     clip_dir: Path | None = None
     second_person_positions_world_m: np.ndarray | None = None
     second_person_shape: BodyShape | None = None
+    other_people_positions_world_m: tuple[np.ndarray, ...] = ()
+    other_people_shapes: tuple[BodyShape, ...] = ()
 
     @property
     def n_frames(self) -> int:
@@ -334,6 +353,10 @@ class SimulationResult:
             extra = {"second_person_standard_positions_world_m":
                      self.second_person_positions_world_m.astype(np.float32),
                      "second_person_body_shape_json": np.array(self.second_person_shape.to_json())}
+        if self.other_people_positions_world_m:
+            extra["other_people_standard_positions_world_m"] = np.stack(
+                self.other_people_positions_world_m).astype(np.float32)
+            extra["other_people_body_shapes_json"] = np.array([b.to_json() for b in self.other_people_shapes])
         return {
             "keypoints_cam_m": self.keypoints_cam_m.astype(np.float32),
             "keypoints_world_m": self.keypoints_world_m.astype(np.float32),
@@ -472,7 +495,8 @@ def _second_person_positions(sp: SecondPerson, n: int, fps: float, T_world_cam: 
     P_all = np.asarray(m.standard_positions_m, dtype=np.float64)
     h = estimate_source_height_m(P_all)
     shape = sp.subject if sp.subject is not None else BodyShape.from_height(round(h, 2))
-    P_src = P_all[np.minimum(np.arange(n), len(P_all) - 1)]  # holds the last pose
+    delay = int(round(sp.delay_s * fps))
+    P_src = P_all[np.clip(np.arange(n) - delay, 0, len(P_all) - 1)]  # holds the first pose, then the last
     P = retarget_positions(P_src, shape, source_height_m=h, floor_z_m=floor_z_m)
     pts = _margin_points(P)
     own_centre = 0.5 * (pts[:, :2].min(axis=0) + pts[:, :2].max(axis=0))
@@ -487,6 +511,22 @@ def _second_person_positions(sp: SecondPerson, n: int, fps: float, T_world_cam: 
     Rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
     origin = np.r_[own_centre, 0.0]
     return (P - origin) @ Rz.T + np.r_[target, 0.0], shape
+
+
+def place_people(motion, config: SimulationConfig | None = None) -> tuple[np.ndarray, np.ndarray, tuple]:
+    """Where everyone stands, without rendering: ``(T_world_cam (4, 4), subject (N, 22, 3),
+    (other person (N, 22, 3), ...))`` world standard joints of the clip :func:`simulate` renders
+    (T-pose frames included; ``config.people`` order)."""
+    cfg = SimulationConfig() if config is None else config
+    clip, _, _ = _prepare_motion(motion, cfg)
+    P_src = np.asarray(clip.standard_positions_m, dtype=np.float64)
+    h_src = estimate_source_height_m(P_src)
+    shape = cfg.subject if cfg.subject is not None else BodyShape.from_height(round(h_src, 2))
+    P = retarget_positions(P_src, shape, source_height_m=h_src, floor_z_m=cfg.scene.floor_z_m)
+    T_world_cam, _, centre_xy, _, _ = _camera_pose(P, cfg, cfg.intrinsics)
+    others = tuple(_second_person_positions(sp, len(P), float(clip.fps), T_world_cam, centre_xy,
+                                            cfg.scene.floor_z_m)[0] for sp in cfg.people)
+    return T_world_cam, P, others
 
 
 def simulate(motion, config: SimulationConfig | None = None) -> Generator[SimulationFrame, None, SimulationResult]:
@@ -519,25 +559,30 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
     eax = np.einsum("ij,nkjl->nkil", R, geo.ellipsoid_axes)
 
     n = len(P)
-    P2 = shape2 = None
-    if cfg.second_person is not None:
-        P2, shape2 = _second_person_positions(cfg.second_person, n, float(clip.fps), T_world_cam, centre_xy,
-                                              cfg.scene.floor_z_m)
+    others = []  # per other person: (positions (n, 22, 3), shape, capsules p0, p1, ellipsoid centres, axes, geo)
+    view = np.asarray(centre_xy) - T_world_cam[:2, 3]
+    view /= np.linalg.norm(view)
+    for k, sp in enumerate(cfg.people):
+        Pk, shape_k = _second_person_positions(sp, n, float(clip.fps), T_world_cam, centre_xy, cfg.scene.floor_z_m)
+        pts_k = _margin_points(Pk)[:, :2]
+        what = "the second person" if k == 0 else f"other person {k + 1}"
         if cfg.scene.back_wall:
-            view = np.asarray(centre_xy) - T_world_cam[:2, 3]
-            view /= np.linalg.norm(view)
-            reach = float(np.max((_margin_points(P2)[:, :2] - centre_xy) @ view)) + 0.2
+            reach = float(np.max((pts_k - centre_xy) @ view)) + 0.2
             if reach > radius + cfg.scene.wall_gap_m:
                 raise ConfigError(
-                    f"the second person reaches {reach:.2f} m behind the subject's centre, through the back wall "
-                    f"({radius + cfg.scene.wall_gap_m:.2f} m); reduce second_person.behind_m or raise "
-                    "scene.wall_gap_m"
+                    f"{what} reaches {reach:.2f} m behind the subject's centre, through the back wall "
+                    f"({radius + cfg.scene.wall_gap_m:.2f} m); reduce its behind_m or raise scene.wall_gap_m"
                 )
-        geo2 = body_geometry(P2, shape2)
-        person = SCENE_LABELS["person"]
-        cap0_2, cap1_2 = geo2.capsule_p0_m @ R.T + t, geo2.capsule_p1_m @ R.T + t
-        ecen_2 = geo2.ellipsoid_centre_m @ R.T + t
-        eax_2 = np.einsum("ij,nkjl->nkil", R, geo2.ellipsoid_axes)
+        near = float(np.min((pts_k - T_world_cam[:2, 3]) @ view))
+        if near < 0.5:
+            raise ConfigError(
+                f"{what} comes {near:.2f} m in front of the camera (at least 0.5 m needed); "
+                "raise its behind_m (it is negative in front of the subject)"
+            )
+        geo_k = body_geometry(Pk, shape_k)
+        others.append((Pk, shape_k, geo_k.capsule_p0_m @ R.T + t, geo_k.capsule_p1_m @ R.T + t,
+                       geo_k.ellipsoid_centre_m @ R.T + t, np.einsum("ij,nkjl->nkil", R, geo_k.ellipsoid_axes), geo_k))
+    person = SCENE_LABELS["person"]
     kp_world = P[:, _KP_STD]
     kp_cam = transform_points(T_cam_world, kp_world)
     allowance = keypoint_depth_allowance_m(shape)
@@ -552,9 +597,9 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
         t0 = time.perf_counter()
         groups = [Capsules(cap0[i], cap1[i], geo.capsule_radius_m, geo.capsule_label),
                   Ellipsoids(ecen[i], eax[i], geo.ellipsoid_semi_axes_m, geo.ellipsoid_label), *scene_cam]
-        if P2 is not None:
-            groups += [Capsules(cap0_2[i], cap1_2[i], geo2.capsule_radius_m, person),
-                       Ellipsoids(ecen_2[i], eax_2[i], geo2.ellipsoid_semi_axes_m, person)]
+        for _, _, c0, c1, ec, ea, g in others:
+            groups += [Capsules(c0[i], c1[i], g.capsule_radius_m, person),
+                       Ellipsoids(ec[i], ea[i], g.ellipsoid_semi_axes_m, person)]
         res = renderer.render(groups, None, with_labels=True)
         t1 = time.perf_counter()
         depth = sensor.apply(res.depth_m, frame_rng(cfg.seed, i), res.label) if sensor is not None else res.depth_m
@@ -581,7 +626,9 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
         body_shape=shape, sensor=sensor, n_tpose_frames=n_tpose, camera_distance_m=dist, scene=scene,
         in_view_fraction=in_view_fraction, render_s=render_s, sensor_s=sensor_s,
         total_s=time.perf_counter() - t_total, seed=cfg.seed, warnings=tuple(warnings),
-        second_person_positions_world_m=P2, second_person_shape=shape2,
+        second_person_positions_world_m=others[0][0] if others else None,
+        second_person_shape=others[0][1] if others else None,
+        other_people_positions_world_m=tuple(o[0] for o in others), other_people_shapes=tuple(o[1] for o in others),
     )
 
 
