@@ -27,13 +27,21 @@ from ..keypoints import KEYPOINT_NAMES
 from ..vecmath import row_norms
 from .accel import compiled
 
-__all__ = ["KeypointHistory", "ROOT_OF", "SEGMENT_PARENT", "SOURCE_CONFIDENCE", "evidence_factor"]
+__all__ = ["KeypointHistory", "ROOT_OF", "SEGMENT_PARENT", "SOURCE_CONFIDENCE", "evidence_factor", "border_cut"]
 
 N_KP = len(KEYPOINT_NAMES)
 #: root key-point of each key-point for relative prediction (-1 = absolute)
 ROOT_OF = np.array([-1, -1, -1, -1, 2, 3, 2, 3, -1, -1, 8, 9, 8, 9])
 _ROOTS = ROOT_OF.tolist()
 _ENDS = ((6, 4), (7, 5), (12, 10), (13, 11))  # (wrist / ankle, its elbow / knee)
+#: limb ends (wrists, ankles): at a border the silhouette is cut by, they are where the limb leaves
+#: the image, not where it ends
+_END_JOINTS = (6, 7, 12, 13)
+#: how near (work-grid pixels) an image edge a limb end counts as at the border
+BORDER_PX = 1.5
+#: an observed key-point whose work-grid pixel has no silhouette pixel within this many pixels is
+#: off the body (the grid's pixels are about 2 cm at the subject)
+OFF_SILHOUETTE_PX = 2
 #: confidence of an observed key-point by how it was found
 SOURCE_CONFIDENCE = {"tpose": 0.95, "skeleton": 0.9, "fit": 0.8, "slice": 0.7}
 
@@ -273,3 +281,46 @@ def _evidence_loop(P, obs, segment_m, depth_m, fx, fy, cx, cy, length_tol_m, len
         out[j] = floor + (1.0 - floor) * f[j]
     return out
 
+
+
+def border_cut(points: np.ndarray, observed: np.ndarray, mask: np.ndarray, intr) -> np.ndarray:
+    """(14,) bool: observed key-points the image border makes unreliable (Sec. 3.2.2 takes the
+    silhouette's outline for the body's; at the image border it is not):
+
+    - any key-point that projects outside the image (a trunk cut off at the bottom edge puts the
+      hips below it: the template ran down to the border);
+    - any key-point whose pixel has no silhouette pixel within :data:`OFF_SILHOUETTE_PX` (a joint
+      centre lies inside the body, so its image lies on the body's image);
+    - a wrist or ankle within :data:`BORDER_PX` work-grid pixels of an edge that the silhouette
+      (``mask`` (H, W) bool, the work grid ``intr``'s size) touches there: the limb leaves the frame,
+      it does not end in a hand or foot.
+    """
+    P = np.asarray(points, dtype=np.float64)
+    out = np.zeros(len(P), dtype=bool)
+    obs = np.asarray(observed, dtype=bool) & np.isfinite(P).all(1) & (P[:, 2] > 0)
+    if not obs.any():
+        return out
+    idx = np.flatnonzero(obs)
+    u = intr.fx * P[idx, 0] / P[idx, 2] + intr.cx
+    v = intr.fy * P[idx, 1] / P[idx, 2] + intr.cy
+    w, h = intr.width, intr.height
+    outside = (u < -0.5) | (u > w - 0.5) | (v < -0.5) | (v > h - 0.5)
+    out[idx[outside]] = True
+    m = np.asarray(mask, dtype=bool)
+    touches = (m[:, 0].any(), m[:, -1].any(), m[0].any(), m[-1].any())   # left, right, top, bottom
+    r = OFF_SILHOUETTE_PX
+    for k, j in enumerate(idx):
+        if outside[k]:
+            continue
+        # a joint centre lies inside the body: its image lies on the silhouette (up to r pixels at an
+        # edge); one that does not is contradicted by what the camera saw there
+        ui, vi = int(round(u[k])), int(round(v[k]))
+        if not m[max(vi - r, 0):vi + r + 1, max(ui - r, 0):ui + r + 1].any():
+            out[j] = True
+            continue
+        if j not in _END_JOINTS:
+            continue
+        near = (touches[0] and u[k] < BORDER_PX, touches[1] and u[k] > w - 1 - BORDER_PX,
+                touches[2] and v[k] < BORDER_PX, touches[3] and v[k] > h - 1 - BORDER_PX)
+        out[j] = any(near)
+    return out

@@ -28,7 +28,7 @@ from ..progress import Progress
 from .body import STATURE_RATIOS, BodyCalibration
 from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
-from .export import SOURCE_CONFIDENCE, KeypointHistory, evidence_factor
+from .export import SOURCE_CONFIDENCE, KeypointHistory, border_cut, evidence_factor
 from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_distances, depth_histogram, depth_slices,
                     fit_limbs, front_depth_slope, label_limbs, trunk_depth_model)
@@ -549,6 +549,10 @@ class KeypointDetector:
         # -- export with temporal prediction (module export)
         if cfg.upper_only:
             observed[8:] = False
+        cut = border_cut(points, observed, seg.mask, grid.intr)
+        if cut.any():   # the image border is not the body's outline: predicted there, not observed
+            observed &= ~cut
+            points[cut] = np.nan
         gated = self._hist.gate(time_s, points, observed, 0.25)
         if gated.any():
             observed &= ~gated

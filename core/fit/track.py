@@ -36,6 +36,8 @@ METHODS = ("lpicp", "icp", "fused")
 ANCHOR_NAMES = ("head", "waist", "left_shoulder", "right_shoulder", "left_hip", "right_hip")
 _ANCHORS = np.zeros(14, dtype=bool)
 _ANCHORS[[K[n] for n in ANCHOR_NAMES]] = True
+#: key-points a frame must show (one of them on the trunk) for the first pose to stand on
+MIN_SEEN = 3
 
 
 @dataclass(frozen=True)
@@ -50,7 +52,8 @@ class DenseConfig:
     segment_depth_std_m: float = 0.02    # ... or this depth spread
     alpha_per_m: float = 20.0            # w_e = exp(-alpha d_e) (thesis: 20)
     velocity_prediction: float = 0.5     # fraction of the last frame's motion carried into the prediction
-    min_init_keypoints: int = 9          # visible key-points needed to initialise from C-CLIK
+    min_init_keypoints: int = 9          # visible key-points (with head + shoulders) of a full view: the
+    #                                      model is scaled on the first such frame (any 3 seen start it)
     feature_costs: bool = True           # detected limbs also propose labels (see feature_part_distances)
     anchor_weight: float = 0.0           # detected head / trunk key-points in the fit (0 = dense only, the thesis)
     upper_cut_m: float = 0.10            # upper-body mode: points more than this below the waist are left out
@@ -224,6 +227,7 @@ class DenseTracker:
         self._solver: ClikSolver | None = None
         self._rest_solver: ClikSolver | None = None
         self._rng = np.random.default_rng(0)
+        self._model_from = (False, False)   # (built from a full view, with the detector's calibration)
         self._frames_since_rest = 0
         self._last_error = 0.0
         #: the posterior of the last frame (Eq. 6.17): [(mode pose mu_j, weight pi_j)], the MAP first
@@ -263,16 +267,49 @@ class DenseTracker:
                 continue
         return BodyDimensions.from_height(cal.height_m)
 
-    def _initialise(self, det: FrameKeypoints) -> HumanPose | None:
+    def _full_view(self, det: FrameKeypoints) -> bool:
+        """Whether ``det`` shows enough of the subject to measure it: head, both shoulders and at
+        least ``min_init_keypoints`` key-points (all 7 upper-body ones in upper-body mode)."""
         vis = det.visible & np.isfinite(det.points_cam_m).all(1)
-        if int(vis.sum()) < min(self.config.min_init_keypoints, 7 if self.config.body == "upper" else 14) or \
-                not vis[[K["head"], K["left_shoulder"], K["right_shoulder"]]].all():
-            return None
+        return int(vis.sum()) >= min(self.config.min_init_keypoints, 7 if self.config.body == "upper" else 14) and \
+            bool(vis[[K["head"], K["left_shoulder"], K["right_shoulder"]]].all())
+
+    def _build_model(self, det: FrameKeypoints) -> None:
         self.model = HumanModel.build(self._dims(det), self.config.body)
         cal = self.detector.calibration
         self.skin = SkinModel.build(self.model, None if cal is None else girth_from_calibration(cal))
+        self._solver = self._rest_solver = None
+        self._model_from = (self._full_view(det), cal is not None)
+
+    def _initialise(self, det: FrameKeypoints) -> HumanPose | None:
+        """The first pose, from whatever the detector sees: at least ``MIN_SEEN`` key-points, one of
+        them on the trunk (head, waist or a shoulder) to stand the model on. A partial view (upper
+        body only, side-on, legs out of the image) initialises too: the model is scaled from what
+        is seen (else by proportion, :meth:`_dims`) and rebuilt once a frame shows the subject in
+        full view (:meth:`_maybe_rescale`); the joints of parts not seen start at the best of the
+        multi-start configurations (rest, T-pose, arms forward / raised) and stay predicted, at the
+        detector's low confidence, until they are seen."""
+        from ..human.solve import initialise_multistart
+
+        vis = det.visible & np.isfinite(det.points_cam_m).all(1)
+        if int(vis.sum()) < MIN_SEEN or not vis[[K["head"], K["waist"], K["left_shoulder"], K["right_shoulder"]]].any():
+            return None
+        self._build_model(det)
         solver = ClikSolver(self.model, self.clik_config)
-        return solver.initialize(det.points_cam_m, vis)
+        w = np.where(vis & self.model.keypoint_active, 1.0, 0.0)
+        if not w.any():
+            return None
+        initialise_multistart(solver, np.nan_to_num(det.points_cam_m), w)
+        return solver.pose
+
+    def _maybe_rescale(self, det: FrameKeypoints) -> None:
+        """Refine as more is seen: a model scaled on a partial view (or before the detector's body
+        calibration existed) is rebuilt from the first frame that shows the subject in full view
+        (or once the calibration appears); the pose's joint angles carry over."""
+        full_before, cal_before = self._model_from
+        full_now, cal_now = self._full_view(det), self.detector.calibration is not None
+        if (full_now and not full_before) or (cal_now and not cal_before):
+            self._build_model(det)
 
     def _predict(self) -> HumanPose:
         """Constant-velocity prediction damped by ``velocity_prediction``: joints and root position
@@ -351,6 +388,7 @@ class DenseTracker:
             self.pose, self._prev_pose, self._modes = pose, None, []
             kp = forward_kinematics(self.model, pose).keypoints_m
             return DenseFrame(pose, kp, det, None, None, "init", timing)
+        self._maybe_rescale(det)
         cloud = person_cloud(*self.detector.last_segmentation(), self.config.max_points)
         if cloud is not None and self.config.body == "upper":
             cloud = self._upper_body_points(cloud)

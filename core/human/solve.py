@@ -49,7 +49,7 @@ from .limits import limit_margin_rad
 from .model import BODY_MODES, JOINT_DOF_NAMES, N_JOINTS, BodyDimensions, HumanModel, fit_body_dimensions
 
 __all__ = ["SolveConfig", "SolveResult", "solve_keypoints", "choose_dimensions", "dimensions_from_calibration",
-           "DIMS_SOURCES"]
+           "initialise_multistart", "DIMS_SOURCES"]
 
 N_KP = len(KEYPOINT_NAMES)
 DIMS_SOURCES = ("auto", "calibration", "keypoints", "height")
@@ -304,8 +304,10 @@ def _start_configurations(model: HumanModel) -> list[np.ndarray]:
     return out
 
 
-def _initialise(solver: ClikSolver, targets: np.ndarray, weights: np.ndarray) -> float:
-    """Multi-start static solve on one frame; leaves the best pose in ``solver``; returns its RMS error."""
+def initialise_multistart(solver: ClikSolver, targets: np.ndarray, weights: np.ndarray) -> float:
+    """Multi-start static solve on one frame (the starts of :func:`_start_configurations`, the root
+    placed on the waist / shoulders or on whatever key-points are seen); leaves the best pose in
+    ``solver``; returns its RMS key-point error (m). ``weights`` (14,): > 0 where observed."""
     best = None
     vis = weights > 0
     for q0 in _start_configurations(solver.model):
@@ -353,7 +355,7 @@ def solve_keypoints(track: KeypointTrack, config: SolveConfig | None = None):
     T0 = np.nan_to_num(T)                                   # the same with zeros (weights 0 there)
 
     start = _init_frame(V, act, cfg.min_init_keypoints)
-    init_rms = _initialise(solver, np.nan_to_num(T[start]), Wd[start])
+    init_rms = initialise_multistart(solver, np.nan_to_num(T[start]), Wd[start])
     out_p, out_q, out_j = np.empty((n, 3)), np.empty((n, 4)), np.empty((n, N_JOINTS))
     out_k = np.empty((n, N_KP, 3))
     dmin, margin, resid = np.full(n, np.inf), np.empty(n), np.full(n, np.nan)
