@@ -13,10 +13,33 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["DetectConfig", "BODY_MODES"]
+__all__ = ["DetectConfig", "BODY_MODES", "SUBJECT_MODES", "parse_subject"]
 
 #: ``DetectConfig.body`` values: whole body, or head / torso / arms only (thesis Ch. 7).
 BODY_MODES = ("full", "upper")
+#: ``DetectConfig.subject`` values besides a pixel ``"U,V"`` (see :func:`parse_subject`)
+SUBJECT_MODES = ("auto", "nearest", "largest", "center")
+#: settings that are not numbers
+_TEXT_FIELDS = ("body", "subject")
+
+
+def parse_subject(value) -> tuple[str, tuple[float, float] | None]:
+    """``DetectConfig.subject`` as ``(mode, pixel)``: ``("auto" | "nearest" | "largest" | "center", None)``
+    or ``("pixel", (u, v))`` for ``"U,V"`` (full-image pixels, ``u`` to the right, ``v`` down, both
+    >= 0). Raises :class:`ConfigError` naming the valid forms."""
+    text = str(value).strip().lower() if isinstance(value, str) else None
+    if text in SUBJECT_MODES:
+        return text, None
+    parts = text.split(",") if text is not None else []
+    if len(parts) == 2:
+        try:
+            u, v = float(parts[0]), float(parts[1])
+        except ValueError:
+            u = v = float("nan")
+        if math.isfinite(u) and math.isfinite(v) and u >= 0 and v >= 0:
+            return "pixel", (u, v)
+    raise ConfigError(f"subject must be one of {', '.join(SUBJECT_MODES)} or a pixel 'U,V' (full-image pixels, "
+                      f"e.g. '320,240'), got {value!r}")
 
 # name -> (lower, upper) bound of each numeric setting (inclusive)
 _RANGES: dict[str, tuple[float, float]] = {
@@ -71,6 +94,18 @@ class DetectConfig:
     along the view (2nd to 98th percentile of its depths: a person with both arms reaching towards
     the camera spans well under a metre; a wall or a desk seen at a slant spans more).
 
+    Several people (see ``docs/multi_person.md``): ``subject`` says whom to follow when there is no
+    subject yet (the first frame with a person): ``"auto"`` (default) the best person-like candidate,
+    near the camera, near the image centre, of a person's size (the segmentation's own score);
+    ``"nearest"`` the candidate nearest the camera (smallest centroid depth); ``"largest"`` the one
+    with the largest surface area (m^2, not pixels: a child in front is not larger than an adult
+    behind); ``"center"`` the one whose centroid is nearest the optical axis; ``"U,V"`` (full-image
+    pixels) the candidate that contains that pixel, else the one nearest to it in the image. Once a
+    subject is established (the first frame whose person passes the head-neck-trunk template test)
+    it is followed as the same person: a candidate beyond a gate around its last centroid, or one
+    continuing another person's track, is never taken; when it is lost it is re-acquired by its last
+    centroid and height, not by this rule (:mod:`.tracker`, ``SUBJECT_GATE_M``).
+
     Body model: ``default_height_m`` is the stature assumed until a calibration frame measured it.
 
     HNT template (Sec. 3.2.3): ``template_accept_logp`` is the threshold ``thr`` of Eq. 3.14.
@@ -89,6 +124,7 @@ class DetectConfig:
     """
 
     body: str = "full"
+    subject: str = "auto"
     min_depth_m: float = 0.3
     max_depth_m: float = 7.0
     grid_m: float = 0.02
@@ -119,8 +155,10 @@ class DetectConfig:
     def __post_init__(self) -> None:
         if self.body not in BODY_MODES:
             raise ConfigError(f"body must be one of {', '.join(BODY_MODES)}, got {self.body!r}")
+        mode, uv = parse_subject(self.subject)
+        object.__setattr__(self, "subject", mode if uv is None else f"{uv[0]:g},{uv[1]:g}")
         for f in fields(self):
-            if f.name == "body":
+            if f.name in _TEXT_FIELDS:
                 continue
             v = getattr(self, f.name)
             lo, hi = _RANGES[f.name]
@@ -143,6 +181,11 @@ class DetectConfig:
             raise ConfigError("min_person_height_m must be below max_person_height_m")
         if self.floor_normal_band_m < self.floor_band_m:
             raise ConfigError("floor_normal_band_m must be at least floor_band_m")
+
+    @property
+    def subject_pick(self) -> tuple[str, tuple[float, float] | None]:
+        """:func:`parse_subject` of :attr:`subject`."""
+        return parse_subject(self.subject)
 
     @property
     def upper_only(self) -> bool:

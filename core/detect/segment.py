@@ -9,11 +9,15 @@
 3. beyond the thesis, for walls and clutter: neighbours whose depths differ by more than
    ``depth_jump_m`` are disconnected, and the connected component that looks most like the
    main person (person-sized, near, central, close to where the person was) is kept, with the
-   pieces of the body a depth jump cut off (an arm pointing at the camera);
+   pieces of the body a depth jump cut off (an arm pointing at the camera); with several people
+   (:class:`SubjectGate`, ``DetectConfig.subject``) the candidates beyond a gate around the
+   subject's last position, or continuing another person's track, are never taken, and without a
+   subject yet the rule ``choose`` picks among them;
 4. morphology: an opening of ``open_m`` and filling of holes up to ``hole_area_m2``.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -23,10 +27,14 @@ import numpy as np
 from ..vecmath import cross, row_norms
 from .accel import compiled
 from .config import DetectConfig
-from .grid import WorkGrid, flat_pixels_of
+from .grid import WorkGrid, flat_pixels_of, pixels_of
 from .robust import median, percentile
 
-__all__ = ["FloorPlane", "Segmentation", "surface_normals", "estimate_floor", "segment_person"]
+__all__ = ["FloorPlane", "Segmentation", "PersonCandidate", "SubjectGate", "CHOOSE_RULES", "ground_distance",
+           "surface_normals", "estimate_floor", "segment_person"]
+
+#: ``segment_person(choose=...)`` rules for picking a person without a subject prior
+CHOOSE_RULES = ("auto", "nearest", "largest", "center", "pixel")
 
 _K3 = np.ones((3, 3), np.uint8)
 _K5 = np.ones((5, 5), np.uint8)
@@ -47,6 +55,66 @@ class FloorPlane:
 
     def height(self, points: np.ndarray) -> np.ndarray:
         return points @ self.up_cam.astype(points.dtype) + np.asarray(self.offset_m, dtype=points.dtype)
+
+
+def ground_distance(a: np.ndarray, b: np.ndarray, up_cam: np.ndarray) -> np.ndarray:
+    """Distance (m) between camera-frame points ``a`` and ``b`` ((..., 3), broadcast) across the floor:
+    the component along the unit ``up_cam`` (3,) left out."""
+    d = np.asarray(a, np.float64) - np.asarray(b, np.float64)
+    up = np.asarray(up_cam, np.float64)
+    d = d - (d @ up)[..., None] * up
+    return np.sqrt(np.sum(d * d, axis=-1))
+
+
+@dataclass(frozen=True, eq=False)
+class PersonCandidate:
+    """A person-like blob of one frame (the candidates :func:`segment_person` chose from).
+
+    centroid_cam_m: (3,) mean point (OpenCV camera frame); area_m2; height_m: extent along the up
+    vector; top_above_floor_m: its top above the floor (NaN without a floor); status: ``"chosen"``
+    (the subject), ``"candidate"`` (not chosen), ``"outside_gate"`` (too far from the subject's last
+    position to be it) or ``"other_person"`` (continues another person's track).
+    """
+
+    centroid_cam_m: np.ndarray
+    area_m2: float
+    height_m: float
+    top_above_floor_m: float
+    status: str = "candidate"
+
+
+@dataclass(frozen=True, eq=False)
+class SubjectGate:
+    """Who may be the subject (several people; the rule is in :mod:`.tracker`).
+
+    centroid_cam_m: (3,) where the subject was last seen; radius_m: a candidate whose centroid lies
+    farther than this from it is not the subject; others_cam_m: (K, 3) where other people were last
+    seen and others_radius_m (K,) how far each may have moved since: a candidate within that radius
+    of another person, and nearer to that person than to the subject, is that person.
+    top_above_floor_m: the subject's last top above the floor (re-acquisition; NaN = not used): a
+    candidate's score loses 3 per metre its top differs from it. Distances are measured across
+    the floor (:func:`ground_distance`, along ``up_cam``, the floor's up vector in the camera frame):
+    the pieces of one body a person in front cuts apart (legs below, head above) stand at the same
+    place whatever their height.
+    """
+
+    centroid_cam_m: np.ndarray
+    radius_m: float
+    others_cam_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    others_radius_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    top_above_floor_m: float = float("nan")
+    up_cam: np.ndarray = field(default_factory=lambda: _UP_GUESS.copy())
+
+    def status_of(self, c: np.ndarray) -> str:
+        """``"candidate"``, ``"outside_gate"`` or ``"other_person"`` of a candidate centroid ``c`` (3,)."""
+        d = float(ground_distance(c, self.centroid_cam_m, self.up_cam))
+        if d > self.radius_m:
+            return "outside_gate"
+        if len(self.others_cam_m):
+            do = ground_distance(self.others_cam_m, c, self.up_cam)
+            if np.any((do < self.others_radius_m) & (do < d)):
+                return "other_person"
+        return "candidate"
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,6 +145,7 @@ class Segmentation:
     floor_mask: np.ndarray | None = None
     n_candidates: int = 0
     reason: str = ""
+    candidates: tuple = ()
 
 
 def surface_normals(P: np.ndarray, valid: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
@@ -246,13 +315,24 @@ def _component_sums_loop(labels, z, P3, f, n_lab):
 
 
 def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | None = None,
-                   person_prior_cam_m: np.ndarray | None = None, refit_floor: bool = True) -> Segmentation:
+                   person_prior_cam_m: np.ndarray | None = None, refit_floor: bool = True,
+                   gate: SubjectGate | None = None, choose: str = "auto",
+                   pick_uv: np.ndarray | None = None) -> Segmentation:
     """Segment the main person on ``grid`` (module notes). Never raises on empty input.
 
     floor_prior: last frame's floor; with ``refit_floor`` False it is only refined from its own
     inliers (fast path for a static camera), else searched afresh.
-    person_prior_cam_m: (3,) where the person's centroid was in the last frame (or None).
+    person_prior_cam_m: (3,) where the person's centroid was in the last frame (or None): the
+    candidate's score loses 4 per metre from it.
+    gate: who may be the subject (:class:`SubjectGate`; None = anyone).
+    choose: without ``person_prior_cam_m``, how to pick among the candidates (:data:`CHOOSE_RULES`):
+    ``"auto"`` the score (near, central, person-sized), ``"nearest"`` the smallest centroid depth,
+    ``"largest"`` the largest area (m^2), ``"center"`` the centroid nearest the optical axis,
+    ``"pixel"`` the candidate containing ``pick_uv`` ((2,) grid pixels u, v), else the one with a
+    pixel nearest to it.
     """
+    if choose not in CHOOSE_RULES or (choose == "pixel" and pick_uv is None):
+        raise ValueError(f"choose must be one of {CHOOSE_RULES} (pixel with pick_uv), got {choose!r}")
     z = grid.depth_m
     h, w = z.shape
     valid = z > 0
@@ -354,6 +434,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     g_cen = np.stack([np.bincount(roots, weights=cen[:, i] * cnt * (np.arange(n_lab) > 0), minlength=n_lab)
                       for i in range(3)], axis=1) / np.maximum(g_cnt, 1)[:, None]
     scored = []
+    cands: list[PersonCandidate] = []
     n_cand = 0
     for g in np.nonzero(g_area >= cfg.min_person_area_m2)[0]:
         if g == 0:
@@ -384,16 +465,39 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
             continue
         if height < cfg.min_person_height_m and not at_border:
             continue
+        top = float(h_hi + floor.offset_m) if floor is not None else float("nan")
+        status = "candidate" if gate is None else gate.status_of(c)
+        cands.append(PersonCandidate(c, a, height, top, status))
+        if status != "candidate":
+            continue
         ang = math.hypot(c[0], c[1]) / max(c[2], 1e-3)  # off-axis angle (rad)
-        s = -0.35 * c[2] - 2.5 * ang - 1.0 * abs(height - 1.7) - 1.5 * abs(a - 0.45)
-        if person_prior_cam_m is not None:
-            s -= 4.0 * float(np.linalg.norm(c - person_prior_cam_m))
-        scored.append((s, g, a, c, height))
+        if person_prior_cam_m is not None or choose == "auto":
+            s = -0.35 * c[2] - 2.5 * ang - 1.0 * abs(height - 1.7) - 1.5 * abs(a - 0.45)
+            if person_prior_cam_m is not None:
+                s -= 4.0 * float(np.linalg.norm(c - person_prior_cam_m))
+            if gate is not None and math.isfinite(gate.top_above_floor_m) and math.isfinite(top):
+                s -= 3.0 * abs(top - gate.top_above_floor_m)
+        elif choose == "nearest":
+            s = -float(c[2])
+        elif choose == "largest":
+            s = a
+        elif choose == "center":
+            s = -ang
+        else:  # "pixel": 0 inside the blob, else minus the grid-pixel distance to its nearest pixel
+            vs, us = pixels_of(sub)
+            s = -float(np.min(np.hypot(us + x0 - pick_uv[0], vs + y0 - pick_uv[1]))) if len(vs) else -math.inf
+            if s > -0.75:
+                s = 0.0
+        scored.append((s, g, a, c, height, len(cands) - 1))
     if not scored:
+        gated = sum(c_.status != "candidate" for c_ in cands)
+        reason = ("only other people in view (the subject is hidden or gone)" if gated else
+                  "no blob of a person's size")
         return Segmentation(empty, False, floor=floor, floor_mask=floor_mask, n_candidates=n_cand,
-                            reason="no blob of a person's size")
+                            reason=reason, candidates=tuple(cands))
     scored.sort(key=lambda t: -t[0])
-    _, best, area_p, cen_p, height_p = scored[0]
+    _, best, area_p, cen_p, height_p, i_best = scored[0]
+    cands[i_best] = dataclasses.replace(cands[i_best], status="chosen")
     person = np.take(roots == best, labels)
     zs = z[person]
     z_lo, z_hi = percentile(zs, [2, 98])
@@ -433,5 +537,5 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         area_m2=float(np.sum((zs / f) ** 2)), height_m=float(h_hi - h_lo),
         top_above_floor_m=float(h_top + floor.offset_m) if floor is not None else float("nan"),
         bottom_above_floor_m=float(h_bot + floor.offset_m) if floor is not None else float("nan"),
-        floor=floor, floor_mask=floor_mask, n_candidates=n_cand,
+        floor=floor, floor_mask=floor_mask, n_candidates=n_cand, candidates=tuple(cands),
     )

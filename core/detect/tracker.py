@@ -33,11 +33,29 @@ from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_distances, depth_histogram, depth_slices,
                     fit_limbs, front_depth_slope, label_limbs, trunk_depth_model)
 from .robust import median, percentile
-from .segment import FloorPlane, Segmentation, segment_person
+from .segment import _UP_GUESS, FloorPlane, Segmentation, SubjectGate, ground_distance, segment_person
 from .skeleton import SkeletonAnalysis, analyse_skeleton
 from .template import HNTTemplate, fit_template
 
 __all__ = ["KeypointDetector", "track_clip", "STAGES"]
+
+#: Several people (docs/multi_person.md). Until a subject is established, ``DetectConfig.subject``
+#: picks among the person candidates whenever there is no prior (the first frame with a person, or
+#: after ``lost_after_s`` without one); the subject is established on the first frame whose person
+#: passes the head-neck-trunk template test (config not "lost"). From then on it is followed as
+#: the same person (every distance here across the floor, segment.ground_distance, so the pieces of
+#: one body a person in front cuts apart count as one place): a candidate is never taken when its
+#: centroid lies beyond
+#: SUBJECT_GATE_M + SUBJECT_GATE_SPEED_M_S * (time since the subject was last seen) of the
+#: subject's last centroid, nor when it continues another person's track (within
+#: OTHER_GATE_M + SUBJECT_GATE_SPEED_M_S * (time since that person was seen) of one, and nearer to
+#: it than to the subject). Other people are every candidate at least OTHER_MIN_SEPARATION_M from
+#: the subject (pieces of the subject's own body a person in front cuts off lie nearer), kept
+#: OTHER_FORGET_S after they were last seen. After a loss the subject is re-acquired by its last
+#: centroid (4 per metre off the score) and its last top above the floor (3 per metre), inside
+#: the gate, never by the first-frame rule.
+SUBJECT_GATE_M, SUBJECT_GATE_SPEED_M_S = 0.5, 1.5
+OTHER_GATE_M, OTHER_MIN_SEPARATION_M, OTHER_FORGET_S = 0.35, 0.6, 2.0
 
 #: timed stages (``diagnostics["timing_s"]``)
 STAGES = ("segment", "template", "skeleton", "occlusion", "export")
@@ -178,6 +196,8 @@ class KeypointDetector:
         self._limbs = {k: _LimbState() for k in LIMBS}
         self._hist = KeypointHistory()
         self._last_person_s = -math.inf
+        self._subject: dict | None = None  # once established: {"c": centroid, "top": m, "t": s}
+        self._others: list[tuple[np.ndarray, float]] = []  # other people: (centroid, last seen s)
         self._stature_guess: float | None = None
         self._heights: list = []
         self._fore = 1.0
@@ -255,10 +275,15 @@ class KeypointDetector:
         grid = WorkGrid.build(d, intr, k, roi)
         self._n_frames += 1
         refit = self._floor is None or self._n_frames % 30 == 0
-        seg = segment_person(grid, cfg, self._floor, self._person_c, refit_floor=refit)
+        prior, gate = self._subject_prior(time_s)
+        choose, pick = self._choose_rule(intr)
+        seg = segment_person(grid, cfg, self._floor, prior, refit, gate, choose,
+                             None if pick is None else grid.to_grid_px(pick))
         if roi is not None and (not seg.found or self._touches_border(seg, grid)):
             grid = WorkGrid.build(d, intr, k)  # the subject left the region: the whole image
-            seg = segment_person(grid, cfg, self._floor, self._person_c, refit_floor=refit)
+            seg = segment_person(grid, cfg, self._floor, prior, refit, gate, choose,
+                                 None if pick is None else grid.to_grid_px(pick))
+        self._note_others(seg, time_s)
         self._floor = seg.floor if seg.floor is not None else self._floor
         self._roi = self._roi_from(seg, grid) if seg.found else None
         timing["segment"] = time.perf_counter() - t0
@@ -269,7 +294,50 @@ class KeypointDetector:
         self._last_person_s = time_s
         self._k = k
         self._person_c = seg.centroid_cam_m
-        return self._analyse(grid, seg, index, time_s, timing)
+        fk = self._analyse(grid, seg, index, time_s, timing)
+        if self._subject is not None or fk.diagnostics.get("config") != "lost":
+            self._subject = {"c": seg.centroid_cam_m, "top": seg.top_above_floor_m, "t": time_s}
+        return fk
+
+    # -- several people (module notes at SUBJECT_GATE_M) --------------------------------------
+    def _subject_prior(self, time_s: float) -> tuple[np.ndarray | None, SubjectGate | None]:
+        """The segmentation's person prior and the gate of an established subject."""
+        sub = self._subject
+        if sub is None:
+            return self._person_c, None
+        dt = max(0.0, time_s - sub["t"])
+        keep = [(c, t) for c, t in self._others if time_s - t <= OTHER_FORGET_S]
+        self._others = keep
+        others = np.array([c for c, _ in keep]).reshape(-1, 3)
+        radii = np.array([OTHER_GATE_M + SUBJECT_GATE_SPEED_M_S * max(0.0, time_s - t) for _, t in keep])
+        reacquire = self._person_c is None
+        gate = SubjectGate(sub["c"], SUBJECT_GATE_M + SUBJECT_GATE_SPEED_M_S * dt, others, radii,
+                           sub["top"] if reacquire else float("nan"), self._up())
+        return (sub["c"] if reacquire else self._person_c), gate
+
+    def _up(self) -> np.ndarray:
+        """The floor's up vector (camera frame), or the camera's up without a floor."""
+        return self._floor.up_cam if self._floor is not None else _UP_GUESS
+
+    def _choose_rule(self, intr: Intrinsics) -> tuple[str, np.ndarray | None]:
+        """``segment_person``'s choose rule and pick pixel (full-image pixels; the caller maps it to
+        the grid) from ``DetectConfig.subject``."""
+        mode, uv = self.config.subject_pick
+        return ("pixel", np.asarray(uv, np.float64)) if uv is not None else (mode, None)
+
+    def _note_others(self, seg: Segmentation, time_s: float) -> None:
+        """Remember the candidates that are other people (module notes)."""
+        if self._subject is None and not seg.found:
+            return
+        ref = seg.centroid_cam_m if seg.found else self._subject["c"]
+        up = self._up()
+        seen = [c.centroid_cam_m for c in seg.candidates if c.status != "chosen"
+                and float(ground_distance(c.centroid_cam_m, ref, up)) >= OTHER_MIN_SEPARATION_M]
+        if not seen:
+            return
+        kept = [(c, t) for c, t in self._others
+                if float(np.min(ground_distance(np.array(seen), c, up))) > OTHER_GATE_M]
+        self._others = kept + [(np.asarray(c, np.float64), time_s) for c in seen]
 
     def _touches_border(self, seg: Segmentation, grid: WorkGrid) -> bool:
         """The subject reaches the edge of a region of interest that is not the image's edge."""

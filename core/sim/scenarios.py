@@ -74,6 +74,7 @@ __all__ = [
     "write_scenario", "SINGLE_FRAME_POSES", "edit_limb", "body_axes", "feet_crossed", "wrists_crossed_in_front", "wrist_behind_torso",
     "hands_over_head_together", "crossing_legs", "arms_crossing_in_front", "arm_behind_back_reappears",
     "hands_over_head_touching", "second_person_behind", "two_people_crossing", "three_people_crossing",
+    "person_stops_in_front",
     "cluttered_room_with_floor", "starts_mid_motion",
     "deep_forward_bend", "trunk_lean_deg", "single_frames",
 ]
@@ -549,6 +550,43 @@ def three_people_crossing(cmu_dir: str | os.PathLike | None = None, **config) ->
                     _crossing_frames(m, cfg), ())
 
 
+def _walk_with_stop(cmu, hold_s: float) -> MotionClip:
+    """02_01 (walk) with a stop of ``hold_s`` seconds half-way along its path (the frame whose pelvis
+    is nearest the middle of the path is held, then the walk goes on)."""
+    w = cmu_motion("02_01", cmu)
+    P = w.standard_positions_m[:, _J["pelvis"], :2]
+    d = P[-1] - P[0]
+    prog = (P - P[0]) @ (d / np.linalg.norm(d))
+    k = int(np.argmin(np.abs(prog - 0.5 * (prog.min() + prog.max()))))
+    idx = np.r_[np.arange(k), np.full(int(round(hold_s * w.fps)), k), np.arange(k, w.n_frames)]
+    return dataclasses.replace(
+        w, name=f"{w.name} (stops {hold_s:g} s)", local_quat_wxyz=w.local_quat_wxyz[idx],
+        root_position_m=w.root_position_m[idx], positions_m=w.positions_m[idx],
+        standard_positions_m=w.standard_positions_m[idx],
+        joint_translation_m=None if w.joint_translation_m is None else w.joint_translation_m[idx])
+
+
+def person_stops_in_front(cmu_dir: str | os.PathLike | None = None, hold_s: float = 1.2, **config) -> Scenario:
+    """A second person walks in front of the subject, stops there (hiding nearly all of it), walks on.
+
+    Subject: 02_10 frames 2190-2670 (the calm window, 4 s), a 1.75 m body. Second person: 02_01
+    (walk) with a stop of ``hold_s`` seconds half-way (:func:`_walk_with_stop`), a 1.80 m, girth 1.2
+    body, its path 1.3 m in front of the subject, across the view (facing 90 degrees from the
+    camera), standing for the first 0.5 s. While it stands in front about an eighth of the subject's
+    pixels stay in view (slivers of the arms), for longer than ``DetectConfig.lost_after_s``: the
+    subject is lost and must be re-acquired as itself when the other walks on, not as the nearer,
+    central person in front. ``event_frames``: the motion frames while it overlaps the subject.
+    """
+    m = dataclasses.replace(_calm_base(cmu_dir, 4.0), name="person_stops_in_front")
+    stopper = SecondPerson(_walk_with_stop(cmu_dir, hold_s), BodyShape.from_height(1.80, 1.2), behind_m=-1.3,
+                           side_m=0.0, facing_deg=90.0, delay_s=0.5)
+    config.setdefault("subject", BodyShape.from_height(_CROSS_SUBJECT_H))
+    cfg = _config(other_people=(stopper,), **config)
+    return Scenario("person_stops_in_front", person_stops_in_front.__doc__.strip().splitlines()[0], cfg, m,
+                    f"02_10.amc frames {_CALM[1]}-{_CALM[1] + 480} + 02_01.amc with a {hold_s:g} s stop (in front)",
+                    _crossing_frames(m, cfg), ())
+
+
 def cluttered_room_with_floor(cmu_dir: str | os.PathLike | None = None, clutter: int = 6, **config) -> Scenario:
     """Subject washing (02_09) in a room: floor, back and side walls, seeded clutter.
 
@@ -644,7 +682,8 @@ def single_frames(cmu_dir: str | os.PathLike | None = None, **config) -> tuple[S
 
 _BUILDERS = {f.__name__: f for f in (crossing_legs, arms_crossing_in_front, arm_behind_back_reappears,
                                      hands_over_head_touching, second_person_behind, two_people_crossing,
-                                     three_people_crossing, cluttered_room_with_floor, starts_mid_motion,
+                                     three_people_crossing, person_stops_in_front,
+                                     cluttered_room_with_floor, starts_mid_motion,
                                      deep_forward_bend, single_frames)}
 #: every scenario builder's name
 SCENARIO_NAMES: tuple[str, ...] = tuple(_BUILDERS)
