@@ -134,7 +134,8 @@ def _track_config(args):
     if no_solve and args.method not in (None, "features"):
         raise MocapError(f"--no-solve is detection only; it does not combine with --method {args.method}")
     return TrackConfig(method=args.method, body=args.body, solve=not no_solve, solver_rate_hz=args.solver_rate,
-                       collision=not args.no_collision, height_m=args.height)
+                       collision=not args.no_collision, height_m=args.height,
+                       subject=args.subject)
 
 
 def cmd_track(args) -> int:
@@ -237,7 +238,8 @@ def _worker_argv(args, in_blender: bool, clip: Path, out: Path) -> list[str]:
         if on:
             opts.append(flag)
     for flag, val in (("--method", args.method), ("--rig", args.rig), ("--bone-map", args.bone_map),
-                      ("--height", args.height)):
+                      ("--height", args.height),
+                      ("--subject", None if args.subject == "auto" else args.subject)):
         if val is not None:
             opts += [flag, str(val)]
     if in_blender:
@@ -357,6 +359,12 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
                         "most accurate); features: key-points + C-CLIK (about 3x faster; the only one with "
                         "--no-solve); lpicp: LP body-part labeling + dense fitting (Ch. 5); icp: its plain-ICP "
                         "baseline")
+    p.add_argument("--subject", default="auto", metavar="auto|nearest|largest|center|U,V",
+                   help="whom to follow when several people are in view, chosen on the first frame with a person: "
+                        "auto (default: the person-like one nearest the camera and the image centre), nearest (to "
+                        "the camera), largest (body surface, m^2), center (nearest the image centre) or U,V (the "
+                        "person at, or nearest to, that full-image pixel); the same person is then followed "
+                        "through the clip (docs/multi_person.md)")
     p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("import", help="import a clip into a new Blender scene and save it")
@@ -376,6 +384,12 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("features", "lpicp", "icp", "fused"), default=None,
                    help="tracking method (default: fused; see 'depth-mocap track --help')")
     p.add_argument("--body", choices=("full", "upper"), default="full")
+    p.add_argument("--subject", default="auto", metavar="auto|nearest|largest|center|U,V",
+                   help="whom to follow when several people are in view, chosen on the first frame with a person: "
+                        "auto (default: the person-like one nearest the camera and the image centre), nearest (to "
+                        "the camera), largest (body surface, m^2), center (nearest the image centre) or U,V (the "
+                        "person at, or nearest to, that full-image pixel); the same person is then followed "
+                        "through the clip (docs/multi_person.md)")
     p.add_argument("--solver-rate", type=float, default=100.0, metavar="HZ")
     p.add_argument("--height", type=float, default=None, metavar="M")
     p.add_argument("--no-collision", action="store_true")

@@ -66,6 +66,11 @@ class DEPTHMOCAP_PG_track(bpy.types.PropertyGroup):
                                   description="Constrained-IK steps per second of clip (Hz) between frames")
     collision: BoolProperty(name="Self-Collision", default=True,
                             description="Keep the model's limbs out of each other")
+    subject: StringProperty(name="Subject", default="auto",
+                            description="Whom to follow when several people are in view, chosen on the first frame "
+                                        "with a person: auto, nearest (to the camera), largest, center (of the "
+                                        "image) or a pixel U,V of the depth image; the same person is then followed "
+                                        "through the clip")
     height_m: FloatProperty(name="Subject Height", default=0.0, min=0.0, max=2.6, unit="LENGTH",
                             description="Stature used when no T-pose or key-points give the segment lengths "
                                         "(0 = automatic)")
@@ -77,12 +82,14 @@ class DEPTHMOCAP_PG_track(bpy.types.PropertyGroup):
         from ..core.pipeline import TrackConfig
 
         return TrackConfig(method=self.method, body=self.body, solve=True, solver_rate_hz=self.solver_rate_hz,
-                           collision=self.collision, height_m=self.height_m if self.height_m > 0 else None)
+                           collision=self.collision, height_m=self.height_m if self.height_m > 0 else None,
+                           subject=self.subject)
 
     def from_config(self, config) -> None:
         self.method, self.body = config.method, config.body
         self.solver_rate_hz, self.collision = config.solver_rate_hz, config.collision
         self.height_m = config.height_m or 0.0
+        self.subject = config.subject
 
 
 _HEADING_ITEMS = (

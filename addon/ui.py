@@ -42,7 +42,7 @@ class DEPTHMOCAP_PT_track(_Panel, bpy.types.Panel):
         t = s.track_settings
         layout = self.layout
         col = layout.column(align=True)
-        for prop in ("method", "body", "solver_rate_hz", "collision", "height_m", "overlays"):
+        for prop in ("method", "body", "subject", "solver_rate_hz", "collision", "height_m", "overlays"):
             col.prop(t, prop)
         row = layout.row()
         row.enabled = bool(s.last_clip)

@@ -25,8 +25,8 @@ import numpy as np
 from .camera import Intrinsics
 from .errors import ConfigError
 
-__all__ = ["PulledKeypoints", "PeopleRun", "pulled_keypoints", "subject_identity", "body_centroids_cam_m",
-           "run_people_scenario"]
+__all__ = ["PulledKeypoints", "PeopleRun", "PeopleClip", "pulled_keypoints", "subject_identity",
+           "body_centroids_cam_m", "render_people_scenario", "run_people_scenario"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,19 +144,28 @@ class PeopleRun:
                 "frames_nobody": int(np.count_nonzero(self.identity == 0)), "n_frames": len(self.identity)}
 
 
-def run_people_scenario(scenario, detect_config=None, seed: int = 0) -> PeopleRun:
-    """Render ``scenario`` (a :class:`~.sim.scenarios.Scenario` with other people) in memory, track
-    it with :class:`~.detect.KeypointDetector` (template sampling seeded ``seed``) and measure it."""
-    import time
+@dataclass(frozen=True, eq=False)
+class PeopleClip:
+    """A scenario rendered once (:func:`render_people_scenario`) to be tracked with several settings.
 
+    scenario; clip: the sensor frames (:class:`~.clip.memory.MemoryClip`); result: the
+    :class:`~.sim.SimulationResult` (ground truth); labels / depth_clean_m: (N, H, W) exact label
+    images and depths.
+    """
+
+    scenario: object
+    clip: object
+    result: object
+    labels: np.ndarray
+    depth_clean_m: np.ndarray
+
+
+def render_people_scenario(scenario) -> PeopleClip:
+    """Render ``scenario`` (a :class:`~.sim.scenarios.Scenario`) in memory, with its label images."""
     from .clip.memory import MemoryClip
-    from .detect import DetectConfig, KeypointDetector
-    from .evaluate import evaluate_keypoints
-    from .keypoints import KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS, KeypointTrack
     from .progress import drain
-    from .sim import SCENE_LABELS, simulate
+    from .sim import simulate
 
-    cfg = DetectConfig() if detect_config is None else detect_config
     depth, clean, labels = [], [], []
 
     def keep(f):
@@ -166,6 +175,23 @@ def run_people_scenario(scenario, detect_config=None, seed: int = 0) -> PeopleRu
 
     res = drain(simulate(scenario.motion, scenario.config), keep)
     clip = MemoryClip(depth, res.intrinsics, res.fps, np.asarray(res.time_s, dtype=np.float64))
+    return PeopleClip(scenario, clip, res, np.stack(labels), np.stack(clean))
+
+
+def run_people_scenario(scenario, detect_config=None, seed: int = 0) -> PeopleRun:
+    """Track ``scenario`` (a :class:`~.sim.scenarios.Scenario`, rendered here, or a :class:`PeopleClip`)
+    with :class:`~.detect.KeypointDetector` (template sampling seeded ``seed``) and measure it: the
+    detection figures over the clip and its event frames, pulled key-points, identity."""
+    import time
+
+    from .detect import DetectConfig, KeypointDetector
+    from .evaluate import evaluate_keypoints
+    from .keypoints import KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS, KeypointTrack
+    from .sim import SCENE_LABELS
+
+    pc = scenario if isinstance(scenario, PeopleClip) else render_people_scenario(scenario)
+    sc, clip, res = pc.scenario, pc.clip, pc.result
+    cfg = DetectConfig() if detect_config is None else detect_config
     det = KeypointDetector(res.intrinsics, cfg)
     det._rng = np.random.default_rng(seed)
     frames, cents = [], []
@@ -179,13 +205,13 @@ def run_people_scenario(scenario, detect_config=None, seed: int = 0) -> PeopleRu
     track = KeypointTrack(float(clip.fps), clip.intrinsics, tuple(frames), cfg.body)
     names = UPPER_BODY_KEYPOINTS if cfg.body == "upper" else KEYPOINT_NAMES
     errors = evaluate_keypoints(track, res.keypoints_cam_m, res.keypoints_visible, names=names)
-    a, b = scenario.clip_event_frames
+    a, b = sc.clip_event_frames
     found = np.array([f.person_found for f in frames])
     event = evaluate_keypoints(track.points()[a:b], res.keypoints_cam_m[a:b], res.keypoints_visible[a:b],
-                               names=scenario.focus or names, visible=track.visible()[a:b], person_found=found[a:b])
-    pulls = pulled_keypoints(track.points(), track.visible() & found[:, None], np.stack(labels), np.stack(clean),
+                               names=sc.focus or names, visible=track.visible()[a:b], person_found=found[a:b])
+    pulls = pulled_keypoints(track.points(), track.visible() & found[:, None], pc.labels, pc.depth_clean_m,
                              res.intrinsics, SCENE_LABELS["person"])
     sub = body_centroids_cam_m(res.standard_positions_world_m, res.T_world_cam)
     others = [body_centroids_cam_m(P, res.T_world_cam) for P in res.other_people_positions_world_m]
     ident = subject_identity(np.stack(cents), sub, others)
-    return PeopleRun(scenario.name, int(seed), (a, b), errors, event, pulls, ident, seconds)
+    return PeopleRun(sc.name, int(seed), (a, b), errors, event, pulls, ident, seconds)

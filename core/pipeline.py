@@ -47,6 +47,8 @@ class TrackConfig:
 
     method: 'features' (key-points + C-CLIK), 'lpicp', 'icp' (baseline) or 'fused'; None (the
     default) = :data:`DEFAULT_METHOD`, or 'features' without the solve; body: 'full' or 'upper';
+    subject: whom to follow among several people (``DetectConfig.subject``: 'auto', 'nearest',
+    'largest', 'center' or a full-image pixel 'U,V'; docs/multi_person.md);
     solve: False = detection only (no model: ``keypoints.json`` holds the raw detections);
     solver_rate_hz: C-CLIK rate between frames; collision: self-collision avoidance; height_m: the
     subject's stature when neither a T-pose nor the key-points give the segment lengths.
@@ -54,6 +56,7 @@ class TrackConfig:
 
     method: str | None = None
     body: str = "full"
+    subject: str = "auto"
     solve: bool = True
     solver_rate_hz: float = 100.0
     collision: bool = True
@@ -66,6 +69,10 @@ class TrackConfig:
             raise ConfigError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
         if self.body not in ("full", "upper"):
             raise ConfigError(f"body must be 'full' or 'upper'; got {self.body!r}")
+        from .detect.config import parse_subject
+
+        mode, uv = parse_subject(self.subject)
+        object.__setattr__(self, "subject", mode if uv is None else f"{uv[0]:g},{uv[1]:g}")
         if not self.solve and self.method != "features":
             raise ConfigError(f"detection only (no solve) does not combine with the {self.method} method")
         if not (np.isfinite(self.solver_rate_hz) and 10.0 <= self.solver_rate_hz <= 2000.0):
@@ -190,7 +197,7 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
     from .detect.tracker import no_person_message
 
     cfg = TrackConfig() if config is None else config
-    det_cfg = DetectConfig(body=cfg.body)
+    det_cfg = DetectConfig(body=cfg.body, subject=cfg.subject)
     dense_result = None
     with open_clip(clip_path) as clip:
         if cfg.method == "features":
