@@ -83,14 +83,28 @@ def _fmt_info(d: dict) -> str:
     if d.get("fps_assumed"):
         lines.append("fps:         not in the file; 30 assumed")
     if d.get("distortion"):
-        lines.append(f"distortion:  {d['distortion']} (not applied)")
+        lines.append(f"distortion:  {d['distortion']} ({d.get('undistortion', 'not applied')})")
     for note in d.get("notes") or ():
         lines.append(f"note:        {note}")
     for k, v in d.items():
         if k not in {"path", "format", "frames", "duration_s", "fps", "width", "height", "fx", "fy", "cx", "cy",
-                     "depth_unit_m", "depth_range_m", "fps_assumed", "distortion", "notes"}:
+                     "depth_unit_m", "depth_range_m", "fps_assumed", "distortion", "undistortion", "notes"}:
             lines.append(f"{k + ':':<13}{v}")
     return "\n".join(lines)
+
+
+def _undistortion_text(clip) -> str:
+    """What tracking will do with the clip's lens distortion, for ``info``."""
+    import warnings
+
+    from .core.clip import undistort_clip
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the reason below says it
+        _, report = undistort_clip(clip)
+    if report.applied:
+        return f"applied when tracking: {report.reason}; --no-undistort turns it off"
+    return f"not applied: {report.reason}"
 
 
 def cmd_info(args) -> int:
@@ -98,6 +112,7 @@ def cmd_info(args) -> int:
 
     with open_clip(args.clip) as clip:
         d = clip.describe()
+        d["undistortion"] = _undistortion_text(clip)
     print(json.dumps(d, indent=2) if args.json else _fmt_info(d))
     return 0
 
@@ -109,7 +124,7 @@ def cmd_simulate(args) -> int:
         args.motion, args.out, camera=args.camera, subject_spec=args.subject, asf=args.asf, fps=args.fps,
         seconds=args.seconds, start_s=args.start, tpose_hold_s=args.tpose_hold, noise=not args.no_noise,
         floor=not args.no_floor, walls=args.walls, clutter=args.clutter, seed=args.seed, scale=args.scale,
-        overwrite=args.overwrite,
+        overwrite=args.overwrite, lens=args.lens,
     )
     result = _run(job)
     summary = getattr(result, "summary", None)
@@ -135,6 +150,7 @@ def _track_config(args):
         raise MocapError(f"--no-solve is detection only; it does not combine with --method {args.method}")
     return TrackConfig(method=args.method, body=args.body, solve=not no_solve, solver_rate_hz=args.solver_rate,
                        collision=not args.no_collision, height_m=args.height,
+                       undistort=not getattr(args, "no_undistort", False),
                        subject=args.subject)
 
 
@@ -234,6 +250,7 @@ def _worker_argv(args, in_blender: bool, clip: Path, out: Path) -> list[str]:
             "--solver-rate", str(args.solver_rate), "--smooth", str(args.smooth), "--heading", args.heading,
             "--root-motion", args.root_motion, "--frame-start", str(args.frame_start)]
     for flag, on in (("--no-foot-lock", args.no_foot_lock), ("--no-collision", args.no_collision),
+                     ("--no-undistort", args.no_undistort),
                      ("--overwrite", args.overwrite), ("--with-clip", args.with_clip)):
         if on:
             opts.append(flag)
@@ -325,7 +342,10 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     p.add_argument("motion", help=".bvh, or .amc (with --asf or the .asf beside it)")
     p.add_argument("--out", required=True, help="new clip folder")
     p.add_argument("--asf", default=None)
-    p.add_argument("--camera", default="kinect_v1", help="sr3000, kinect_v1, kinect_v2, azure_nfov")
+    p.add_argument("--camera", default="kinect_v1", help="sr3000, kinect_v1, kinect_v2, azure_nfov, azure_wfov")
+    p.add_argument("--lens", default=None, metavar="PRESET",
+                   help="render through a distorting lens: azure_kinect (the Azure Kinect depth camera's factory "
+                        "model); the clip states it, so tracking undistorts (default: ideal pinhole)")
     p.add_argument("--scale", type=float, default=1.0, help="resolution scale of the camera preset (0.5: half)")
     p.add_argument("--subject", default=None, help="body shape, e.g. 'height=1.8,girth=1.1' (see README)")
     p.add_argument("--fps", type=float, default=30.0)
@@ -354,6 +374,8 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
                    help="subject's stature, used for the model when neither a T-pose calibration nor the key-points "
                         "give the segment lengths")
     p.add_argument("--no-collision", action="store_true", help="solve without self-collision avoidance")
+    p.add_argument("--no-undistort", action="store_true",
+                   help="track on the pinhole model even when the clip states lens distortion (default: undistort)")
     p.add_argument("--method", choices=("features", "lpicp", "icp", "fused"), default=None,
                    help="fused: Bayesian fusion of key-point IK and dense fitting (thesis Ch. 6; the default, the "
                         "most accurate); features: key-points + C-CLIK (about 3x faster; the only one with "
@@ -393,6 +415,7 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     p.add_argument("--solver-rate", type=float, default=100.0, metavar="HZ")
     p.add_argument("--height", type=float, default=None, metavar="M")
     p.add_argument("--no-collision", action="store_true")
+    p.add_argument("--no-undistort", action="store_true", help="do not remove the clip's lens distortion")
     p.add_argument("--smooth", type=float, default=0.5, metavar="AMOUNT",
                    help="smoothing amount 0-1 (0: off; default 0.5)")
     p.add_argument("--no-foot-lock", action="store_true", help="do not pin the feet during floor contacts")

@@ -89,11 +89,15 @@ class Intrinsics:
 # Azure Kinect NFOV unbinned: 640x576. Its nominal 75 x 65 deg field of view includes lens
 # distortion; the calibrated pinhole focal length is about 504 px (the attached calibration of
 # the real recording in ../shared gives fx 504.6, fy 504.7), so the preset uses 504 px.
+# Azure Kinect WFOV 2x2 binned: 512x512 from the same 1024x1024 sensor and lens, so half that
+# focal length (the real calibration: 252.3 px); its ~120 degree field exists only through the
+# lens distortion (render it with core.lens.AZURE_KINECT_DEPTH_FACTORY, ``--lens azure_kinect``).
 CAMERA_PRESETS: dict[str, Intrinsics] = {
     "sr3000": Intrinsics.from_fov(176, 144, 43.6, 34.6),
     "kinect_v1": Intrinsics.from_fov(640, 480, 57.0, 43.0),
     "kinect_v2": Intrinsics.from_fov(512, 424, 70.6, 60.0),
     "azure_nfov": Intrinsics(640, 576, 504.0, 504.0, 319.5, 287.5),
+    "azure_wfov": Intrinsics(512, 512, 252.0, 252.0, 255.5, 255.5),
 }
 
 

@@ -119,7 +119,8 @@ class KeypointTrack:
         i = self.intrinsics
         return {"format": KEYPOINTS_FORMAT_ID, "fps": self.fps,
                 "camera": {"width": i.width, "height": i.height, "fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy},
-                "names": list(self.names), "frames": [f.to_json() for f in self.frames]}
+                "names": list(self.names), "frames": [f.to_json() for f in self.frames],
+                **({"undistortion": self.diagnostics["undistortion"]} if "undistortion" in self.diagnostics else {})}
 
     def write(self, path: str | os.PathLike) -> Path:
         p = Path(path)

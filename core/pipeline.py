@@ -12,6 +12,7 @@ camera 1 m above the floor of :func:`~.frames.default_T_world_cam`.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import zipfile
 from dataclasses import dataclass, field
@@ -51,7 +52,9 @@ class TrackConfig:
     'largest', 'center' or a full-image pixel 'U,V'; docs/multi_person.md);
     solve: False = detection only (no model: ``keypoints.json`` holds the raw detections);
     solver_rate_hz: C-CLIK rate between frames; collision: self-collision avoidance; height_m: the
-    subject's stature when neither a T-pose nor the key-points give the segment lengths.
+    subject's stature when neither a T-pose nor the key-points give the segment lengths;
+    undistort: remove the lens distortion a clip states before tracking (:mod:`.clip.undistort`;
+    False: back-project with the pinhole model, as recorded).
     """
 
     method: str | None = None
@@ -61,6 +64,7 @@ class TrackConfig:
     solver_rate_hz: float = 100.0
     collision: bool = True
     height_m: float | None = None
+    undistort: bool = True
 
     def __post_init__(self) -> None:
         if self.method is None:  # detection only is the detector alone
@@ -192,14 +196,15 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
               debug_dir: str | os.PathLike | None = None) -> "Job[TrackOutputs]":
     """Track one clip: yields :class:`Progress` ('detect', then 'solve' or the dense method's
     stage), returns :class:`TrackOutputs`. Writes nothing (but ``debug_dir``'s overlays)."""
-    from .clip import open_clip
+    from .clip import open_clip, undistort_clip
     from .detect import DetectConfig, track_clip
     from .detect.tracker import no_person_message
 
     cfg = TrackConfig() if config is None else config
     det_cfg = DetectConfig(body=cfg.body, subject=cfg.subject)
     dense_result = None
-    with open_clip(clip_path) as clip:
+    with open_clip(clip_path) as raw_clip:
+        clip, lens_report = undistort_clip(raw_clip, cfg.undistort)  # the one place frames get undistorted
         if cfg.method == "features":
             track = yield from track_clip(clip, det_cfg, debug_dir=debug_dir)
         else:
@@ -214,12 +219,15 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
             track = dense_result.detections
     if not track.frames:
         raise ClipFormatError(f"{clip_path}: the clip has no frames")
+    track = dataclasses.replace(track, diagnostics={**track.diagnostics, "undistortion": lens_report.as_dict()})
     vis = track.visible()
     lost = track.diagnostics.get("frames_without_person", [])
     busy_s = sum(track.diagnostics.get("timing_s", {}).values())
     rate = f", {len(track.frames) / busy_s:.1f} frames/s" if busy_s > 0 else ""
     detected = (f"{len(track.frames)} frames, {100 * vis.mean() if vis.size else 0:.1f} % of key-points "
                 f"observed, {len(lost)} frames without a person{rate}")
+    if lens_report.model is not None:
+        detected += f" (lens distortion {lens_report.model}: {'undistorted' if lens_report.applied else 'not applied'})"
     if not cfg.solve:
         return TrackOutputs(cfg, track, None, None, text=detected)
     if len(lost) == len(track.frames):
@@ -239,6 +247,7 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
         raise MocapError(f"{clip_path}: no frame could be fitted (no person found, or too few key-points); "
                          "check that the subject is in view and within the depth range")
     arrays.setdefault("method", np.array(cfg.method))
+    arrays["undistortion_json"] = np.array(lens_report.to_json())
     T, source = estimate_T_world_cam(track.diagnostics.get("floor"), arrays)
     arrays["T_world_cam"] = T
     arrays["T_world_cam_source"] = np.array(source)

@@ -12,6 +12,7 @@ from .mkv import MkvClip, azure_depth_intrinsics
 from .npz import NpzClip
 from .rosbag import RosbagClip
 from .tum import TumClip
+from .undistort import UndistortedClip, UndistortReport, undistort_clip
 
 __all__ = [
     "DepthClip",
@@ -30,4 +31,7 @@ __all__ = [
     "FORMATS",
     "detect_format",
     "open_clip",
+    "UndistortedClip",
+    "UndistortReport",
+    "undistort_clip",
 ]

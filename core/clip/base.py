@@ -105,7 +105,8 @@ class DepthClip(abc.ABC):
     frames per second) and ``timestamps_s`` ((N,) float64 seconds from the first frame).
 
     Optional, with class defaults: ``distortion`` (dict of lens-distortion coefficients as the
-    file states them, or None when the format has none; frames are *not* undistorted),
+    file states them, or None when the format has none; frames are read as recorded, the
+    tracking pipeline undistorts them through :func:`.undistort.undistort_clip`),
     ``fps_assumed`` (True when the file states no rate and ``fps`` is a default) and ``notes``
     (tuple of human-readable remarks: assumed values, truncation, which intrinsics were used).
     """

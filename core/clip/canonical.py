@@ -7,7 +7,10 @@ A folder holding ``camera.json`` and ``frames/000000.png``, ``frames/000001.png`
     {"format": "depth_mocap.clip/1", "width": W, "height": H, "fx": ..., "fy": ...,
      "cx": ..., "cy": ..., "depth_unit_m": 0.001, "fps": 30.0}
 
-Frame ``i`` is at ``i / fps`` seconds.
+Frame ``i`` is at ``i / fps`` seconds. An optional ``"distortion"`` states the lens distortion of
+the frames (:meth:`core.lens.LensDistortion.as_dict`, e.g. ``{"model": "brown_conrady", "k1": ...,
+"p1": ..., "k6": ..., "max_radius": 1.74}``, or a reader's dict such as an Azure Kinect MKV's);
+the tracker undistorts such frames (:mod:`.undistort`).
 """
 from __future__ import annotations
 
@@ -141,6 +144,10 @@ class CanonicalClip(DepthClip):
                 f"{frames_dir}: frame numbers must run 000000.png ... without gaps; missing "
                 + ", ".join(f"{g:06d}.png" for g in gaps)
             )
+        dist = cam.get("distortion")
+        if dist is not None and not isinstance(dist, dict):
+            raise CalibrationError(f"{where}: 'distortion' must be an object of coefficients, got {dist!r}")
+        self.distortion = dist
         self._frames_dir = frames_dir
         self.timestamps_s = np.arange(len(indices), dtype=np.float64) / self.fps
         self._check_nonempty()
@@ -161,11 +168,12 @@ class CanonicalClipWriter:
 
     Refuses to write into a folder that already holds files unless ``overwrite=True``.
     Depths that do not fit 16 bits at ``depth_unit_m`` are written as 0 (no measurement) and
-    counted in ``n_clipped``.
+    counted in ``n_clipped``. ``distortion``: the frames' lens distortion (a dict, written to
+    camera.json as it is; None = an ideal pinhole).
     """
 
     def __init__(self, folder: str | os.PathLike, intrinsics: Intrinsics, fps: float,
-                 depth_unit_m: float = 0.001, overwrite: bool = False):
+                 depth_unit_m: float = 0.001, overwrite: bool = False, distortion: dict | None = None):
         self.path = Path(folder)
         self.intrinsics = intrinsics
         self.depth_unit_m = _check_unit(depth_unit_m, str(self.path))
@@ -184,6 +192,8 @@ class CanonicalClipWriter:
         self.n_frames = 0
         self.n_clipped = 0
         cam = {"format": FORMAT_ID, **intrinsics.as_dict(), "depth_unit_m": self.depth_unit_m, "fps": self.fps}
+        if distortion is not None:
+            cam["distortion"] = dict(distortion)
         (self.path / "camera.json").write_text(json.dumps(cam, indent=2) + "\n", encoding="utf-8")
 
     def write(self, depth_m: np.ndarray) -> Path:

@@ -21,7 +21,8 @@ def to_canonical(clip: DepthClip, folder: str | os.PathLike, overwrite: bool = F
     """
     out = Path(folder)
     existed = out.exists()
-    writer = CanonicalClipWriter(out, clip.intrinsics, clip.fps, depth_unit_m, overwrite=overwrite)
+    writer = CanonicalClipWriter(out, clip.intrinsics, clip.fps, depth_unit_m, overwrite=overwrite,
+                                 distortion=clip.distortion)  # the frames stay as recorded, so does their lens
     n = len(clip)
     finished = False
     try:

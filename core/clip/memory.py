@@ -16,12 +16,14 @@ __all__ = ["MemoryClip"]
 class MemoryClip(DepthClip):
     """``frames``: a sequence of (H, W) depth arrays in metres (0 / NaN = no measurement) for the
     camera ``intrinsics``; ``timestamps_s`` (N,) increasing seconds, default ``i / fps``. Frames are
-    validated (shape, finiteness) when read, like every other reader's."""
+    validated (shape, finiteness) when read, like every other reader's. ``distortion``: the
+    frames' lens distortion (a dict as the readers state it, e.g. :meth:`core.lens.LensDistortion.as_dict`)."""
 
     format_name = "memory"
 
     def __init__(self, frames: Sequence[np.ndarray], intrinsics: Intrinsics, fps: float = 30.0,
-                 timestamps_s: np.ndarray | None = None, name: str = "memory") -> None:
+                 timestamps_s: np.ndarray | None = None, name: str = "memory",
+                 distortion: dict | None = None) -> None:
         if not isinstance(intrinsics, Intrinsics):
             raise ClipFormatError(f"intrinsics must be a core.camera.Intrinsics, got {type(intrinsics).__name__}")
         if not (isinstance(fps, (int, float)) and np.isfinite(fps) and fps > 0):
@@ -38,6 +40,7 @@ class MemoryClip(DepthClip):
         self.depth_unit_m = 0.001
         self.fps = float(fps)
         self.timestamps_s = ts - ts[0]
+        self.distortion = distortion
 
     def _read_depth_m(self, index: int) -> np.ndarray:
         return self._frames[index]

@@ -76,7 +76,7 @@ __all__ = [
     "hands_over_head_touching", "second_person_behind", "two_people_crossing", "three_people_crossing",
     "person_stops_in_front",
     "cluttered_room_with_floor", "starts_mid_motion",
-    "deep_forward_bend", "trunk_lean_deg", "single_frames",
+    "deep_forward_bend", "trunk_lean_deg", "single_frames", "subject_near_border",
 ]
 
 #: environment variable naming the folder of the CMU takes (default: ``../shared/data/mocap/cmu``
@@ -668,6 +668,56 @@ SINGLE_FRAME_POSES: tuple[tuple[str, int, str], ...] = (
 )
 
 
+def _border_pan_deg(motion: MotionClip, cfg: SimulationConfig, side: str, margin_px: float) -> float:
+    """The camera pan that brings the subject's outermost joint over the clip to ``margin_px`` pixels
+    from the image's ``side`` border (through the lens; bisection on :func:`place_people`)."""
+    from ..frames import transform_points
+    from ..lens import distort_pixels
+
+    intr, sign = cfg.intrinsics, (1.0 if side == "right" else -1.0)
+
+    def outer(pan: float) -> float:
+        T, P, _ = place_people(motion, cfg.replace(pan_deg=sign * pan))
+        pc = transform_points(np.linalg.inv(T), P.reshape(-1, 3))
+        uv = np.stack((intr.fx * pc[:, 0] / pc[:, 2] + intr.cx, intr.fy * pc[:, 1] / pc[:, 2] + intr.cy), 1)
+        u = distort_pixels(uv, intr, cfg.lens_model)[:, 0]
+        return float(u.max() if sign > 0 else intr.width - 1 - u.min())
+
+    lo, hi = 0.0, 60.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if outer(mid) < intr.width - 1 - margin_px else (lo, mid)
+    return round(sign * lo, 2)
+
+
+def subject_near_border(cmu_dir: str | os.PathLike | None = None, side: str = "right", margin_px: float = 14.0,
+                        **config) -> Scenario:
+    """The subject at the image's border through the Azure Kinect's distorting lens (NFOV 2x2 binned).
+
+    02_10 frames 2190-2370 (the calm window's first 1.5 s), a 1.75 m body 3 m from an Azure Kinect
+    NFOV camera at half resolution (320x288, the NFOV_2X2BINNED mode) whose frames are rendered
+    through the factory lens model (``lens="azure_kinect"``). The camera is panned (``pan_deg``,
+    found by :func:`_border_pan_deg`) so that the subject's outermost joint comes ``margin_px``
+    pixels from the ``side`` border: the key-points lie 20-37 degrees off the optical axis, where the
+    lens moves them by 6-20 px (back-projected as a pinhole: 6-20 cm at 3 m). ``docs/distortion.md``
+    measures the tracker on it with and without undistortion (``tools/distortion.py``).
+    """
+    if side not in ("left", "right"):
+        raise ConfigError(f"side must be 'left' or 'right', got {side!r}")
+    m = cmu_window(_CALM[0], _CALM[1], _CALM[1] + 180, cmu=cmu_dir)
+    config.setdefault("subject", BodyShape.from_height(_CROSS_SUBJECT_H))
+    config.setdefault("lens", "azure_kinect")
+    config.setdefault("distance_m", 3.0)
+    config.setdefault("camera", "azure_nfov")
+    pan = config.pop("pan_deg", None)
+    cfg = _config(**config)
+    cfg = cfg.replace(pan_deg=_border_pan_deg(m, cfg, side, margin_px) if pan is None else pan)
+    return Scenario("subject_near_border", subject_near_border.__doc__.strip().splitlines()[0], cfg,
+                    dataclasses.replace(m, name="subject_near_border"),
+                    f"{_CALM[0]}.amc frames {_CALM[1]}-{_CALM[1] + 180}, camera panned {cfg.pan_deg:g} deg",
+                    (0, m.n_frames), ())
+
+
 def single_frames(cmu_dir: str | os.PathLike | None = None, **config) -> tuple[Scenario, ...]:
     """One-frame clips of varied poses (:data:`SINGLE_FRAME_POSES`), without T-pose."""
     config.setdefault("tpose_hold_s", 0.0)
@@ -684,7 +734,7 @@ _BUILDERS = {f.__name__: f for f in (crossing_legs, arms_crossing_in_front, arm_
                                      hands_over_head_touching, second_person_behind, two_people_crossing,
                                      three_people_crossing, person_stops_in_front,
                                      cluttered_room_with_floor, starts_mid_motion,
-                                     deep_forward_bend, single_frames)}
+                                     deep_forward_bend, subject_near_border, single_frames)}
 #: every scenario builder's name
 SCENARIO_NAMES: tuple[str, ...] = tuple(_BUILDERS)
 

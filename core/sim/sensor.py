@@ -241,6 +241,11 @@ SENSOR_PRESETS: dict[str, SensorModel] = {
         name="azure_nfov", kind="tof", sigma_const_m=0.001, sigma_linear=0.001, depth_unit_m=0.001,
         min_range_m=0.5, max_range_m=3.86, dropout_rate=0.001, edge_dropout_rate=0.2, flying_pixel_rate=0.2,
         edge_jump_m=0.05),
+    # WFOV 2x2 binned: the NFOV noise, Microsoft's operating range 0.25-2.88 m
+    "azure_wfov": SensorModel(
+        name="azure_wfov", kind="tof", sigma_const_m=0.001, sigma_linear=0.001, depth_unit_m=0.001,
+        min_range_m=0.25, max_range_m=2.88, dropout_rate=0.001, edge_dropout_rate=0.2, flying_pixel_rate=0.2,
+        edge_jump_m=0.05),
 }
 
 

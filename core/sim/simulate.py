@@ -27,9 +27,21 @@ a second body is rendered behind (or in front of) the subject (label ``"person"`
 ``second_person_body_shape_json`` (the first other person), and for every other person
 ``other_people_standard_positions_world_m`` (K, N, 22, 3) and ``other_people_body_shapes_json`` (K,).
 
+Lens distortion (``SimulationConfig.lens``, e.g. ``"azure_kinect"``: the factory model of
+:data:`core.lens.AZURE_KINECT_DEPTH_FACTORY`): every distorted output pixel looks along its ideal
+ray (:meth:`core.lens.LensDistortion.undistort` of the pixel grid, computed once). The scene is
+rendered into an ideal pinhole image ``lens_oversample`` times finer than the output that holds
+all those rays, and each output pixel takes the depth and label of the ideal pixel nearest its ray
+(nearest: depth is never blended across an edge; z is the same for both cameras, which share
+their centre and axis). Pixels whose ray lies beyond the lens's valid radius read 0 (no
+measurement), as the Azure Kinect SDK marks them. The sensor model then acts on the distorted
+image. Ground truth stays in 3D camera coordinates; ``keypoints_uv_px`` are the *distorted*
+pixels, and the clip states the lens (camera.json ``"distortion"``) so the tracker undistorts.
+
 Key-point visibility (``keypoints_visible``) is decided on the exact (noise-free) render: a
 key-point ``p`` (camera frame) is visible iff (1) ``p_z > 0`` and its pixel
-``(round(fx p_x / p_z + cx), round(fy p_y / p_z + cy))`` lies in the image, (2) the label there
+``(round(fx p_x / p_z + cx), round(fy p_y / p_z + cy))`` (through the lens, when there is one)
+lies in the image, (2) the label there
 is one of the body parts that carry the key-point (:data:`KEYPOINT_CARRIERS`, e.g. upper arm or
 forearm for an elbow), and (3) the rendered depth ``z`` there satisfies
 ``p_z - depth_allowance - 0.03 m <= z <= p_z + 0.03 m``, with the per-key-point allowance of
@@ -38,6 +50,7 @@ can lie: the limb radius, the torso half depth, the foot length for ankles).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -50,8 +63,9 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics, camera_preset
-from ..errors import ConfigError, MocapError
+from ..errors import CalibrationError, ConfigError, MocapError
 from ..frames import look_at_T_world_cam, transform_points
+from ..lens import LensDistortion, lens_preset
 from ..keypoints import KEYPOINT_NAMES, KEYPOINTS_FORMAT_ID
 from ..motion import KEYPOINT_STANDARD_JOINTS, STANDARD_INDEX, STANDARD_JOINTS, heading_yaw_rad
 from ..progress import Progress, drain
@@ -120,15 +134,22 @@ for _k, _n in enumerate(KEYPOINT_NAMES):
 
 def keypoint_visibility(points_cam_m: np.ndarray, depth_m: np.ndarray, label: np.ndarray,
                         intrinsics: Intrinsics, allowance_m: np.ndarray,
-                        tol_m: float = VISIBILITY_TOLERANCE_M) -> tuple[np.ndarray, np.ndarray]:
+                        tol_m: float = VISIBILITY_TOLERANCE_M,
+                        lens: LensDistortion | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Visibility (14,) bool and pixels (14, 2) float of one frame's key-points (module notes).
 
-    points_cam_m: (14, 3) OpenCV camera frame; depth_m / label: the exact render (H, W).
+    points_cam_m: (14, 3) OpenCV camera frame; depth_m / label: the exact render (H, W); lens:
+    the camera's distortion (None: pinhole), the pixels are then the distorted ones (NaN for a
+    ray beyond the lens's valid radius).
     """
     p = np.asarray(points_cam_m, dtype=np.float64)
     z = p[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        uv = np.stack((intrinsics.fx * p[:, 0] / z + intrinsics.cx, intrinsics.fy * p[:, 1] / z + intrinsics.cy), 1)
+        x, y = p[:, 0] / z, p[:, 1] / z
+        if lens is not None:
+            inside = np.hypot(x - lens.centre[0], y - lens.centre[1]) <= lens.valid_radius
+            x, y = lens.distort(np.where(inside, x, np.nan), np.where(inside, y, np.nan))
+        uv = np.stack((intrinsics.fx * x + intrinsics.cx, intrinsics.fy * y + intrinsics.cy), 1)
     ok = (z > 0) & np.all(np.isfinite(uv), axis=1)
     ui = np.where(ok, np.rint(uv[:, 0]), -1).astype(int)
     vi = np.where(ok, np.rint(uv[:, 1]), -1).astype(int)
@@ -158,6 +179,11 @@ class SimulationConfig:
     the first frame over ``tpose_blend_s``. ``subject``: body shape (None = Drillis-Contini
     proportions at the motion's own stature). ``sensor``: error model (None = the camera
     preset's, or a generic ToF for custom intrinsics); ``noise=False`` writes the exact depth.
+    ``pan_deg``: the camera then turns about the vertical through itself (positive = to its left, the
+    subject moves right in the image; with ``distance_m`` None the distance still grows until the
+    whole body is in view). ``lens``: lens distortion (a :data:`core.lens.LENS_PRESETS` name such as
+    ``"azure_kinect"`` or a :class:`~core.lens.LensDistortion`; None = ideal pinhole), rendered with
+    ``lens_oversample`` (module notes).
     ``scene``: floor, walls, clutter. ``second_person``: an optional :class:`SecondPerson` moving
     behind (or in front of) the subject (None = none); ``other_people``: more of them (rendered
     after ``second_person``). ``seed``: every random draw. ``with_labels``: pass the label
@@ -171,6 +197,7 @@ class SimulationConfig:
     camera_height_m: float = 1.0
     yaw_deg: float = 0.0
     pitch_deg: float | None = None
+    pan_deg: float = 0.0
     T_world_cam: np.ndarray | None = None
     fps: float | None = 30.0
     start_s: float = 0.0
@@ -185,6 +212,8 @@ class SimulationConfig:
     with_labels: bool = True
     second_person: SecondPerson | None = None
     other_people: tuple[SecondPerson, ...] = ()
+    lens: str | LensDistortion | None = None
+    lens_oversample: int = 2
 
     def __post_init__(self) -> None:
         if isinstance(self.camera, str):
@@ -206,6 +235,15 @@ class SimulationConfig:
         num("camera_height_m", -5.0, 10.0)
         num("yaw_deg", -360.0, 360.0)
         num("pitch_deg", -89.0, 89.0, optional=True)
+        num("pan_deg", -80.0, 80.0)
+        if self.lens is not None and not isinstance(self.lens, LensDistortion):
+            try:
+                object.__setattr__(self, "lens", lens_preset(self.lens))
+            except CalibrationError as exc:
+                raise ConfigError(str(exc)) from None
+        if isinstance(self.lens_oversample, bool) or not isinstance(self.lens_oversample, (int, np.integer)) \
+                or not 1 <= self.lens_oversample <= 4:
+            raise ConfigError(f"lens_oversample must be a whole number 1-4, got {self.lens_oversample!r}")
         num("fps", 1.0, 1000.0, optional=True)
         num("start_s", 0.0, 1e6)
         num("duration_s", 1e-3, 1e6, optional=True)
@@ -258,6 +296,11 @@ class SimulationConfig:
         if isinstance(self.camera, str):
             return SENSOR_PRESETS.get(self.camera.lower(), SensorModel())
         return SensorModel()
+
+    @property
+    def lens_model(self) -> LensDistortion | None:
+        """The lens distortion rendered (None: ideal pinhole, also for a lens with zero coefficients)."""
+        return None if self.lens is None or self.lens.is_identity else self.lens
 
     def replace(self, **changes) -> "SimulationConfig":
         return replace(self, **changes)
@@ -329,6 +372,7 @@ class SimulationResult:
     second_person_shape: BodyShape | None = None
     other_people_positions_world_m: tuple[np.ndarray, ...] = ()
     other_people_shapes: tuple[BodyShape, ...] = ()
+    lens: LensDistortion | None = None
 
     @property
     def n_frames(self) -> int:
@@ -374,6 +418,7 @@ class SimulationResult:
             "body_shape_json": np.array(self.body_shape.to_json()),
             "sensor_json": np.array(json.dumps(None if self.sensor is None else asdict(self.sensor), sort_keys=True)),
             "label_names": np.array(LABEL_NAMES),
+            "lens_json": np.array(json.dumps(None if self.lens is None else self.lens.as_dict(), sort_keys=True)),
             **extra,
         }
 
@@ -430,6 +475,38 @@ def _margin_points(P: np.ndarray, max_frames: int = 400) -> np.ndarray:
     return P[idx].reshape(-1, 3)
 
 
+class _LensSampler:
+    """Rendering through a lens (module notes): ``canvas`` is the ideal pinhole to render; ``sample``
+    turns its render into the distorted camera's image by one gather per image."""
+
+    def __init__(self, intr: Intrinsics, lens: LensDistortion, oversample: int):
+        u, v = np.meshgrid(np.arange(intr.width, dtype=np.float64), np.arange(intr.height, dtype=np.float64))
+        x, y = lens.undistort((u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy)  # the ideal ray of each pixel
+        ok = np.isfinite(x) & np.isfinite(y)
+        if not ok.any():
+            raise ConfigError(f"{lens.source or lens.model}: no pixel of the {intr.width}x{intr.height} camera "
+                              "sees through this lens")
+        fx, fy = oversample * intr.fx, oversample * intr.fy
+        x0, x1, y0, y1 = x[ok].min(), x[ok].max(), y[ok].min(), y[ok].max()
+        w, h = int(math.ceil((x1 - x0) * fx)) + 3, int(math.ceil((y1 - y0) * fy)) + 3
+        self.canvas = Intrinsics(w, h, fx, fy, 1.0 - x0 * fx, 1.0 - y0 * fy)
+        ui = np.rint(np.where(ok, x, x0) * fx + self.canvas.cx).astype(np.int64)
+        vi = np.rint(np.where(ok, y, y0) * fy + self.canvas.cy).astype(np.int64)
+        self.index = (vi * w + ui).reshape(-1)
+        self.invalid = ~ok.reshape(-1)
+        self.shape = (intr.height, intr.width)
+
+    def sample(self, res):
+        depth = res.depth_m.reshape(-1).take(self.index)
+        depth[self.invalid] = 0.0
+        label = None
+        if res.label is not None:
+            label = res.label.reshape(-1).take(self.index)
+            label[self.invalid] = -1
+            label = label.reshape(self.shape)
+        return dataclasses.replace(res, depth_m=depth.reshape(self.shape), label=label)
+
+
 def _in_view(points_world: np.ndarray, T_world_cam: np.ndarray, intr: Intrinsics, margin_m: float) -> np.ndarray:
     """Per point: projects inside the image with ``margin_m`` of body around it."""
     pc = transform_points(np.linalg.inv(T_world_cam), points_world)
@@ -463,7 +540,11 @@ def _camera_pose(P: np.ndarray, cfg: SimulationConfig, intr: Intrinsics):
         else:
             p = math.radians(cfg.pitch_deg)
             target = eye + np.r_[-out_dir * math.cos(p), -math.sin(p)]
-        return look_at_T_world_cam(eye, target)
+        T = look_at_T_world_cam(eye, target)
+        if cfg.pan_deg:  # turn about the world vertical through the camera: the horizon stays level
+            c, s_ = math.cos(math.radians(cfg.pan_deg)), math.sin(math.radians(cfg.pan_deg))
+            T[:3, :3] = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ T[:3, :3]
+        return T
 
     if cfg.distance_m is not None:
         d = cfg.distance_m
@@ -591,7 +672,9 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
     fps = float(clip.fps)
     time_s = np.arange(n) / fps
     sensor = cfg.sensor_model
-    renderer = DepthRenderer(intr)
+    lens = cfg.lens_model
+    sampler = _LensSampler(intr, lens, cfg.lens_oversample) if lens is not None else None
+    renderer = DepthRenderer(intr if sampler is None else sampler.canvas)
     render_s = sensor_s = 0.0
     for i in range(n):
         t0 = time.perf_counter()
@@ -601,15 +684,17 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
             groups += [Capsules(c0[i], c1[i], g.capsule_radius_m, person),
                        Ellipsoids(ec[i], ea[i], g.ellipsoid_semi_axes_m, person)]
         res = renderer.render(groups, None, with_labels=True)
+        if sampler is not None:
+            res = sampler.sample(res)
         t1 = time.perf_counter()
         depth = sensor.apply(res.depth_m, frame_rng(cfg.seed, i), res.label) if sensor is not None else res.depth_m
         t2 = time.perf_counter()
         render_s += t1 - t0
         sensor_s += t2 - t1
-        visible[i], uv[i] = keypoint_visibility(kp_cam[i], res.depth_m, res.label, intr, allowance)
+        visible[i], uv[i] = keypoint_visibility(kp_cam[i], res.depth_m, res.label, intr, allowance, lens=lens)
         yield SimulationFrame("simulate", i + 1, n, i, float(time_s[i]), depth, res.depth_m,
                               res.label if cfg.with_labels else None, visible[i].copy())
-    in_view = (kp_cam[..., 2] > 0) & (uv[..., 0] >= -0.5) & (uv[..., 0] <= intr.width - 0.5) \
+    in_view = (kp_cam[..., 2] > 0) & np.isfinite(uv).all(-1) & (uv[..., 0] >= -0.5) & (uv[..., 0] <= intr.width - 0.5) \
         & (uv[..., 1] >= -0.5) & (uv[..., 1] <= intr.height - 0.5)
     in_view_fraction = float(np.mean(np.all(in_view, axis=1)))
     if in_view_fraction < 1.0:
@@ -629,6 +714,7 @@ def simulate(motion, config: SimulationConfig | None = None) -> Generator[Simula
         second_person_positions_world_m=others[0][0] if others else None,
         second_person_shape=others[0][1] if others else None,
         other_people_positions_world_m=tuple(o[0] for o in others), other_people_shapes=tuple(o[1] for o in others),
+        lens=lens,
     )
 
 
@@ -642,7 +728,8 @@ def simulate_in_memory(motion, config: SimulationConfig | None = None, depth_edi
     res = drain(simulate(motion, config),
                 lambda f: frames.append(f.depth_m if depth_edit is None else depth_edit(f.index, f.depth_m)))
     return MemoryClip(frames, res.intrinsics, res.fps, np.asarray(res.time_s, dtype=np.float64),
-                      name=f"simulated {res.source_name}"), res
+                      name=f"simulated {res.source_name}",
+                      distortion=None if res.lens is None else res.lens.as_dict()), res
 
 
 def simulate_to_clip(motion, out_dir: str | os.PathLike, config: SimulationConfig | None = None,
@@ -659,8 +746,9 @@ def simulate_to_clip(motion, out_dir: str | os.PathLike, config: SimulationConfi
 
     cfg = SimulationConfig() if config is None else config
     out = Path(out_dir)
+    lens = cfg.lens_model
     writer = CanonicalClipWriter(out, cfg.intrinsics, float(cfg.fps or motion.fps), depth_unit_m=0.001,
-                                 overwrite=overwrite)
+                                 overwrite=overwrite, distortion=None if lens is None else lens.as_dict())
     labels_dir = out / "labels"
     if write_labels:
         labels_dir.mkdir(exist_ok=True)
@@ -694,7 +782,8 @@ def simulate_cli(motion_path, out_dir, camera: str = "kinect_v1", subject_spec: 
                  asf=None, fps: float = 30.0, seconds: float | None = None, start_s: float = 0.0,
                  tpose_hold_s: float = 1.0, noise: bool = True, floor: bool = True, walls: bool = False,
                  clutter: int = 0, seed: int = 0, scale: float = 1.0, overwrite: bool = False,
-                 write_labels: bool = False) -> Generator[SimulationFrame, None, SimulationResult]:
+                 write_labels: bool = False, lens: str | None = None
+                 ) -> Generator[SimulationFrame, None, SimulationResult]:
     """The ``depth-mocap simulate`` command: load a .bvh / .amc(+.asf), simulate into ``out_dir``.
 
     ``subject_spec``: :meth:`BodyShape.from_spec` text (its height defaults to the motion's own
@@ -712,5 +801,5 @@ def simulate_cli(motion_path, out_dir, camera: str = "kinect_v1", subject_spec: 
     cfg = SimulationConfig(
         camera=camera, scale=scale, fps=fps, start_s=start_s, duration_s=seconds, tpose_hold_s=tpose_hold_s,
         subject=subject, noise=noise, scene=SceneConfig(floor=floor, back_wall=walls, side_walls=walls,
-                                                        clutter=int(clutter)), seed=seed)
+                                                        clutter=int(clutter)), seed=seed, lens=lens)
     return simulate_to_clip(motion, out_dir, cfg, overwrite=overwrite, write_labels=write_labels)
