@@ -418,8 +418,13 @@ def test_block_reduce_and_sanitize_equal_the_plain_forms_on_any_input():
         for src in (d, smooth):
             for k in (2, 3, 4):
                 if min(h, w) >= k:
-                    want, got = _reference_block_reduce(src, k), _block_reduce(src, k)
-                    assert got.dtype == np.float32 and np.array_equal(got, want, equal_nan=True), (trial, k)
+                    # the exact float64 block sums of today's form against float32 area means: the
+                    # same blocks kept, the same means to float32 rounding; depths that are not
+                    # finite count as invalid (the reference takes them as depths)
+                    want = _reference_block_reduce(np.where(np.isfinite(src), src, np.float32(0)), k)
+                    got = _block_reduce(src, k)
+                    assert got.dtype == np.float32 and np.array_equal(got > 0, want > 0), (trial, k)
+                    np.testing.assert_allclose(got, want, rtol=1e-6, atol=0)
             for arr in (src, src.astype(np.float64)):
                 want = np.array(arr, dtype=np.float32, copy=True)
                 want[~((want >= 0.3) & (want <= 7.0))] = 0.0
@@ -468,13 +473,15 @@ def test_block_reduce_masked_copy_equals_np_where_to_the_bit():
         keep = rng.random(shape) < rng.uniform(0, 1)
         got = cv2.copyTo(d, keep.view(np.uint8))
         assert np.array_equal(got.view(np.uint32), _old_masked(keep, d).view(np.uint32))
-    # the whole reduction against the form with np.where, on sanitised depth
+    # the whole reduction against the form with np.where, on sanitised depth (to float32 rounding:
+    # today's sums are exact, the reference's float32 area means round)
     for trial in range(100):
         k = int(rng.integers(1, 6))
         shape = tuple(int(x) for x in rng.integers(k, 80, 2))
         d = _old_sanitize(_messy_depth(rng, *shape), 0.3, 8.0)
         got, want = _block_reduce(d, k), _reference_block_reduce(d, k)
-        assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+        assert np.array_equal(got > 0, want > 0)
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=0)
 
 
 def test_crop_depth_masked_copy_equals_np_where_to_the_bit():

@@ -336,3 +336,39 @@ def test_key_points_do_not_depend_on_the_backend():
     assert np.array_equal(a[1], c[1]) and np.array_equal(a[2], c[2]) and a[3] == c[3] and a[4] == c[4]
     assert a[1].mean() > 0.7 and "occluded" in a[4]  # the clip was tracked, through occlusions
     assert accel.backend() in BACKENDS
+
+
+def test_the_backends_reduce_the_depth_grid_to_the_same_bits():
+    """The working grid's robust block means (core.detect.grid): both backends, random images with
+    holes, flying pixels and every reduction factor the detector uses, and a real Kinect v1 frame."""
+    from depth_mocap.core.detect.grid import _block_reduce
+
+    rng = np.random.default_rng(5)
+    for trial in range(120):
+        k = int(rng.integers(1, 17))
+        H, W = (int(x) for x in rng.integers(k, 8 * k + 20, 2))
+        d = rng.uniform(0.3, 20.0, (H, W)).astype(np.float32)
+        d[rng.random((H, W)) < rng.uniform(0.0, 0.8)] = 0.0
+        d[rng.random((H, W)) < 0.05] += np.float32(0.05)   # near the 8 cm window's edge
+        messy = d.copy()
+        messy[rng.random((H, W)) < 0.03] = np.inf
+        messy[rng.random((H, W)) < 0.03] = np.nan
+        with use_backend("numpy"):
+            a_m = _block_reduce(messy, k)
+        with use_backend("numba"):
+            assert np.array_equal(a_m, _block_reduce(messy, k)), ("not finite", trial, k)
+        with use_backend("numpy"):
+            a = _block_reduce(d, k)
+        with use_backend("numba"):
+            b = _block_reduce(d, k)
+        assert a.dtype == b.dtype == np.float32 and a.shape == (H // k, W // k)
+        assert np.array_equal(a, b), (trial, k, H, W)
+        # what the block mean means: the mean of the depths within 8 cm of the block's nearest
+        bi, bj = int(rng.integers(0, H // k)), int(rng.integers(0, W // k))
+        blk = d[bi * k:(bi + 1) * k, bj * k:(bj + 1) * k]
+        v = blk[blk > 0]
+        if 3 * v.size >= k * k:
+            near = v[v < v.min() + np.float32(0.08)]
+            assert a[bi, bj] == pytest.approx(float(near.astype(np.float64).mean()), rel=1e-6)
+        else:
+            assert a[bi, bj] == 0.0

@@ -39,9 +39,9 @@ _ENDS = ((6, 4), (7, 5), (12, 10), (13, 11))  # (wrist / ankle, its elbow / knee
 _END_JOINTS = (6, 7, 12, 13)
 #: how near (work-grid pixels) an image edge a limb end counts as at the border
 BORDER_PX = 1.5
-#: an observed key-point whose work-grid pixel has no silhouette pixel within this many pixels is
-#: off the body (the grid's pixels are about 2 cm at the subject)
-OFF_SILHOUETTE_PX = 2
+#: an observed key-point with no silhouette pixel within this distance (metres in the image plane at
+#: its depth) is off the body: a joint centre lies inside the body, its image on the body's image
+OFF_SILHOUETTE_M = 0.06
 #: confidence of an observed key-point by how it was found
 SOURCE_CONFIDENCE = {"tpose": 0.95, "skeleton": 0.9, "fit": 0.8, "slice": 0.7}
 
@@ -289,8 +289,8 @@ def border_cut(points: np.ndarray, observed: np.ndarray, mask: np.ndarray, intr)
 
     - any key-point that projects outside the image (a trunk cut off at the bottom edge puts the
       hips below it: the template ran down to the border);
-    - any key-point whose pixel has no silhouette pixel within :data:`OFF_SILHOUETTE_PX` (a joint
-      centre lies inside the body, so its image lies on the body's image);
+    - any key-point whose pixel has no silhouette pixel within :data:`OFF_SILHOUETTE_M` at its depth
+      (a joint centre lies inside the body, so its image lies on the body's image);
     - a wrist or ankle within :data:`BORDER_PX` work-grid pixels of an edge that the silhouette
       (``mask`` (H, W) bool, the work grid ``intr``'s size) touches there: the limb leaves the frame,
       it does not end in a hand or foot.
@@ -308,13 +308,13 @@ def border_cut(points: np.ndarray, observed: np.ndarray, mask: np.ndarray, intr)
     out[idx[outside]] = True
     m = np.asarray(mask, dtype=bool)
     touches = (m[:, 0].any(), m[:, -1].any(), m[0].any(), m[-1].any())   # left, right, top, bottom
-    r = OFF_SILHOUETTE_PX
+    r_px = np.maximum(np.ceil(OFF_SILHOUETTE_M * intr.fx / P[idx, 2]), 1).astype(np.int64)
     for k, j in enumerate(idx):
         if outside[k]:
             continue
         # a joint centre lies inside the body: its image lies on the silhouette (up to r pixels at an
         # edge); one that does not is contradicted by what the camera saw there
-        ui, vi = int(round(u[k])), int(round(v[k]))
+        ui, vi, r = int(round(u[k])), int(round(v[k])), int(r_px[k])
         if not m[max(vi - r, 0):vi + r + 1, max(ui - r, 0):ui + r + 1].any():
             out[j] = True
             continue

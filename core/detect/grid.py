@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics
+from .accel import compiled
 
 __all__ = ["WorkGrid", "GridCamera", "reduce_factor", "sanitize_depth", "pixels_of", "flat_pixels_of"]
 
@@ -62,24 +63,70 @@ def reduce_factor(intr: Intrinsics, depth_ref_m: float, grid_m: float) -> int:
 def _block_reduce(d: np.ndarray, k: int) -> np.ndarray:
     """Robust mean depth of each k x k block: the mean of its valid (> 0) depths within 8 cm of the
     block's nearest one (drops flying pixels and background behind an edge); 0 where fewer than a
-    third of the block is valid. Block minima and means come from cv2 (erode, area resize)."""
+    third of the block is valid. The sums are exact (float64 sums of float32 depths, whatever their
+    order: a block's 256 depths of at most 20 m need 38 of float64's 53 bits), so the compiled
+    kernel and the array form (block minima by cv2.erode, sums from cv2.integral images) give the
+    same bits. Depths that are not finite count as invalid."""
     h, w = d.shape[0] // k, d.shape[1] // k
-    d = np.ascontiguousarray(d[: h * k, : w * k])
+    d = np.ascontiguousarray(d[: h * k, : w * k], dtype=np.float32)
+    kern = compiled(_block_reduce_loop)
+    if kern is not None:
+        return kern(d, k)
     valid = d > 0
+    valid &= d < np.inf       # (the detector's depth is sanitised; +inf would poison the integral sums)
     # np.where(valid, d, 1e6), cheaper: fmax(d, 0) = d where valid, fmax(d, 1e6) = 1e6 elsewhere
     # (d <= 0, or NaN: fmax takes the other operand)
-    zi = np.fmax(d, np.float32(1e6) * ~valid)
+    zi = np.fmax(np.where(valid, d, np.float32(0)), np.float32(1e6) * ~valid)
     mn = cv2.erode(zi, _box(k), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)[::k, ::k]
     mn_up = cv2.resize(mn, (w * k, h * k), interpolation=cv2.INTER_NEAREST)
     keep = d < mn_up + np.float32(0.08)
     keep &= valid
-    # np.where(keep, d, 0) as cv2.copyTo into a new (zero-filled) array: the same bits, a fifth of the time
-    s = cv2.resize(cv2.copyTo(d, keep.view(np.uint8)), (w, h), interpolation=cv2.INTER_AREA)
-    n = cv2.resize(keep.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
-    frac = cv2.resize(valid.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    s = _block_sums(cv2.integral(cv2.copyTo(d, keep.view(np.uint8)), sdepth=cv2.CV_64F), k)
+    n = _block_sums(cv2.integral(keep.view(np.uint8), sdepth=cv2.CV_32S), k)
+    nv = _block_sums(cv2.integral(valid.view(np.uint8), sdepth=cv2.CV_32S), k)
     out = np.zeros((h, w), np.float32)
-    ok = (frac * 3 >= 1 - 1e-6) & (n > 0)
-    out[ok] = s[ok] / n[ok]
+    ok = (3 * nv >= k * k) & (n > 0)
+    out[ok] = (s[ok] / n[ok]).astype(np.float32)
+    return out
+
+
+def _block_sums(integral: np.ndarray, k: int) -> np.ndarray:
+    """Sums over the k x k blocks from an integral image ((h k + 1, w k + 1), cv2.integral)."""
+    I = integral[::k, ::k]
+    return I[1:, 1:] - I[:-1, 1:] - I[1:, :-1] + I[:-1, :-1]
+
+
+def _block_reduce_loop(d, k):
+    """numba kernel of :func:`_block_reduce` (d: (h k, w k) float32, C-contiguous): each block's
+    minimum, then the float64 sum and count of its depths under minimum + 8 cm, in one pass each."""
+    h, w = d.shape[0] // k, d.shape[1] // k
+    out = np.zeros((h, w), np.float32)
+    thr = np.float32(0.08)
+    for bi in range(h):
+        y0 = bi * k
+        for bj in range(w):
+            x0 = bj * k
+            mn = np.float32(1e6)
+            nv = 0
+            for y in range(y0, y0 + k):
+                for x in range(x0, x0 + k):
+                    v = d[y, x]
+                    if v > 0 and v < np.inf:
+                        nv += 1
+                        if v < mn:
+                            mn = v
+            if nv == 0 or 3 * nv < k * k:
+                continue
+            lim = mn + thr
+            s = 0.0
+            n = 0
+            for y in range(y0, y0 + k):
+                for x in range(x0, x0 + k):
+                    v = d[y, x]
+                    if v > 0 and v < lim and v < np.inf:
+                        s += np.float64(v)
+                        n += 1
+            out[bi, bj] = np.float32(s / n)
     return out
 
 
