@@ -261,7 +261,9 @@ def test_second_person_is_rendered_behind_and_leaves_ground_truth_alone(tmp_path
 def test_second_person_settings_are_checked():
     walker = S.cmu_motion("02_01")
     with pytest.raises(ConfigError):
-        SecondPerson(walker, behind_m=-1.0)
+        SecondPerson(walker, behind_m=-25.0)   # in front is negative, but within 20 m
+    with pytest.raises(ConfigError):
+        SecondPerson(walker, delay_s=-1.0)
     with pytest.raises(ConfigError):
         SecondPerson("walk.bvh")
     with pytest.raises(ConfigError, match="past the end"):
