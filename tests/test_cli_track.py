@@ -14,7 +14,8 @@ from depth_mocap.core.motion.bvh import load_bvh
 POSES_KEYS = {"format", "fps", "time_s", "body", "joint_names", "joint_angles_rad", "joint_limits_rad", "root_pos_m",
               "root_quat_wxyz", "frame", "segment_names", "segment_lengths_m", "dims_source", "keypoint_names",
               "keypoints_m", "observed", "confidence", "pose_valid", "start_frame", "residual_m", "min_distance_m",
-              "limit_margin_rad", "solver_steps", "rate_hz", "method", "T_world_cam", "T_world_cam_source"}
+              "limit_margin_rad", "solver_steps", "rate_hz", "method", "T_world_cam", "T_world_cam_source",
+              "undistortion_json"}
 
 BIN = Path(sys.executable).parent / "depth-mocap"
 
