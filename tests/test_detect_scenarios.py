@@ -159,6 +159,8 @@ def test_scenario_is_deterministic_and_shows_its_situation(name):
         assert np.ptp(L) < 1e-6
     if name == "starts_mid_motion":
         assert a.n_tpose_frames == 0 and S._tpose_distance_m(motion) > 0.4
+    elif name.startswith("close_range_"):  # no T-pose at arm's length (tests/test_close_range.py)
+        assert a.n_tpose_frames == 0
     else:
         assert a.n_tpose_frames == 30
 

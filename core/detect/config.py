@@ -125,7 +125,7 @@ class DetectConfig:
 
     body: str = "full"
     subject: str = "auto"
-    min_depth_m: float = 0.3
+    min_depth_m: float = 0.2  # below every supported sensor's minimum (Azure Kinect WFOV: 0.25 m)
     max_depth_m: float = 7.0
     grid_m: float = 0.02
     normal_baseline_m: float = 0.05

@@ -65,7 +65,8 @@ from ..motion import STANDARD_INDEX, MotionClip, forward_kinematics, heading_yaw
     standard_positions
 from ..motion.rotations import matrix_to_quat_wxyz, quat_wxyz_continuous, quat_wxyz_slerp, quat_wxyz_to_matrix
 from ..progress import drain
-from .body import BodyShape
+from ..frames import look_at_T_world_cam
+from .body import BodyShape, estimate_source_height_m
 from .scene import SceneConfig, SecondPerson
 from .simulate import SimulationConfig, SimulationFrame, SimulationResult, place_people, simulate_to_clip
 
@@ -76,7 +77,8 @@ __all__ = [
     "hands_over_head_touching", "second_person_behind", "two_people_crossing", "three_people_crossing",
     "person_stops_in_front",
     "cluttered_room_with_floor", "starts_mid_motion",
-    "deep_forward_bend", "trunk_lean_deg", "single_frames", "subject_near_border",
+    "deep_forward_bend", "trunk_lean_deg", "single_frames", "subject_near_border", "close_range_kinect_v1",
+    "close_range_azure_wfov",
 ]
 
 #: environment variable naming the folder of the CMU takes (default: ``../shared/data/mocap/cmu``
@@ -718,6 +720,99 @@ def subject_near_border(cmu_dir: str | os.PathLike | None = None, side: str = "r
                     (0, m.n_frames), ())
 
 
+#: the close-range scenarios' approach: seconds at the far distance, of the approach, at the near one
+_CLOSE_TIMING_S = (0.5, 2.0, 0.5)
+
+
+def _close_range(name: str, doc: str, cmu, camera: str, near_m: float, far_m: float, lens: str | None,
+                 pitch_deg: float, config: dict) -> Scenario:
+    """The close-range scenarios (:func:`close_range_kinect_v1`, :func:`close_range_azure_wfov`)."""
+    if not (0.1 <= near_m <= far_m <= 3.0):
+        raise ConfigError(f"close range needs 0.1 <= near_m <= far_m <= 3 m, got near_m={near_m!r}, far_m={far_m!r}")
+    if "T_world_cam" in config or "distance_m" in config:
+        raise ConfigError(f"{name} places its own camera (near_m / far_m); do not pass T_world_cam or distance_m")
+    hold0, ramp, hold1 = _CLOSE_TIMING_S
+    base = _calm_base(cmu, sum(_CLOSE_TIMING_S))
+    # the right hand hangs beside the hip, as the left one does (the take brings it to the face:
+    # nearer the camera than the chest, below the sensor's minimum when the chest is at it)
+    Q = base.standard_positions_m
+    left, fwd, up = body_axes(Q)
+    base = edit_limb(base, "right_arm", Q[:, _J["right_shoulder"]] - 0.5 * up + 0.06 * fwd - 0.05 * left,
+                     np.broadcast_to(-fwd - 0.3 * left, (base.n_frames, 3)), np.ones(base.n_frames))
+    config.setdefault("subject", BodyShape.from_height(_CROSS_SUBJECT_H))
+    config.setdefault("tpose_hold_s", 0.0)
+    config.setdefault("camera", camera)
+    if lens is not None:
+        config.setdefault("lens", lens)
+    cfg = _config(**config)
+    shape = cfg.subject
+    _, P, _ = place_people(base, cfg)  # retargeted joints (world); the camera of that call is not used
+    yaw = float(heading_yaw_rad(P[0]))
+    out = np.array([math.cos(yaw), math.sin(yaw), 0.0])  # from the subject towards the camera
+    chest0 = P[0, _J["chest"]]
+    # the body's front along the view: the nearer of the head and chest surfaces (joint centre plus
+    # the part's half depth; the hands hang below the image); g(t): how far it lies in front of
+    # frame 0's chest joint
+    parts = (("head", shape.head_half_depth_m), ("chest", shape.chest_half_depth_m))
+    g = np.max(np.stack([(P[:, _J[j]] - chest0) @ out + r for j, r in parts]), axis=0)
+    t = np.arange(base.n_frames) / base.fps
+    first, last = t < hold0, t >= hold0 + ramp
+    reach = far_m + float(g[first].max(initial=g[0]))  # camera to frame 0's chest joint, along the view
+    # the subject steps towards the camera (the take translated along the view) so that its front
+    # is far_m away at the nearest in the first hold and near_m in the last
+    amount = reach - near_m - float(g[last].max(initial=g[-1]))
+    step = amount * _ramp(base.n_frames, base.fps, hold0, 0.0, ramp)
+    step = np.where(last, amount, step)
+    ratio = shape.height_m / estimate_source_height_m(np.asarray(base.standard_positions_m))
+    shift = (step / ratio)[:, None] * out  # the simulator scales the take's translation by ``ratio``
+    m = dataclasses.replace(
+        base, name=name, root_position_m=base.root_position_m + shift,
+        positions_m=base.positions_m + shift[:, None], standard_positions_m=base.standard_positions_m + shift[:, None])
+    eye = chest0 + out * reach
+    eye[2] = P[0, _J["neck"]][2] + 0.05  # between the shoulders and the head's centre
+    p = math.radians(pitch_deg)
+    T = look_at_T_world_cam(eye, eye + np.r_[-out[:2] * math.cos(p), -math.sin(p)])
+    cfg = cfg.replace(T_world_cam=T)
+    return Scenario(name, doc.strip().splitlines()[0], cfg, m,
+                    f"{_CALM[0]}.amc frames {_CALM[1]}-{_CALM[1] + int(round(sum(_CLOSE_TIMING_S) * 120))}, "
+                    f"translated: the body's front {far_m:g} -> {near_m:g} m from the camera",
+                    (0, m.n_frames), ("head", "left_shoulder", "right_shoulder"), True)
+
+
+def close_range_kinect_v1(cmu_dir: str | os.PathLike | None = None, near_m: float = 0.5, far_m: float = 0.8,
+                          **config) -> Scenario:
+    """A person steps up to a Kinect v1, from 0.8 m to its 0.5 m minimum: head and shoulders only.
+
+    02_10 frames 2190-2550 (the calm window) with the right arm hanging beside the hip like the
+    left one (edited: the take brings the right hand to the face), a 1.75 m body, no T-pose. The take is translated along the view so the body's front (the nearest
+    of the head, chest and arm surfaces: the hand when it is at the face) is ``far_m`` from the
+    camera at its nearest in the first 0.5 s, comes to ``near_m`` over 2 s (smooth step) and is
+    ``near_m`` at its nearest in the last 0.5 s. The camera (Kinect v1 at half size, 320x240, 57 x 43
+    degrees) looks horizontally from 5 cm above the neck: at 0.5 m it sees
+    about 0.55 x 0.4 m at the chest, the head cut by the top edge, the shoulders and upper arms by
+    the sides and the trunk by the bottom edge; surfaces nearer than 0.5 m would read 0, as the
+    sensor returns nothing there. ``focus``: the key-points always in view.
+    """
+    return _close_range("close_range_kinect_v1", close_range_kinect_v1.__doc__, cmu_dir, "kinect_v1",
+                        near_m, far_m, None, 0.0, config)
+
+
+def close_range_azure_wfov(cmu_dir: str | os.PathLike | None = None, near_m: float = 0.25, far_m: float = 0.5,
+                           **config) -> Scenario:
+    """A person steps up to an Azure Kinect (WFOV), from 0.5 m to its 0.25 m minimum, through its lens.
+
+    As :func:`close_range_kinect_v1` (02_10's calm window, 1.75 m body, the body's front ``far_m``
+    -> ``near_m``), seen by an Azure Kinect WFOV 2x2 binned at half size (256x256, fx 126 px)
+    rendered through the factory lens model (``lens="azure_kinect"``: the tracker undistorts it,
+    and the undistorted image has an invalid band outside the sensor's round field). At 0.25 m
+    the wide lens sees the head and the trunk down to about the waist; the shoulders and arms run
+    out of the round field; only the bottom of the field cuts the body. The sensor reads nothing
+    nearer than 0.25 m.
+    """
+    return _close_range("close_range_azure_wfov", close_range_azure_wfov.__doc__, cmu_dir, "azure_wfov",
+                        near_m, far_m, "azure_kinect", 0.0, config)
+
+
 def single_frames(cmu_dir: str | os.PathLike | None = None, **config) -> tuple[Scenario, ...]:
     """One-frame clips of varied poses (:data:`SINGLE_FRAME_POSES`), without T-pose."""
     config.setdefault("tpose_hold_s", 0.0)
@@ -734,7 +829,8 @@ _BUILDERS = {f.__name__: f for f in (crossing_legs, arms_crossing_in_front, arm_
                                      hands_over_head_touching, second_person_behind, two_people_crossing,
                                      three_people_crossing, person_stops_in_front,
                                      cluttered_room_with_floor, starts_mid_motion,
-                                     deep_forward_bend, subject_near_border, single_frames)}
+                                     deep_forward_bend, subject_near_border, close_range_kinect_v1,
+                                     close_range_azure_wfov, single_frames)}
 #: every scenario builder's name
 SCENARIO_NAMES: tuple[str, ...] = tuple(_BUILDERS)
 

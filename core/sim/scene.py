@@ -179,14 +179,17 @@ def build_scene(config: SceneConfig, working_centre_xy_m, working_radius_m: floa
 
     working_centre_xy_m (2,), working_radius_m: the subject's working area (world metres);
     camera_xy_m (2,): the camera's ground position (orients the walls and the clutter).
-    Raises :class:`ConfigError` when an explicit clutter object intrudes into the working area.
+    Raises :class:`ConfigError` when an explicit clutter object intrudes into the working area, or
+    when the camera stands inside it while there are walls or clutter.
     """
     c = np.asarray(working_centre_xy_m, dtype=np.float64)
     cam = np.asarray(camera_xy_m, dtype=np.float64)
     R = float(working_radius_m)
     to_cam = cam - c
     dist_cam = float(np.linalg.norm(to_cam))
-    if dist_cam < R + 0.1:
+    # walls and clutter are laid out around the working area, seen from outside it; a floor alone
+    # needs no such room (a camera at arm's length, close-range scenarios)
+    if dist_cam < R + 0.1 and (config.walls or config.clutter or config.clutter_objects):
         raise ConfigError(
             f"the camera stands {dist_cam:.2f} m from the subject, inside its {R:.2f} m working area; move it farther"
         )
