@@ -79,10 +79,11 @@ def head_top_height(grid, off: np.ndarray, tp, floor, mask: np.ndarray) -> float
 
 
 def measure_frame(tpose: bool, tp, model, fits: dict, floor, seg, mask: np.ndarray, px_per_m: float,
-                  ray_fn, body: BodyCalibration, grid=None, off=None) -> dict:
+                  ray_fn, body: BodyCalibration, grid=None, off=None, cut_below: bool = False) -> dict:
     """Measurements (metres) of one separable frame; keys are :class:`BodyCalibration` fields or
     ``"arm_m"``. ``ray_fn(uv_crop)`` gives the viewing ray (z = 1) of crop pixels; ``model`` the
-    trunk depth model; ``fits`` the limb fits (None for unseen limbs)."""
+    trunk depth model; ``fits`` the limb fits (None for unseen limbs). ``cut_below``: the
+    silhouette reaches the image's bottom edge (its lowest pixel is the border, not a sole)."""
     s = px_per_m
     m: dict = {}
     ax, sd = tp.axis, tp.side
@@ -112,7 +113,8 @@ def measure_frame(tpose: bool, tp, model, fits: dict, floor, seg, mask: np.ndarr
                 H = H2
     # the soles: on the floor (the floor band removed them) or above it (a jump, a raised foot)
     sole = 0.0
-    if floor is not None and math.isfinite(seg.bottom_above_floor_m) and seg.bottom_above_floor_m > 0.12:
+    if floor is not None and math.isfinite(seg.bottom_above_floor_m) and seg.bottom_above_floor_m > 0.12 \
+            and not cut_below:
         sole = seg.bottom_above_floor_m - 0.01
     H -= sole
     if math.isfinite(H) and 1.0 < H < 2.4 and abs(((tp.params[2] + math.pi) % (2 * math.pi)) - math.pi) < 1.0:

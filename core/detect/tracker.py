@@ -349,6 +349,11 @@ class KeypointDetector:
         return ((u0 <= 0 and x0 > 0) or (v0 <= 0 and y0 > 0) or (u1 >= w and x0 + w * k < W)
                 or (v1 >= h and y0 + h * k < H))
 
+    def _cut_below(self, seg: Segmentation, grid: WorkGrid) -> bool:
+        """The subject's silhouette reaches the image's bottom edge (the body goes on below it)."""
+        return seg.bbox[3] >= grid.shape[0] and grid.origin[1] + grid.shape[0] * grid.k >= \
+            self.intrinsics.height - grid.k
+
     def _roi_from(self, seg: Segmentation, grid: WorkGrid) -> tuple[int, int, int, int]:
         """Full-resolution box around the subject with 0.4 m of margin (at its depth)."""
         u0, v0, u1, v1 = seg.bbox
@@ -700,7 +705,10 @@ class KeypointDetector:
         tilt = abs(((tp.params[2] - up_angle) + math.pi) % (2 * math.pi) - math.pi)
         if tilt > 0.2 or self._fore < 0.93:
             return False
-        sole = seg.bottom_above_floor_m - 0.01 if seg.bottom_above_floor_m > 0.12 else 0.0
+        # a body cut off by the image's bottom edge stands on the floor below it: its lowest pixel
+        # is the border, not a sole in the air
+        lifted = seg.bottom_above_floor_m > 0.12 and not self._cut_below(seg, grid)
+        sole = seg.bottom_above_floor_m - 0.01 if lifted else 0.0
         top = head_top_height(grid, off, tp, seg.floor, mask)
         h = (top if math.isfinite(top) else seg.top_above_floor_m + 0.01) - sole
         if not 1.0 < h < 2.4:
@@ -961,7 +969,7 @@ class KeypointDetector:
         else:
             c.n_open += 1
         m = measure_frame(ana.tpose, tp, model, fits, seg.floor, seg, mask, s, lambda uv: grid.ray(uv + off), body,
-                          grid, off)
+                          grid, off, cut_below=self._cut_below(seg, grid))
         c.frames.append(m)
         if c.n_tpose == 0 and c.n_open < 3:
             return

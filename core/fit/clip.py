@@ -66,6 +66,19 @@ class DenseResult:
         return s
 
 
+def _carry_pose(old, new, pose: HumanPose, clik_config) -> HumanPose:
+    """``pose`` of model ``old`` as a pose of model ``new``: C-CLIK from the same joint angles
+    towards the key-points ``old`` had (every key-point the model has, equal weights)."""
+    from ..human.clik import ClikSolver
+    from ..human.kinematics import forward_kinematics
+
+    targets = forward_kinematics(old, pose).keypoints_m
+    solver = ClikSolver(new, clik_config)
+    solver.reset(pose)
+    solver.solve(targets, new.keypoint_active.astype(np.float64), iterations=40, tol_m=1e-4)
+    return solver.pose
+
+
 def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None, debug_dir=None):
     """Track ``clip`` (a :class:`~depth_mocap.core.clip.DepthClip`) with LP-ICP, plain ICP or the
     fusion. A generator: yields :class:`Progress` ("track", frames done, total), returns a
@@ -83,7 +96,7 @@ def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None
         out_dir.mkdir(parents=True, exist_ok=True)
     n = len(clip)
     ts = np.asarray(clip.timestamps_s, dtype=np.float64)
-    frames, poses, fits, labs, hyps, srcs = [], [], [], [], [], []
+    frames, poses, fits, labs, hyps, srcs, models = [], [], [], [], [], [], []
     timing: dict[str, float] = {}
     t_start = time.perf_counter()
     for i in range(n):
@@ -91,6 +104,7 @@ def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None
         f = tr.process(clip.depth_m(i), t, i)
         frames.append(f.detection)
         poses.append(f.pose)
+        models.append(tr.model)
         fits.append(f.fit)
         labs.append(f.labeling)
         hyps.append(len(f.hypotheses))
@@ -114,6 +128,11 @@ def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None
                               diagnostics={"calibration": None if cal is None else cal.as_dict(),
                                            "floor": tr.detector.floor_dict()})
     model = tr.model
+    # the model is rebuilt once the subject is seen in full (or measured): the poses solved before
+    # with the first model are carried onto the final one (the same key-points, as near as its
+    # proportions allow), so the whole track is one body
+    poses = [p if p is None or models[i] is model else _carry_pose(models[i], model, p, tr.clik_config)
+             for i, p in enumerate(poses)]
     first = int(np.flatnonzero(valid)[0])
     # frames without a pose hold the nearest earlier pose (the first valid one before it)
     filled: list[HumanPose] = []

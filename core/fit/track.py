@@ -38,6 +38,9 @@ _ANCHORS = np.zeros(14, dtype=bool)
 _ANCHORS[[K[n] for n in ANCHOR_NAMES]] = True
 #: key-points a frame must show (one of them on the trunk) for the first pose to stand on
 MIN_SEEN = 3
+#: a trunk or head length measured on one frame's key-points is used only within this fraction of
+#: its proportion of the stature
+TRUNK_SLACK = 0.3
 
 
 @dataclass(frozen=True)
@@ -256,8 +259,20 @@ class DenseTracker:
             kd = None
         cal = self.detector.calibration
         if cal is None:
-            return kd if kd is not None else BodyDimensions.from_height(self.detector.config.default_height_m)
+            # no measured body yet: the key-points' lengths where they make a body of the stature
+            # the detector assumes (its guess from the silhouette, else the default), else proportions
+            prop = BodyDimensions.from_height(self.detector._body().height_m)
+            if kd is not None and all((1 - TRUNK_SLACK) * getattr(prop, k) <= getattr(kd, k) <= (1 + TRUNK_SLACK)
+                                      * getattr(prop, k) for k in ("torso_m", "head_m", "shoulder_width_m")):
+                return kd
+            return prop
         trunk = {} if kd is None else {"torso_m": kd.torso_m, "hip_drop_m": kd.hip_drop_m, "head_m": kd.head_m}
+        # one frame's trunk key-points can be far off (a waist guessed low, hips at a cut-off border):
+        # trunk lengths more than TRUNK_SLACK from the stature's proportions are not a body
+        prop = BodyDimensions.from_height(cal.height_m)
+        if any(not (1 - TRUNK_SLACK) * getattr(prop, k) <= v <= (1 + TRUNK_SLACK) * getattr(prop, k)
+               for k, v in trunk.items() if k != "hip_drop_m"):
+            trunk = {}
         for extra in (trunk, {}):
             try:
                 return BodyDimensions.from_lengths(
