@@ -71,11 +71,13 @@ BOUNDS: dict[str, float] = {
                                                   # 53.7 % since the hands below the crotch (14 Dec)
     "hands_over_head_touching.median": TARGET_MEDIAN_M,  # measured 3.63 cm
     "hands_over_head_touching.rate": 0.87,        # measured 90.6 %
-    "hands_over_head_touching.focus": 0.08,       # measured 14.8 % of elbows / wrists over the head;
+    "hands_over_head_touching.focus": 0.80,       # measured 14.8 % of elbows / wrists over the head;
                                                   # 11.5 % (7 of 61, those found 15 cm off in the
                                                   # median, 10 cm before) since the template's
                                                   # constant-velocity prediction (14 Dec), which
-                                                  # fixed the jumps of the Kinect v2 clip
+                                                  # fixed the jumps of the Kinect v2 clip; 95.1 %
+                                                  # (2.5 cm) since the looped arms (core.detect.loops;
+                                                  # seeds 0-4: test_looped_arms_over_seeds)
     "second_person_behind.median": TARGET_MEDIAN_M,  # measured 3.22 cm
     "second_person_behind.rate": 0.91,            # measured 94.0 %
     "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.50 cm
@@ -565,3 +567,49 @@ def test_frames_without_person_mid_clip_are_reported_and_tracking_resumes(tmp_pa
     assert found[resumed:].all()
     _check("gap.after.median", after.median_m)
     _check("gap.after.rate", after.detection_rate)
+
+
+# ============================================================================================
+# looped arms (core.detect.loops, issue 19 item 5) over the detector's template seeds
+# ============================================================================================
+#: seeds of the detector's template sampling the looped-arm scenarios are measured over
+LOOP_SEEDS = (0, 1, 2, 3, 4)
+
+
+@needs_detector
+@needs_cmu
+def test_looped_arms_over_seeds():
+    """Hands touching over the head and hands on the hips close loops (thesis Sec. 3.2.7, Fig. 3.6):
+    the looped arms' elbows and wrists are found while the loop lasts (the event frames), over the
+    template seeds 0-4. Before the loops (11.5 % found on hands over the head with seed 0, 8-82 %
+    over the seeds, 15 cm off in the median for seed 0) the head template caught on the forearms
+    over the head. Bounds: hands on the hips, every seed finds most (90 %) of them within a few
+    cm (median 4 cm); hands over the head, four seeds of five do (80 % found, median 4.5 cm) and
+    the five pooled find 70 %: one seed (4) still keeps its head template on the hands (the refit
+    without the arms is refused there; docs/loops.md)."""
+    from depth_mocap.core.evaluate_people import render_people_scenario, run_people_scenario
+
+    lines = [f"{'scenario':26s} {'seed':>4s} {'event':>7s} {'found %':>8s} {'median cm':>9s} "
+             f"{'clip found %':>12s} {'clip median cm':>14s}"]
+    got = {}
+    for build in (S.hands_over_head_touching, S.hands_on_hips):
+        pc = render_people_scenario(build())
+        sc = pc.scenario
+        a, b = sc.clip_event_frames
+        for seed in LOOP_SEEDS:
+            r = run_people_scenario(pc, DetectConfig(body="full"), seed)
+            ev = r.event_errors
+            got.setdefault(sc.name, []).append((ev.detection_rate, ev.median_m, ev.overall.n_visible, r.errors))
+            lines.append(f"{sc.name:26s} {seed:4d} {a:3d}-{b:<3d} {100 * ev.detection_rate:8.1f} {100 * ev.median_m:9.1f} "
+                         f"{100 * r.errors.detection_rate:12.1f} {100 * r.errors.median_m:14.1f}")
+    _report("== looped arms: focus key-points (elbows, wrists) during the loop, template seeds 0-4 ==\n"
+            + "\n".join(lines))
+    hips = got["hands_on_hips"]
+    assert all(rate >= 0.90 and med <= 0.04 for rate, med, _, _ in hips), hips
+    head = got["hands_over_head_touching"]
+    good = [s for s, (rate, med, _, _) in zip(LOOP_SEEDS, head) if rate >= 0.80 and med <= 0.045]
+    assert len(good) >= 4, head
+    pooled = sum(rate * n for rate, _, n, _ in head) / sum(n for _, _, n, _ in head)
+    assert pooled >= 0.70, pooled
+    # the rest of the body is not paid for it: the whole clip's median stays under 4 cm
+    assert all(e.median_m < TARGET_MEDIAN_M for _, _, _, e in hips + head)

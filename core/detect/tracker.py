@@ -30,6 +30,7 @@ from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
 from .export import SOURCE_CONFIDENCE, KeypointHistory, border_cut, evidence_factor
 from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth
+from .loops import arm_regions, find_loops, head_on_loop, head_under_loop, template_mask, wrist_at_contact
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_distances, depth_histogram, depth_slices,
                     fit_limbs, front_depth_slope, label_limbs, trunk_depth_model)
 from .robust import median, percentile
@@ -407,10 +408,21 @@ class KeypointDetector:
         prev = self._template_to_crop(grid, off, time_s) if self._poor < TEMPLATE_RESTART_AFTER else None
         mask_t = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_CLOSE,
                                   cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))).view(bool)  # 0 / 1 bytes
+        # looped arms (Sec. 3.2.7, module loops): the holes of the silhouette and the arm strips
+        # around them
+        loops = find_loops(mask_t, s, body.upper_arm_r_m, up_angle)
         # the detection hypotheses every frame until tracking is steady, then every third frame
         steady = prev is not None and self._steady >= 5
         tp = fit_template(mask_t, body, s, up_angle, prev, self.calibration is not None, cfg.template_accept_logp,
                           self._rng, fore=self._fore, detect=not steady or index % 3 == 0)
+        if tp is not None and loops and head_on_loop(loops, tp.head_centre, up_angle):
+            # the head caught on the arms over it: fitted again without them (module loops)
+            refit = fit_template(template_mask(mask_t, loops), body, s, up_angle, prev, self.calibration is not None,
+                                 cfg.template_accept_logp, self._rng, fore=self._fore)
+            if refit is not None and head_under_loop(loops, refit.head_centre, refit.head_radius,
+                                                                        up_angle):
+                tp = refit
+                self._tpl_full = None  # the jump off the arms is no motion: no velocity from it
         poor_logp = TEMPLATE_POOR_FRACTION * cfg.template_accept_logp
         self._steady = self._steady + 1 if tp is not None and tp.logp > poor_logp else 0
         self._poor = 0 if self._steady else self._poor + 1
@@ -507,6 +519,13 @@ class KeypointDetector:
         vv, uu = _open_grid(mask.shape)  # (h, 1), (1, w): broadcast below
         under = -((uu - crotch[0]) * aw[0] + (vv - crotch[1]) * aw[1])  # grid px below the crotch line
         below = under > 0
+        # looped arms (R3 / R4, Sec. 3.2.7): labelled by the loop, not by the Bayesian network
+        # (not in a non-occluded frame: both arms end in free hands there, a hole is something else)
+        looped = arm_regions(loops, tp, (lsh, rsh), crotch, s, body.upper_arm_m, body.shoulder_width_m, mask.shape,
+                             torso_region) if loops and not ana.noc else None
+        loop_px = looped.union(mask.shape) if looped is not None and looped.any else None
+        if loop_px is not None:
+            cand = cand & ~loop_px
         groups = {"arms": cand & (~below | front)}
         if not cfg.upper_only:
             groups["legs"] = cand & below & ~front
@@ -537,6 +556,12 @@ class KeypointDetector:
         labels = label_limbs(cand, z, groups, preds, side_sign, s, cfg.label_gamma_per_m,
                              min_region_px=0.004 * s * s, max_dist_px=0.25 * s, points=P, seed_ok=mask,
                              front_slope={"left_arm": slope, "right_arm": -slope})
+        loop_limb = {}
+        if loop_px is not None:
+            for side_img, reg in looped.regions.items():
+                limb = "left_arm" if side_img * f > 0 else "right_arm"  # as side_sign: f * lat is the left's
+                labels[limb] = labels[limb] | reg
+                loop_limb[limb] = looped.kinds[side_img]
         # -- per-limb fit (Eq. 3.24-3.25) and occlusion states (Eq. 3.22-3.23)
         fits = {}
         limb_info = {}
@@ -544,6 +569,8 @@ class KeypointDetector:
         radii = {k: (body.upper_arm_r_m, body.forearm_r_m) if k in _ARMS else (body.thigh_r_m, body.shin_r_m)
                  for k in preds}
         barrier = trunk_dil & ~front & ~strips  # a medial line ending in a strip is not cut off
+        if loop_px is not None:
+            barrier = barrier | looped.contact  # where two looped arms meet: a contact, not the finger tips
         raw_fits = fit_limbs({k: labels[k] for k in preds}, P, roots, lens, radii, px_m, cfg.depth_jump_m,
                              {k: body.hand_m for k in preds if k in _ARMS}, barrier=barrier,
                              bridge=tp.logp > poor_logp)  # a poor template's trunk is no barrier to trust
@@ -551,6 +578,8 @@ class KeypointDetector:
             lm = labels[limb]
             root_uv, root_cam = roots[limb]
             fit = raw_fits.get(limb)
+            if limb in loop_limb:  # the loop's end is the hand (Fig. 3.6)
+                wrist_at_contact(fit, looped.contact if loop_limb[limb] == "two_arms" else None, body.forearm_m)
             pred = preds[limb]
             area = max(pred.area_px if pred is not None else 0.0, 1.0)
             n_lm = int(np.count_nonzero(lm))
@@ -561,9 +590,13 @@ class KeypointDetector:
             limb_info[limb] = {"pixels": n_lm, "area_share": round(frac, 3), "visible": bool(vis),
                                "from_slice": round(from_front, 3), "tracked": bool(pred is not None and pred.tracked),
                                "fit": [] if fit is None else list(fit.notes)}
+            if limb in loop_limb:
+                limb_info[limb]["loop"] = loop_limb[limb]
             st = self._limbs[limb]
             if vis:
                 src = trunk_src if ana.noc else ("slice" if from_front > 0.5 else "fit")
+                if limb in loop_limb and not ana.noc:
+                    src = "skeleton"  # Sec. 3.2.7: a looped arm's label is certain (R3 / R4)
                 _, jm, je = LIMB_KEYPOINTS[limb]
                 for jj, row in ((jm, 1), (je, 2)):
                     if fit.found[row] and fit.reliable[row]:
@@ -664,7 +697,8 @@ class KeypointDetector:
                 "template_poor": bool(tp.logp <= poor_logp),
                 "grid_factor": int(grid.k),
                 "slice_depth_m": None if not math.isfinite(slice_m) else round(slice_m, 3),
-                "limbs": limb_info, "trunk_yaw_deg": round(math.degrees(math.acos(min(1.0, yaw_cos))), 1),
+                "limbs": limb_info, "loops": None if looped is None else looped.summary(),
+                "trunk_yaw_deg": round(math.degrees(math.acos(min(1.0, yaw_cos))), 1),
                 "skeleton": ana.reason or ("tpose" if ana.tpose else "noc" if ana.noc else "")}
         return FrameKeypoints(index, time_s, out, vis, conf, tuple(sources), True, diag)
 

@@ -16,6 +16,7 @@ frame: the subject's left / forward / up axes at the heading of the motion's fir
 - :func:`wrist_behind_torso`: a wrist at least 6 cm behind the chest centre and within 15 cm
   of the midline sideways (behind the back, hidden by the torso);
 - :func:`hands_over_head_together`: both wrists above the top of the head and under 12 cm apart;
+- :func:`akimbo`: both hands on the hips, elbows out;
 - :func:`trunk_lean_deg`: the angle of the pelvis-to-neck line from upright.
 
 What the eleven CMU takes in ``../shared/data/mocap/cmu`` contain (measured with these tests over
@@ -74,7 +75,8 @@ __all__ = [
     "Scenario", "SCENARIO_NAMES", "CMU_DIR_ENV", "cmu_dir", "cmu_motion", "cmu_window", "build_scenario",
     "write_scenario", "SINGLE_FRAME_POSES", "edit_limb", "body_axes", "feet_crossed", "wrists_crossed_in_front", "wrist_behind_torso",
     "hands_over_head_together", "crossing_legs", "arms_crossing_in_front", "arm_behind_back_reappears",
-    "hands_over_head_touching", "second_person_behind", "two_people_crossing", "three_people_crossing",
+    "hands_over_head_touching", "akimbo", "hands_on_hips",
+    "second_person_behind", "two_people_crossing", "three_people_crossing",
     "person_stops_in_front",
     "cluttered_room_with_floor", "starts_mid_motion",
     "deep_forward_bend", "trunk_lean_deg", "single_frames", "subject_near_border", "close_range_kinect_v1",
@@ -173,6 +175,21 @@ def hands_over_head_together(standard_positions_m: np.ndarray, max_gap_m: float 
     top = P[:, _J["head_top"], 2]
     gap = np.linalg.norm(P[:, _J["left_wrist"]] - P[:, _J["right_wrist"]], axis=1)
     return (P[:, _J["left_wrist"], 2] > top) & (P[:, _J["right_wrist"], 2] > top) & (gap < max_gap_m)
+
+
+def akimbo(standard_positions_m: np.ndarray, yaw_rad: float | None = None) -> np.ndarray:
+    """(N,) bool: hands on the hips: each wrist within 10 cm of the pelvis height, 10-25 cm to its own side of
+    the pelvis, its elbow at least 8 cm farther out (in the camera's body frame)."""
+    P = np.asarray(standard_positions_m, dtype=np.float64)
+    ax = body_axes(P, yaw_rad)
+    pel = _local(P, "pelvis", ax)
+    ok = np.ones(len(P), bool)
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        w = _local(P, f"{side}_wrist", ax) - pel
+        e = _local(P, f"{side}_elbow", ax) - pel
+        ok &= (np.abs(w[:, 2]) < 0.10) & (sign * w[:, 0] > 0.10) & (sign * w[:, 0] < 0.25) \
+            & (sign * e[:, 0] > sign * w[:, 0] + 0.08)
+    return ok
 
 
 def trunk_lean_deg(standard_positions_m: np.ndarray) -> np.ndarray:
@@ -457,6 +474,29 @@ def hands_over_head_touching(cmu_dir: str | os.PathLike | None = None, **config)
     return Scenario("hands_over_head_touching", hands_over_head_touching.__doc__.strip().splitlines()[0],
                     _config(**config), dataclasses.replace(m, name="hands_over_head_touching"),
                     f"02_07.amc frames {a}-{b}", ev, ("left_elbow", "right_elbow", "left_wrist", "right_wrist"), True)
+
+
+def hands_on_hips(cmu_dir: str | os.PathLike | None = None, **config) -> Scenario:
+    """Both hands on the hips, elbows out (akimbo: each arm closes a loop with the trunk), 1.5 s.
+
+    Synthesised on 02_10 frames 2190-2550: each wrist aimed at the side of the pelvis, 16 cm out,
+    5 cm above and 2 cm in front of its centre, the elbow bending out sideways and a little back;
+    0.5 s in, 1.5 s held, 0.5 s out.
+    """
+    base = _calm_base(cmu_dir)
+    P = base.standard_positions_m
+    left, fwd, up = body_axes(P)
+    n, fps = base.n_frames, base.fps
+    pel = P[:, _J["pelvis"]]
+    w = _ramp(n, fps, 0.2, 1.5, 0.5)
+    m = base
+    for limb, sign in (("left_arm", 1.0), ("right_arm", -1.0)):
+        m = edit_limb(m, limb, pel + sign * 0.16 * left + 0.05 * up + 0.02 * fwd,
+                      np.broadcast_to(sign * left - 0.3 * fwd, (n, 3)), w)
+    ev = _span(akimbo(m.standard_positions_m), "hands on the hips")
+    return Scenario("hands_on_hips", hands_on_hips.__doc__.strip().splitlines()[0], _config(**config),
+                    dataclasses.replace(m, name="hands_on_hips"), f"02_10.amc frames {_CALM[1]}-{_CALM[2]}", ev,
+                    ("left_elbow", "right_elbow", "left_wrist", "right_wrist"), True)
 
 
 def second_person_behind(cmu_dir: str | os.PathLike | None = None, behind_m: float = 1.3, side_m: float = 0.5,
@@ -826,7 +866,8 @@ def single_frames(cmu_dir: str | os.PathLike | None = None, **config) -> tuple[S
 
 
 _BUILDERS = {f.__name__: f for f in (crossing_legs, arms_crossing_in_front, arm_behind_back_reappears,
-                                     hands_over_head_touching, second_person_behind, two_people_crossing,
+                                     hands_over_head_touching, hands_on_hips,
+                                     second_person_behind, two_people_crossing,
                                      three_people_crossing, person_stops_in_front,
                                      cluttered_room_with_floor, starts_mid_motion,
                                      deep_forward_bend, subject_near_border, close_range_kinect_v1,

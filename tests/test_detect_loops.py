@@ -1,0 +1,218 @@
+"""Looped arms (core.detect.loops; thesis Sec. 3.2.7, Fig. 3.6, regions R3 / R4) on synthetic masks.
+
+The figures are drawn on a 2 cm grid (50 px/m, the detector's default ``grid_m``) with the
+default body's proportions (1.75 m: upper arm radius 4.7 cm, a 5 px wide arm): hands touching over
+the head, a hand on the hip (akimbo), legs touching at the knees (a hole that is no arm), a hole
+in the chest from the sensor (ringed by the trunk: no strip), and no hole at all. The detector on
+the simulated scenarios is in tests/test_detect_scenarios.py (``test_looped_arms_over_seeds``).
+"""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from depth_mocap.core.detect.body import BodyCalibration
+from depth_mocap.core.detect.limbs import LimbFit
+from depth_mocap.core.detect.loops import LoopArms, arm_regions, find_loops, template_mask, wrist_at_contact
+
+S = 50.0  # grid px per metre
+BODY = BodyCalibration.from_height(1.75)
+H, W = 140, 90
+SHOULDERS = (np.array([36.0, 33.0]), np.array([54.0, 33.0]))
+CROTCH = np.array([45.0, 80.0])
+#: an upright template: axis up (-v), side = image right, shoulder line at v = 30
+TEMPLATE = SimpleNamespace(axis=np.array([0.0, -1.0]), side=np.array([1.0, 0.0]), shoulder_mid=np.array([45.0, 30.0]),
+                           waist_axis=np.array([0.0, -1.0]), waist=np.array([45.0, 75.0]))
+
+
+def _line(img, pts, width=4):
+    cv2.polylines(img, [np.array(pts, np.int32).reshape(-1, 1, 2)], False, 1, thickness=width)
+
+
+def _body(arms="down", legs="apart", chest_hole=0):
+    """(mask, arm pixels) of a synthetic person facing the camera (crop px, v down)."""
+    img = np.zeros((H, W), np.uint8)
+    cv2.circle(img, (45, 21), 4, 1, -1)                      # head (r 8 cm)
+    cv2.rectangle(img, (42, 24), (48, 31), 1, -1)            # neck
+    cv2.rectangle(img, (36, 30), (54, 77), 1, -1)            # trunk (38 cm)
+    arm = np.zeros_like(img)
+    if arms == "over_head":   # both arms up, elbows out, hands touching over the head
+        _line(arm, [(36, 33), (26, 17), (43, 7)])
+        _line(arm, [(54, 33), (64, 17), (47, 7)])
+    elif arms == "akimbo":   # the subject's right hand on the hip (image left), the left arm hanging
+        _line(arm, [(35, 33), (22, 47), (35, 62)])
+        _line(arm, [(56, 33), (58, 50), (59, 68)])
+    else:
+        _line(arm, [(34, 33), (31, 50), (30, 68)])
+        _line(arm, [(56, 33), (58, 50), (59, 68)])
+    img |= arm
+    if legs == "apart":
+        cv2.rectangle(img, (37, 77), (43, 135), 1, -1)
+        cv2.rectangle(img, (47, 77), (53, 135), 1, -1)
+    else:  # thighs apart, knees touching, shins apart: a hole between the thighs
+        _line(img, [(39, 77), (43, 104), (39, 135)], width=6)
+        _line(img, [(51, 77), (47, 104), (51, 135)], width=6)
+    if chest_hole:  # missing depth on the chest, chest_hole px wide (and 8 px, 16 cm, tall)
+        img[45:53, 45 - chest_hole // 2:45 - chest_hole // 2 + chest_hole] = 0
+    return img.astype(bool), arm.astype(bool)
+
+
+#: the torso and waist templates' pixels
+TRUNK = np.zeros((H, W), bool)
+TRUNK[30:78, 36:55] = True
+
+
+def _regions(mask):
+    loops = find_loops(mask, S, BODY.upper_arm_r_m)
+    return loops, arm_regions(loops, TEMPLATE, SHOULDERS, CROTCH, S, BODY.upper_arm_m, BODY.shoulder_width_m,
+                              mask.shape, TRUNK)
+
+
+def test_no_hole_no_loop():
+    mask, _ = _body()
+    assert find_loops(mask, S, BODY.upper_arm_r_m) == ()
+    assert template_mask(mask, ()) is mask
+
+
+def test_hands_touching_over_the_head_are_two_looped_arms():
+    mask, arm = _body("over_head")
+    loops, arms = _regions(mask)
+    assert len(loops) == 1 and loops[0].upper
+    assert set(arms.regions) == {-1, 1} and set(arms.kinds.values()) == {"two_arms"}
+    left, right = arms.regions[-1], arms.regions[1]   # image left / right of the trunk axis
+    assert not (left & right).any()
+    # each region is the arm on its side: most of its drawn pixels above the shoulders, no head
+    # pixel, nothing of the trunk
+    vv, uu = np.mgrid[0:H, 0:W]
+    for reg, side in ((left, uu < 45), (right, uu > 45)):
+        mine = arm & side & (vv < 28)
+        assert np.count_nonzero(reg & mine) >= 0.7 * np.count_nonzero(mine)
+        assert np.count_nonzero(reg & ~arm) <= 0.1 * np.count_nonzero(reg)
+    head = np.zeros((H, W), np.uint8)
+    cv2.circle(head, (45, 21), 4, 1, -1)
+    assert not ((left | right) & head.astype(bool) & ~arm).any()
+    # the loop closes where the hands meet: over the head, on the midline
+    cv_, cu = np.nonzero(arms.contact)
+    assert cv_.size and np.all(np.abs(cu - 45) <= 3) and cv_.max() < 14
+    # the template does not see the arms above the head (its head buffer would count them)
+    tm = template_mask(mask, loops)
+    assert not (tm & arm & (vv < 26)).any()
+    assert (tm | ~(mask & head.astype(bool) & ~arm)).all()  # the head is kept
+    assert np.count_nonzero(mask & ~arm & ~tm) <= 0.05 * np.count_nonzero(arm)
+
+
+def test_akimbo_arm_is_one_looped_arm_on_its_side():
+    mask, arm = _body("akimbo")
+    loops, arms = _regions(mask)
+    assert len(loops) == 1
+    assert list(arms.regions) == [-1] and arms.kinds[-1] == "one_arm"
+    reg = arms.regions[-1]
+    vv, uu = np.mgrid[0:H, 0:W]
+    mine = arm & (uu < 36)  # the looped arm outside the trunk
+    assert np.count_nonzero(reg & mine) >= 0.7 * np.count_nonzero(mine)
+    assert not (reg & (uu > 45)).any()  # nothing of the hanging arm or the trunk's far side
+    assert not arms.contact.any()       # the arm closes on the body, not on the other arm
+    # the elbow (the arc's point farthest from the axis, Fig. 3.6's r) is on the strip
+    far = loops[0].arc_uv[np.argmin(loops[0].arc_uv[:, 0])]
+    assert abs(far[0] - 22) <= 3 and abs(far[1] - 47) <= 3
+
+
+def test_a_hole_between_the_legs_is_no_arm():
+    mask, _ = _body(legs="knees_touching")
+    loops, arms = _regions(mask)
+    assert len(loops) == 1 and not loops[0].upper
+    assert not arms.any and "below the crotch line" in arms.rejected[0]
+    assert template_mask(mask, loops) is mask
+    # with the arms over the head too, only the arm loop is taken
+    mask2, _ = _body("over_head", legs="knees_touching")
+    loops2, arms2 = _regions(mask2)
+    assert len(loops2) == 2 and set(arms2.regions) == {-1, 1} and len(arms2.rejected) == 1
+
+
+def test_a_hole_in_the_chest_is_no_loop():
+    mask, _ = _body(chest_hole=4)  # 8 cm wide: ringed by the trunk (15 cm either side), no thin strip
+    assert find_loops(mask, S, BODY.upper_arm_r_m) == ()
+    mask, _ = _body(chest_hole=11)  # 22 cm wide: two strips of trunk beside it, inside the torso
+    loops, arms = _regions(mask)
+    assert len(loops) == 1 and not arms.any and "inside the trunk" in arms.rejected[0]
+    assert template_mask(mask, loops) is mask  # not at the top of the silhouette
+
+
+def test_a_hole_far_from_the_shoulders_is_no_arm():
+    mask, _ = _body("over_head")
+    loops = find_loops(mask, S, BODY.upper_arm_r_m)
+    far = (np.array([45.0, 120.0]), np.array([46.0, 120.0]))
+    arms = arm_regions(loops, TEMPLATE, far, CROTCH + [0, 60], S, BODY.upper_arm_m, BODY.shoulder_width_m, mask.shape)
+    assert not arms.any and "from the shoulders" in arms.rejected[0]
+
+
+def test_small_holes_and_tiny_masks():
+    mask, _ = _body()
+    mask[50:52, 44:46] = False  # 2 x 2 px: a sensor hole the segmentation did not fill
+    assert find_loops(mask, S, BODY.upper_arm_r_m) == ()
+    assert find_loops(np.zeros((2, 2), bool), S, BODY.upper_arm_r_m) == ()
+    assert find_loops(np.zeros((20, 20), bool), S, BODY.upper_arm_r_m) == ()
+    assert LoopArms({}, np.zeros((3, 3), bool), {}).summary() == {"arms": {}, "rejected": []}
+
+
+def _fit(poly, uv, elbow, wrist_reliable=False):
+    joints = np.array([poly[0], elbow, poly[-1]], np.float64)
+    return LimbFit(joints, poly[-1].copy(), np.array([True, True, wrist_reliable]), poly, uv, 0.5, 100, 1.0,
+                   notes=[], reliable=np.array([True, True, wrist_reliable]))
+
+
+def test_wrist_at_contact():
+    l2 = BODY.forearm_m
+    poly = np.array([[0.0, 0.0, 2.0], [0.1, -0.15, 2.0], [0.2, -0.3, 2.0], [0.15, -0.3 - 0.9 * l2, 2.0],
+                     [0.1, -0.3 - 1.05 * l2, 2.0]])
+    uv = np.array([[10.0, 10], [15, 2], [20, -5], [17, -18], [15, -22]])
+    contact = np.zeros((40, 40), bool)
+    contact[0, 17] = True  # pixel (u 17, v 0) nearest to vertex 3... after the shift below
+    uv = uv + [0, 18]
+    f = _fit(poly, uv, poly[2])
+    assert wrist_at_contact(f, contact, l2)
+    np.testing.assert_allclose(f.joints[2], poly[3])
+    assert f.reliable[2] and "end at contact" in f.notes
+    # without a contact (an arm closing on the body): the line's last vertex
+    f = _fit(poly, uv, poly[2])
+    assert wrist_at_contact(f, None, l2) and np.allclose(f.joints[2], poly[4])
+    # a reliable wrist is kept; a wrist at an impossible distance from the elbow is not placed
+    f = _fit(poly, uv, poly[2], wrist_reliable=True)
+    assert not wrist_at_contact(f, None, l2) and np.allclose(f.joints[2], poly[4])
+    f = _fit(poly, uv, poly[4])
+    assert not wrist_at_contact(f, None, l2) and not f.reliable[2]
+    assert not wrist_at_contact(None, None, l2)
+
+
+@pytest.mark.parametrize("arms", ["over_head", "akimbo"])
+def test_loop_finder_is_deterministic_and_ignores_the_template_side(arms):
+    mask, _ = _body(arms)
+    a, b = find_loops(mask, S, BODY.upper_arm_r_m), find_loops(mask.copy(), S, BODY.upper_arm_r_m)
+    assert len(a) == len(b) == 1
+    np.testing.assert_array_equal(a[0].strip, b[0].strip)
+    # mirrored image: the mirrored strip
+    m = find_loops(mask[:, ::-1].copy(), S, BODY.upper_arm_r_m)
+    np.testing.assert_array_equal(m[0].strip, a[0].strip[:, ::-1])
+
+
+def test_head_caught_on_the_arms_is_refitted_only_into_the_arch():
+    from depth_mocap.core.detect.loops import head_on_loop, head_under_loop
+
+    mask, _ = _body("over_head")
+    loops = find_loops(mask, S, BODY.upper_arm_r_m)
+    r = 4.0
+    assert head_on_loop(loops, np.array([45.0, 6.0]))        # on the hands over the head
+    assert head_on_loop(loops, np.array([45.0, 2.0]))        # above the arch
+    assert not head_on_loop(loops, np.array([45.0, 21.0]))   # the head itself, inside the arch
+    assert not head_on_loop(loops, np.array([45.0, 50.0]))   # on the chest
+    assert not head_on_loop(loops, np.array([np.nan, 1.0]))
+    assert head_under_loop(loops, np.array([45.0, 21.0]), r)
+    assert not head_under_loop(loops, np.array([45.0, 45.0]), r)  # sunk onto the chest
+    assert not head_under_loop(loops, np.array([45.0, 5.0]), r)   # still over the hole's top
+    # one hand on the hip: nothing at the top of the silhouette to refit for
+    mask, _ = _body("akimbo")
+    loops = find_loops(mask, S, BODY.upper_arm_r_m)
+    assert not head_on_loop(loops, np.array([45.0, 21.0])) and not head_on_loop(loops, np.array([30.0, 40.0]))
