@@ -6,7 +6,7 @@ The cost every one-frame clip, the first frame of a take and a re-acquisition af
 for each of the 12 real frames in ``../shared/data/sensors/kinect_v1_people`` a new
 :class:`~depth_mocap.core.detect.KeypointDetector` processes the frame (full-body and upper-body
 mode), ``--repeat`` times (default 7); the fastest run of each frame is kept (the least disturbed
-by other jobs) and the median over the frames printed, with the slowest frame and each stage's
+by other jobs; its thread CPU time is printed too) and the median over the frames printed, with the slowest frame and each stage's
 median share (``diagnostics["timing_s"]``). One thread (numpy, OpenCV). A warm-up run on the
 first frame comes first, untimed: it pays the one-off imports and the compiled kernels' load,
 which a batch conversion pays once per process, not per clip.
@@ -40,14 +40,16 @@ def first_frame_ms(intr, depth, cfg: DetectConfig, repeat: int) -> tuple[float, 
     best, stages = float("inf"), {}
     for _ in range(repeat):
         det = KeypointDetector(intr, cfg)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         fk = det.process(depth, 0.0, 0)
         dt = 1e3 * (time.perf_counter() - t0)
         if dt < best:
             best = dt
+            cpu = 1e3 * (time.thread_time() - c0)
             stages = {k: 1e3 * float(v) for k, v in fk.diagnostics.get("timing_s", {}).items() if k in STAGES}
             found = int(fk.visible.sum())
             stages["found"] = found
+            stages["cpu"] = cpu
     return best, stages
 
 
@@ -72,7 +74,8 @@ def main(argv=None) -> int:
         rows = [(name, *first_frame_ms(intr, d, cfg, a.repeat)) for name, intr, d in frames]
         tot = [r[1] for r in rows]
         print(f"\n{body}-body: median {statistics.median(tot):.2f} ms, slowest {max(tot):.2f} ms "
-              f"({max(rows, key=lambda r: r[1])[0]}), fastest {min(tot):.2f} ms")
+              f"({max(rows, key=lambda r: r[1])[0]}), fastest {min(tot):.2f} ms; CPU time of the thread "
+              f"median {statistics.median(r[2]['cpu'] for r in rows):.2f} ms")
         print("  stage medians (ms): " + ", ".join(
             f"{s} {statistics.median(r[2].get(s, 0.0) for r in rows):.2f}" for s in STAGES))
         for name, ms, st in rows:

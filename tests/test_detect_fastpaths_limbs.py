@@ -574,7 +574,9 @@ def test_side_strips_on_the_trunk_box_equal_the_full_grid_form():
 
 
 def _trunk_depth_model_stack(z, region, origin, side, px_per_m):
-    """trunk_depth_model as it was: the design matrix by np.stack, the rms by np.mean."""
+    """trunk_depth_model as it was: the design matrix by np.stack, the rms by np.mean (the least
+    squares by the same solver: it is tested against lstsq on its own below)."""
+    from depth_mocap.core.detect.limbs import _least_squares
     from depth_mocap.core.detect.robust import median
 
     vs, us = np.nonzero(region & (z > 0))
@@ -590,7 +592,7 @@ def _trunk_depth_model_stack(z, region, origin, side, px_per_m):
     for _ in range(3):
         if np.count_nonzero(keep) < 8:
             break
-        coef, *_ = np.linalg.lstsq(A[keep], zz[keep], rcond=None)
+        coef = _least_squares(A[keep], zz[keep])
         coef[3] = min(max(coef[3], 0.0), 0.25 / max(px_per_m, 1e-6) ** 2 * 4)
         r = zz - A @ coef
         mad = 1.4826 * median(np.abs(r[keep])) + 0.01
@@ -598,6 +600,28 @@ def _trunk_depth_model_stack(z, region, origin, side, px_per_m):
     r = zz - A @ coef
     rms = float(np.sqrt(np.mean(r[keep] ** 2))) if np.any(keep) else float("nan")
     return coef, rms, int(np.count_nonzero(keep))
+
+
+def test_trunk_least_squares_equal_lstsq():
+    """The normal-equation solve of the trunk's depth surface against lstsq: the same coefficients to
+    1e-9 of their scale on trunk-like systems, lstsq itself where the pixels lie on a line."""
+    from depth_mocap.core.detect.limbs import _least_squares
+
+    rng = np.random.default_rng(23)
+    for trial in range(300):
+        n = int(rng.integers(8, 3000))
+        du, dv = rng.uniform(-60, 60, n), rng.uniform(-60, 60, n)
+        side = rng.normal(0, 1, 2)
+        side /= np.hypot(*side)
+        sl = du * side[0] + dv * side[1]
+        A = np.column_stack((np.ones(n), du, dv, sl * sl))
+        b = 2.0 + 0.003 * du - 0.002 * dv + 1e-4 * sl * sl + rng.normal(0, 0.01, n)
+        want = np.linalg.lstsq(A, b, rcond=None)[0]
+        got = _least_squares(A, b)
+        assert np.allclose(got, want, rtol=1e-9, atol=1e-12), (trial, got, want)
+    line = np.column_stack((np.ones(20), np.arange(20.0), 2 * np.arange(20.0), np.arange(20.0) ** 2))
+    b = rng.normal(size=20)
+    assert np.array_equal(_least_squares(line, b), np.linalg.lstsq(line, b, rcond=None)[0])
 
 
 def test_trunk_depth_model_equals_the_stack_and_mean_form():

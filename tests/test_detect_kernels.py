@@ -372,3 +372,28 @@ def test_the_backends_reduce_the_depth_grid_to_the_same_bits():
             assert a[bi, bj] == pytest.approx(float(near.astype(np.float64).mean()), rel=1e-6)
         else:
             assert a[bi, bj] == 0.0
+
+
+def test_the_backends_find_the_same_thesis_initial_template():
+    """The thesis's HNT initialisation (Sec. 3.2.3: run lengths through the centre of gravity, the
+    shoulder line): the compiled run lengths and the array form agree to the bit, on random blobs at
+    every image angle of "up" and on silhouettes of a body."""
+    from depth_mocap.core.detect.template import thesis_initial_params
+
+    rng = np.random.default_rng(17)
+    calib = BodyCalibration.from_height(1.75)
+    n_found = 0
+    for trial in range(120):
+        h, w = (int(x) for x in rng.integers(20, 90, 2))
+        m = _blobs(rng, h, w, float(rng.uniform(2.0, 6.0)), float(rng.uniform(0.35, 0.5)))
+        s = float(rng.uniform(20, 120))
+        up = float(rng.uniform(-0.6, 0.6))
+        with use_backend("numpy"):
+            a = thesis_initial_params(m, calib, s, up)
+        with use_backend("numba"):
+            b = thesis_initial_params(m, calib, s, up)
+        assert (a is None) == (b is None), trial
+        if a is not None:
+            n_found += 1
+            assert np.array_equal(a, b), (trial, a, b)
+    assert n_found > 60

@@ -75,6 +75,16 @@ class TrunkModel:
         return z
 
 
+def _least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """argmin |A x - b| of a tall (n, 4) system by its normal equations (a third of lstsq's time on
+    the trunk's few hundred pixels; the columns 1, du, dv, s^2 are well scaled for it), by lstsq
+    when they are singular or ill-conditioned (pixels on a line)."""
+    M = A.T @ A
+    if np.linalg.cond(M) < 1e12:
+        return np.linalg.solve(M, A.T @ b)
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
 def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, side: np.ndarray,
                       px_per_m: float) -> TrunkModel | None:
     """Fit :class:`TrunkModel` to the valid depths ``z`` (crop) inside ``region`` (bool)."""
@@ -95,7 +105,7 @@ def trunk_depth_model(z: np.ndarray, region: np.ndarray, origin: np.ndarray, sid
     for _ in range(3):
         if np.count_nonzero(keep) < 8:
             break
-        coef = np.linalg.lstsq(A[keep], zz[keep], rcond=None)[0]
+        coef = _least_squares(A[keep], zz[keep])
         # curvature of a human trunk: the sides recede, never bulge towards the camera
         coef[3] = min(max(coef[3], 0.0), 0.25 / max(px_per_m, 1e-6) ** 2 * 4)
         r = zz - A @ coef

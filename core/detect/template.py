@@ -648,11 +648,16 @@ def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up
     ang = up_angle + np.radians(np.arange(-60, 61, 10)) + np.pi / 2  # segment directions near horizontal
     d = np.stack((np.cos(ang), np.sin(ang)), axis=1)  # (A, 2)
 
+    kern = compiled(_run_len_loop)
+
     def run_len(origin: np.ndarray, dirs: np.ndarray, n_steps: int = K) -> np.ndarray:
         """Steps (< R) from each origin (..., 2) along its direction (..., 2) to the first background
         pixel (0 when there is none within R steps); tried on the first ``n_steps`` steps, and
         on all R for the rays still inside the foreground after them."""
         o, dd = origin.reshape(-1, 2), dirs.reshape(-1, 2)
+        if kern is not None:
+            return kern(mask, np.ascontiguousarray(o, dtype=np.float64), np.ascontiguousarray(dd, dtype=np.float64),
+                        R).astype(np.float64).reshape(origin.shape[:-1])
         st = steps[:n_steps]
         inside = inside_at(o[:, 0, None] + dd[:, 0, None] * st, o[:, 1, None] + dd[:, 1, None] * st)
         inside[:, 0] = True
@@ -698,6 +703,30 @@ def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up
     mu, _ = _priors(calib, s, False)
     wT = min(width, mu[1] * 1.15) if width > 0.5 * mu[1] else mu[1]
     return np.array([shoulder_mid[0], shoulder_mid[1], alpha, wT, mu[2], 0.0, mu[3], mu[0], 0.0, mu[4]])
+
+
+def _run_len_loop(mask, o, d, R):
+    """numba kernel of thesis_initial_params' run lengths: for each ray (origin ``o[i]``, direction
+    ``d[i]``) the first step t in 1 .. R - 1 whose nearest pixel (``np.rint``, as :func:`_lookup`) is
+    background or outside the image, else 0; the positions o + d t in float64 as the array form
+    computes them."""
+    h, w = mask.shape
+    n = o.shape[0]
+    out = np.zeros(n, np.int64)
+    for i in range(n):
+        ox, oy, dx, dy = o[i, 0], o[i, 1], d[i, 0], d[i, 1]
+        for t in range(1, R):
+            u = ox + dx * np.float64(t)
+            v = oy + dy * np.float64(t)
+            if not (np.isfinite(u) and np.isfinite(v)):
+                out[i] = t
+                break
+            ui = np.int64(np.rint(u))
+            vi = np.int64(np.rint(v))
+            if ui < 0 or ui >= w or vi < 0 or vi >= h or not mask[vi, ui]:
+                out[i] = t
+                break
+    return out
 
 
 def dt_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float,
