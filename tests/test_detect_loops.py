@@ -104,8 +104,20 @@ def test_hands_touching_over_the_head_are_two_looped_arms():
     assert np.count_nonzero(mask & ~arm & ~tm) <= 0.05 * np.count_nonzero(arm)
 
 
-def test_akimbo_arm_is_one_looped_arm_on_its_side():
+def test_akimbo_arm_is_found_and_by_default_left_unresolved(monkeypatch):
+    """A hand on the hip makes a loop of one arm; by default it is found but not resolved
+    (loops.RESOLVE_ONE_ARM: it cannot yet be told from an arm bent back with a held tool)."""
+    from depth_mocap.core.detect import loops as L
+
     mask, arm = _body("akimbo")
+    loops, arms = _regions(mask)
+    assert len(loops) == 1 and not arms.regions and not arms.contact.any()
+    assert any("one arm closing on the body" in r for r in arms.rejected), arms.rejected
+    monkeypatch.setattr(L, "RESOLVE_ONE_ARM", True)
+    _akimbo_resolved(mask, arm)
+
+
+def _akimbo_resolved(mask, arm):
     loops, arms = _regions(mask)
     assert len(loops) == 1
     assert list(arms.regions) == [-1] and arms.kinds[-1] == "one_arm"

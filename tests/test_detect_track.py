@@ -33,11 +33,8 @@ GROUPS = {"head": [0], "waist": [1], "shoulders": [2, 3], "elbows": [4, 5], "wri
 #: found rates (%), medians of the estimates, observed or predicted (cm), overall observed median
 BOUNDS: dict = {
     "sample": {
-        # elbows 3.7 -> 4.2 cm (found 94.1 -> 95.3 %), wrists -> 4.4 cm (80.6 % found) since the
-        # looped arms (core.detect.loops): the one-arm loops of frames 42-47 and 109-123 put their
-        # elbows 6.2 cm and wrists 11 cm off in the median (a gap, docs/loops.md)
-        "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 4.4,
-                     "wrists": 4.6, "hips": 4.6, "knees": 5, "ankles": 7.2},
+        "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 3.7,
+                     "wrists": 3.2, "hips": 4.6, "knees": 5, "ankles": 7.2},
         "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 69,
                      "wrists": 60, "hips": 95, "knees": 94, "ankles": 92},
         "estimate_cm": {"head": 3, "waist": 5.2, "shoulders": 5.4, "elbows": 5,
@@ -93,14 +90,12 @@ BOUNDS: dict = {
     # way): the median bounds 3.7 -> 3.9 and 3.2 -> 3.8 cm, the found and estimate bounds tightened
     # to the new figures
     "upper": {
-        # elbows -> 4.2 cm, wrists -> 4.4 cm and 79.8 % found, estimates 4.3 / 6.8 cm since the
-        # looped arms (as "sample")
-        "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 4.4,
-                     "wrists": 4.6},
+        "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 3.9,
+                     "wrists": 3.8},
         "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 90,
-                     "wrists": 78},
-        "estimate_cm": {"head": 3, "waist": 5.2, "shoulders": 5.4, "elbows": 4.5,
-                       "wrists": 7.0},
+                     "wrists": 84},
+        "estimate_cm": {"head": 3, "waist": 5.2, "shoulders": 5.4, "elbows": 4.2,
+                       "wrists": 5.5},
         "overall_cm": 3.2,
     },
 }

@@ -77,6 +77,9 @@ MAX_ARC_IN_TRUNK = 0.5
 #: all round, e.g. both hands joined on a sword beside the head, is two arms whose parts the loop
 #: cannot tell apart; measured: 0.5-0.7 for hands over the head and on the hips, 1.0 there)
 MAX_ONE_ARM_RIM_SHARE = 0.85
+#: resolve loops of one arm closing on the body (a hand on the hip) as looped arms (off: see
+#: :func:`arm_regions`)
+RESOLVE_ONE_ARM = False
 #: a head refitted without the arms over it lies at most this many head radii under its hole's top
 HEAD_UNDER_TOP = 4.5
 
@@ -323,6 +326,12 @@ def arm_regions(loops: tuple[Loop, ...], template, shoulders_uv: tuple[np.ndarra
             contact[sv[near], su[near]] = True
         elif lp.rim_strip_share > MAX_ONE_ARM_RIM_SHARE:
             rejected.append(f"hole {lp.area_px} px ringed by limbs alone ({100 * lp.rim_strip_share:.0f} % of its rim)")
+        elif not RESOLVE_ONE_ARM:
+            # an arm closing on the body (a hand on the hip) and an arm bent back to the trunk with
+            # a held tool make the same hole; resolved as a loop, the latter's wrist went to the
+            # contact 10-20 cm off (the sample clip's frames 112-125: wrists 3.0 -> 4.0 cm in the
+            # median): left to the labelling until the two can be told apart
+            rejected.append(f"hole {lp.area_px} px: one arm closing on the body (not resolved)")
         else:
             side = 1 if lat[int(np.argmax(np.abs(lat)))] > 0 else -1
             r = np.zeros(shape, bool)
