@@ -78,3 +78,26 @@ def test_a_pose_from_the_first_frame_in_any_view(view_clip, method):
         assert not GV[:, [K["left_ankle"], K["right_ankle"]]].any()
         obs = np.asarray(a["observed"], bool)
         assert not obs[:, [K["left_ankle"], K["right_ankle"]]].any(), f"{method}: ankles below the image observed"
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_frames_without_the_person_are_invalid_and_the_run_goes_on(sample_clip, tmp_path, method):
+    """Frames where nothing can be said (here: the sensor gave no depth for three frames mid-clip):
+    nothing is observed there and every key-point's confidence is 0; the dense methods mark them
+    invalid (null key-points), the key-point method bridges a gap this short by prediction
+    (``SolveConfig.max_unobserved_s``); tracking carries on after them with every method."""
+    from depth_mocap.core.clip import open_clip, write_canonical_clip
+
+    blank = list(range(40, 43))
+    with open_clip(sample_clip) as src:
+        frames = [np.zeros_like(src.depth_m(i)) if i in blank else src.depth_m(i) for i in range(60)]
+        write_canonical_clip(tmp_path / "gap", frames, src.intrinsics, src.fps)
+    a = _run(tmp_path / "gap", method).arrays
+    valid, obs = np.asarray(a["pose_valid"], bool), np.asarray(a["observed"], bool)
+    conf, kp = np.asarray(a["confidence"]), np.asarray(a["keypoints_m"])
+    assert len(valid) == 60
+    assert not obs[blank].any() and (conf[blank] == 0).all()
+    assert valid[:40].all() and valid[43:].all(), np.flatnonzero(~valid)
+    if method != "features":
+        assert not valid[blank].any()
+    assert np.isfinite(kp[valid]).all() and np.isnan(kp[~valid]).all()
