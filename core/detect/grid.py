@@ -73,7 +73,7 @@ def _block_reduce(d: np.ndarray, k: int) -> np.ndarray:
     if kern is not None:
         return kern(d, k)
     valid = d > 0
-    valid &= d < np.inf       # (the detector's depth is sanitised; +inf would poison the integral sums)
+    valid &= d <= _F32_MAX    # (the detector's depth is sanitised; +inf would poison the integral sums)
     # np.where(valid, d, 1e6), cheaper: fmax(d, 0) = d where valid, fmax(d, 1e6) = 1e6 elsewhere
     # (d <= 0, or NaN: fmax takes the other operand)
     zi = np.fmax(np.where(valid, d, np.float32(0)), np.float32(1e6) * ~valid)
@@ -90,6 +90,9 @@ def _block_reduce(d: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
 def _block_sums(integral: np.ndarray, k: int) -> np.ndarray:
     """Sums over the k x k blocks from an integral image ((h k + 1, w k + 1), cv2.integral)."""
     I = integral[::k, ::k]
@@ -102,6 +105,7 @@ def _block_reduce_loop(d, k):
     h, w = d.shape[0] // k, d.shape[1] // k
     out = np.zeros((h, w), np.float32)
     thr = np.float32(0.08)
+    big = np.float32(_F32_MAX)   # a float32 bound: comparing with float64 inf halves the speed
     for bi in range(h):
         y0 = bi * k
         for bj in range(w):
@@ -111,7 +115,7 @@ def _block_reduce_loop(d, k):
             for y in range(y0, y0 + k):
                 for x in range(x0, x0 + k):
                     v = d[y, x]
-                    if v > 0 and v < np.inf:
+                    if v > 0 and v <= big:
                         nv += 1
                         if v < mn:
                             mn = v
@@ -123,7 +127,7 @@ def _block_reduce_loop(d, k):
             for y in range(y0, y0 + k):
                 for x in range(x0, x0 + k):
                     v = d[y, x]
-                    if v > 0 and v < lim and v < np.inf:
+                    if v > 0 and v < lim:   # lim is finite: v below it is too
                         s += np.float64(v)
                         n += 1
             out[bi, bj] = np.float32(s / n)
