@@ -1,4 +1,4 @@
-"""The Track panel's Subject field (issue 19 item 3): it maps to TrackConfig.subject both ways and a
+"""The Track panel's Subject field: it maps to TrackConfig.subject both ways and a
 bad value is the core's error (the operator reports it)."""
 import pytest
 

@@ -1,4 +1,4 @@
-"""Close range (issue 19 item 2): a person down to the sensor's minimum distance, head and shoulders only.
+"""Close range: a person down to the sensor's minimum distance, head and shoulders only.
 
 The scenarios ``close_range_kinect_v1`` (the body's front 0.8 -> 0.5 m from a Kinect v1, 320x240)
 and ``close_range_azure_wfov`` (0.5 -> 0.25 m from an Azure Kinect WFOV, 256x256 through its

@@ -570,7 +570,7 @@ def test_frames_without_person_mid_clip_are_reported_and_tracking_resumes(tmp_pa
 
 
 # ============================================================================================
-# looped arms (core.detect.loops, issue 19 item 5) over the detector's template seeds
+# looped arms (core.detect.loops) over the detector's template seeds
 # ============================================================================================
 #: seeds of the detector's template sampling the looped-arm scenarios are measured over
 LOOP_SEEDS = (0, 1, 2, 3, 4)

@@ -1,4 +1,4 @@
-"""Several people in view (issue 19 item 3): whom the detector follows, and that it stays on them.
+"""Several people in view: whom the detector follows, and that it stays on them.
 
 - ``DetectConfig.subject`` / ``TrackConfig.subject`` / ``--subject``: each rule picks the person it
   names on a simulated frame with three people, a bad value is a clear error;
