@@ -347,7 +347,7 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
                    help="render through a distorting lens: azure_kinect (the Azure Kinect depth camera's factory "
                         "model); the clip states it, so tracking undistorts (default: ideal pinhole)")
     p.add_argument("--scale", type=float, default=1.0, help="resolution scale of the camera preset (0.5: half)")
-    p.add_argument("--subject", default=None, help="body shape, e.g. 'height=1.8,girth=1.1' (see README)")
+    p.add_argument("--subject", default=None, help="body shape, e.g. 'height=1.8,girth=1.1' (see docs/simulator.md)")
     p.add_argument("--fps", type=float, default=30.0)
     p.add_argument("--seconds", type=float, default=None, help="length of motion to render (default: all)")
     p.add_argument("--start", type=float, default=0.0, help="start time in the motion, seconds")

@@ -10,7 +10,7 @@ import numpy as np
 from depth_mocap.core.keypoints import KEYPOINT_NAMES, read_keypoints_json
 from depth_mocap.core.motion.bvh import load_bvh
 
-#: documented keys of poses.npz (README "track outputs")
+#: documented keys of poses.npz (docs/formats.md)
 POSES_KEYS = {"format", "fps", "time_s", "body", "joint_names", "joint_angles_rad", "joint_limits_rad", "root_pos_m",
               "root_quat_wxyz", "frame", "segment_names", "segment_lengths_m", "dims_source", "keypoint_names",
               "keypoints_m", "observed", "confidence", "pose_valid", "start_frame", "residual_m", "min_distance_m",

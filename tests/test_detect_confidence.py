@@ -123,7 +123,7 @@ def _ranks(clip_dir):
 
 def test_sample_clip_confidence_ranks_errors_better():
     r = _ranks(SAMPLE)
-    # measured: arms -0.734 -> -0.764, legs -0.490 -> -0.506 (before the session-7 detector changes
+    # measured: arms -0.734 -> -0.764, legs -0.490 -> -0.506 (before the later detector changes
     # -0.713 -> -0.766 and -0.526 -> -0.552: the source alone ranks the arms better now that fewer
     # bad arm points are reported, and evidence adds less on top)
     assert r["arms"][0] < r["arms"][1] - 0.02
@@ -135,10 +135,10 @@ def test_sample_clip_confidence_ranks_errors_better():
 def test_arms_crossing_confidence_ranks_errors_better(tmp_path):
     S.write_scenario(S.build_scenario("arms_crossing_in_front"), tmp_path / "clip")
     r = _ranks(tmp_path / "clip")
-    # measured: arms -0.547 -> -0.591 (legs -0.498 -> -0.509). Before the session-7 detector
+    # measured: arms -0.547 -> -0.591 (legs -0.498 -> -0.509). Before the later detector
     # changes -0.411 -> -0.501: fewer bad arm points are reported now, so the source alone ranks
     # better and evidence adds less
-    # Since the forearms joined across the trunk (limbs.BRIDGE_M, session 9): -0.471 -> -0.512. The
+    # Since the forearms joined across the trunk (limbs.BRIDGE_M): -0.471 -> -0.512. The
     # arm points themselves are better (more than 15 cm off 26 -> 24 of 269 -> 271 observed, within
     # 10 cm 219 -> 227, median 3.0 -> 2.7 cm, p90 14.7 -> 13.6 cm), but the confidence ranks their
     # errors less well: scaling the joined joints' confidence down by 0.6-0.8 gave -0.54 here and

@@ -79,7 +79,7 @@ def _reference_graph(vs, us, shape, pts=None, max_step=np.inf, labels=None):
                     d = pts[j] - pts[i]
                     # the squares summed in the graph's order, (x^2 + z^2) + y^2, written out: a
                     # 3-vector dot product's order depends on the CPU (numpy's dispatch: the same on
-                    # the earlier sessions' machines, (x^2 + y^2) + z^2 on an AMD EPYC)
+                    # earlier machines, (x^2 + y^2) + z^2 on an AMD EPYC)
                     wt = float(np.sqrt((d[0] * d[0] + d[2] * d[2]) + d[1] * d[1]))
                     if not wt <= max_step:
                         continue

@@ -97,7 +97,7 @@ def test_projection_of_a_few_points_equals_the_array_form():
 
 
 def _capsule_distance_pixel_major(u, v, pts, radii):
-    """The (n, S) form the segment-major capsule distance replaces (session 5's fast path)."""
+    """The (n, S) form the segment-major capsule distance replaces (an earlier fast path)."""
     pts = np.asarray(pts, dtype=np.float64)
     a = pts[:-1]
     ab = pts[1:] - a

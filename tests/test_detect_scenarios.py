@@ -93,9 +93,9 @@ BOUNDS: dict[str, float] = {
                                                   # trunk while it leans over 60 degrees, then stays
                                                   # on a wrong, well-fitting configuration; with the
                                                   # detector's template sampling seeded 1-4 instead
-                                                  # of 0: 9.7-11.2 cm (see the README). 8.21 cm since
+                                                  # of 0: 9.7-11.2 cm. 8.21 cm since
                                                   # the forearms joined across the trunk (limbs.
-                                                  # BRIDGE_M, session 9): on the wrong trunk some
+                                                  # BRIDGE_M): on the wrong trunk some
                                                   # joined forearms are wrong too; mean of the five
                                                   # seeds 9.95 -> 10.41 cm, while the matrix gains
     "deep_forward_bend.rate": 0.80,               # measured 83.1 %

@@ -68,7 +68,7 @@ BOUNDS: dict = {
                        "wrists": 3.8, "hips": 4.2, "knees": 3.4, "ankles": 5},
         "overall_cm": 3.5,
     },
-    # re-measured 13 Dec (session 4) when the stature without a T-pose came to be read from the top
+    # re-measured 13 Dec when the stature without a T-pose came to be read from the top
     # of the head in the full-resolution depth, from the first upright frame on: medians
     # improved (all 4.7 -> 4.2 cm, p90 10.8 -> 8.9, ankles 10.5 -> 9.9, hips 5.4 -> 4.9), the
     # ankles' found rate fell 88.9 -> 82.1 % (with the longer, right shins more ankles are
@@ -83,7 +83,7 @@ BOUNDS: dict = {
                        "wrists": 14, "hips": 6.4, "knees": 7.4, "ankles": 12.5},
         "overall_cm": 5.0,
     },
-    # 24 Dec (session 10), the elbows and wrists along a straight medial line (limbs.ALONG_STRAIGHT):
+    # 24 Dec, the elbows and wrists along a straight medial line (limbs.ALONG_STRAIGHT):
     # elbows found 90.9 -> 94.5 %, wrists 84.5 -> 87.7 %; the joints it adds are harder ones, so the
     # median of the observed elbows rose 3.5 -> 3.7 cm and of the wrists 2.8 -> 3.5 cm (p90 14.3 cm
     # either way), while the median of all wrist estimates fell 5.4 -> 5.0 cm (elbows 3.8 cm either

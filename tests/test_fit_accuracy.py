@@ -65,7 +65,7 @@ def test_dense_methods_against_features_on_simulated_clips(results):
     for r in results.values():
         assert np.isfinite(r["fused"][1:]).all() and np.isfinite(r["lpicp"][1:]).all()
     print(f"pooled: features {100 * np.nanmedian(feats):.2f} cm, fused {100 * np.nanmedian(fused):.2f} cm")
-    # measured 13 Dec, session 4, after the skin's girth came to be read from the measured chest width
+    # measured 13 Dec, after the skin's girth came to be read from the measured chest width
     # alone (median / p90 cm; features, lpicp, fused): swordplay medium 4.5/12.6, 1.5/4.1, 1.6/4.5;
     # punch short_slim 3.0/7.3, 2.3/5.0, 2.3/4.9; swordplay tall_broad sr3000 5.1/15.3, 3.7/23.7
     # (LP-ICP alone loses the subject for a while: Ch. 6's motivation), 2.9/8.9. Before (girth from

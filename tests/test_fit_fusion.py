@@ -64,10 +64,10 @@ def test_fused_recovers_after_a_burst_of_corrupt_frames_sooner_than_icp_and_lpic
     # measured 13 Dec: before the burst all 1.9 cm; after it plain ICP never gets under 5 cm again
     # (last 20 frames 58 cm); LP-ICP is back under 5 cm after 8 frames with the rig of 17:00 (lost for
     # good with earlier rigs and detectors); fused under 5 cm from the 4th frame on (last 20: 2.4 cm).
-    # Re-measured in session 4 (girth from the chest width, highspy): before the burst 1.3 / 1.6 /
+    # Re-measured (girth from the chest width, highspy): before the burst 1.3 / 1.6 /
     # 1.5 cm; ICP last 20 frames 68 cm; LP-ICP lost (21.7 cm); fused under 5 cm from the 3rd frame
     # on, last 20 frames 2.3 cm
-    # Session 7 (one-sided outlier cut of the detector's trunk surface, the template's velocity
+    # Later (one-sided outlier cut of the detector's trunk surface, the template's velocity
     # prediction, 14 Dec): before the burst 1.3 / 1.5 / 1.4 cm; plain ICP, whose first pose and
     # trunk key-points come from the detector, now finds the subject again, but only 42 frames
     # after the burst (39 of the 80 frames over 10 cm); LP-ICP back under 5 cm only after 75

@@ -91,7 +91,7 @@ def _load_camera_json(folder: Path) -> dict:
     if not cam_path.is_file():
         raise ClipFormatError(
             f"{folder}: no camera.json; a depth_mocap.clip/1 folder needs camera.json beside frames/ "
-            "(see README, 'Canonical clip format')"
+            "(see docs/formats.md, 'Canonical clip format')"
         )
     cam = load_json_object(cam_path, ClipFormatError)
     if cam.get("format") != FORMAT_ID:

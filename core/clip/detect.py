@@ -13,7 +13,7 @@ from .base import DepthClip
 
 __all__ = ["FORMATS", "detect_format", "open_clip"]
 
-#: format key -> human description (README's table of supported formats)
+#: format key -> human description (docs/formats.md's table of depth clips)
 FORMATS = {
     "canonical": "depth_mocap.clip/1 folder: camera.json + frames/000000.png ... (16-bit PNG, depth_unit_m)",
     "tum": "TUM RGB-D sequence folder: depth.txt + depth/*.png (16-bit, 5000 per metre); Freiburg 1/2/3 "

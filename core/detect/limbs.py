@@ -733,7 +733,7 @@ def _start_in_3d(close: np.ndarray | None, pts: np.ndarray, root_cam: np.ndarray
 #: the trunk and the wrist is not reported. The fit's notes then say "bridged". Measured on the
 #: accuracy matrix over five seeds of the template's sampling: found 93.14 -> 94.25 %, limb joints
 #: within 10 cm 79.42 -> 80.43 %, more than 15 cm off 3.90 -> 4.35 % (the joined forearms' joints
-#: are 10 cm off in the median; README, Tracking)
+#: are 10 cm off in the median)
 BRIDGE_M, BRIDGE_FAR_M, BRIDGE_ROUNDS, BRIDGE_MIN_AREA_M2 = 0.10, 0.08, 2, 0.002
 
 

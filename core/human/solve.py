@@ -185,7 +185,7 @@ class SolveResult:
                 "tracking_seconds": float(self.tracking_seconds), "rate_hz": self.poses.diagnostics["rate_hz"]}
 
     def arrays(self) -> dict:
-        """The ``poses.npz`` content (see README): names -> numpy arrays."""
+        """The ``poses.npz`` content (docs/formats.md): names -> numpy arrays."""
         p, dims = self.poses, self.model.dims
         return {
             "format": np.array("depth_mocap.poses/1"),
