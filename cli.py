@@ -329,6 +329,13 @@ def cmd_retarget(args, in_blender: bool = False) -> int:
     return 0
 
 
+#: --subject of track and convert
+SUBJECT_HELP = ("whom to follow when several people are in view, chosen on the first frame with a person: auto "
+                "(default: the person-like one nearest the camera and the image centre), nearest (to the camera), "
+                "largest (body surface, m^2), center (nearest the image centre) or U,V (the person at, or nearest to, "
+                "that full-image pixel); the same person is then followed through the clip (docs/multi_person.md)")
+
+
 def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=prog, description="DepthMocap: markerless motion capture from depth clips")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -382,11 +389,7 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
                         "--no-solve); lpicp: LP body-part labeling + dense fitting (Ch. 5); icp: its plain-ICP "
                         "baseline")
     p.add_argument("--subject", default="auto", metavar="auto|nearest|largest|center|U,V",
-                   help="whom to follow when several people are in view, chosen on the first frame with a person: "
-                        "auto (default: the person-like one nearest the camera and the image centre), nearest (to "
-                        "the camera), largest (body surface, m^2), center (nearest the image centre) or U,V (the "
-                        "person at, or nearest to, that full-image pixel); the same person is then followed "
-                        "through the clip (docs/multi_person.md)")
+                   help=SUBJECT_HELP)
     p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("import", help="import a clip into a new Blender scene and save it")
@@ -407,11 +410,7 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
                    help="tracking method (default: fused; see 'depth-mocap track --help')")
     p.add_argument("--body", choices=("full", "upper"), default="full")
     p.add_argument("--subject", default="auto", metavar="auto|nearest|largest|center|U,V",
-                   help="whom to follow when several people are in view, chosen on the first frame with a person: "
-                        "auto (default: the person-like one nearest the camera and the image centre), nearest (to "
-                        "the camera), largest (body surface, m^2), center (nearest the image centre) or U,V (the "
-                        "person at, or nearest to, that full-image pixel); the same person is then followed "
-                        "through the clip (docs/multi_person.md)")
+                   help=SUBJECT_HELP)
     p.add_argument("--solver-rate", type=float, default=100.0, metavar="HZ")
     p.add_argument("--height", type=float, default=None, metavar="M")
     p.add_argument("--no-collision", action="store_true")

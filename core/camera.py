@@ -13,7 +13,7 @@ import numpy as np
 
 from .errors import CalibrationError
 
-__all__ = ["Intrinsics", "CAMERA_PRESETS", "camera_preset", "backproject", "pixel_rays"]
+__all__ = ["Intrinsics", "CAMERA_PRESETS", "camera_preset", "backproject", "project", "pixel_rays"]
 
 
 @dataclass(frozen=True)
@@ -116,6 +116,15 @@ def pixel_rays(intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     u = (np.arange(intr.width, dtype=np.float32) - np.float32(intr.cx)) / np.float32(intr.fx)
     v = (np.arange(intr.height, dtype=np.float32) - np.float32(intr.cy)) / np.float32(intr.fy)
     return u, v
+
+
+def project(points_cam_m: np.ndarray, intr: Intrinsics) -> np.ndarray:
+    """(N, 2) pixel coordinates (u, v) of OpenCV camera-frame points (N, 3) (any shape ending in
+    3 is flattened); NaN where z <= 0 or not finite."""
+    P = np.asarray(points_cam_m, dtype=np.float64).reshape(-1, 3)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = np.where(P[:, 2] > 0, P[:, 2], np.nan)
+        return np.stack([intr.fx * P[:, 0] / z + intr.cx, intr.fy * P[:, 1] / z + intr.cy], axis=1)
 
 
 def backproject(depth_m: np.ndarray, intr: Intrinsics, stride: int = 1) -> np.ndarray:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .camera import Intrinsics
+from .camera import Intrinsics, project
 from .keypoints import KEYPOINT_INDEX as K
 
 __all__ = ["STATURE_RANGE_M", "RATIO_SLACK", "silhouette_fraction", "left_right_consistent",
@@ -46,14 +46,6 @@ _EDGES = ((K["head"], K["left_shoulder"]), (K["head"], K["right_shoulder"]), (K[
           (K["left_shoulder"], K["waist"]), (K["right_shoulder"], K["waist"]), (K["waist"], K["left_hip"]),
           (K["waist"], K["right_hip"]), (K["left_hip"], K["left_knee"]), (K["left_knee"], K["left_ankle"]),
           (K["right_hip"], K["right_knee"]), (K["right_knee"], K["right_ankle"]))
-
-
-def project(points_cam_m: np.ndarray, intr: Intrinsics) -> np.ndarray:
-    """(N, 2) pixel coordinates (u, v) of camera-frame points (N, 3); NaN where z <= 0 or not finite."""
-    P = np.asarray(points_cam_m, dtype=np.float64).reshape(-1, 3)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        z = np.where(P[:, 2] > 0, P[:, 2], np.nan)
-        return np.stack([intr.fx * P[:, 0] / z + intr.cx, intr.fy * P[:, 1] / z + intr.cy], axis=1)
 
 
 def silhouette_fraction(points_cam_m: np.ndarray, mask: np.ndarray, intr: Intrinsics,

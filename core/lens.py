@@ -354,22 +354,22 @@ def lens_distortion(distortion: dict | LensDistortion | None, where: str = "clip
 
 
 # --------------------------------------------------------------------------------------------
+def _through(uv: np.ndarray, intr: Intrinsics, fn) -> np.ndarray:
+    """(..., 2) pixels ``uv`` of camera ``intr`` taken through ``fn`` in normalised coordinates."""
+    x, y = fn((uv[..., 0] - intr.cx) / intr.fx, (uv[..., 1] - intr.cy) / intr.fy)
+    return np.stack((x * intr.fx + intr.cx, y * intr.fy + intr.cy), axis=-1)
+
+
 def distort_pixels(uv: np.ndarray, intr: Intrinsics, lens: LensDistortion | None) -> np.ndarray:
     """(..., 2) distorted pixels of ideal pinhole pixels ``uv`` of the same camera ``intr``."""
     uv = np.asarray(uv, dtype=np.float64)
-    if lens is None:
-        return uv.copy()
-    xd, yd = lens.distort((uv[..., 0] - intr.cx) / intr.fx, (uv[..., 1] - intr.cy) / intr.fy)
-    return np.stack((xd * intr.fx + intr.cx, yd * intr.fy + intr.cy), axis=-1)
+    return uv.copy() if lens is None else _through(uv, intr, lens.distort)
 
 
 def undistort_pixels(uv: np.ndarray, intr: Intrinsics, lens: LensDistortion | None) -> np.ndarray:
     """(..., 2) ideal pinhole pixels of distorted pixels ``uv`` (NaN where outside the lens's validity)."""
     uv = np.asarray(uv, dtype=np.float64)
-    if lens is None:
-        return uv.copy()
-    x, y = lens.undistort((uv[..., 0] - intr.cx) / intr.fx, (uv[..., 1] - intr.cy) / intr.fy)
-    return np.stack((x * intr.fx + intr.cx, y * intr.fy + intr.cy), axis=-1)
+    return uv.copy() if lens is None else _through(uv, intr, lens.undistort)
 
 
 def _axis_extent(intr: Intrinsics, lens: LensDistortion, du: float, dv: float) -> float:

@@ -19,17 +19,11 @@ import pytest
 from depth_mocap.core.clip import undistort_clip
 from depth_mocap.core.detect import DetectConfig, KeypointDetector
 from depth_mocap.core.detect.export import BORDER_PX
-from depth_mocap.core.errors import ConfigError
 from depth_mocap.core.evaluate import evaluate_keypoints
 from depth_mocap.core.keypoints import KEYPOINT_INDEX as K, KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS
 from depth_mocap.core.sim import scenarios as S, simulate_in_memory
 
-try:
-    S.cmu_dir()
-    _CMU_MISSING = None
-except ConfigError as exc:
-    _CMU_MISSING = str(exc)
-needs_cmu = pytest.mark.skipif(_CMU_MISSING is not None, reason=str(_CMU_MISSING))
+from cmu_data import CMU_MISSING as _CMU_MISSING, needs_cmu
 
 SEEDS = (0, 1, 2, 3, 4)
 #: scenario -> (near, far) distance of the body's front, metres

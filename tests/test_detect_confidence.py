@@ -17,7 +17,6 @@ import pytest
 from scipy.stats import spearmanr
 
 from depth_mocap.core.clip import open_clip
-from depth_mocap.core.errors import ConfigError
 from depth_mocap.core.evaluate import load_ground_truth
 from depth_mocap.core.progress import drain
 from depth_mocap.core.detect import DetectConfig, track_clip
@@ -28,11 +27,7 @@ SAMPLE = Path(__file__).resolve().parent.parent / "sample_depth" / "clip"
 ARMS = [4, 5, 6, 7]      # elbows, wrists
 LEGS = [10, 11, 12, 13]  # knees, ankles
 
-try:
-    S.cmu_dir()
-    _CMU_MISSING = None
-except ConfigError as exc:
-    _CMU_MISSING = str(exc)
+from cmu_data import CMU_MISSING as _CMU_MISSING
 
 
 def _standing_points():

@@ -35,13 +35,7 @@ try:
 except ImportError as exc:  # the detector is written in parallel (issue 3)
     _DETECT_MISSING = f"core.detect does not import yet ({exc}); the detector tests run once it does"
 
-try:
-    S.cmu_dir()
-    _CMU_MISSING = None
-except ConfigError as exc:
-    _CMU_MISSING = str(exc)
-
-needs_cmu = pytest.mark.skipif(_CMU_MISSING is not None, reason=str(_CMU_MISSING))
+from cmu_data import CMU_MISSING as _CMU_MISSING, needs_cmu
 needs_detector = pytest.mark.skipif(_DETECT_MISSING is not None, reason=str(_DETECT_MISSING))
 
 TARGET_MEDIAN_M = 0.04

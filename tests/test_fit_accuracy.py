@@ -7,17 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from depth_mocap.core.errors import ConfigError
 from depth_mocap.core.fit import DenseConfig, dense_track_clip
 from depth_mocap.core.progress import drain
 from depth_mocap.core.sim import BodyShape, SimulationConfig, simulate_in_memory
 from depth_mocap.core.sim import scenarios as S
 
-try:
-    S.cmu_dir()
-    _CMU_MISSING = None
-except ConfigError as exc:
-    _CMU_MISSING = str(exc)
+from cmu_data import CMU_MISSING as _CMU_MISSING
 
 #: (name, camera, scale, body, take, first, last frame at 120 Hz): 2 s of motion after 1 s of T-pose
 CASES = (

@@ -15,11 +15,7 @@ from depth_mocap.core.fit import DenseConfig, DenseTracker
 from depth_mocap.core.sim import SimulationConfig, simulate_in_memory
 from depth_mocap.core.sim import scenarios as S
 
-try:
-    S.cmu_dir()
-    _CMU_MISSING = None
-except ConfigError as exc:
-    _CMU_MISSING = str(exc)
+from cmu_data import CMU_MISSING as _CMU_MISSING
 
 BURST = (40, 130)          # frames [40, 130) are corrupt: 3 s at 30 fps
 

@@ -12,7 +12,6 @@ The Blender panel's field is tested in ``test_blender_subject.py``.
 """
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -29,12 +28,7 @@ from depth_mocap.core.keypoints import read_keypoints_json
 from depth_mocap.core.sim import BodyShape, SecondPerson
 from depth_mocap.core.sim import scenarios as S
 
-try:
-    S.cmu_dir()
-    _CMU_MISSING = None
-except ConfigError as exc:
-    _CMU_MISSING = str(exc)
-needs_cmu = pytest.mark.skipif(_CMU_MISSING is not None, reason=str(_CMU_MISSING))
+from cmu_data import CMU_MISSING as _CMU_MISSING, needs_cmu
 
 BIN = Path(sys.executable).parent / "depth-mocap"
 SEEDS = (0, 1, 2, 3, 4)
