@@ -180,6 +180,10 @@ class KeypointDetector:
             raise ConfigError(f"config must be a DetectConfig, got {type(cfg).__name__}")
         self.intrinsics = intrinsics
         self.config = cfg
+        # segment_person's choose rule and pick pixel (full-image pixels; mapped to the grid per
+        # frame) from DetectConfig.subject, parsed once
+        mode, uv = cfg.subject_pick
+        self._choose = ("pixel", np.asarray(uv, np.float64)) if uv is not None else (mode, None)
         self.calibration: BodyCalibration | None = None
         self._rng = np.random.default_rng(0)
         self.reset()
@@ -277,7 +281,7 @@ class KeypointDetector:
         self._n_frames += 1
         refit = self._floor is None or self._n_frames % 30 == 0
         prior, gate = self._subject_prior(time_s)
-        choose, pick = self._choose_rule(intr)
+        choose, pick = self._choose
         seg = segment_person(grid, cfg, self._floor, prior, refit, gate, choose,
                              None if pick is None else grid.to_grid_px(pick))
         if roi is not None and (not seg.found or self._touches_border(seg, grid)):
@@ -319,12 +323,6 @@ class KeypointDetector:
     def _up(self) -> np.ndarray:
         """The floor's up vector (camera frame), or the camera's up without a floor."""
         return self._floor.up_cam if self._floor is not None else _UP_GUESS
-
-    def _choose_rule(self, intr: Intrinsics) -> tuple[str, np.ndarray | None]:
-        """``segment_person``'s choose rule and pick pixel (full-image pixels; the caller maps it to
-        the grid) from ``DetectConfig.subject``."""
-        mode, uv = self.config.subject_pick
-        return ("pixel", np.asarray(uv, np.float64)) if uv is not None else (mode, None)
 
     def _note_others(self, seg: Segmentation, time_s: float) -> None:
         """Remember the candidates that are other people (module notes)."""

@@ -66,17 +66,24 @@ class DenseResult:
         return s
 
 
-def _carry_pose(old, new, pose: HumanPose, clik_config) -> HumanPose:
-    """``pose`` of model ``old`` as a pose of model ``new``: C-CLIK from the same joint angles
-    towards the key-points ``old`` had (every key-point the model has, equal weights)."""
+def _carry_poses(poses: list, models: list, new, clik_config) -> list:
+    """``poses`` (each of the model ``models[i]`` it was solved with, or None) as poses of ``new``: for
+    those of another model, C-CLIK from the same joint angles towards the key-points their model
+    had (every key-point ``new`` has, equal weights); one solver for all of them."""
     from ..human.clik import ClikSolver
     from ..human.kinematics import forward_kinematics
 
-    targets = forward_kinematics(old, pose).keypoints_m
-    solver = ClikSolver(new, clik_config)
-    solver.reset(pose)
-    solver.solve(targets, new.keypoint_active.astype(np.float64), iterations=40, tol_m=1e-4)
-    return solver.pose
+    solver = None
+    out = []
+    for p, m in zip(poses, models):
+        if p is not None and m is not new:
+            solver = ClikSolver(new, clik_config) if solver is None else solver
+            solver.reset(p)
+            solver.solve(forward_kinematics(m, p).keypoints_m, new.keypoint_active.astype(np.float64),
+                         iterations=40, tol_m=1e-4)
+            p = solver.pose
+        out.append(p)
+    return out
 
 
 def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None, debug_dir=None):
@@ -131,8 +138,7 @@ def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None
     # the model is rebuilt once the subject is seen in full (or measured): the poses solved before
     # with the first model are carried onto the final one (the same key-points, as near as its
     # proportions allow), so the whole track is one body
-    poses = [p if p is None or models[i] is model else _carry_pose(models[i], model, p, tr.clik_config)
-             for i, p in enumerate(poses)]
+    poses = _carry_poses(poses, models, model, tr.clik_config)
     first = int(np.flatnonzero(valid)[0])
     # frames without a pose hold the nearest earlier pose (the first valid one before it)
     filled: list[HumanPose] = []
