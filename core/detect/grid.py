@@ -41,6 +41,10 @@ def flat_pixels_of(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 def sanitize_depth(depth_m: np.ndarray, min_depth_m: float, max_depth_m: float) -> np.ndarray:
     """(H, W) float32 copy with NaN / inf / negative / out-of-volume values set to 0 (Sec. 3.2.2)."""
     d = np.asarray(depth_m, dtype=np.float32)  # compared in float32, as the values are kept
+    kern = compiled(_sanitize_loop)
+    if kern is not None and d.ndim == 2:
+        # the bounds in float32, as numpy compares a float32 array with a Python float
+        return kern(d, np.float32(min_depth_m), np.float32(max_depth_m))
     # one test for everything: NaN fails both comparisons, +-inf one of them
     ok = d >= min_depth_m
     ok &= d <= max_depth_m
@@ -50,6 +54,20 @@ def sanitize_depth(depth_m: np.ndarray, min_depth_m: float, max_depth_m: float) 
         return cv2.copyTo(d, ok.view(np.uint8))
     out = np.zeros(d.shape, np.float32)  # a new array: the input is never modified
     np.copyto(out, d, where=ok)
+    return out
+
+
+def _sanitize_loop(d, lo, hi):
+    """numba kernel of :func:`sanitize_depth` (d: (H, W) float32; lo, hi: float32 bounds): each
+    depth kept (its bits, -0.0 too) when ``lo <= d <= hi``, else 0; a select the compiler
+    vectorises (a third of the masked copy's time)."""
+    H, W = d.shape
+    out = np.empty((H, W), np.float32)
+    zero = np.float32(0)
+    for y in range(H):
+        for x in range(W):
+            v = d[y, x]
+            out[y, x] = v if (v >= lo) & (v <= hi) else zero
     return out
 
 
@@ -99,38 +117,71 @@ def _block_sums(integral: np.ndarray, k: int) -> np.ndarray:
     return I[1:, 1:] - I[:-1, 1:] - I[1:, :-1] + I[:-1, :-1]
 
 
+#: float32 bit patterns (as int32): +inf (above every finite depth's) and the largest finite float
+_INF_BITS, _FMAX_BITS = np.int32(0x7F800000), np.int32(0x7F7FFFFF)
+
+
 def _block_reduce_loop(d, k):
-    """numba kernel of :func:`_block_reduce` (d: (h k, w k) float32, C-contiguous): each block's
-    minimum, then the float64 sum and count of its depths under minimum + 8 cm, in one pass each."""
+    """numba kernel of :func:`_block_reduce` (d: (h k, w k) float32, C-contiguous), one row of
+    blocks at a time: each column's minimum and count of valid depths over the block's k rows,
+    then each block's minimum; then each column's float64 sum and count of the depths under its
+    block's minimum + 8 cm. The tests run on the depths' bit patterns as int32 (a positive finite
+    float32 is an int32 in 1 .. _FMAX_BITS, ordered as the floats; NaN, inf, 0 and negatives fall
+    outside), which the compiler vectorises, unlike float minima and selects."""
     h, w = d.shape[0] // k, d.shape[1] // k
+    W = w * k
+    bits = d.view(np.int32)
     out = np.zeros((h, w), np.float32)
     thr = np.float32(0.08)
-    big = np.float32(_F32_MAX)   # a float32 bound: comparing with float64 inf halves the speed
+    col_min, col_valid = np.empty(W, np.int32), np.empty(W, np.int32)
+    lim = np.empty(W, np.int32)         # per column its block's minimum + 8 cm (bits; 0: no block)
+    kept = np.empty(W, np.int32)        # a row's depths under their block's limit (bits; else 0)
+    kept_f = kept.view(np.float32)
+    one = np.empty(1, np.float32)       # bits <-> float of one value
+    one_bits = one.view(np.int32)
+    col_sum, col_n = np.empty(W, np.float64), np.empty(W, np.int32)
     for bi in range(h):
         y0 = bi * k
+        col_min[:] = _INF_BITS
+        col_valid[:] = 0
+        for y in range(y0, y0 + k):
+            for x in range(W):
+                b = bits[y, x]
+                ok = (b > 0) & (b <= _FMAX_BITS)
+                col_valid[x] += np.int32(ok)
+                col_min[x] = min(col_min[x], b if ok else _INF_BITS)
+        n_blocks = 0
         for bj in range(w):
-            x0 = bj * k
-            mn = np.float32(1e6)
-            nv = 0
-            for y in range(y0, y0 + k):
-                for x in range(x0, x0 + k):
-                    v = d[y, x]
-                    if v > 0 and v <= big:
-                        nv += 1
-                        if v < mn:
-                            mn = v
-            if nv == 0 or 3 * nv < k * k:
-                continue
-            lim = mn + thr
-            s = 0.0
-            n = 0
-            for y in range(y0, y0 + k):
-                for x in range(x0, x0 + k):
-                    v = d[y, x]
-                    if v > 0 and v < lim:   # lim is finite: v below it is too
-                        s += np.float64(v)
-                        n += 1
-            out[bi, bj] = np.float32(s / n)
+            mn, nv = _INF_BITS, 0
+            for x in range(bj * k, bj * k + k):
+                mn = min(mn, col_min[x])
+                nv += col_valid[x]
+            lb = np.int32(0)
+            if nv > 0 and 3 * nv >= k * k:
+                one_bits[0] = mn
+                one[0] = one[0] + thr
+                lb = one_bits[0]
+                n_blocks += 1
+            lim[bj * k:bj * k + k] = lb
+        if n_blocks == 0:
+            continue
+        col_sum[:] = 0.0
+        col_n[:] = 0
+        for y in range(y0, y0 + k):
+            for x in range(W):
+                b = bits[y, x]
+                ok = (b > 0) & (b < lim[x])    # lim is finite: b below it is too
+                kept[x] = b & -np.int32(ok)
+                col_n[x] += np.int32(ok)
+            for x in range(W):
+                col_sum[x] += np.float64(kept_f[x])
+        for bj in range(w):
+            if lim[bj * k] > 0:
+                s, n = 0.0, 0
+                for x in range(bj * k, bj * k + k):
+                    s += col_sum[x]
+                    n += col_n[x]
+                out[bi, bj] = np.float32(s / n)
     return out
 
 
