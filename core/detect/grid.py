@@ -86,10 +86,14 @@ def _block_reduce(d: np.ndarray, k: int) -> np.ndarray:
     kernel and the array form (block minima by cv2.erode, sums from cv2.integral images) give the
     same bits. Depths that are not finite count as invalid."""
     h, w = d.shape[0] // k, d.shape[1] // k
-    d = np.ascontiguousarray(d[: h * k, : w * k], dtype=np.float32)
     kern = compiled(_block_reduce_loop)
     if kern is not None:
-        return kern(d, k)
+        # the kernel reads the first h k rows and w k columns only: a C-contiguous float32 image
+        # (the whole frame) goes in uncropped, without a copy
+        if not (d.dtype == np.float32 and d.flags.c_contiguous):
+            d = np.ascontiguousarray(d[: h * k, : w * k], dtype=np.float32)
+        return kern(d.view(np.int32), k)
+    d = np.ascontiguousarray(d[: h * k, : w * k], dtype=np.float32)
     valid = d > 0
     valid &= d <= _F32_MAX    # (the detector's depth is sanitised; +inf would poison the integral sums)
     # np.where(valid, d, 1e6), cheaper: fmax(d, 0) = d where valid, fmax(d, 1e6) = 1e6 elsewhere
@@ -121,16 +125,16 @@ def _block_sums(integral: np.ndarray, k: int) -> np.ndarray:
 _INF_BITS, _FMAX_BITS = np.int32(0x7F800000), np.int32(0x7F7FFFFF)
 
 
-def _block_reduce_loop(d, k):
-    """numba kernel of :func:`_block_reduce` (d: (h k, w k) float32, C-contiguous), one row of
+def _block_reduce_loop(bits, k):
+    """numba kernel of :func:`_block_reduce` (bits: the int32 view of C-contiguous float32 depths,
+    of which the first h k rows and w k columns are read, h and w their shape // k), one row of
     blocks at a time: each column's minimum and count of valid depths over the block's k rows,
     then each block's minimum; then each column's float64 sum and count of the depths under its
     block's minimum + 8 cm. The tests run on the depths' bit patterns as int32 (a positive finite
     float32 is an int32 in 1 .. _FMAX_BITS, ordered as the floats; NaN, inf, 0 and negatives fall
     outside), which the compiler vectorises, unlike float minima and selects."""
-    h, w = d.shape[0] // k, d.shape[1] // k
+    h, w = bits.shape[0] // k, bits.shape[1] // k
     W = w * k
-    bits = d.view(np.int32)
     out = np.zeros((h, w), np.float32)
     thr = np.float32(0.08)
     col_min, col_valid = np.empty(W, np.int32), np.empty(W, np.int32)

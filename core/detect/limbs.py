@@ -80,7 +80,10 @@ def _least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     the trunk's few hundred pixels; the columns 1, du, dv, s^2 are well scaled for it), by lstsq
     when they are singular or ill-conditioned (pixels on a line)."""
     M = A.T @ A
-    if np.linalg.cond(M) < 1e12:
+    sv = np.linalg.svd(M, compute_uv=False)  # = np.linalg.cond(M) (its ratio), a third of its time
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = sv[0] / sv[-1]                # NaN (no pixels' spread at all) fails the test as inf would
+    if cond < 1e12:
         return np.linalg.solve(M, A.T @ b)
     return np.linalg.lstsq(A, b, rcond=None)[0]
 

@@ -267,7 +267,7 @@ class KeypointDetector:
         if not valid.any():
             timing["segment"] = time.perf_counter() - t0
             return self._no_person(index, time_s, timing, "no valid depth", None)
-        zref = float(self._person_c[2]) if self._person_c is not None else float(np.median(d[valid][::7]))
+        zref = float(self._person_c[2]) if self._person_c is not None else float(median(d[valid][::7]))
         k = reduce_factor(intr, zref, cfg.grid_m)
         if self._k is not None and abs(k - self._k) <= 1:
             kk = cfg.grid_m * 0.5 * (intr.fx + intr.fy) / max(zref, 0.3)
