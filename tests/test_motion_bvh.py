@@ -388,18 +388,34 @@ def test_malformed_hierarchy(tmp_path, mutate, pattern):
         load_motion(p)
 
 
-def test_unknown_naming_lists_unmapped_joints_and_names(tmp_path):
+def test_other_names_read_like_cmu_names(tmp_path):
+    """Names the CMU table does not know are found by core.body_naming: the same standard joints."""
+    ref = load_motion(_write(tmp_path, make_bvh(frames=[{"LeftArm": {"Z": 30.0}}])))
     rename = {"LeftArm": "L_UpperArm", "Head": "Skull"}
+    p = tmp_path / "renamed.bvh"
+    p.write_text(make_bvh(frames=[{"LeftArm": {"Z": 30.0}}], rename=rename))
+    c = load_motion(p)
+    assert ref.skeleton.convention == "cmu_bvh" and c.skeleton.convention == "detected"
+    # spine, chest and the hand ends are placed by geometry there, by the CMU table's own choice here
+    same = [STANDARD_INDEX[n] for n in STANDARD_JOINTS if n not in ("spine", "chest", "left_hand", "right_hand")]
+    np.testing.assert_allclose(c.standard_positions_m[:, same], ref.standard_positions_m[:, same], atol=1e-9)
+
+
+def test_unknown_naming_lists_what_is_missing_and_points_at_the_map(tmp_path):
+    rename = {"Head": "Bone12", "LeftFoot": "Bone04"}
     p = _write(tmp_path, make_bvh(rename=rename))
     with pytest.raises(MotionFormatError) as err:
         load_motion(p)
     msg = str(err.value)
-    for expected in ("unknown joint naming", "left_shoulder", "head_top", "L_UpperArm", "Skull", "cmu_bvh"):
+    print(f"\nunknown naming: {msg}")
+    for expected in ("unknown joint naming", "'head'", "left_ankle", "Bone12", "Bone04", "cmu_bvh", "--map"):
         assert expected in msg
 
 
 def test_missing_and_unknown_files(tmp_path):
     with pytest.raises(MotionFormatError, match="no such BVH file"):
         load_motion(tmp_path / "nope.bvh")
-    with pytest.raises(MotionFormatError, match=r"unknown motion file type '\.fbx'.*\.bvh, \.amc"):
+    with pytest.raises(MotionFormatError, match=r"\.fbx is read through Blender's FBX importer"):
         load_motion(tmp_path / "take.fbx")
+    with pytest.raises(MotionFormatError, match=r"unknown motion file type '\.c3d'.*\.bvh, \.amc"):
+        load_motion(tmp_path / "take.c3d")

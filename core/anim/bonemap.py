@@ -8,8 +8,8 @@ File format (``depth_mocap.bonemap/1``, UTF-8 JSON)::
 keys are the human rig's bone names (:data:`depth_mocap.rigs.human_armature.BONE_NAMES`), values
 the target's. The presets in ``rigs/bonemaps/*.json`` use the same format with a list of candidate
 names per source bone (first one present wins), an optional ``strip_prefix`` regular expression
-(Mixamo's ``mixamorig:``), and for ``generic`` the word lists of the token matcher
-(:func:`generic_bone_map`). :func:`detect_bone_map` tries every preset and keeps the best.
+(Mixamo's ``mixamorig:``); ``generic`` has no list: it is the body-part detection of
+:mod:`core.body_naming`, shared with the mocap readers (:func:`generic_bone_map`). :func:`detect_bone_map` tries every preset and keeps the best.
 
 Required for a retarget (:data:`REQUIRED_SOURCE_BONES`): pelvis, spine or chest, head, and on both
 sides upper_arm and forearm, thigh and shin; every other bone is optional.
@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ...rigs import human_armature as arm
+from ..body_naming import find_body_parts
 from ..errors import ConfigError, MissingBonesError
 
 __all__ = [
@@ -196,24 +197,6 @@ def _preset_doc(name: str) -> dict:
     return doc
 
 
-def _depths(names: list[str], parents) -> dict[str, int]:
-    if parents is None:
-        return {n: 0 for n in names}
-    par = list(parents)
-    if len(par) != len(names):
-        raise ConfigError(f"parents must give one entry per bone ({len(names)}), got {len(par)}")
-    idx = {n: i for i, n in enumerate(names)}
-    pi = [p if isinstance(p, (int,)) or p is None else idx.get(p, -1) for p in par]
-    pi = [-1 if p is None else int(p) for p in pi]
-    depth = {}
-    for i in range(len(names)):
-        j, k = pi[i], 0
-        while 0 <= j < len(names) and k <= len(names):    # k bounds a cyclic parent list
-            j, k = pi[j], k + 1
-        depth[i] = k
-    return {n: depth[i] for n, i in idx.items()}
-
-
 def preset_bone_map(preset: str, target_names, parents=None) -> BoneMap:
     """The map preset ``preset`` gives on a rig with bones ``target_names`` (only bones present)."""
     names = [str(n) for n in target_names]
@@ -241,64 +224,38 @@ def preset_bone_map(preset: str, target_names, parents=None) -> BoneMap:
     return BoneMap(tuple(pairs), preset)
 
 
-_CAMEL = re.compile(r"[A-Z]+(?=[A-Z][a-z])|[A-Z]?[a-z]+|[A-Z]+|\d+")
+#: Human rig bone -> body part of :mod:`core.body_naming` (the rig's ``shoulder`` is the clavicle).
+_RIG_BONE_PART = {"pelvis": "pelvis", "spine": "spine", "chest": "chest", "neck": "neck", "head": "head",
+                  **{f"{b}.{s}": f"{p}.{s}" for s in ("L", "R") for b, p in (
+                      ("shoulder", "clavicle"), ("upper_arm", "upper_arm"), ("forearm", "forearm"), ("hand", "hand"),
+                      ("thigh", "thigh"), ("shin", "shin"), ("foot", "foot"))}}
 
 
-def _tokens(name: str) -> list[str]:
-    name = re.sub(r"^[^:]*:", "", name)
-    return [t.lower() for t in _CAMEL.findall(name)]
+def _parent_indices(names: list[str], parents) -> list[int] | None:
+    if parents is None:
+        return None
+    par = list(parents)
+    if len(par) != len(names):
+        raise ConfigError(f"parents must give one entry per bone ({len(names)}), got {len(par)}")
+    idx = {n: i for i, n in enumerate(names)}
+    out = []
+    for p in par:
+        if p is None:
+            out.append(-1)
+        elif isinstance(p, int):
+            out.append(p if 0 <= p < len(names) else -1)
+        else:
+            out.append(idx.get(str(p), -1))
+    return out
 
 
 def generic_bone_map(target_names, parents=None) -> BoneMap:
-    """Token matching for rigs without a preset (``LeftUpperArm``, ``upperarm_l``, ``Thigh_R``,
-    ``L_Calf`` ...): see ``rigs/bonemaps/generic.json``. Ties go to the bone nearest the root, then
-    the shorter name."""
-    doc = _preset_doc("generic")
+    """The body parts :func:`core.body_naming.find_body_parts` finds in a rig without a preset
+    (``LeftUpperArm``, ``upperarm_l``, ``Thigh_R``, ``L_Calf``, ``Bip01 L UpperArm`` ...), using the
+    hierarchy when ``parents`` (index or name of each bone's parent, None for a root) is given."""
     names = [str(n) for n in target_names]
-    depth = _depths(names, parents)
-    side_of = {w: s for s, ws in doc["side_words"].items() for w in ws}
-    noise = set(doc["noise_words"])
-    words = {src: set(ws) for src, ws in doc["bones"].items()}
-    cand: dict[str, list[tuple]] = {}
-    for n in names:
-        toks = _tokens(n)
-        sides = {side_of[t] for t in toks if t in side_of}
-        if len(sides) > 1:
-            continue
-        side = sides.pop() if sides else None
-        nums = [int(t) for t in toks if t.isdigit()]
-        body = "".join(t for t in toks if t not in side_of and t not in noise and not t.isdigit())
-        num = nums[-1] if nums else 0
-        for src, ws in words.items():
-            if body not in ws:
-                continue
-            sided = src in ("shoulder", "upper_arm", "forearm", "hand", "thigh", "shin", "foot")
-            if sided != (side is not None):
-                continue
-            key = f"{src}.{side}" if sided else src
-            cand.setdefault(key, []).append((depth.get(n, 0), len(n), num, n))
-    pairs: list[tuple[str, str]] = []
-    used: set[str] = set()
-
-    def take(src: str, options: list[tuple]) -> None:
-        for *_k, n in options:
-            if n not in used:
-                pairs.append((src, n))
-                used.add(n)
-                return
-
-    for src in ("pelvis", "neck", "head"):
-        take(src, sorted(cand.get(src, [])))
-    spines = sorted(cand.get("spine", []), key=lambda c: (c[2], c[0], c[1]))
-    take("spine", spines)
-    chest = sorted(cand.get("chest", []))
-    if chest:
-        take("chest", chest)
-    elif len(spines) > 1:
-        take("chest", sorted(spines, key=lambda c: (-c[2], -c[0], c[1])))
-    for side in ("L", "R"):
-        for part in ("shoulder", "upper_arm", "forearm", "hand", "thigh", "shin", "foot"):
-            take(f"{part}.{side}", sorted(cand.get(f"{part}.{side}", [])))
+    found = find_body_parts(names, _parent_indices(names, parents))
+    pairs = [(bone, found.name(part)) for bone, part in _RIG_BONE_PART.items() if found.name(part) is not None]
     return BoneMap(tuple(pairs), "generic")
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from ..errors import MotionFormatError
 from .asf_amc import CMU_AMC_FPS, load_asf_amc
 from .bvh import load_bvh
+from .joint_map import JOINT_MAP_FORMAT_ID, JointMap, load_joint_map
 from .clip import (
     DEFAULT_STANDING_HEIGHT_M,
     FOOT_JOINTS,
@@ -33,6 +34,9 @@ from .clip import (
 
 __all__ = [
     "load_motion",
+    "JointMap",
+    "load_joint_map",
+    "JOINT_MAP_FORMAT_ID",
     "find_asf_for_amc",
     "MotionClip",
     "Skeleton",
@@ -94,6 +98,7 @@ def load_motion(
     bvh_scale_m_per_unit: float | None = None,
     standing_height_m: float = DEFAULT_STANDING_HEIGHT_M,
     amc_fps: float = CMU_AMC_FPS,
+    joint_map=None,
 ) -> MotionClip:
     """Read a ``.bvh`` or an ``.amc`` (with its ``.asf``) into a :class:`MotionClip`.
 
@@ -103,6 +108,8 @@ def load_motion(
     - ``bvh_scale_m_per_unit``: metres per BVH length unit when known; otherwise the BVH
       skeleton is scaled to stand ``standing_height_m`` tall. ASF files state their unit.
     - ``amc_fps``: AMC files carry no rate; CMU's is 120 Hz.
+    - ``joint_map``: a :class:`.joint_map.JointMap`, or the path of a joint map file, naming the
+      joints the detection (:mod:`core.body_naming`) cannot find.
 
     The clip keeps the file's own floor (file y = 0 -> world z = 0); use
     :meth:`MotionClip.floor_aligned` to put the feet on z = 0. Raises
@@ -110,19 +117,26 @@ def load_motion(
     """
     p = Path(path)
     ext = p.suffix.lower()
+    if joint_map is not None and not isinstance(joint_map, JointMap):
+        joint_map = load_joint_map(joint_map)
     if ext == ".bvh":
         return load_bvh(
             p, scale_m_per_unit=bvh_scale_m_per_unit, standing_height_m=standing_height_m,
-            allow_truncated=allow_truncated,
+            allow_truncated=allow_truncated, joint_map=joint_map,
         )
     if ext == ".amc":
         if not p.is_file():
             raise MotionFormatError(f"{p}: no such AMC file; check the path")
         asf_path = find_asf_for_amc(p) if asf is None else Path(asf)
-        return load_asf_amc(p, asf_path, fps=amc_fps, allow_truncated=allow_truncated)
+        return load_asf_amc(p, asf_path, fps=amc_fps, allow_truncated=allow_truncated, joint_map=joint_map)
     if ext == ".asf":
         raise MotionFormatError(
             f"{p}: an .asf holds only a skeleton; load one of its .amc motions and pass this file as asf="
+        )
+    if ext == ".fbx":
+        raise MotionFormatError(
+            f"{p}: an .fbx is read through Blender's FBX importer: run the command in the project environment "
+            "(with Blender's Python module) or as 'blender --background --command depth_mocap ...'"
         )
     raise MotionFormatError(
         f"{p}: unknown motion file type {ext or '(no extension)'!r}; supported: {', '.join(MOTION_EXTENSIONS)}"

@@ -356,8 +356,11 @@ def parse_amc(
     source: str = "<string>",
     fps: float = CMU_AMC_FPS,
     allow_truncated: bool = False,
+    joint_map=None,
 ) -> MotionClip:
-    """Parse AMC ``text`` against the skeleton ``asf`` into a :class:`MotionClip` (module docstring)."""
+    """Parse AMC ``text`` against the skeleton ``asf`` into a :class:`MotionClip` (module docstring).
+
+    ``joint_map``: a :class:`.joint_map.JointMap` naming the bones where the names are not CMU's."""
     path = source
     n_values = {"root": len(asf.root_order)}
     n_values.update({b.name: len(b.dofs) for b in asf.bones.values() if b.dofs})
@@ -464,7 +467,8 @@ def parse_amc(
                 f"{path}:{lines_of[bone][int(np.argmax(bad))]}: NaN or infinite value for {bone!r}; the file is damaged"
             )
         arrays[bone] = arr
-    return _build_clip(asf, arrays, n_frames, name=name, fps=fps, to_rad=to_rad, warnings=warnings, where=path)
+    return _build_clip(asf, arrays, n_frames, name=name, fps=fps, to_rad=to_rad, warnings=warnings, where=path,
+                       joint_map=joint_map)
 
 
 def _build_clip(
@@ -477,6 +481,7 @@ def _build_clip(
     to_rad: float,
     warnings: list[str],
     where: str,
+    joint_map=None,
 ) -> MotionClip:
     order = asf.order()
     index = {nm: i for i, nm in enumerate(order)}
@@ -494,7 +499,7 @@ def _build_clip(
                 offsets[index[kid]] = pb.direction * pb.length * s
     for nm, b in asf.bones.items():
         end_offsets[index[nm]] = b.direction * b.length * s
-    skeleton = make_skeleton(
+    skeleton, naming_notes = make_skeleton(
         joint_names=order,
         parents=parents,
         offsets_m=offsets,
@@ -502,7 +507,9 @@ def _build_clip(
         end_child=[-1] * J,
         conventions=ASF_CONVENTIONS,
         where=asf.source,
+        joint_map=joint_map,
     )
+    warnings = list(warnings) + list(naming_notes)
 
     R_local = np.empty((n, J, 3, 3))
     # root: C M C^-1 from the rotation values in :root order; translation values are the position
@@ -540,10 +547,12 @@ def load_asf_amc(
     *,
     fps: float = CMU_AMC_FPS,
     allow_truncated: bool = False,
+    joint_map=None,
 ) -> MotionClip:
     """Read an ``.amc`` motion with its ``.asf`` skeleton into a :class:`MotionClip` named after the AMC."""
     asf = load_asf(asf_path)
     amc = Path(amc_path)
     return parse_amc(
-        _read(amc, "AMC"), asf, name=amc.stem, source=str(amc), fps=fps, allow_truncated=allow_truncated
+        _read(amc, "AMC"), asf, name=amc.stem, source=str(amc), fps=fps, allow_truncated=allow_truncated,
+        joint_map=joint_map,
     )

@@ -21,6 +21,13 @@ Rules this reader applies
   :data:`~.clip.SOLE_OFFSET_M` under the lowest foot joint). The CMU conversion's unit is
   about 5.6 cm.
 - Axes: y up in the file, converted to the z-up world by :data:`~.clip.R_WORLD_MOCAP`.
+- Joint names: the CMU table (:data:`CMU_BVH`) when it fits, otherwise the body parts found by
+  :mod:`core.body_naming` (Mixamo, LAFAN1, Bandai-Namco ``UpperArm_L``, 3ds Max ``Bip01 L
+  UpperArm``, Motive ``LUArm``, Poser ``lShldr``, SMPL ``L_Shoulder`` ..., extra roots above the
+  hips, twist bones, fingers), with a joint map (:mod:`.joint_map`) naming what it cannot find.
+- Rest pose: one that does not stand upright (joint axes baked into the offsets, as in the
+  Bandai-Namco files) is replaced by frame 0's pose (:func:`~.clip.upright_rest`); the points are
+  the same, the local rotations are then relative to frame 0.
 - ``fps = 1 / Frame Time``, snapped to the nearest integer when within 0.01 % (the CMU files
   print ``.0083333`` for 120 Hz).
 - Damaged files raise :class:`MotionFormatError` naming the file and line: a value count that
@@ -45,6 +52,8 @@ from .clip import (
     PointRef,
     clip_from_rotations,
     make_skeleton,
+    R_WORLD_MOCAP,
+    upright_rest,
 )
 from .rotations import euler_to_matrix
 
@@ -269,10 +278,12 @@ def parse_bvh(
     scale_m_per_unit: float | None = None,
     standing_height_m: float = DEFAULT_STANDING_HEIGHT_M,
     allow_truncated: bool = False,
+    joint_map=None,
 ) -> MotionClip:
     """Parse BVH ``text`` into a :class:`MotionClip` (rules in the module docstring).
 
-    ``source`` names the file in error messages. Raises :class:`MotionFormatError`.
+    ``source`` names the file in error messages; ``joint_map`` (a :class:`.joint_map.JointMap`)
+    names joints the detection cannot find. Raises :class:`MotionFormatError`.
     """
     path = source
     lines = text.splitlines()
@@ -367,7 +378,9 @@ def parse_bvh(
     offsets = np.stack([j.offset for j in joints])
     end_offsets = np.stack([np.full(3, np.nan) if j.end_offset is None else j.end_offset for j in joints])
     end_child = [j.children[0] if j.end_offset is None and len(j.children) == 1 else -1 for j in joints]
-    skeleton = make_skeleton(
+    offsets, end_offsets, R_local, translation = upright_rest(
+        names, parents, offsets, end_offsets, end_child, R_local, translation, R_WORLD_MOCAP, joint_map, path)
+    skeleton, naming_notes = make_skeleton(
         joint_names=names,
         parents=parents,
         offsets_m=offsets,
@@ -375,7 +388,9 @@ def parse_bvh(
         end_child=end_child,
         conventions=BVH_CONVENTIONS,
         where=path,
+        joint_map=joint_map,
     )
+    warnings.extend(naming_notes)
     if scale_m_per_unit is None:
         height_units = skeleton.standing_height()
         if not height_units > 0:
@@ -410,6 +425,7 @@ def load_bvh(
     scale_m_per_unit: float | None = None,
     standing_height_m: float = DEFAULT_STANDING_HEIGHT_M,
     allow_truncated: bool = False,
+    joint_map=None,
 ) -> MotionClip:
     """Read a ``.bvh`` file into a :class:`MotionClip` named after the file's stem."""
     p = Path(path)
@@ -426,4 +442,5 @@ def load_bvh(
         scale_m_per_unit=scale_m_per_unit,
         standing_height_m=standing_height_m,
         allow_truncated=allow_truncated,
+        joint_map=joint_map,
     )
