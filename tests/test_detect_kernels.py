@@ -228,8 +228,8 @@ def test_segmentation_is_the_same_in_both_backends():
 
 def test_floor_normals_are_the_same_in_both_backends():
     """Eq. 3.7-3.8 normals at scattered pixels (holes, flat and noisy surfaces, pixels at the
-    border): the same float32 normals and validity."""
-    from depth_mocap.core.detect.segment import normals_at
+    border) and over the whole image: the same float32 normals and validity."""
+    from depth_mocap.core.detect.segment import normals_at, surface_normals
 
     rng = np.random.default_rng(15)
     n_ok = n_bad = 0
@@ -249,6 +249,12 @@ def test_floor_normals_are_the_same_in_both_backends():
                 out[b] = normals_at(P, z > 0, vs, us, step)
         (na, oka), (nc, okc) = out["numba"], out["numpy"]
         assert na.dtype == nc.dtype == np.float32 and np.array_equal(na, nc, equal_nan=True) and np.array_equal(oka, okc)
+        for b in BACKENDS:
+            with use_backend(b):
+                out[b] = surface_normals(P, z > 0, step)
+        (sa, soka), (sc, sokc) = out["numba"], out["numpy"]
+        assert sa.dtype == sc.dtype == np.float32 and np.array_equal(sa.view(np.uint32), sc.view(np.uint32))
+        assert np.array_equal(soka, sokc)
         n_ok += int(okc.sum())
         n_bad += int((~okc).sum())
     assert n_ok > 10_000 and n_bad > 1000

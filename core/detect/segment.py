@@ -160,6 +160,10 @@ def surface_normals(P: np.ndarray, valid: np.ndarray, step: int) -> tuple[np.nda
     ok = np.zeros((h, w), bool)
     if h <= 2 * s or w <= 2 * s:
         return n, ok
+    kern = compiled(_surface_normals_loop)
+    if kern is not None:
+        kern(np.ascontiguousarray(P, dtype=np.float32), valid, s, n, ok)
+        return n, ok
     dv = P[2 * s:, s:-s] - P[:-2 * s, s:-s]
     du = P[s:-s, 2 * s:] - P[s:-s, :-2 * s]
     c = cross(dv, du)  # Eq. 3.7
@@ -169,6 +173,32 @@ def surface_normals(P: np.ndarray, valid: np.ndarray, step: int) -> tuple[np.nda
     n[s:-s, s:-s] = c / np.maximum(norm, 1e-12)[..., None]  # Eq. 3.8
     ok[s:-s, s:-s] = okc
     return n, ok
+
+
+def _surface_normals_loop(P, valid, s, n, ok):
+    """numba kernel of :func:`surface_normals` (P: (h, w, 3) float32, h and w over 2 s): fills the
+    interior of ``n`` and ``ok`` by the float32 operations of the array form, per pixel (as
+    :func:`_normals_loop`), without its eight (h, w, 3) temporaries."""
+    h, w = valid.shape
+    tiny = np.float32(1e-12)
+    for v in range(s, h - s):
+        for u in range(s, w - s):
+            dv0 = P[v + s, u, 0] - P[v - s, u, 0]
+            dv1 = P[v + s, u, 1] - P[v - s, u, 1]
+            dv2 = P[v + s, u, 2] - P[v - s, u, 2]
+            du0 = P[v, u + s, 0] - P[v, u - s, 0]
+            du1 = P[v, u + s, 1] - P[v, u - s, 1]
+            du2 = P[v, u + s, 2] - P[v, u - s, 2]
+            c0 = dv1 * du2 - dv2 * du1
+            c1 = dv2 * du0 - dv0 * du2
+            c2 = dv0 * du1 - dv1 * du0
+            nn = np.float32(math.sqrt((c0 * c0 + c1 * c1) + c2 * c2))
+            ok[v, u] = (valid[v + s, u] and valid[v - s, u] and valid[v, u + s] and valid[v, u - s]
+                        and valid[v, u] and nn > tiny)
+            d = nn if nn > tiny else tiny
+            n[v, u, 0] = c0 / d
+            n[v, u, 1] = c1 / d
+            n[v, u, 2] = c2 / d
 
 
 def normals_at(P: np.ndarray, valid: np.ndarray, vs: np.ndarray, us: np.ndarray,
