@@ -403,3 +403,31 @@ def test_the_backends_find_the_same_thesis_initial_template():
             n_found += 1
             assert np.array_equal(a, b), (trial, a, b)
     assert n_found > 60
+
+
+def test_elbow_ik_is_the_same_in_both_backends():
+    """The two-link elbow (limbs._elbow_ik) over random shoulders, wrists and medial lines (some far
+    from the circle, some with NaN vertices): the same elbow to the bit, or None in both."""
+    from depth_mocap.core.detect.limbs import _elbow_ik
+
+    rng = np.random.default_rng(31)
+    n_near = 0
+    for trial in range(400):
+        S = rng.normal(0, 0.3, 3) + np.array([0.0, 0.0, 2.5])
+        W = S + rng.normal(0, 0.25, 3)
+        l1, l2 = (float(x) for x in rng.uniform(0.2, 0.35, 2))
+        poly = S + np.cumsum(rng.normal(0, 0.06, (int(rng.integers(1, 25)), 3)), axis=0)
+        if trial % 5 == 0:
+            poly += 1.0  # nothing near the circle: the lowest, farthest candidate
+        if trial % 7 == 0 and len(poly) > 1:
+            poly[int(rng.integers(0, len(poly)))] = np.nan
+        out = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                out[b] = _elbow_ik(S, W, l1, l2, poly)
+        a, c = out["numba"], out["numpy"]
+        assert (a is None) == (c is None), trial
+        if a is not None:
+            assert np.array_equal(a, c, equal_nan=True), trial
+            n_near += int(np.nanmin(np.linalg.norm(poly - a, axis=1)) < 0.08)
+    assert n_near > 50

@@ -940,6 +940,19 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
     u = cross(n, ref)
     u /= _vnorm(u)
     v = cross(n, u)
+    kern = compiled(_elbow_circle_loop) if len(poly) else None
+    if kern is not None:
+        C, dist = kern(c, rho, u, v, np.ascontiguousarray(poly, dtype=np.float64), _IK_COS, _IK_SIN)
+    else:
+        C, dist = _elbow_circle(c, rho, u, v, poly)
+    if dist.min() < 0.08:
+        return C[int(np.argmin(dist))]
+    return C[int(np.argmax(C[:, 1] + 0.5 * C[:, 2]))]
+
+
+def _elbow_circle(c: np.ndarray, rho: float, u: np.ndarray, v: np.ndarray, poly: np.ndarray) -> tuple:
+    """:func:`_elbow_ik`'s 36 candidate elbows ``c + rho (cos a u + sin a v)`` (36, 3) and each one's
+    distance to the nearest vertex of ``poly`` (36,)."""
     C = c[None] + rho * (_IK_COS[:, None] * u[None] + _IK_SIN[:, None] * v[None])
     # each candidate's distance to the nearest vertex: (36, n) component planes, the squares summed
     # as (x^2 + y^2) + z^2, the order of np.add.reduce over a last axis of 3 (= np.linalg.norm)
@@ -952,10 +965,31 @@ def _elbow_ik(S: np.ndarray, W: np.ndarray, l1: float, l2: float, poly: np.ndarr
     dx += dy
     dz *= dz
     dx += dz
-    dist = np.sqrt(dx, out=dx).min(axis=1)
-    if dist.min() < 0.08:
-        return C[int(np.argmin(dist))]
-    return C[int(np.argmax(C[:, 1] + 0.5 * C[:, 2]))]
+    return C, np.sqrt(dx, out=dx).min(axis=1)
+
+
+def _elbow_circle_loop(c, rho, u, v, poly, cos_a, sin_a):
+    """numba kernel of :func:`_elbow_circle` (poly (n, 3) float64, n >= 1): the same products, sums
+    and square roots per candidate and vertex; a row's minimum is NaN from its first NaN on, as
+    np.minimum's."""
+    m, n = cos_a.shape[0], poly.shape[0]
+    C = np.empty((m, 3))
+    dist = np.empty(m)
+    for i in range(m):
+        for k in range(3):
+            C[i, k] = c[k] + rho * (cos_a[i] * u[k] + sin_a[i] * v[k])
+        best = np.inf
+        for j in range(n):
+            dx = C[i, 0] - poly[j, 0]
+            dy = C[i, 1] - poly[j, 1]
+            dz = C[i, 2] - poly[j, 2]
+            dd = math.sqrt((dx * dx + dy * dy) + dz * dz)
+            if dd < best or dd != dd:
+                best = dd
+            if best != best:
+                break
+        dist[i] = best
+    return C, dist
 
 
 def _medial_bins(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, bw: float,
