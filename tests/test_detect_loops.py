@@ -104,6 +104,30 @@ def test_hands_touching_over_the_head_are_two_looped_arms():
     assert np.count_nonzero(mask & ~arm & ~tm) <= 0.05 * np.count_nonzero(arm)
 
 
+def test_hands_joined_over_the_arch_are_cut_from_the_template_mask():
+    """The hands joined over the head are wider than an arm's strip: with the strips taken out,
+    what is left of them is cut off from the body above the hole's top and would be the highest
+    blob of the mask, a head for the template: it goes too; the head inside the arch stays."""
+    mask, arm = _body("over_head")
+    hands = np.zeros((H, W), np.uint8)
+    cv2.circle(hands, (45, 6), 5, 1, -1)  # 20 cm across over the meeting point
+    mask = mask | hands.astype(bool)
+    loops = find_loops(mask, S, BODY.upper_arm_r_m)
+    assert len(loops) == 1 and loops[0].upper
+    tm = template_mask(mask, loops)
+    vv, uu = np.mgrid[0:H, 0:W]
+    assert not (tm & (vv < 12)).any()  # nothing of the hands or the arch over the hole's top
+    head = np.zeros((H, W), np.uint8)
+    cv2.circle(head, (45, 21), 4, 1, -1)
+    assert (tm | ~(mask & head.astype(bool) & ~arm)).all()  # the head is kept
+    n, _ = cv2.connectedComponents(tm.view(np.uint8), connectivity=8)
+    assert n == 2  # one body
+    # strips alone (no hands wider than them): only the strips go, as before
+    mask0, _ = _body("over_head")
+    tm0 = template_mask(mask0, find_loops(mask0, S, BODY.upper_arm_r_m))
+    assert np.array_equal(tm0, mask0 & ~find_loops(mask0, S, BODY.upper_arm_r_m)[0].strip)
+
+
 def test_akimbo_arm_is_found_and_by_default_left_unresolved(monkeypatch):
     """A hand on the hip makes a loop of one arm; by default it is found but not resolved
     (loops.RESOLVE_ONE_ARM: it cannot yet be told from an arm bent back with a held tool)."""

@@ -574,13 +574,12 @@ LOOP_SEEDS = (0, 1, 2, 3, 4)
 @needs_cmu
 def test_looped_arms_over_seeds():
     """Hands touching over the head and hands on the hips close loops (thesis Sec. 3.2.7, Fig. 3.6):
-    the looped arms' elbows and wrists are found while the loop lasts (the event frames), over the
-    template seeds 0-4. Before the loops (11.5 % found on hands over the head with seed 0, 8-82 %
-    over the seeds, 15 cm off in the median for seed 0) the head template caught on the forearms
-    over the head. Bounds: hands over the head, the five seeds pooled find 70 % within 4.5 cm (median,
-    every seed): one seed (4) still keeps its head template on the hands (the refit without the
-    arms is refused there; docs/loops.md). One arm closing on the body (hands on the hips) is not
-    resolved: what is found there stays within 4 cm."""
+    the looped arms' elbows and wrists are found while the loop lasts (the event frames), on every
+    template seed 0-4. Before the loops the head template caught on the forearms over the head
+    (11.5 % found with seed 0, 8-82 % over the seeds, 15 cm off in the median for seed 0). Bounds:
+    hands over the head 75 % found on every seed (the issue's 95 % is a GAP line) within the 4 cm
+    median. One arm closing on the body (hands on the hips) is not resolved: what is found there
+    stays within 4 cm."""
     from depth_mocap.core.evaluate_people import render_people_scenario, run_people_scenario
 
     lines = [f"{'scenario':26s} {'seed':>4s} {'event':>7s} {'found %':>8s} {'median cm':>9s} "
@@ -600,11 +599,13 @@ def test_looped_arms_over_seeds():
             + "\n".join(lines))
     hips = got["hands_on_hips"]
     head = got["hands_over_head_touching"]
-    # hands touching over the head: most of the elbows and wrists found over the five seeds, and
-    # where found, within a few cm on every seed
-    pooled = sum(rate * n for rate, _, n, _ in head) / sum(n for _, _, n, _ in head)
-    assert pooled >= 0.70, pooled
-    assert all(med <= 0.045 for _, med, _, _ in head), head
+    # hands touching over the head: most of the elbows and wrists found on every seed, within the
+    # issue's median
+    for seed, (found, med, _, _) in zip(LOOP_SEEDS, head):
+        if found < TARGET_RATE or not med < TARGET_MEDIAN_M:
+            _report(f"GAP hands_over_head_touching seed {seed}: focus found {100 * found:.1f} % (target >= 95 %), "
+                    f"median {100 * med:.1f} cm (target < 4 cm)")
+        assert found >= 0.75 and med < TARGET_MEDIAN_M, (seed, found, med)
     # a hand on the hip (one arm closing on the body) is not resolved as a loop (loops.RESOLVE_ONE_ARM:
     # it cannot yet be told from an arm bent back with a held tool); it must not be taken for two
     # arms meeting, and the elbows and wrists found there stay within a few cm

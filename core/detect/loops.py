@@ -35,10 +35,13 @@ Forearms over the head lie in the head template's buffer region (Eq. 3.12's ``N0
 head onto the hands: when the fitted head centre lies on the strip of a hole at the top of the
 silhouette (:data:`UPPER_FRACTION`), or above that hole (:func:`head_on_loop`), the template is
 fitted again on the mask without those strips (:func:`template_mask`), and the refit is kept when
-its head lies inside the arch (:func:`head_under_loop`). Fitting every such frame on that mask
-instead moved the sample clip's template off the head for good where one hand touches the head
-(its neck and head lie between the hole and the outside, as thin as an arm on the 2 cm grid), and
-an unchecked refit sank the head onto the chest on one seed.
+its head lies inside the arch (:func:`head_under_loop`). The refit starts from the detection
+hypotheses alone, without the tracked configuration and its temporal prior (that configuration
+is the trap: its prior held the refit on the hands), and the mask loses what the strips' removal
+cuts off above the hole (the hands joined over the head, wider than a strip). Fitting every
+such frame on that mask instead moved the sample clip's template off the head for good where one
+hand touches the head (its neck and head lie between the hole and the outside, as thin as an arm
+on the 2 cm grid), and an unchecked refit sank the head onto the chest on one seed.
 """
 from __future__ import annotations
 
@@ -215,19 +218,33 @@ def find_loops(mask: np.ndarray, px_per_m: float, arm_r_m: float, up_angle: floa
     return tuple(out)
 
 
-def template_mask(mask: np.ndarray, loops: tuple[Loop, ...]) -> np.ndarray:
+def template_mask(mask: np.ndarray, loops: tuple[Loop, ...], up_angle: float = 0.0) -> np.ndarray:
     """``mask`` less the strips of the loops over the head (module notes): the mask the HNT
-    template is scored on; ``mask`` itself when there is none. A loop is over the head when its
+    template is refitted on; ``mask`` itself when there is none. A loop is over the head when its
     hole lies at the top of the silhouette (:attr:`Loop.upper`) and closes on the body (at most
     :data:`MAX_ONE_ARM_RIM_SHARE` of its rim is strip: the head and the shoulders are the rest
     of it; a hole ringed by limbs alone, both hands joined on a sword held up, is left: taking it
-    out moved the trunk template of a crouching swordsman)."""
+    out moved the trunk template of a crouching swordsman). What the strips' removal cuts off
+    from the body and lies above the top of such a hole (to within a pixel; ``up_angle`` as for
+    :func:`find_loops`) goes too: the hands joined over the head, wider than an arm's strip,
+    would otherwise be the highest blob of the mask, a head for the template."""
     ups = [lp for lp in loops if lp.upper and lp.rim_strip_share <= MAX_ONE_ARM_RIM_SHARE]
     if not ups:
         return mask
     out = mask.copy()
     for lp in ups:
         out &= ~lp.strip
+    n, lab, st, _ = cv2.connectedComponentsWithStats(out.view(np.uint8), connectivity=8)
+    if n > 2:
+        body = 1 + int(np.argmax(st[1:, cv2.CC_STAT_AREA]))
+        vs, us = pixels_of(out)
+        t = us * math.sin(up_angle) - vs * math.cos(up_angle)
+        low = np.full(n, np.inf)
+        np.minimum.at(low, lab[vs, us], t)  # each piece's lowest point along "up"
+        cut = low >= max(lp.top_t for lp in ups) - 1.0  # (its lowest row may be the hole's top row)
+        cut[0] = cut[body] = False
+        if cut.any():
+            out &= ~cut[lab]
     return out
 
 
