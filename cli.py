@@ -117,11 +117,30 @@ def cmd_info(args) -> int:
     return 0
 
 
+def _load_mocap(path, asf=None, joint_map=None, in_blender: bool = False):
+    """A mocap file as a MotionClip: .bvh / .amc (core), .fbx through Blender's importer."""
+    from .core.motion import load_motion
+
+    p = Path(path)
+    if p.suffix.lower() == ".fbx":
+        if asf:
+            raise MocapError("--asf goes with an .amc motion, not an .fbx")
+        _ensure_blender(in_blender)
+        from .addon.fbx_motion import load_fbx_motion
+
+        return load_fbx_motion(p, joint_map=joint_map)
+    if asf is not None and not Path(asf).is_file():
+        raise MocapError(f"{asf}: no such ASF file; check the --asf path")
+    return load_motion(p, asf=asf, joint_map=joint_map)
+
+
 def cmd_simulate(args) -> int:
     from .core import sim
 
+    motion = _load_mocap(args.motion, args.asf, args.map) if args.map or args.motion.lower().endswith(".fbx") \
+        else args.motion
     job = sim.simulate_cli(
-        args.motion, args.out, camera=args.camera, subject_spec=args.subject, asf=args.asf, fps=args.fps,
+        motion, args.out, camera=args.camera, subject_spec=args.subject, asf=args.asf, fps=args.fps,
         seconds=args.seconds, start_s=args.start, tpose_hold_s=args.tpose_hold, noise=not args.no_noise,
         floor=not args.no_floor, walls=args.walls, clutter=args.clutter, seed=args.seed, scale=args.scale,
         overwrite=args.overwrite, lens=args.lens,
@@ -303,7 +322,15 @@ def cmd_retarget(args, in_blender: bool = False) -> int:
     if args.asf and not args.motion:
         raise MocapError("--asf goes with --motion FILE.amc")
     src_path = args.keypoints or args.motion
-    source = load_source(src_path, asf=args.asf)
+    if args.map and not args.motion:
+        raise MocapError("--map goes with --motion FILE (it names the mocap file's joints)")
+    if args.motion:
+        from .core.robot.source import source_from_motion_clip
+
+        clip = _load_mocap(args.motion, args.asf, args.map, in_blender)
+        source = source_from_motion_clip(clip, kind=Path(args.motion).suffix.lower()[1:])
+    else:
+        source = load_source(src_path)
     if args.start or args.seconds:
         source = source.window(args.start, args.seconds)
     cfg = RobotRetargetConfig(rate_hz=args.rate, collision=not args.no_collision)
@@ -336,6 +363,10 @@ SUBJECT_HELP = ("whom to follow when several people are in view, chosen on the f
                 "that full-image pixel); the same person is then followed through the clip (docs/multi_person.md)")
 
 
+MAP_HELP = ("a joint map (JSON, docs/formats.md) naming the mocap file's joints where the automatic detection "
+            "cannot: e.g. {\"format\": \"depth_mocap.jointmap/1\", \"joints\": {\"left_shoulder\": \"Bone07\"}}")
+
+
 def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=prog, description="DepthMocap: markerless motion capture from depth clips")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -346,9 +377,10 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("simulate", help="render a depth clip with ground truth from motion capture")
-    p.add_argument("motion", help=".bvh, or .amc (with --asf or the .asf beside it)")
+    p.add_argument("motion", help=".bvh, .fbx (through Blender's importer), or .amc (with --asf or the .asf beside it)")
     p.add_argument("--out", required=True, help="new clip folder")
     p.add_argument("--asf", default=None)
+    p.add_argument("--map", default=None, metavar="MAP.json", help=MAP_HELP)
     p.add_argument("--camera", default="kinect_v1", help="sr3000, kinect_v1, kinect_v2, azure_nfov, azure_wfov")
     p.add_argument("--lens", default=None, metavar="PRESET",
                    help="render through a distorting lens: azure_kinect (the Azure Kinect depth camera's factory "
@@ -432,8 +464,10 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--keypoints", metavar="FILE_OR_TRACK_DIR",
                      help="a 'depth-mocap track' output folder, its keypoints.json or poses.npz")
-    src.add_argument("--motion", metavar="FILE", help="a .bvh, or a CMU .amc (with --asf or the .asf beside it)")
+    src.add_argument("--motion", metavar="FILE",
+                     help="a .bvh, an .fbx (through Blender's importer), or a CMU .amc (with --asf or the .asf beside it)")
     p.add_argument("--asf", default=None, help="skeleton of an .amc motion")
+    p.add_argument("--map", default=None, metavar="MAP.json", help=MAP_HELP)
     p.add_argument("--robot", required=True, metavar="MODEL",
                    help="a .urdf or MJCF .xml, or g1 / talos (example-robot-data) / asimo_like (ours)")
     p.add_argument("--out", required=True, help="folder for robot_motion.npz, robot_motion.csv, report.json")

@@ -25,8 +25,9 @@ With the parent structure (:func:`find_body_parts`)
 1. Per side the hand is the sided hand/wrist joint nearest the root, the foot the sided
    foot/ankle joint nearest the root (so ``L_Wrist`` above ``L_Hand`` and ``L_Ankle`` above
    ``L_Foot`` work).
-2. The pelvis is the deepest joint named hips/pelvis at or above the feet's lowest common
-   ancestor, else that ancestor: joints above it (``joint_Root``, ``root``) are ignored.
+2. The pelvis is the deepest joint named hips/pelvis at or above the lowest common ancestor
+   of the feet and the head, else that ancestor: joints above it (``joint_Root``, ``root``) are
+   ignored.
 3. The head is the unsided head joint nearest the root; the torso is the path pelvis -> head,
    the neck the first neck-named joint on it (else the head's parent), the spine the joints
    between pelvis and neck (``spine`` the first, ``chest`` a chest-named one or the last).
@@ -299,13 +300,13 @@ def _from_hierarchy(info: Sequence[NameInfo], parents: Sequence[int], depth: Seq
     out: dict[str, int] = {}
     if feet["L"] is not None and feet["R"] is not None:
         lca = _lca(feet["L"], feet["R"], parents)
-        pelvis = lca
+        head0 = nearest("head", None)
+        if head0 is not None:                     # legs under a 'pelvis' bone beside the spine (DAZ)
+            lca = _lca(lca, head0, parents)
         j = lca
-        while j >= 0:
-            if info[j].is_part("pelvis"):
-                pelvis = j
-                break
+        while j >= 0 and not info[j].is_part("pelvis"):
             j = parents[j]
+        pelvis = j if j >= 0 else lca
         if pelvis >= 0:
             out["pelvis"] = pelvis
     pelvis = out.get("pelvis", nearest("pelvis", None))

@@ -159,7 +159,8 @@ def _parse_hierarchy(lines: list[str], path: str) -> tuple[list[_Joint], int]:
         key = tok.upper()
         where = f"{path}:{ln}"
         if pending is not None:
-            if tok != "{" and (tok == "}" or key in _KEYWORDS):
+            naming = pending[0] == "joint" and not pending[2]  # a joint may be called 'Root'
+            if tok != "{" and (tok == "}" or (key in _KEYWORDS and not naming)):
                 raise MotionFormatError(f"{where}: expected '{{' to open the block started on line {pending[1]}")
             if tok != "{":
                 if pending[0] == "joint":  # names with spaces: keep collecting until "{"

@@ -574,17 +574,17 @@ def make_skeleton(
         tpose = matrix_to_quat_wxyz(_compute_tpose(sk, where))
         return dataclasses.replace(sk, tpose_local_quat_wxyz=tpose)
 
+    starts, ends = rest_points(parents, offsets_m, end_offsets_m, end_child)
+    starts_w, ends_w = starts @ np.asarray(R_world_source).T, ends @ np.asarray(R_world_source).T
+    found, fixed = detect_parts(joint_names, parents, starts_w, joint_map, where)
     best: tuple[NamingConvention, list[str]] | None = None
-    if joint_map is None:
+    if joint_map is None and not found.warnings:   # a table's names are trusted unless the sides are wrong
         for conv in conventions:
             resolved, missing = _resolve(conv, joint_names, parents, has_end)
             if not missing:
                 return build(conv.name, resolved), ()
             if best is None or len(missing) < len(best[1]):
                 best = (conv, missing)
-    starts, ends = rest_points(parents, offsets_m, end_offsets_m, end_child)
-    starts_w, ends_w = starts @ np.asarray(R_world_source).T, ends @ np.asarray(R_world_source).T
-    found, fixed = detect_parts(joint_names, parents, starts_w, joint_map, where)
     parts = found.parts
     conv, missing = convention_from_parts(found, parents, starts_w, ends_w, found.spine_chain, fixed)
     if conv is not None:

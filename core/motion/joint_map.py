@@ -147,7 +147,15 @@ def detect_parts(joint_names: Sequence[str], parents: Sequence[int], rest_world:
                 del parts[k]                      # the map moved this joint to another part
             parts[part] = j
     fixed = {std: j for std, j in mapped.items() if std not in PART_OF_JOINT}
-    return BodyParts(found.names, parts, found.spine_chain, found.method, found.warnings), fixed
+    chain = found.spine_chain
+    top = parts.get("neck", parts.get("head"))
+    if mapped and "pelvis" in parts and top is not None:    # the map may have moved the torso's ends
+        chain, j = [], parents[top]
+        while j >= 0 and j != parts["pelvis"]:
+            chain.append(j)
+            j = parents[j]
+        chain = tuple(chain[::-1]) if j >= 0 else ()
+    return BodyParts(found.names, parts, chain, found.method, found.warnings), fixed
 
 
 def convention_from_parts(

@@ -786,14 +786,16 @@ def simulate_cli(motion_path, out_dir, camera: str = "kinect_v1", subject_spec: 
                  ) -> Generator[SimulationFrame, None, SimulationResult]:
     """The ``depth-mocap simulate`` command: load a .bvh / .amc(+.asf), simulate into ``out_dir``.
 
+    ``motion_path`` may also be a :class:`core.motion.MotionClip` loaded already (``--map``, FBX).
+
     ``subject_spec``: :meth:`BodyShape.from_spec` text (its height defaults to the motion's own
     stature). Loads the motion and checks the settings now (raising :class:`MocapError`), then
     returns the generator of :func:`simulate_to_clip`: drain it for progress; its return value
     is the :class:`SimulationResult` (``result.summary()`` is a one-line report).
     """
-    from ..motion import load_motion
+    from ..motion import MotionClip, load_motion
 
-    motion = load_motion(motion_path, asf=asf)
+    motion = motion_path if isinstance(motion_path, MotionClip) else load_motion(motion_path, asf=asf)
     subject = None
     if subject_spec:
         h = round(estimate_source_height_m(motion.standard_positions_m), 2)
