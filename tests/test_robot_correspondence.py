@@ -51,7 +51,7 @@ def test_mjcf_model_finds_the_same_preset():
     assert u.links == m.links and np.allclose(u.offsets_m, m.offsets_m)
 
 
-def test_automatic_mapping_from_names():
+def test_automatic_mapping_from_structure():
     m = load_urdf(RIGS / "asimo_like.urdf")
     a = automatic_correspondence(m)
     assert a.source == "automatic"

@@ -49,9 +49,19 @@ def test_urdf_and_mjcf_agree(pair):
         assert len(lu.collisions) == len(lm.collisions) and len(lu.visuals) == len(lm.visuals)
         for gu, gm in zip(lu.collisions + lu.visuals, lm.collisions + lm.visuals):
             assert gu.kind == gm.kind and np.allclose(gu.size, gm.size)
-            assert np.allclose(gu.T_link_geom, gm.T_link_geom, atol=1e-9), lu.name
+            assert _same_placement(gu, gm), lu.name
         for gu, gm in zip(lu.visuals, lm.visuals):
             assert np.allclose(gu.rgba, gm.rgba)
+
+
+def _same_placement(a, b) -> bool:
+    """The same shape in the same place: capsules and cylinders are symmetric about their middle,
+    so MuJoCo's compiler may turn a ``fromto`` one end for end (z axis flipped about x)."""
+    Ta, Tb = a.T_link_geom, b.T_link_geom
+    if np.allclose(Ta, Tb, atol=1e-9):
+        return True
+    return (a.kind in ("capsule", "cylinder") and np.allclose(Ta[:3, 3], Tb[:3, 3], atol=1e-9)
+            and np.allclose(np.abs(Ta[:3, :3].T @ Tb[:3, :3]), np.eye(3), atol=1e-9))
 
 
 def _write(tmp_path, body, name="m.xml"):
@@ -105,7 +115,7 @@ def test_orientations_defaults_and_offset_hinges(tmp_path):
     assert np.allclose(g.T_link_geom, transform_from_xyz_rpy((0, 0, 0), (0.5, 0, 0)), atol=1e-12)
     assert m.link("b").visuals == () and m.link("a").collisions == () and len(m.link("a").visuals) == 1
     gc = m.link("c").collisions[0]
-    assert np.allclose(gc.T_link_geom[:3, 3], [0.15, 0, 0]) and np.allclose(gc.T_link_geom[:3, 2], [1, 0, 0])
+    assert np.allclose(gc.T_link_geom[:3, 3], [0.15, 0, 0]) and np.allclose(np.abs(gc.T_link_geom[:3, 2]), [1, 0, 0])
     # the hinge at pos (0.1, 0, 0) of body b rotates b about that point
     q = np.array([0.7, 0.0, 0.0])
     Tb_q = m.fk(q)[0, m.link_index["b"]]
@@ -136,16 +146,30 @@ def test_mesh_assets_and_meshdir(tmp_path):
 @pytest.mark.parametrize("body,match", [
     ("<mujoco><worldbody><body name='a'>", "not well-formed XML"),
     ("<robot/>", "not <mujoco>"),
-    ("<mujoco><worldbody><body name='a'><joint type='ball'/></body></worldbody></mujoco>", "ball joint"),
-    ("<mujoco><worldbody><body name='a'><joint type='screw'/></body></worldbody></mujoco>", "unknown type 'screw'"),
-    ("<mujoco><worldbody><body name='a'><geom type='mesh' mesh='nope'/></body></worldbody></mujoco>", "mesh 'nope'"),
-    ("<mujoco><asset><mesh name='m' file='missing.stl'/></asset><worldbody><body/></worldbody></mujoco>",
-     r"missing\.stl.*not found"),
+    ("<mujoco><worldbody><body name='a'><joint type='screw'/></body></worldbody></mujoco>",
+     "MuJoCo cannot read.*invalid keyword: 'screw'"),
+    ("<mujoco><worldbody><body name='a'><geom type='mesh' mesh='nope'/></body></worldbody></mujoco>",
+     "mesh 'nope' not found"),
     ("<mujoco><worldbody><body name='a'><geom class='nope' size='0.1'/></body></worldbody></mujoco>",
-     "unknown default class 'nope'"),
-    ("<mujoco><worldbody><body name='a'/><body name='b'/></worldbody></mujoco>", "exactly one robot body"),
-    ("<mujoco><worldbody><body name='a' quat='1 0 0 0' euler='0 0 1'/></worldbody></mujoco>", "more than one orientation"),
+     "unknown default class name 'nope'"),
+    ("<mujoco><worldbody><body name='a' quat='1 0 0 0' euler='0 0 1'/></worldbody></mujoco>",
+     "multiple orientation specifiers"),
+    ("<mujoco><include file='nothere.xml'/><worldbody/></mujoco>", "Error opening file 'nothere.xml'"),
+    ("<mujoco><worldbody/></mujoco>", "holds no body"),
 ])
 def test_bad_mjcf_is_a_clear_error(tmp_path, body, match):
-    with pytest.raises(RobotModelError, match=match):
+    with pytest.raises(RobotModelError, match=match) as err:
         load_mjcf(_write(tmp_path, body))
+    assert "\n" not in str(err.value)
+
+
+def test_missing_mesh_files_fall_back_to_primitives(tmp_path):
+    p = _write(tmp_path, """\
+        <mujoco><asset><mesh name="m" file="missing.stl"/></asset>
+          <worldbody><body name="a"><freejoint/><geom type="mesh" mesh="m"/><geom size="0.1"/></body></worldbody>
+        </mujoco>""")
+    m = load_mjcf(p)
+    assert [g.kind for g in m.link("a").collisions] == ["sphere"]
+    assert len(m.notices) == 1 and "missing.stl" in m.notices[0]
+    with pytest.raises(RobotModelError, match=r"missing.*missing\.stl.*meshdir"):
+        load_mjcf(p, missing_meshes="error")

@@ -5,6 +5,7 @@ import math
 import re
 import shutil
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -135,18 +136,37 @@ def _write(tmp_path, body, name="r.urdf"):
     return p
 
 
-def test_missing_mesh_is_a_clear_error(tmp_path):
+def test_missing_mesh_is_a_clear_error_or_left_out(tmp_path):
     p = _write(tmp_path, """\
         <robot name="r"><link name="base"><visual><geometry>
           <mesh filename="package://my_robot/meshes/missing.stl"/></geometry></visual></link></robot>""")
     (tmp_path / "my_robot").mkdir()
     with pytest.raises(RobotModelError, match=r"missing\.stl.*not found.*searched:.*my_robot"):
-        load_urdf(p)
+        load_urdf(p, missing_meshes="error")
     p2 = _write(tmp_path, """\
         <robot name="r"><link name="base"><collision><geometry>
-          <mesh filename="meshes/gone.stl"/></geometry></collision></link></robot>""", "r2.urdf")
+          <mesh filename="meshes/gone.stl"/></geometry></collision>
+          <collision><geometry><box size="0.1 0.2 0.3"/></geometry></collision></link></robot>""", "r2.urdf")
     with pytest.raises(RobotModelError, match=r"gone\.stl"):
-        load_urdf(p2)
+        load_urdf(p2, missing_meshes="error")
+    m = load_urdf(p2)                         # the default: left out, the link keeps its box
+    assert [g.kind for g in m.link("base").collisions] == ["box"]
+    assert len(m.notices) == 1 and "meshes/gone.stl" in m.notices[0]
+
+
+def test_package_found_by_its_package_xml(tmp_path):
+    """package://NAME resolves to the folder whose package.xml declares NAME, whatever the folder is called."""
+    import trimesh
+    pkg = tmp_path / "src" / "robot_description_ros2"
+    (pkg / "meshes").mkdir(parents=True)
+    (pkg / "package.xml").write_text("<package format='3'><name>my_robot_description</name></package>")
+    trimesh.creation.box((0.1, 0.1, 0.1)).export(pkg / "meshes" / "b.stl")
+    (tmp_path / "urdf").mkdir()
+    p = _write(tmp_path / "urdf", """\
+        <robot name="r"><link name="base"><collision><geometry>
+          <mesh filename="package://my_robot_description/meshes/b.stl"/></geometry></collision></link></robot>""")
+    m = load_urdf(p, missing_meshes="error")
+    assert Path(m.link("base").collisions[0].mesh_path) == (pkg / "meshes" / "b.stl").resolve()
 
 
 @pytest.mark.parametrize("body,match", [

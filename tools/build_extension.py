@@ -55,8 +55,9 @@ PLATFORMS = {
 }
 
 # Requirements a platform has no wheels for (the code runs without them: numba only compiles the
-# detector's kernels, core/detect/accel.py falls back to their numpy forms with the same results).
-SKIP_ON_PLATFORM = {"macos-x64": ("numba", "llvmlite")}
+# detector's kernels, core/detect/accel.py falls back to their numpy forms with the same results;
+# without MuJoCo, MJCF robot files are refused with a message to use the robot's URDF).
+SKIP_ON_PLATFORM = {"macos-x64": ("numba", "llvmlite", "mujoco-core")}
 
 # What goes into the zip (everything else of the checkout stays out).
 PACKAGE_ITEMS = ["__init__.py", "cli.py", "blender_manifest.toml", "LICENSE", "README.md",

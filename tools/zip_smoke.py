@@ -42,7 +42,7 @@ def main() -> int:
     result["enabled"] = pkg in bpy.context.preferences.addons.keys()
     mods = {}
     for name in ("fcl", "fcl.fcl", "cv2", "scipy", "scipy.spatial", "scipy.optimize", "highspy", "trimesh",
-                 "rosbags.rosbag1", "rosbags.typesys", "numba", "numpy"):
+                 "rosbags.rosbag1", "rosbags.typesys", "numba", "mujoco", "xacro", "yaml", "collada", "numpy"):
         try:
             m = __import__(name, fromlist=["_"])
             mods[name] = {"ok": True, "file": getattr(m, "__file__", None)}

@@ -13,15 +13,14 @@ link and a point on it::
 capsule), for robots without a link at that joint. ``robots`` are shell patterns matched
 against the model's name.
 
-:func:`load_correspondence` takes a file, else the preset whose ``robots`` match the model,
-else maps automatically from link and joint names (``left``/``right`` or ``l_``/``r_`` and
-words like shoulder, elbow, wrist/hand, hip, knee, ankle/foot, head/neck, pelvis/base).
+:func:`load_correspondence` takes a file, else the preset whose ``robots`` match the model
+(when the model has the links it names), else finds the key-points from the model's kinematic
+tree and zero-pose geometry (:mod:`.structure`); names only break left/right ties there.
 """
 from __future__ import annotations
 
 import fnmatch
 import json
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,7 +42,8 @@ class Correspondence:
     """Per key-point (:data:`KEYPOINT_NAMES` order) the robot link and the point on it.
 
     links: 14 link names; link_indices: (14,) indices into ``RobotModel.links``;
-    offsets_m: (14, 3) points in the link frames (m); source: the file, or "automatic".
+    offsets_m: (14, 3) points in the link frames (m); source: the file, or "automatic";
+    notes: what was guessed or overridden (shown to the user).
     """
 
     robot: str
@@ -51,6 +51,7 @@ class Correspondence:
     link_indices: np.ndarray
     offsets_m: np.ndarray
     source: str
+    notes: tuple[str, ...] = ()
 
     def points_world(self, fk_T: np.ndarray) -> np.ndarray:
         """(N, 14, 3) world key-points of link poses ``fk_T`` ((N, L, 4, 4), RobotModel.fk)."""
@@ -66,28 +67,15 @@ def preset_paths() -> list[Path]:
 def _tip(model: RobotModel, link: str) -> np.ndarray:
     """End of the link's geometry (collision, else visual) farthest from its origin, link frame."""
     from .collision import _bounding_capsule
-    from .meshes import convex_hull_arrays
-    lk = model.link(link)
-    pts = []
-    for g in lk.collisions or lk.visuals:
-        s = np.asarray(g.size)
-        if g.kind == "mesh":
-            v = convex_hull_arrays(g.mesh_path, g.size)[0]
-        elif g.kind == "box":
-            v = 0.5 * s * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
-        elif g.kind == "sphere":
-            v = s[0] * np.vstack([np.eye(3), -np.eye(3)])
-        else:
-            v = np.array([[0, 0, -0.5 * s[1] - s[0]], [0, 0, 0.5 * s[1] + s[0]],
-                          [s[0], 0, 0], [-s[0], 0, 0], [0, s[0], 0], [0, -s[0], 0]])
-        pts.append(v @ g.T_link_geom[:3, :3].T + g.T_link_geom[:3, 3])
-    if not pts:
+    from .structure import link_geometry_points
+    pts = link_geometry_points(model, link)
+    if not len(pts):
         raise RobotModelError(f"link {link!r} has no geometry, so its 'tip' is undefined; give offset_m instead")
-    p0, p1, _ = _bounding_capsule(np.vstack(pts))
+    p0, p1, _ = _bounding_capsule(pts)
     return p0 if np.linalg.norm(p0) >= np.linalg.norm(p1) else p1
 
 
-def _build(model: RobotModel, mapping: dict, source: str) -> Correspondence:
+def _build(model: RobotModel, mapping: dict, source: str, notes: tuple[str, ...] = ()) -> Correspondence:
     missing = [k for k in KEYPOINT_NAMES if k not in mapping]
     if missing:
         raise RobotModelError(f"robot {model.name!r}: no link for key-points {', '.join(missing)} ({source}); "
@@ -117,7 +105,7 @@ def _build(model: RobotModel, mapping: dict, source: str) -> Correspondence:
     offsets = np.array(offs, dtype=np.float64)
     idx.setflags(write=False)
     offsets.setflags(write=False)
-    return Correspondence(model.name, tuple(links), idx, offsets, source)
+    return Correspondence(model.name, tuple(links), idx, offsets, source, tuple(notes))
 
 
 def _read(path: Path) -> dict:
@@ -134,73 +122,40 @@ def _read(path: Path) -> dict:
     return doc
 
 
-_SIDE = {"left": ("left", "l"), "right": ("right", "r")}
-_PARTS = {
-    "shoulder": ("shoulder", "upper_arm", "upperarm"),
-    "elbow": ("elbow", "forearm", "lower_arm", "lowerarm"),
-    "wrist": ("wrist", "hand", "palm"),
-    "hip": ("hip", "thigh", "upper_leg", "upperleg"),
-    "knee": ("knee", "shank", "shin", "calf", "lower_leg", "lowerleg"),
-    "ankle": ("ankle", "foot"),
-}
-
-
-def _tokens(name: str) -> list[str]:
-    name = re.sub(r"([a-z])([A-Z])", r"\1_\2", name)
-    return [t for t in re.split(r"[^a-z0-9]+", name.lower()) if t]
-
-
 def automatic_correspondence(model: RobotModel) -> Correspondence:
-    """Key-point links guessed from link and parent-joint names (see the module docstring).
+    """Key-point links found from the model's kinematic tree and zero-pose geometry
+    (:func:`~depth_mocap.core.robot.structure.find_body_parts`), not from its names.
 
-    For each side and part the link nearest the root whose name (or its joint's) has the side
-    and a part word; the head is the deepest link named head (else neck), the waist the root.
-    Raises RobotModelError naming the key-points it could not map.
+    Raises RobotModelError when the model does not look like a humanoid.
     """
-    depth: dict[str, int] = {model.root_link: 0}
-    for j in model._topo:
-        depth[j.child] = depth[j.parent] + 1
-    words: dict[str, tuple[set, str]] = {}
-    for lk in model.links:
-        pj = model.parent_joint(lk.name)
-        toks = _tokens(lk.name) + (_tokens(pj.name) if pj is not None else [])
-        joined = "_".join(toks)
-        words[lk.name] = (set(toks), joined)
-    mapping: dict[str, dict] = {}
-
-    def has(name, opts):
-        toks, joined = words[name]
-        return any(o in toks or ("_" in o and o in joined) for o in opts)
-
-    cands = [lk.name for lk in model.links if not lk.virtual]
-    for side, side_words in _SIDE.items():
-        for part, pw in _PARTS.items():
-            hits = [n for n in cands if has(n, side_words) and has(n, pw)
-                    and not has(n, _SIDE["right" if side == "left" else "left"])]
-            if hits:
-                mapping[f"{side}_{part}"] = {"link": min(hits, key=lambda n: (depth[n], model.link_index[n]))}
-    for opts in (("head",), ("neck",)):
-        hits = [n for n in cands if has(n, opts)]
-        if hits:
-            mapping["head"] = {"link": max(hits, key=lambda n: (depth[n], -model.link_index[n]))}
-            break
-    mapping["waist"] = {"link": model.root_link}
-    missing = [k for k in KEYPOINT_NAMES if k not in mapping]
-    if missing:
-        raise RobotModelError(
-            f"robot {model.name!r}: cannot map key-points {', '.join(missing)} from its link names "
-            f"(no link named like them); write a correspondence file (see rigs/robots/*.json) and pass it")
-    return _build(model, mapping, "automatic")
+    from .structure import find_body_parts
+    parts = find_body_parts(model)
+    mapping = {k: {"link": ln, "offset_m": [float(v) for v in p]} for k, (ln, p) in parts.points.items()}
+    return _build(model, mapping, "automatic", parts.notes)
 
 
 def load_correspondence(model: RobotModel, path: str | Path | None = None) -> Correspondence:
-    """The key-point -> link mapping of ``model``: from ``path``, else a matching preset, else automatic."""
+    """The key-point -> link mapping of ``model``: from ``path``, else a preset whose ``robots``
+    patterns match the model's name and whose links the model has, else found from the model's
+    structure (:func:`automatic_correspondence`). A matching preset that names links the model
+    lacks (another version of the robot) gives way to the structure, with a note saying so.
+    """
     if path is not None:
         p = Path(path)
         return _build(model, _read(p)["keypoints"], str(p))
+    skipped = []
     for p in preset_paths():
         doc = _read(p)
         pats = doc.get("robots", [])
         if any(fnmatch.fnmatchcase(model.name, pat) for pat in pats):
+            absent = sorted({e.get("link") for e in doc["keypoints"].values() if isinstance(e, dict)}
+                            - set(model.link_index))
+            if absent:
+                skipped.append(f"preset {p.name} matches the name {model.name!r} but names links this model "
+                               f"lacks ({', '.join(map(str, absent[:3]))}{' ...' if len(absent) > 3 else ''}); "
+                               "the key-points were found from the model's structure")
+                continue
             return _build(model, doc["keypoints"], str(p))
-    return automatic_correspondence(model)
+    auto = automatic_correspondence(model)
+    return Correspondence(auto.robot, auto.links, auto.link_indices, auto.offsets_m, auto.source,
+                          tuple(skipped) + auto.notes)

@@ -1,5 +1,8 @@
 """Mesh files of robot models (STL, OBJ, DAE, PLY through trimesh), loaded once per path.
 
+COLLADA files are brought to metres and z up (their ``<unit>`` and ``<up_axis>``), as assimp and
+rviz read them; trimesh itself leaves both to the caller.
+
 Arrays come back read-only and are cached per absolute path, so a model whose links share a
 mesh file (or a test that loads the same robot twice) reads it once.
 """
@@ -31,12 +34,35 @@ def _load(path: str) -> tuple[np.ndarray, np.ndarray]:
             if path.lower().endswith(".dae") else ""
         raise RobotModelError(f"cannot read mesh file {path}: {exc}{hint}") from exc
     v = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    if path.lower().endswith(".dae"):
+        v = _collada_to_z_up_metres(path, v)
     f = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
     if len(v) < 4 or len(f) < 1 or not np.all(np.isfinite(v)):
         raise RobotModelError(f"mesh file {path} holds no usable triangles ({len(v)} vertices, {len(f)} faces)")
     v.setflags(write=False)
     f.setflags(write=False)
     return v, f
+
+
+_UP = {"X_UP": np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]),
+       "Y_UP": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])}
+
+
+def _collada_to_z_up_metres(path: str, v: np.ndarray) -> np.ndarray:
+    """A COLLADA file's vertices in metres with z up, as robot tools read them (assimp, rviz):
+    the ``<unit meter=...>`` scale and the ``<up_axis>`` turned to Z_UP (trimesh applies neither)."""
+    import re
+    with open(path, "rb") as f:
+        head = f.read(16384).decode("utf-8", "replace")
+    up = re.search(r"<up_axis>\s*([XYZ]_UP)\s*</up_axis>", head)
+    unit = re.search(r"<unit[^>]*\bmeter\s*=\s*\"([0-9.eE+-]+)\"", head)
+    if unit is not None:
+        scale = float(unit.group(1))
+        if np.isfinite(scale) and scale > 0 and scale != 1.0:
+            v = v * scale
+    if up is not None and up.group(1) in _UP:
+        v = v @ _UP[up.group(1)].T
+    return v
 
 
 def load_mesh_arrays(path: str) -> tuple[np.ndarray, np.ndarray]:

@@ -191,6 +191,7 @@ class RobotModel:
     T_world_base_default: (4, 4) root pose used when :meth:`fk` gets no ``base_T``
     (identity for URDF; an MJCF free body's initial pose).
     source: the file it was loaded from.
+    notices: what the loader left out or guessed (ignored bodies, missing meshes), for the user.
     """
 
     name: str
@@ -200,6 +201,7 @@ class RobotModel:
     floating_base: bool = True
     T_world_base_default: np.ndarray = field(default_factory=lambda: np.eye(4))
     source: str = ""
+    notices: tuple[str, ...] = ()
 
     def __post_init__(self):
         object.__setattr__(self, "T_world_base_default", _readonly(self.T_world_base_default))

@@ -26,22 +26,24 @@ ROBOT_NAMES = {
 
 
 def load_robot(spec: str) -> RobotModel:
-    """A model from a name of :data:`ROBOT_NAMES` or a ``.urdf`` / ``.xml`` (MJCF) path."""
+    """A model from a name of :data:`ROBOT_NAMES` or a ``.urdf``, ``.xacro`` or ``.xml`` (MJCF) path."""
     from .mjcf import load_mjcf
-    from .urdf import example_robot_path, load_urdf
+    from .urdf import example_robot_path, load_urdf, load_xacro
     key = str(spec).strip().lower()
     if key in ROBOT_NAMES:
         rel = ROBOT_NAMES[key]
         return load_urdf(rel if Path(rel).is_absolute() else example_robot_path(rel))
     p = Path(spec)
     if not p.is_file():
-        raise RobotModelError(f"{spec}: no such robot model; pass a .urdf or MJCF .xml file, or one of "
+        raise RobotModelError(f"{spec}: no such robot model; pass a .urdf, .xacro or MJCF .xml file, or one of "
                               f"{', '.join(ROBOT_NAMES)}")
     if p.suffix.lower() == ".urdf":
         return load_urdf(p)
+    if p.suffix.lower() == ".xacro":
+        return load_xacro(p)
     if p.suffix.lower() == ".xml":
         return load_mjcf(p)
-    raise RobotModelError(f"{p}: unknown robot file type {p.suffix!r}; use .urdf or MJCF .xml")
+    raise RobotModelError(f"{p}: unknown robot file type {p.suffix!r}; use .urdf, .xacro or MJCF .xml")
 
 
 def _talos_half_sitting(model: RobotModel) -> np.ndarray | None:

@@ -547,6 +547,44 @@ def scale_to_robot(source: SourceMotion, model: RobotModel, corr: Correspondence
 # the result
 # ---------------------------------------------------------------------------------------------
 
+#: The limbs whose directions the faithfulness figure compares: (name, from key-point, to key-point).
+LIMBS = ("left_upper_arm", "right_upper_arm", "left_forearm", "right_forearm",
+         "left_thigh", "right_thigh", "left_shank", "right_shank")
+_LIMB_ENDS = {"upper_arm": ("shoulder", "elbow"), "forearm": ("elbow", "wrist"),
+              "thigh": ("hip", "knee"), "shank": ("knee", "ankle")}
+
+
+def _torso_frames(P: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) torso frames (columns forward, left, up) of key-points (N, 14, 3): up from the
+    waist to the shoulders' middle, left along right -> left shoulder made square to up."""
+    i = KEYPOINT_INDEX
+    up = 0.5 * (P[:, i["left_shoulder"]] + P[:, i["right_shoulder"]]) - P[:, i["waist"]]
+    up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
+    left = P[:, i["left_shoulder"]] - P[:, i["right_shoulder"]]
+    left -= np.sum(left * up, axis=1, keepdims=True) * up
+    left /= np.maximum(np.linalg.norm(left, axis=1, keepdims=True), 1e-12)
+    return np.stack([np.cross(left, up), left, up], axis=2)
+
+
+def limb_direction_errors_deg(robot_kp: np.ndarray, human_kp: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(N, 8) angles (degrees) between each limb of :data:`LIMBS` on the robot and on the human,
+    each direction expressed in its own body's torso frame (so a leaning or turned torso does not
+    count against the limbs); NaN where a limb's or the torso's key-points have no weight."""
+    i = KEYPOINT_INDEX
+    Rr, Rh = _torso_frames(robot_kp), _torso_frames(human_kp)
+    torso_ok = np.all(weights[:, [i["waist"], i["left_shoulder"], i["right_shoulder"]]] > 0, axis=1)
+    out = np.full((len(robot_kp), len(LIMBS)), np.nan)
+    for c, name in enumerate(LIMBS):
+        side, part = name.split("_", 1)
+        a, b = (i[f"{side}_{k}"] for k in _LIMB_ENDS[part])
+        dr = np.einsum("nji,nj->ni", Rr, robot_kp[:, b] - robot_kp[:, a])
+        dh = np.einsum("nji,nj->ni", Rh, human_kp[:, b] - human_kp[:, a])
+        cos = np.sum(dr * dh, axis=1) / np.maximum(np.linalg.norm(dr, axis=1) * np.linalg.norm(dh, axis=1), 1e-12)
+        ok = torso_ok & (weights[:, a] > 0) & (weights[:, b] > 0)
+        out[ok, c] = np.degrees(np.arccos(np.clip(cos[ok], -1.0, 1.0)))
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class RobotRetargetResult:
     """The retargeted motion, one frame per solver step (``fps`` = the solver rate).
@@ -590,8 +628,16 @@ class RobotRetargetResult:
     def times_s(self) -> np.ndarray:
         return np.arange(self.n_frames) / self.fps
 
+    def limb_direction_error_deg(self) -> dict:
+        """Median angle (degrees) per limb between the robot's and the human's limb directions,
+        each in its own torso frame (:func:`limb_direction_errors_deg`); None where never seen."""
+        err = limb_direction_errors_deg(self.keypoints_m, self.targets_m, self.target_weights)
+        return {n: (float(np.nanmedian(err[:, i])) if np.isfinite(err[:, i]).any() else None)
+                for i, n in enumerate(LIMBS)}
+
     def report(self) -> dict:
-        """Per-clip figures (for ``report.json``): distances, limit margins, tracking error, velocity use."""
+        """Per-clip figures (for ``report.json``): distances, limit margins, tracking error, velocity use,
+        limb directions."""
         e = self.tracking_error_m[np.isfinite(self.tracking_error_m)]
         d = self.min_link_distance_m[np.isfinite(self.min_link_distance_m)]
         used = float(self.velocity_use[1:].max()) if self.n_frames > 1 else 0.0
@@ -612,6 +658,7 @@ class RobotRetargetResult:
             "keypoint_error_median_m": {n: float(np.nanmedian(self.keypoint_error_m[:, k]))
                                         if np.isfinite(self.keypoint_error_m[:, k]).any() else None
                                         for k, n in enumerate(KEYPOINT_NAMES)},
+            "limb_direction_error_deg": self.limb_direction_error_deg(),
             "velocity_limit_use_max": used,
             "velocity_limit_use_p99": float(np.percentile(self.velocity_use[1:], 99)) if self.n_frames > 1 else 0.0,
             "sole_min_height_m": float(self.sole_min_z_m.min()),

@@ -21,9 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RobotModelError
+from .meshes import load_mesh_arrays
 from .model import Geometry, Joint, Link, Mimic, RobotModel, read_xml_root, transform_from_xyz_rpy
 
-__all__ = ["load_urdf", "resolve_mesh_uri", "example_robot_data_dir", "example_robot_path"]
+__all__ = ["load_urdf", "load_xacro", "resolve_mesh_uri", "find_package", "example_robot_data_dir",
+           "example_robot_path"]
 
 _URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 
@@ -61,13 +63,50 @@ def example_robot_path(relative: str) -> Path:
     return p
 
 
+def _package_name(folder: Path) -> str | None:
+    """The <name> a ROS ``package.xml`` in ``folder`` declares, or None."""
+    f = folder / "package.xml"
+    if not f.is_file():
+        return None
+    try:
+        el = ET.parse(f).getroot().find("name")
+    except (ET.ParseError, OSError):
+        return None
+    return el.text.strip() if el is not None and el.text else None
+
+
+def find_package(pkg: str, start_dir: str | os.PathLike, package_dirs=None) -> Path | None:
+    """The folder of ROS package ``pkg`` for a file in ``start_dir``, without ROS.
+
+    Looked for, in order: an ancestor of ``start_dir`` (or a folder inside an ancestor, two
+    levels deep) whose ``package.xml`` declares that name; then the same in ``package_dirs``;
+    then, by folder name alone, an ancestor named ``pkg`` or a folder ``pkg`` inside one.
+    """
+    start = Path(start_dir).resolve()
+    bases = [start, *start.parents][:8] + [Path(d).resolve() for d in package_dirs or ()]
+    for b in bases:
+        if _package_name(b) == pkg:
+            return b
+        for pattern in ("*/package.xml", "*/*/package.xml"):
+            for f in sorted(b.glob(pattern)) if b.is_dir() else ():
+                if _package_name(f.parent) == pkg:
+                    return f.parent
+    for b in bases:
+        if b.name == pkg:
+            return b
+        if (b / pkg).is_dir():
+            return b / pkg
+    return None
+
+
 def resolve_mesh_uri(uri: str, base_dir: str | os.PathLike, package_dirs=None) -> str:
     """Absolute path of a mesh reference of a URDF in folder ``base_dir``.
 
-    ``package://pkg/sub``: the first existing ``X/sub`` where X is, in order, an ancestor of
-    ``base_dir`` named ``pkg`` or a folder ``pkg`` inside one, then the same for each of
-    ``package_dirs``, then ``pkg`` inside example-robot-data's ``robots`` folder (and that
-    wheel's root for ``pkg == example-robot-data``). ``file://`` and plain paths are taken
+    ``package://pkg/sub``: the first existing ``X/sub`` where X is, in order, the package's
+    folder found by :func:`find_package` (``package.xml`` declaring the name, above or beside
+    the file), an ancestor of ``base_dir`` named ``pkg`` or a folder ``pkg`` inside one, then
+    the same for each of ``package_dirs``, then ``pkg`` inside example-robot-data's ``robots``
+    folder (and that wheel's root for ``pkg == example-robot-data``). ``file://`` and plain paths are taken
     as they are (relative to ``base_dir``).
     """
     base = Path(base_dir).resolve()
@@ -77,6 +116,9 @@ def resolve_mesh_uri(uri: str, base_dir: str | os.PathLike, package_dirs=None) -
         if not pkg or not sub:
             raise RobotModelError(f"mesh reference {uri!r} is not of the form package://<package>/<path>")
         roots: list[Path] = []
+        found = find_package(pkg, base, package_dirs)
+        if found is not None:
+            roots.append(found)
         for a in (base, *base.parents):
             if a.name == pkg:
                 roots.append(a)
@@ -139,7 +181,10 @@ def _rgba(mat: ET.Element | None, materials: dict, what: str):
     return materials.get(mat.get("name"))
 
 
-def _geometry(el: ET.Element, what: str, base_dir: Path, package_dirs, materials: dict) -> Geometry | None:
+def _geometry(el: ET.Element, what: str, base_dir: Path, package_dirs, materials: dict,
+              missing: list | None = None) -> Geometry | None:
+    """One <visual> / <collision>; a mesh whose file is missing is appended to ``missing`` and
+    gives None when ``missing`` is a list (else it raises)."""
     g = el.find("geometry")
     if g is None or len(g) == 0:
         raise RobotModelError(f"{what} has no <geometry>")
@@ -162,20 +207,83 @@ def _geometry(el: ET.Element, what: str, base_dir: Path, package_dirs, materials
         scale = _floats(shape.get("scale"), 3, f"{what} mesh scale", (1, 1, 1))
         if any(s == 0 for s in scale):
             raise RobotModelError(f"{what}: mesh scale {scale} has a zero factor")
-        return Geometry("mesh", scale, T, mesh_path=resolve_mesh_uri(fn, base_dir, package_dirs), rgba=rgba)
+        try:
+            path = resolve_mesh_uri(fn, base_dir, package_dirs)
+            if missing is not None:
+                load_mesh_arrays(path)          # an empty, truncated or Git LFS pointer file counts as missing
+        except RobotModelError:
+            if missing is None:
+                raise
+            missing.append(fn)
+            return None
+        return Geometry("mesh", scale, T, mesh_path=path, rgba=rgba)
     raise RobotModelError(f"{what}: unknown geometry <{tag}>; use box, cylinder, sphere, capsule or mesh")
 
 
-def load_urdf(path: str | os.PathLike, package_dirs=None) -> RobotModel:
+def load_urdf(path: str | os.PathLike, package_dirs=None, missing_meshes: str = "drop") -> RobotModel:
     """Load a URDF file into a :class:`RobotModel` (joint order: the file's).
 
     package_dirs: extra folders that contain (or are) the packages named in ``package://`` URIs.
-    Raises RobotModelError for an unreadable or malformed file, an unknown joint type, a
-    missing mesh, or links and joints that do not form a tree.
+    missing_meshes: "drop" (default: a mesh whose file is missing or unreadable is left out, the link
+    keeps its other geometry, and ``model.notices`` names the files) or "error".
+    Raises RobotModelError for an unreadable or malformed file, an unknown joint type, or links
+    and joints that do not form a tree.
     """
     p, root = read_xml_root(path, "robot", "URDF")
+    return _model_from_root(p, root, package_dirs, missing_meshes)
+
+
+def load_xacro(path: str | os.PathLike, mappings: dict | None = None, package_dirs=None,
+               missing_meshes: str = "drop") -> RobotModel:
+    """Expand a xacro file with the ``xacro`` package (no ROS needed) and load the URDF.
+
+    ``$(find pkg)`` is resolved by :func:`find_package` (the folder whose ``package.xml``
+    declares ``pkg``, above or beside the file, or in ``package_dirs``); ``mappings`` are
+    xacro arguments (``name:=value``). Raises RobotModelError with xacro's message when the
+    expansion fails.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise RobotModelError(f"xacro file {p} does not exist")
+    try:
+        import xacro
+        import xacro.substitution_args as subst
+    except ImportError:
+        raise RobotModelError("expanding xacro needs the 'xacro' package; run: pip install xacro") from None
+
+    def eval_find(pkg):
+        found = find_package(pkg, p.parent, package_dirs)
+        if found is None:
+            raise RobotModelError(f"{p}: $(find {pkg}) names a package not found above or beside the file "
+                                  f"(no package.xml declaring {pkg!r}); pass package_dirs= with its folder")
+        return str(found)
+
+    saved = subst._eval_find
+    subst._eval_find = eval_find            # xacro's own lookup needs ROS's ament index
+    try:
+        doc = xacro.process_file(str(p), mappings=dict(mappings or {}))
+        text = doc.toxml()
+    except RobotModelError:
+        raise
+    except Exception as exc:                # xacro raises XacroException, NameError, ... with a message
+        raise RobotModelError(f"{p}: xacro cannot expand this file: {exc}") from None
+    finally:
+        subst._eval_find = saved
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise RobotModelError(f"{p}: the expanded xacro is not well-formed XML: {exc}") from None
+    if root.tag != "robot":
+        raise RobotModelError(f"{p}: the expanded xacro's root is <{root.tag}>, not <robot>")
+    return _model_from_root(p, root, package_dirs, missing_meshes)
+
+
+def _model_from_root(p: Path, root: ET.Element, package_dirs, missing_meshes: str) -> RobotModel:
+    if missing_meshes not in ("drop", "error"):
+        raise RobotModelError(f"missing_meshes must be 'drop' or 'error', not {missing_meshes!r}")
+    missing: list | None = [] if missing_meshes == "drop" else None
     base_dir = p.parent
-    name = root.get("name") or p.stem
+    name = root.get("name") or p.stem.replace(".urdf", "")
     materials: dict[str, tuple] = {}
     for m in root.findall("material"):
         c = m.find("color")
@@ -188,9 +296,11 @@ def load_urdf(path: str | os.PathLike, package_dirs=None) -> RobotModel:
         if not ln:
             raise RobotModelError(f"{p}: a <link> has no name")
         vis = tuple(g for i, v in enumerate(el.findall("visual"))
-                    if (g := _geometry(v, f"link {ln!r} visual {i}", base_dir, package_dirs, materials)) is not None)
+                    if (g := _geometry(v, f"link {ln!r} visual {i}", base_dir, package_dirs, materials,
+                                       missing)) is not None)
         col = tuple(g for i, c in enumerate(el.findall("collision"))
-                    if (g := _geometry(c, f"link {ln!r} collision {i}", base_dir, package_dirs, materials)) is not None)
+                    if (g := _geometry(c, f"link {ln!r} collision {i}", base_dir, package_dirs, materials,
+                                       missing)) is not None)
         inertial = el.find("inertial")
         mass = 0.0
         if inertial is not None and inertial.find("mass") is not None:
@@ -198,6 +308,7 @@ def load_urdf(path: str | os.PathLike, package_dirs=None) -> RobotModel:
         links.append(Link(ln, vis, col, mass))
 
     joints: list[Joint] = []
+    zero_velocity: list[str] = []
     floating: list[tuple[str, str, np.ndarray]] = []
     for el in root.findall("joint"):
         jn = el.get("name")
@@ -228,6 +339,9 @@ def load_urdf(path: str | os.PathLike, package_dirs=None) -> RobotModel:
                 upper = _floats(lim.get("upper"), 1, f"{what} upper limit", (0.0,))[0]
             if lim.get("velocity") is not None:
                 vel = _floats(lim.get("velocity"), 1, f"{what} velocity limit")[0]
+                if vel == 0.0 and jt != "fixed":     # several published files write 0 for "not given"
+                    vel = math.inf
+                    zero_velocity.append(jn)
             if lim.get("effort") is not None:
                 eff = _floats(lim.get("effort"), 1, f"{what} effort limit")[0]
         mim = el.find("mimic")
@@ -264,5 +378,13 @@ def load_urdf(path: str | os.PathLike, package_dirs=None) -> RobotModel:
         floating_base = bool(roots) and roots[0] != "world"
     if len(roots) != 1:
         raise RobotModelError(f"{p}: the links must form one tree; root candidates: {roots or 'none (a cycle)'}")
+    notices = []
+    if missing:
+        uniq = sorted(set(missing))
+        notices.append(f"{len(uniq)} mesh file(s) missing or unreadable, their geometry left out (collision uses "
+                       f"the links' other geometry): {', '.join(uniq[:5])}{' ...' if len(uniq) > 5 else ''}")
+    if zero_velocity:
+        notices.append(f"velocity limit 0 read as 'not given' (no limit) for joints {', '.join(zero_velocity)}")
     return RobotModel(name=name, links=tuple(links), joints=tuple(joints), root_link=roots[0],
-                      floating_base=floating_base, T_world_base_default=T_base, source=str(p))
+                      floating_base=floating_base, T_world_base_default=T_base, source=str(p),
+                      notices=tuple(notices))
