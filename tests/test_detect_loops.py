@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from depth_mocap.core.detect.body import BodyCalibration
-from depth_mocap.core.detect.limbs import LimbFit
+from depth_mocap.core.detect.limbs import LimbFit, TrunkModel
 from depth_mocap.core.detect.loops import LoopArms, arm_regions, find_loops, template_mask, wrist_at_contact
 
 S = 50.0  # grid px per metre
@@ -65,10 +65,10 @@ TRUNK = np.zeros((H, W), bool)
 TRUNK[30:78, 36:55] = True
 
 
-def _regions(mask):
+def _regions(mask, z=None, model=None):
     loops = find_loops(mask, S, BODY.upper_arm_r_m)
     return loops, arm_regions(loops, TEMPLATE, SHOULDERS, CROTCH, S, BODY.upper_arm_m, BODY.shoulder_width_m,
-                              mask.shape, TRUNK)
+                              mask.shape, TRUNK, z, model)
 
 
 def test_no_hole_no_loop():
@@ -104,6 +104,14 @@ def test_hands_touching_over_the_head_are_two_looped_arms():
     assert np.count_nonzero(mask & ~arm & ~tm) <= 0.05 * np.count_nonzero(arm)
 
 
+def _depth(mask, arm, arm_front_m):
+    """(z, trunk model) of the synthetic person: the trunk's front plane at 2 m, the body at it,
+    the arm pixels ``arm_front_m`` in front of it (negative: behind)."""
+    z = np.where(mask, 2.0, 0.0).astype(np.float32)
+    z[arm] = 2.0 - arm_front_m
+    return z, TrunkModel(np.array([2.0, 0.0, 0.0, 0.0]), np.array([45.0, 30.0]), np.array([1.0, 0.0]), 0.005, 500)
+
+
 def test_hands_joined_over_the_arch_are_cut_from_the_template_mask():
     """The hands joined over the head are wider than an arm's strip: with the strips taken out,
     what is left of them is cut off from the body above the hole's top and would be the highest
@@ -128,21 +136,39 @@ def test_hands_joined_over_the_arch_are_cut_from_the_template_mask():
     assert np.array_equal(tm0, mask0 & ~find_loops(mask0, S, BODY.upper_arm_r_m)[0].strip)
 
 
-def test_akimbo_arm_is_found_and_by_default_left_unresolved(monkeypatch):
-    """A hand on the hip makes a loop of one arm; by default it is found but not resolved
-    (loops.RESOLVE_ONE_ARM: it cannot yet be told from an arm bent back with a held tool)."""
-    from depth_mocap.core.detect import loops as L
-
+def test_akimbo_arm_beside_the_trunk_is_a_looped_arm():
+    """A hand on the hip makes a loop of one arm; the arm lies beside the trunk at its depth (here
+    4 cm behind its front plane): resolved (R3 / R4). Without depths it is found, not resolved."""
     mask, arm = _body("akimbo")
     loops, arms = _regions(mask)
     assert len(loops) == 1 and not arms.regions and not arms.contact.any()
-    assert any("one arm closing on the body" in r for r in arms.rejected), arms.rejected
-    monkeypatch.setattr(L, "RESOLVE_ONE_ARM", True)
-    _akimbo_resolved(mask, arm)
+    assert any("one arm closing on the body (no depth" in r for r in arms.rejected), arms.rejected
+    z, model = _depth(mask, arm, -0.04)
+    _akimbo_resolved(mask, arm, z, model)
+    _akimbo_resolved(mask, arm, *_depth(mask, arm, 0.02))  # within the slicing's 3 cm: still beside
 
 
-def _akimbo_resolved(mask, arm):
-    loops, arms = _regions(mask)
+def test_arm_looped_in_front_of_the_trunk_is_left_to_the_labelling():
+    """The same loop with the arm held 15 cm in front of the trunk (an arm held forward, its loop
+    closed by a tool or the other hand in front of the body: the sample clip's sword) is no arm
+    beside the body: not resolved as a loop (depth slicing and the labelling take it)."""
+    mask, arm = _body("akimbo")
+    z, model = _depth(mask, arm, 0.15)
+    loops, arms = _regions(mask, z, model)
+    assert len(loops) == 1 and not arms.regions and not arms.contact.any()
+    assert any("15 cm in front of the trunk" in r for r in arms.rejected), arms.rejected
+    # a looser threshold (front_m) takes it
+    arms = arm_regions(loops, TEMPLATE, SHOULDERS, CROTCH, S, BODY.upper_arm_m, BODY.shoulder_width_m, mask.shape,
+                       TRUNK, z, model, front_m=0.2)
+    assert list(arms.regions) == [-1]
+    # no depth on the strip: not resolved
+    z[loops[0].strip] = 0.0
+    _, arms = _regions(mask, z, model)
+    assert not arms.regions and any("without depth" in r for r in arms.rejected), arms.rejected
+
+
+def _akimbo_resolved(mask, arm, z, model):
+    loops, arms = _regions(mask, z, model)
     assert len(loops) == 1
     assert list(arms.regions) == [-1] and arms.kinds[-1] == "one_arm"
     reg = arms.regions[-1]
@@ -252,3 +278,30 @@ def test_head_caught_on_the_arms_is_refitted_only_into_the_arch():
     mask, _ = _body("akimbo")
     loops = find_loops(mask, S, BODY.upper_arm_r_m)
     assert not head_on_loop(loops, np.array([45.0, 21.0])) and not head_on_loop(loops, np.array([30.0, 40.0]))
+
+
+@pytest.mark.slow
+def test_sample_clip_sword_arm_is_no_loop_on_the_body(sample_clip):
+    """The sample clip (CMU 02_07) holds the sword forward with both hands in frames 109-135: the
+    left arm, the sword and the right hand close a loop in front of the body that looks like a
+    hand on the hip in the silhouette. Its strip lies 9-23 cm in front of the trunk: not resolved
+    as a looped arm (resolved, its wrist went to the far hand: frames 112-125 wrists 13.6 cm off
+    in the median), so the left wrist there stays within the issue's 4 cm (measured 2.6 cm)."""
+    from depth_mocap.core.clip import open_clip
+    from depth_mocap.core.detect import DetectConfig, track_clip
+    from depth_mocap.core.progress import drain
+
+    track = drain(track_clip(open_clip(sample_clip), DetectConfig()))
+    gt = np.load(sample_clip / "ground_truth.npz")
+    G, GV = gt["keypoints_cam_m"], gt["keypoints_visible"]
+    a, b = 112, 126
+    front = 0
+    for f in track.frames[a:b]:
+        loops = f.diagnostics.get("loops") or {"arms": {}, "rejected": []}
+        assert not any(v["kind"] == "one_arm" for v in loops["arms"].values()), (f.index, loops)
+        front += any("in front of the trunk" in r for r in loops["rejected"])
+    assert front == b - a  # every frame's loop found and told from a hand on the hip
+    P, V = track.points()[a:b, 6], track.visible()[a:b, 6]  # the left wrist, the arm of the loop
+    m = V & GV[a:b, 6]
+    assert m.sum() >= 0.9 * GV[a:b, 6].sum()
+    assert float(np.median(np.linalg.norm(P[m] - G[a:b, 6][m], axis=1))) < 0.04

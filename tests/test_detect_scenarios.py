@@ -71,7 +71,8 @@ BOUNDS: dict[str, float] = {
                                                   # constant-velocity prediction (14 Dec), which
                                                   # fixed the jumps of the Kinect v2 clip; 95.1 %
                                                   # (2.5 cm) since the looped arms (core.detect.loops;
-                                                  # seeds 0-4: test_looped_arms_over_seeds)
+                                                  # seeds 0-4: test_looped_arms_over_seeds); 88.5 %
+                                                  # (3.2 cm) since one-arm loops are resolved
     "second_person_behind.median": TARGET_MEDIAN_M,  # measured 3.22 cm
     "second_person_behind.rate": 0.91,            # measured 94.0 %
     "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.50 cm
@@ -91,7 +92,10 @@ BOUNDS: dict[str, float] = {
                                                   # the forearms joined across the trunk (limbs.
                                                   # BRIDGE_M): on the wrong trunk some
                                                   # joined forearms are wrong too; mean of the five
-                                                  # seeds 9.95 -> 10.41 cm, while the matrix gains
+                                                  # seeds 9.95 -> 10.41 cm, while the matrix gains;
+                                                  # 7.09 -> 7.67 cm since one-arm loops are resolved
+                                                  # (on the lost trunk: arms in those frames 4.0 ->
+                                                  # 4.1 and 27.2 -> 26.5 cm, the rest unchanged)
     "deep_forward_bend.rate": 0.80,               # measured 83.1 %
     "deep_forward_bend.focus": TARGET_RATE,       # measured 100 %: the trunk points are reported ...
     "deep_forward_bend.focus.median": 0.40,       # ... but 36.7 cm off in the median (the fused
@@ -576,10 +580,10 @@ def test_looped_arms_over_seeds():
     """Hands touching over the head and hands on the hips close loops (thesis Sec. 3.2.7, Fig. 3.6):
     the looped arms' elbows and wrists are found while the loop lasts (the event frames), on every
     template seed 0-4. Before the loops the head template caught on the forearms over the head
-    (11.5 % found with seed 0, 8-82 % over the seeds, 15 cm off in the median for seed 0). Bounds:
-    hands over the head 75 % found on every seed (the issue's 95 % is a GAP line) within the 4 cm
-    median. One arm closing on the body (hands on the hips) is not resolved: what is found there
-    stays within 4 cm."""
+    (11.5 % found with seed 0, 8-82 % over the seeds, 15 cm off in the median for seed 0), and a
+    hand on the hip was left to the Bayesian labelling (77-87 % found). Bounds, every seed: hands
+    over the head 85 % found (the issue's 95 % is a GAP line) within the 4 cm median; hands on the
+    hips (one arm closing on the body each side, beside the trunk) the issue's 95 % within 4 cm."""
     from depth_mocap.core.evaluate_people import render_people_scenario, run_people_scenario
 
     lines = [f"{'scenario':26s} {'seed':>4s} {'event':>7s} {'found %':>8s} {'median cm':>9s} "
@@ -599,16 +603,12 @@ def test_looped_arms_over_seeds():
             + "\n".join(lines))
     hips = got["hands_on_hips"]
     head = got["hands_over_head_touching"]
-    # hands touching over the head: most of the elbows and wrists found on every seed, within the
-    # issue's median
-    for seed, (found, med, _, _) in zip(LOOP_SEEDS, head):
-        if found < TARGET_RATE or not med < TARGET_MEDIAN_M:
-            _report(f"GAP hands_over_head_touching seed {seed}: focus found {100 * found:.1f} % (target >= 95 %), "
-                    f"median {100 * med:.1f} cm (target < 4 cm)")
-        assert found >= 0.75 and med < TARGET_MEDIAN_M, (seed, found, med)
-    # a hand on the hip (one arm closing on the body) is not resolved as a loop (loops.RESOLVE_ONE_ARM:
-    # it cannot yet be told from an arm bent back with a held tool); it must not be taken for two
-    # arms meeting, and the elbows and wrists found there stay within a few cm
-    assert all(med <= 0.04 for _, med, _, _ in hips), hips
+    for name, runs, rate in (("hands_over_head_touching", head, 0.85), ("hands_on_hips", hips, TARGET_RATE)):
+        for seed, (found, med, _, _) in zip(LOOP_SEEDS, runs):
+            if found < TARGET_RATE or not med < TARGET_MEDIAN_M:
+                _report(f"GAP {name} seed {seed}: focus found {100 * found:.1f} % (target >= 95 %), "
+                        f"median {100 * med:.1f} cm (target < 4 cm)")
+            assert found >= rate, (name, seed, found)
+            assert med < TARGET_MEDIAN_M, (name, seed, med)
     # the rest of the body is not paid for it: the whole clip's median stays under 4 cm
     assert all(e.median_m < TARGET_MEDIAN_M for _, _, _, e in hips + head)

@@ -28,8 +28,10 @@ Here the loop is found from the hole itself, with distance transforms only (no p
    axis on both sides is two arms meeting (hands together over the head): it is split where it is
    highest along the trunk axis (where the hands meet); otherwise it is one arm closing on the
    body (at most :data:`MAX_ONE_ARM_RIM_SHARE` of the hole's rim is strip), labelled by the side
-   of its point farthest from the axis (the thesis's ``r_i``, near the elbow). Other loops are
-   left to the Bayesian labelling.
+   of its point farthest from the axis (the thesis's ``r_i``, near the elbow), when it lies
+   beside the trunk at its depth (:data:`ONE_ARM_FRONT_M`: a hand on the hip; an arm held
+   forward, its loop closed in front of the body by a held tool or the other hand, is the depth
+   slicing's). Other loops are left to the Bayesian labelling.
 
 Forearms over the head lie in the head template's buffer region (Eq. 3.12's ``N01H``) and pull the
 head onto the hands: when the fitted head centre lies on the strip of a hole at the top of the
@@ -54,7 +56,7 @@ import numpy as np
 from .grid import pixels_of
 
 __all__ = ["Loop", "LoopArms", "find_loops", "template_mask", "head_on_loop", "head_under_loop", "arm_regions",
-           "wrist_at_contact", "MIN_HOLE_M2", "ARM_WIDTH_FACTOR"]
+           "wrist_at_contact", "MIN_HOLE_M2", "ARM_WIDTH_FACTOR", "ONE_ARM_FRONT_M"]
 
 #: least area of a hole (m^2 at the subject's depth) that can be a loop; the segmentation already
 #: fills holes up to DetectConfig.hole_area_m2 (0.004 m^2): sensor drop-outs, not loops
@@ -80,9 +82,13 @@ MAX_ARC_IN_TRUNK = 0.5
 #: all round, e.g. both hands joined on a sword beside the head, is two arms whose parts the loop
 #: cannot tell apart; measured: 0.5-0.7 for hands over the head and on the hips, 1.0 there)
 MAX_ONE_ARM_RIM_SHARE = 0.85
-#: resolve loops of one arm closing on the body (a hand on the hip) as looped arms (off: see
-#: :func:`arm_regions`)
-RESOLVE_ONE_ARM = False
+#: a one-arm loop is an arm beside the body (R3 / R4) when its strip lies, in the median, no more
+#: than the depth slicing's least depth (``DetectConfig.slice_min_m``, passed as ``front_m``) in
+#: front of the trunk's front plane: a hand on the hip lies beside the trunk at its depth or
+#: behind (measured: 2-9 cm behind); an arm held forward, its loop closed by a held tool or the
+#: other hand in front of the body, lies well in front (the sample clip's sword: 9-27 cm) and is
+#: the depth slicing's (R5 / R6) and the Bayesian labelling's
+ONE_ARM_FRONT_M = 0.03
 #: a head refitted without the arms over it lies at most this many head radii under its hole's top
 HEAD_UNDER_TOP = 4.5
 
@@ -290,14 +296,18 @@ def head_under_loop(loops: tuple[Loop, ...], head_uv: np.ndarray, head_r: float,
 
 def arm_regions(loops: tuple[Loop, ...], template, shoulders_uv: tuple[np.ndarray, np.ndarray],
                 crotch_uv: np.ndarray, px_per_m: float, upper_arm_m: float, shoulder_width_m: float,
-                shape: tuple[int, int], trunk: np.ndarray | None = None) -> LoopArms:
+                shape: tuple[int, int], trunk: np.ndarray | None = None, z: np.ndarray | None = None,
+                trunk_model=None, front_m: float = ONE_ARM_FRONT_M) -> LoopArms:
     """The looped arms among ``loops`` (module notes, step 3): R3 / R4 by image side of the trunk axis.
 
     template: the fitted :class:`~.template.HNTTemplate` (its ``axis``, ``side``, ``shoulder_mid``,
     ``waist_axis``); shoulders_uv: the two shoulder joints (crop px); crotch_uv: a point on the
     crotch line (crop px; the line is across ``template.waist_axis``); px_per_m; upper_arm_m,
     shoulder_width_m: the body's (m); shape: the crop's (h, w); trunk: (h, w) bool, the torso and
-    waist templates' pixels (:data:`MAX_ARC_IN_TRUNK`), or None.
+    waist templates' pixels (:data:`MAX_ARC_IN_TRUNK`), or None; z: (h, w) the crop's depths (m,
+    0 = none) and trunk_model: the trunk's :class:`~.limbs.TrunkModel`, for a one-arm loop's depth
+    against the trunk (:data:`ONE_ARM_FRONT_M`, ``front_m``); without them a one-arm loop is not
+    resolved.
     """
     s = float(px_per_m)
     regions: dict = {}
@@ -343,12 +353,14 @@ def arm_regions(loops: tuple[Loop, ...], template, shoulders_uv: tuple[np.ndarra
             contact[sv[near], su[near]] = True
         elif lp.rim_strip_share > MAX_ONE_ARM_RIM_SHARE:
             rejected.append(f"hole {lp.area_px} px ringed by limbs alone ({100 * lp.rim_strip_share:.0f} % of its rim)")
-        elif not RESOLVE_ONE_ARM:
-            # an arm closing on the body (a hand on the hip) and an arm bent back to the trunk with
-            # a held tool make the same hole; resolved as a loop, the latter's wrist went to the
-            # contact 10-20 cm off (the sample clip's frames 112-125: wrists 3.0 -> 4.0 cm in the
-            # median): left to the labelling until the two can be told apart
-            rejected.append(f"hole {lp.area_px} px: one arm closing on the body (not resolved)")
+        elif z is None or trunk_model is None:
+            rejected.append(f"hole {lp.area_px} px: one arm closing on the body (no depth to check it)")
+        elif not (dz := _depth_before_trunk(z, trunk_model, sv, su)) <= front_m:
+            # an arm held forward (a tool or the other hand closing its loop in front of the body):
+            # resolved as a loop, the sample clip's sword arm had its wrist put at the far hand,
+            # 10-20 cm off; left to the depth slicing and the labelling
+            rejected.append(f"hole {lp.area_px} px: one arm {100 * dz:.0f} cm in front of the trunk" if dz == dz
+                            else f"hole {lp.area_px} px: one arm without depth")
         else:
             side = 1 if lat[int(np.argmax(np.abs(lat)))] > 0 else -1
             r = np.zeros(shape, bool)
@@ -356,6 +368,18 @@ def arm_regions(loops: tuple[Loop, ...], template, shoulders_uv: tuple[np.ndarra
             regions[side] = regions.get(side, np.zeros(shape, bool)) | r
             kinds.setdefault(side, "one_arm")
     return LoopArms(regions, contact, kinds, tuple(rejected))
+
+
+def _depth_before_trunk(z: np.ndarray, model, sv: np.ndarray, su: np.ndarray) -> float:
+    """Median of how far the pixels ``(sv, su)`` with a depth lie in front of the trunk's front
+    plane (``model.depth`` without its lateral curvature: the plane, not the receding sides), m;
+    NaN when none has a depth."""
+    zz = z[sv, su].astype(np.float64)
+    ok = zz > 0
+    if not ok.any():
+        return math.nan
+    front = model.depth(su[ok].astype(np.float64), sv[ok].astype(np.float64), lateral=False) - zz[ok]
+    return float(np.median(front))
 
 
 #: a looped arm's wrist placed at the loop's contact is kept when its distance from the elbow is

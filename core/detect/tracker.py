@@ -524,7 +524,7 @@ class KeypointDetector:
         # looped arms (R3 / R4, Sec. 3.2.7): labelled by the loop, not by the Bayesian network
         # (not in a non-occluded frame: both arms end in free hands there, a hole is something else)
         looped = arm_regions(loops, tp, (lsh, rsh), crotch, s, body.upper_arm_m, body.shoulder_width_m, mask.shape,
-                             torso_region) if loops and not ana.noc else None
+                             torso_region, z, model, cfg.slice_min_m) if loops and not ana.noc else None
         loop_px = looped.union(mask.shape) if looped is not None and looped.any else None
         if loop_px is not None:
             cand = cand & ~loop_px
