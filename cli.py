@@ -322,21 +322,26 @@ def cmd_retarget(args, in_blender: bool = False) -> int:
     if args.asf and not args.motion:
         raise MocapError("--asf goes with --motion FILE.amc")
     src_path = args.keypoints or args.motion
-    if args.map and not args.motion:
-        raise MocapError("--map goes with --motion FILE (it names the mocap file's joints)")
+    joint_map, robot_map = _split_maps(args.map or [])
+    if joint_map and not args.motion:
+        raise MocapError("a joint map (--map) goes with --motion FILE (it names the mocap file's joints)")
     if args.motion:
         from .core.robot.source import source_from_motion_clip
 
-        clip = _load_mocap(args.motion, args.asf, args.map, in_blender)
+        clip = _load_mocap(args.motion, args.asf, joint_map, in_blender)
         source = source_from_motion_clip(clip, kind=Path(args.motion).suffix.lower()[1:])
     else:
         source = load_source(src_path)
     if args.start or args.seconds:
         source = source.window(args.start, args.seconds)
     cfg = RobotRetargetConfig(rate_hz=args.rate, collision=not args.no_collision)
+    from .core.robot.correspondence import load_correspondence
     model = load_robot(args.robot)
+    corr = load_correspondence(model, robot_map)
+    for note in model.notices + corr.notes:
+        print(f"note: {note}", file=sys.stderr)
     collision = collision_for(model)
-    result = _run(retarget_job(model, source, cfg, collision=collision))
+    result = _run(retarget_job(model, source, cfg, correspondence=corr, collision=collision))
     write_robot_outputs(result, out, overwrite=args.overwrite,
                         extra={"source": str(src_path), "robot_model": str(args.robot)})
     print(f"wrote {out}/{{{','.join(ROBOT_OUTPUTS)}}}: {result.summary()}")
@@ -356,6 +361,28 @@ def cmd_retarget(args, in_blender: bool = False) -> int:
     return 0
 
 
+def _split_maps(paths) -> tuple[str | None, str | None]:
+    """--map files by their "format": (a mocap joint map, a robot correspondence), each at most once."""
+    import json
+
+    from .core.robot.correspondence import CORRESPONDENCE_FORMAT_ID
+    joint_map = robot_map = None
+    for p in paths:
+        try:
+            fmt = json.loads(Path(p).read_text()).get("format")
+        except (OSError, ValueError, AttributeError) as exc:
+            raise MocapError(f"--map {p}: cannot read it as a JSON map ({exc}); see docs/formats.md") from None
+        if fmt == CORRESPONDENCE_FORMAT_ID:
+            if robot_map is not None:
+                raise MocapError(f"--map: two robot correspondence files ({robot_map}, {p}); give one")
+            robot_map = p
+        else:
+            if joint_map is not None:
+                raise MocapError(f"--map: two joint maps ({joint_map}, {p}); give one")
+            joint_map = p           # the joint-map reader checks its own format and says what is wrong
+    return joint_map, robot_map
+
+
 #: --subject of track and convert
 SUBJECT_HELP = ("whom to follow when several people are in view, chosen on the first frame with a person: auto "
                 "(default: the person-like one nearest the camera and the image centre), nearest (to the camera), "
@@ -365,6 +392,9 @@ SUBJECT_HELP = ("whom to follow when several people are in view, chosen on the f
 
 MAP_HELP = ("a joint map (JSON, docs/formats.md) naming the mocap file's joints where the automatic detection "
             "cannot: e.g. {\"format\": \"depth_mocap.jointmap/1\", \"joints\": {\"left_shoulder\": \"Bone07\"}}")
+ROBOT_MAP_HELP = (MAP_HELP + "; or a robot correspondence (\"format\": \"depth_mocap.robot_correspondence/1\", "
+                  "rigs/robots/*.json) placing the 14 key-points on the robot's links instead of finding them from "
+                  "its structure; give --map twice for both")
 
 
 def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
@@ -467,9 +497,10 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     src.add_argument("--motion", metavar="FILE",
                      help="a .bvh, an .fbx (through Blender's importer), or a CMU .amc (with --asf or the .asf beside it)")
     p.add_argument("--asf", default=None, help="skeleton of an .amc motion")
-    p.add_argument("--map", default=None, metavar="MAP.json", help=MAP_HELP)
+    p.add_argument("--map", action="append", default=None, metavar="MAP.json", help=ROBOT_MAP_HELP)
     p.add_argument("--robot", required=True, metavar="MODEL",
-                   help="a .urdf or MJCF .xml, or g1 / talos (example-robot-data) / asimo_like (ours)")
+                   help="a .urdf, .xacro or MJCF .xml as its maker ships it, or g1 / talos (example-robot-data) / "
+                        "asimo_like (ours)")
     p.add_argument("--out", required=True, help="folder for robot_motion.npz, robot_motion.csv, report.json")
     p.add_argument("--no-collision", action="store_true", help="retarget without self-collision avoidance")
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="solver and output rate (default 100)")

@@ -638,10 +638,13 @@ def robot_motion_folder(track_dir: str, model) -> Path:
     return Path(bpy.path.abspath(str(track_dir))) / f"robot_{model.name}"
 
 
-def retarget_robot_job(track_dir: str, robot_spec, config=None, out_dir=None) -> "Job[RobotRetargetOutcome]":
+def retarget_robot_job(track_dir: str, robot_spec, config=None, out_dir=None,
+                       map_path: str | None = None) -> "Job[RobotRetargetOutcome]":
     """Retarget a track folder's key-points onto a robot (``robot_spec``: a RobotModel, a model file or a
     name) with :func:`core.robot.retarget.retarget_job` (self-collision avoidance as ``config`` says) and,
-    with ``out_dir``, write ``robot_motion.npz`` / ``.csv`` / ``report.json`` there. Touches nothing in ``bpy.data``; cancelling writes nothing."""
+    with ``out_dir``, write ``robot_motion.npz`` / ``.csv`` / ``report.json`` there. ``map_path``: a
+    correspondence file (default: a preset, else the robot's structure). Touches nothing in ``bpy.data``;
+    cancelling writes nothing."""
     from ..core.robot.export import write_robot_outputs
     from ..core.robot.model import RobotModel
     from ..core.robot.named import collision_for
@@ -656,7 +659,9 @@ def retarget_robot_job(track_dir: str, robot_spec, config=None, out_dir=None) ->
     source = source_from_track_folder(bpy.path.abspath(str(track_dir)))
     yield Progress("collision model", 0, 1)
     collision = collision_for(model) if cfg.collision or cfg.measure_distances else None
-    result = yield from retarget_job(model, source, cfg, collision=collision)
+    from ..core.robot.correspondence import load_correspondence
+    corr = load_correspondence(model, bpy.path.abspath(map_path) if map_path else None)
+    result = yield from retarget_job(model, source, cfg, correspondence=corr, collision=collision)
     folder = None
     if out_dir is not None:
         yield Progress("write", 0, 1)
@@ -681,10 +686,11 @@ def finish_robot_retarget(context, outcome: RobotRetargetOutcome, arm_obj=None, 
 
 
 def retarget_robot(context, track_dir: str, robot_spec: str, arm_obj=None, config=None, frame_start: int = 1,
-                   use_scene_fps: bool = True, set_scene_range: bool = True, meshes: bool = True, out_dir=None):
+                   use_scene_fps: bool = True, set_scene_range: bool = True, meshes: bool = True, out_dir=None,
+                   map_path: str | None = None):
     """Blocking Retarget to Robot (scripts, background mode): :func:`retarget_robot_job` then
     :func:`finish_robot_retarget`. Returns (armature object, RobotBakeReport, RobotRetargetOutcome)."""
-    outcome = drain(retarget_robot_job(track_dir, robot_spec, config, out_dir))
+    outcome = drain(retarget_robot_job(track_dir, robot_spec, config, out_dir, map_path))
     arm_obj, report = finish_robot_retarget(context, outcome, arm_obj, frame_start, use_scene_fps, set_scene_range,
                                             meshes)
     return arm_obj, report, outcome

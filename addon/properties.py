@@ -210,7 +210,7 @@ _ROBOT_PRESETS = (
     ("asimo_like", "ASIMO-like", "DepthMocap's own humanoid, built from primitives (always available)"),
     ("g1", "Unitree G1", "Unitree G1, 29 DOF (needs the example-robot-data package)"),
     ("talos", "Talos", "PAL Robotics Talos (needs the example-robot-data package)"),
-    ("FILE", "File", "A URDF (.urdf) or MJCF (.xml) file"),
+    ("FILE", "File", "A URDF (.urdf), xacro (.xacro) or MJCF (.xml) file, as its maker ships it"),
 )
 
 
@@ -219,7 +219,11 @@ class DEPTHMOCAP_PG_robot(bpy.types.PropertyGroup):
 
     preset: EnumProperty(name="Robot", items=_ROBOT_PRESETS, default="asimo_like")
     filepath: StringProperty(name="Robot File", subtype="FILE_PATH", default="",
-                             description="URDF or MJCF model of the robot (Robot = File)")
+                             description="URDF, xacro or MJCF model of the robot (Robot = File)")
+    map_path: StringProperty(name="Key-point Map", subtype="FILE_PATH", default="",
+                             description="Optional correspondence file (depth_mocap.robot_correspondence/1 JSON) "
+                                         "placing the 14 key-points on the robot's links; empty: a preset for "
+                                         "the robot, else found from its structure")
     robot: PointerProperty(name="Robot Armature", type=bpy.types.Object, poll=_poll_robot,
                            description="The imported robot to bake onto (empty: import the robot when retargeting)")
     meshes: BoolProperty(name="Visual Meshes", default=True, description="Import the robot's visual meshes")

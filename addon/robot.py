@@ -42,13 +42,13 @@ VISUAL_PROPERTY = "depth_mocap_visual"
 
 
 def load_robot_model(spec: str):
-    """A RobotModel from a model file (``.urdf``, MJCF ``.xml``) or a known name (``asimo_like``, ``g1``,
+    """A RobotModel from a model file (``.urdf``, ``.xacro``, MJCF ``.xml``) or a known name (``asimo_like``, ``g1``,
     ``talos``: :data:`core.robot.named.ROBOT_NAMES`). Blender-relative paths (``//``) are resolved."""
     from ..core.robot.named import ROBOT_NAMES, load_robot
 
     spec = str(spec or "").strip()
     if not spec:
-        raise RobotModelError("no robot given: pick a .urdf or MJCF .xml file, or one of " + ", ".join(ROBOT_NAMES))
+        raise RobotModelError("no robot given: pick a .urdf, .xacro or MJCF .xml file, or one of " + ", ".join(ROBOT_NAMES))
     if spec.lower() in ROBOT_NAMES:
         return load_robot(spec)
     return load_robot(bpy.path.abspath(spec))
@@ -86,7 +86,8 @@ def robot_model_of(obj):
 @dataclass(frozen=True)
 class RobotImport:
     """What :func:`create_robot` made: the armature, its collection, bone count, mesh objects and their
-    total vertex count, and the visuals skipped (``(link, reason)``)."""
+    total vertex count, the visuals skipped (``(link, reason)``) and the loader's notices (ignored
+    bodies, mesh files missing from the robot's folder)."""
 
     armature: str
     collection: str
@@ -95,6 +96,7 @@ class RobotImport:
     mesh_objects: tuple[str, ...]
     vertices: int
     skipped: tuple[tuple[str, str], ...] = ()
+    notices: tuple[str, ...] = ()
 
     def summary(self) -> str:
         text = (f"Imported robot {self.robot!r} as {self.armature!r}: {self.bones} bones, "
@@ -103,6 +105,8 @@ class RobotImport:
             text += (f"; {len(self.skipped)} visual(s) skipped: "
                      + "; ".join(f"{link}: {why}" for link, why in self.skipped[:3])
                      + (" ..." if len(self.skipped) > 3 else ""))
+        for note in self.notices:
+            text += f"; {note}"
         return text
 
 
@@ -196,7 +200,7 @@ def create_robot(context, model, name: str | None = None, collection=None, meshe
                 n_vert += len(me.vertices)
     context.view_layer.update()
     return obj, RobotImport(obj.name, coll.name, model.name, len(rskel.skeleton), tuple(made), n_vert,
-                            tuple(skipped))
+                            tuple(skipped), tuple(model.notices))
 
 
 @dataclass(frozen=True)

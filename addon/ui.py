@@ -149,6 +149,7 @@ class DEPTHMOCAP_PT_robot(_Panel, bpy.types.Panel):
         row.operator("mocap.import_robot", icon="IMPORT").use_settings = True
         row.prop(r, "meshes", text="", icon="MESH_DATA")
         layout.prop(r, "robot")
+        layout.prop(r, "map_path")
         col = layout.column(align=True)
         col.prop(r, "collision")
         col.prop(r, "rate_hz")

@@ -31,7 +31,7 @@ class MOCAP_OT_import_robot(MocapOperator, bpy.types.Operator, ImportHelper):
     bl_label = "Import Robot"
     bl_options = {"REGISTER", "UNDO"}
 
-    filter_glob: StringProperty(default="*.urdf;*.xml", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.urdf;*.xacro;*.xml", options={"HIDDEN"})
     meshes: BoolProperty(name="Visual Meshes", default=True, description="Import the robot's visual meshes")
     use_settings: BoolProperty(name="Use Panel Settings", default=False, options={"HIDDEN", "SKIP_SAVE"},
                                description="Import the robot the Robot panel names (no file browser)")
@@ -88,7 +88,8 @@ class MOCAP_OT_retarget_robot(ModalJobOperator, bpy.types.Operator):
             raise ClipFormatError("no tracking result yet: track a clip first (Mocap > Track)")
         model = load_robot_model(spec)
         return api.retarget_robot_job(s.track_dir, model, rs.to_config(),
-                                      out_dir=api.robot_motion_folder(s.track_dir, model))
+                                      out_dir=api.robot_motion_folder(s.track_dir, model),
+                                      map_path=rs.map_path or None)
 
     def finish(self, context, outcome):
         s = context.scene.depth_mocap

@@ -268,8 +268,9 @@ def test_bake_operator_from_robot_motion_file(blender, tmp_path):
 
 
 def test_missing_and_unreadable_meshes(blender, tmp_path):
-    """A URDF naming a mesh file that does not exist: a clear report, nothing created. A mesh file that
-    exists but cannot be read: the robot imports, the visual is skipped and named in the report."""
+    """A URDF naming a mesh file that does not exist, or one that cannot be read: the robot imports
+    without that mesh, and the report names it. A model file that does not exist: a clear report,
+    nothing created."""
     bpy = blender
     (tmp_path / "broken.stl").write_bytes(b"this is not a mesh")
     urdf = textwrap.dedent("""\
@@ -280,21 +281,20 @@ def test_missing_and_unreadable_meshes(blender, tmp_path):
           <joint name="j" type="revolute"><parent link="base"/><child link="arm"/>
             <origin xyz="0 0 0.2"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" velocity="2" effort="5"/></joint>
         </robot>""")
-    missing = tmp_path / "missing.urdf"
-    missing.write_text(urdf.format(mesh="meshes/nowhere.stl"))
-    n_obj = len(bpy.data.objects)
-    with pytest.raises(RuntimeError, match="nowhere.stl"):
-        bpy.ops.mocap.import_robot(filepath=str(missing))
-    assert len(bpy.data.objects) == n_obj
-    broken = tmp_path / "broken.urdf"
-    broken.write_text(urdf.format(mesh="broken.stl"))
     from depth_mocap.addon import api
 
-    arm, result = api.import_robot(str(broken), bpy.context)
-    print(result.summary())
-    assert [link for link, _ in result.skipped] == ["base"] and "broken.stl" in result.skipped[0][1]
-    assert "skipped" in result.summary() and len(result.mesh_objects) == 2
-    assert sorted(b.name for b in arm.data.bones) == ["arm", "base"]
+    for mesh in ("meshes/nowhere.stl", "broken.stl"):
+        path = tmp_path / f"robot_{Path(mesh).stem}.urdf"
+        path.write_text(urdf.format(mesh=mesh))
+        arm, result = api.import_robot(str(path), bpy.context)
+        print(result.summary())
+        # the robot as far as its files go: the mesh left out and named, the box and the arm there
+        assert mesh in result.summary() and len(result.mesh_objects) == 2
+        assert sorted(b.name for b in arm.data.bones) == ["arm", "base"]
+    n_obj = len(bpy.data.objects)
+    with pytest.raises(RuntimeError, match="no such robot model"):
+        bpy.ops.mocap.import_robot(filepath=str(tmp_path / "absent.urdf"))
+    assert len(bpy.data.objects) == n_obj
 
 
 def test_write_robot_blend(blender, tmp_path):
@@ -378,10 +378,13 @@ def test_retarget_to_robot_end_to_end(blender, sample_track):
             w = T[i, model.link_index[o["depth_mocap_link"]]] @ g.T_link_geom
             worst = max(worst, np.abs(np.array(o.matrix_world) - w).max())
     assert worst < 1e-4
-    # a second run bakes onto the same robot as a new action
+    # a second run bakes onto the same robot as a new action, with the key-point map of the panel
     n_arms = len([o for o in bpy.data.objects if o.type == "ARMATURE"])
     first = arm.animation_data.action.name
+    s.robot_settings.map_path = str(ROBOTS / "asimo_like.json")
     assert bpy.ops.mocap.retarget_robot() == {"FINISHED"}
+    import json
+    assert json.loads((folder / "report.json").read_text())["correspondence"] == str(ROBOTS / "asimo_like.json")
     assert len([o for o in bpy.data.objects if o.type == "ARMATURE"]) == n_arms
     assert arm.animation_data.action.name != first and first in bpy.data.actions
 

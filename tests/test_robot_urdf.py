@@ -157,12 +157,12 @@ def test_missing_mesh_is_a_clear_error_or_left_out(tmp_path):
 def test_package_found_by_its_package_xml(tmp_path):
     """package://NAME resolves to the folder whose package.xml declares NAME, whatever the folder is called."""
     import trimesh
-    pkg = tmp_path / "src" / "robot_description_ros2"
+    pkg = tmp_path / "ws" / "src" / "robot_description_ros2"      # another package of the workspace
     (pkg / "meshes").mkdir(parents=True)
     (pkg / "package.xml").write_text("<package format='3'><name>my_robot_description</name></package>")
     trimesh.creation.box((0.1, 0.1, 0.1)).export(pkg / "meshes" / "b.stl")
-    (tmp_path / "urdf").mkdir()
-    p = _write(tmp_path / "urdf", """\
+    (tmp_path / "ws" / "src" / "my_bringup" / "urdf").mkdir(parents=True)
+    p = _write(tmp_path / "ws" / "src" / "my_bringup" / "urdf", """\
         <robot name="r"><link name="base"><collision><geometry>
           <mesh filename="package://my_robot_description/meshes/b.stl"/></geometry></collision></link></robot>""")
     m = load_urdf(p, missing_meshes="error")
@@ -215,3 +215,44 @@ def test_primitives_capsule_and_fixed_world(tmp_path):
     assert np.allclose(m.joint("slide").axis, [0, 0, 1])                     # normalised
     P = m.link_positions([0.15, 0.3])[0]
     assert np.allclose(P[m.link_index["upper"]], [0, 0, 0.65])
+
+
+def test_xacro_with_find_and_include_without_ros(tmp_path):
+    """A xacro package as ROS packages lay it out: $(find pkg) resolves to the folder whose package.xml
+    names pkg (not the folder's own name), <xacro:include> and macros expand, package:// meshes load."""
+    import trimesh
+
+    from depth_mocap.core.robot import load_xacro
+    pkg = tmp_path / "ws" / "src" / "arm_description_pkg"
+    (pkg / "urdf").mkdir(parents=True)
+    (pkg / "meshes").mkdir()
+    (pkg / "package.xml").write_text("<package format='3'><name>arm_description</name></package>")
+    trimesh.creation.box((0.05, 0.05, 0.3)).export(pkg / "meshes" / "link.stl")
+    (pkg / "urdf" / "parts.xacro").write_text(textwrap.dedent("""\
+        <robot xmlns:xacro="http://www.ros.org/wiki/xacro">
+          <xacro:macro name="segment" params="name parent z">
+            <link name="${name}"><collision><geometry>
+              <mesh filename="package://arm_description/meshes/link.stl"/></geometry></collision></link>
+            <joint name="${name}_joint" type="revolute"><parent link="${parent}"/><child link="${name}"/>
+              <origin xyz="0 0 ${z}"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" velocity="2" effort="3"/></joint>
+          </xacro:macro>
+        </robot>"""))
+    (pkg / "urdf" / "arm.urdf.xacro").write_text(textwrap.dedent("""\
+        <robot name="arm" xmlns:xacro="http://www.ros.org/wiki/xacro">
+          <xacro:include filename="$(find arm_description)/urdf/parts.xacro"/>
+          <xacro:property name="L" value="0.3"/>
+          <link name="base"/>
+          <xacro:segment name="upper" parent="base" z="0.1"/>
+          <xacro:segment name="lower" parent="upper" z="${L}"/>
+        </robot>"""))
+    m = load_xacro(pkg / "urdf" / "arm.urdf.xacro", missing_meshes="error")
+    assert m.name == "arm" and m.joint_names == ("upper_joint", "lower_joint")
+    assert np.allclose(m.joint("lower_joint").T_parent_joint[:3, 3], [0, 0, 0.3])
+    assert Path(m.link("lower").collisions[0].mesh_path) == (pkg / "meshes" / "link.stl").resolve()
+    from depth_mocap.core.robot.named import load_robot
+    assert load_robot(str(pkg / "urdf" / "arm.urdf.xacro")).joint_names == m.joint_names
+    (pkg / "urdf" / "bad.urdf.xacro").write_text(
+        '<robot name="b" xmlns:xacro="http://www.ros.org/wiki/xacro">'
+        '<xacro:include filename="$(find no_such_pkg)/x.xacro"/></robot>')
+    with pytest.raises(RobotModelError, match="no_such_pkg.*package.xml"):
+        load_xacro(pkg / "urdf" / "bad.urdf.xacro")

@@ -69,6 +69,21 @@ def _fcl():
     return fcl
 
 
+def _joints_on_path(model: RobotModel, a: str, b: str) -> list[str]:
+    """Names of the movable joints on the tree path between links ``a`` and ``b``."""
+    up = {j.child: j for j in model.joints}
+
+    def chain(x):
+        out = []
+        while x in up:
+            out.append(up[x])
+            x = up[x].parent
+        return out
+    ca, cb = chain(a), chain(b)
+    common = {j.name for j in ca} & {j.name for j in cb}
+    return [j.name for j in ca + cb if j.name not in common and j.movable]
+
+
 def _bounding_capsule(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """A capsule (segment ends p0, p1 (3,), radius) containing the convex hull of ``pts`` (K, 3).
 
@@ -161,7 +176,7 @@ class RobotCollision:
     """
 
     def __init__(self, model: RobotModel, simplify: str = "convex", rest_q=None,
-                 rest_margin_m: float = 0.0, max_rest_hops: int = 2, exclude=()):
+                 rest_margin_m: float = 0.0, max_rest_hops: int = 3, exclude=()):
         if simplify not in SIMPLIFY_MODES:
             raise RobotModelError(f"simplify must be one of {', '.join(SIMPLIFY_MODES)}, got {simplify!r}")
         fcl = _fcl()
@@ -232,6 +247,7 @@ class RobotCollision:
             keep.append(k)
             if d0[k] <= rest_margin_m:
                 rest_hits.append((a, b, float(d0[k])))
+        keep = self._drop_hull_artefacts(cand, keep, q0, max_rest_hops, excluded)
         self._set_pairs([cand[k] for k in keep])
         self.rest_distances_m = d0[keep]
         self.rest_distances_m.setflags(write=False)
@@ -239,6 +255,38 @@ class RobotCollision:
         #: checked pairs that collide in the rest pose although they are far apart in the tree
         #: (a rest pose that is itself in collision, e.g. Talos' zero pose with hands in the thighs)
         self.rest_collisions = tuple(rest_hits)
+
+    def _drop_hull_artefacts(self, cand, keep, q0, max_hops, excluded, samples=64, share=0.5):
+        """Near pairs (at most ``max_hops`` joints apart) that collide in at least ``share`` of
+        ``samples`` poses of the joints between them (uniform within their limits, the rest of the
+        body at rest; a fixed seed) are excluded: their convex hulls overlap whenever the joint
+        moves (a thigh's hull against a concave pelvis's), so they say nothing about the robot.
+        The same test as a setup assistant's "often in collision"."""
+        m = self.model
+        names = m.link_names
+        near = [k for k in keep if m.joints_between(names[cand[k][0]], names[cand[k][1]]) <= max_hops]
+        if not near:
+            return keep
+        rng = np.random.default_rng(0)
+        idx = m.joint_index
+        lo = np.where(np.isfinite(m.lower), m.lower, -np.pi)
+        hi = np.where(np.isfinite(m.upper), m.upper, np.pi)
+        hits = np.zeros(len(near))
+        self._set_pairs([cand[k] for k in near])
+        Q = np.tile(q0, (samples, 1))
+        cols = [[idx[j] for j in _joints_on_path(m, names[cand[k][0]], names[cand[k][1]]) if j in idx] for k in near]
+        # one batch per pair would repeat the FK; sample every near pair's joints at once instead
+        # (pairs sharing joints see the same draws, which is what each of them needs)
+        allc = sorted({c for cc in cols for c in cc})
+        Q[:, allc] = rng.uniform(lo[allc], hi[allc], (samples, len(allc)))
+        D = self.query(m.fk(Q)).distances_m                          # (samples, len(near))
+        hits = (D < 0).mean(axis=0)
+        drop = {near[i] for i in range(len(near)) if hits[i] >= share}
+        for k in sorted(drop):
+            a, b = sorted((names[cand[k][0]], names[cand[k][1]]))
+            excluded.append(ExcludedPair(a, b, f"in collision in {100 * hits[near.index(k)]:.0f} % of sampled poses "
+                                               "of the joints between them (overlapping convex hulls)"))
+        return [k for k in keep if k not in drop]
 
     def _set_pairs(self, link_pairs):
         self.pairs = tuple((self.model.link_names[a], self.model.link_names[b]) for a, b in link_pairs)

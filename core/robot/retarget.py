@@ -70,7 +70,8 @@ class RobotRetargetConfig:
     WLN limit avoidance (the clamp always applies); velocity_limits / velocity_scale: clip joint
     velocities to scale * the model's limits; collision: App. A avoidance; influence_distance_m:
     d_c; safety_distance_m: where the damper stops approach; damper_gain (1/s); blend_alpha,
-    blend_delta: Eq. A.7; tolerance_m: deepest penetration a step may leave; feet: stance pins
+    blend_delta: Eq. A.7; tolerance_m: deepest penetration a step may leave; limb_direction_weight:
+    weight of the limbs' directions beside the key-points (per unit vector, as metres); feet: stance pins
     and the floor; stance_height_m / stance_speed_mps: a foot whose scaled ankle target is this
     close to its standing height and this slow is in stance; init_iterations: solver steps to
     converge on the first frame; init_starts: starting poses tried for it (the zero pose, the collision
@@ -102,6 +103,7 @@ class RobotRetargetConfig:
     stance_height_m: float = 0.04
     stance_speed_mps: float = 0.3
     root_weight: float = 1.0
+    limb_direction_weight: float = 0.01
     init_iterations: int = 300
     init_starts: int = 4
     measure_distances: bool = True
@@ -554,6 +556,10 @@ _LIMB_ENDS = {"upper_arm": ("shoulder", "elbow"), "forearm": ("elbow", "wrist"),
               "thigh": ("hip", "knee"), "shank": ("knee", "ankle")}
 
 
+_LIMB_A = np.array([KEYPOINT_INDEX[f"{n.split('_', 1)[0]}_{_LIMB_ENDS[n.split('_', 1)[1]][0]}"] for n in LIMBS])
+_LIMB_B = np.array([KEYPOINT_INDEX[f"{n.split('_', 1)[0]}_{_LIMB_ENDS[n.split('_', 1)[1]][1]}"] for n in LIMBS])
+
+
 def _torso_frames(P: np.ndarray) -> np.ndarray:
     """(N, 3, 3) torso frames (columns forward, left, up) of key-points (N, 14, 3): up from the
     waist to the shoulders' middle, left along right -> left shoulder made square to up."""
@@ -658,6 +664,8 @@ class RobotRetargetResult:
             "keypoint_error_median_m": {n: float(np.nanmedian(self.keypoint_error_m[:, k]))
                                         if np.isfinite(self.keypoint_error_m[:, k]).any() else None
                                         for k, n in enumerate(KEYPOINT_NAMES)},
+            "correspondence": dg.get("correspondence"),
+            "correspondence_notes": list(dg.get("correspondence_notes", ())),
             "limb_direction_error_deg": self.limb_direction_error_deg(),
             "velocity_limit_use_max": used,
             "velocity_limit_use_p99": float(np.percentile(self.velocity_use[1:], 99)) if self.n_frames > 1 else 0.0,
@@ -682,6 +690,28 @@ class RobotRetargetResult:
 # ---------------------------------------------------------------------------------------------
 # the solver
 # ---------------------------------------------------------------------------------------------
+
+def _ancestors(model, links) -> set:
+    """``links`` and every link above them in the tree."""
+    parent = {j.child: j.parent for j in model.joints}
+    out = set()
+    for ln in links:
+        while ln is not None and ln not in out:
+            out.add(ln)
+            ln = parent.get(ln)
+    return out
+
+
+def _path_joints(model, a: str, b: str) -> set:
+    """Names of the movable, non-mimic joints on the tree path between links ``a`` and ``b``."""
+    from .collision import _joints_on_path
+    return {n for n in _joints_on_path(model, a, b) if model.joint(n).mimic is None}
+
+
+def _sole_links(model, corr) -> list:
+    """The ankle key-points' links (their soles are pinned in stance)."""
+    return [corr.links[KEYPOINT_INDEX["left_ankle"]], corr.links[KEYPOINT_INDEX["right_ankle"]]]
+
 
 def _blend(d: np.ndarray, d_c: float, alpha: float, delta: float) -> np.ndarray:
     """b(d) of Eq. A.7 (overflow-safe)."""
@@ -709,10 +739,18 @@ class _Solver:
             self.pair_dc = np.where(rest < 0, config.influence_distance_m,
                                     np.clip(rest, 2e-3, config.influence_distance_m))
             self.pair_ds = np.minimum(config.safety_distance_m, 0.5 * self.pair_dc)
+        # joints no task drives (fingers, grippers: nothing tracked lies beyond them) stay where they
+        # start, and pairs that only such joints move relative to each other are not checked
+        driven_links = _ancestors(model, [model.link_names[i] for i in self.kp_links] + list(_sole_links(model, corr)))
+        self.driven = np.array([j.child in driven_links for j in model.actuated_joints], dtype=bool)
+        if collision is not None:
+            undriven = {j.name for j, d in zip(model.actuated_joints, self.driven) if not d}
+            self.pair_use = np.array([bool(_path_joints(model, a, b) - undriven) for a, b in collision.pairs], dtype=bool)
         self.stats = {"backtracks": 0, "refused_steps": 0, "active_pair_steps": 0, "steps": 0, "floor_lifts": 0}
         self.pins = [None, None]
         self.base_w = np.ones(self.n)
         self.base_w[:6] = config.root_weight
+        self.base_w[6:][~self.driven] = 1e8
 
     # state
     def set_state(self, p, R, q):
@@ -774,9 +812,10 @@ class _Solver:
         J_o = np.zeros((3, self.n))
         J_o[:, 3:6] = np.eye(3)
         v_o = np.clip(cfg.gain * e_R, -5.0, 5.0)
-        J = np.vstack([Jp, J_o])
-        Wrows = np.concatenate([Wr, ow])
-        vdes = np.concatenate([np.concatenate(vd).reshape(-1), v_o])
+        J_l, v_l, w_l = self._limb_direction_rows(Jp, kp, target, wk)
+        J = np.vstack([Jp, J_o, J_l])
+        Wrows = np.concatenate([Wr, ow, w_l])
+        vdes = np.concatenate([np.concatenate(vd).reshape(-1), v_o, v_l])
         Jw = J * Wrows[:, None]
         JtJ = Jw.T @ J
         rhs = Jw.T @ vdes
@@ -793,7 +832,7 @@ class _Solver:
             xd = np.linalg.solve(JtJ + lam2 * np.diag(Wd), rhs)
         active = 0
         if self.dres is not None:
-            xd, active = self._redirect(xd, Wd)
+            xd, active = self._redirect(xd, JtJ + lam2 * np.diag(Wd))
         if velocity_limits and cfg.velocity_limits:                         # |q_dot| <= v_max, per joint
             lim = self.vmax
             over = np.abs(xd[6:]) > lim
@@ -813,7 +852,7 @@ class _Solver:
         return kp
 
     def _collision_rows(self, dres):
-        ex = dres.exact[0] & (dres.distances_m[0] < self.cfg.influence_distance_m)
+        ex = dres.exact[0] & (dres.distances_m[0] < self.cfg.influence_distance_m) & self.pair_use
         idx = np.flatnonzero(ex)
         if idx.size == 0:
             return None
@@ -832,9 +871,33 @@ class _Solver:
         Jd = np.einsum("pi,pij->pj", n, Jb - Ja)                            # d_dot = n^T (p_dot_b - p_dot_a)
         return d, Jd, idx
 
-    def _redirect(self, xd, Wd):
+    def _limb_direction_rows(self, Jp, kp, target, wk):
+        """Limb-direction tasks (rows, desired rates, weights): each limb's unit vector towards the
+        target's, d u = (I - u u^T) / L (J_b - J_a) dq. A small weight beside the key-point tasks;
+        it decides between postures that fit the key-points about equally (a hand kept off a
+        thigh by the shoulder rather than by bending the elbow), as the faithfulness figure asks."""
+        cfg = self.cfg
+        if cfg.limb_direction_weight <= 0:
+            return np.zeros((0, self.n)), np.zeros(0), np.zeros(0)
+        a, b = _LIMB_A, _LIMB_B
+        d = kp[b] - kp[a]
+        L = np.maximum(np.linalg.norm(d, axis=1), 1e-6)
+        u = d / L[:, None]
+        dt_ = target[b] - target[a]
+        ut = dt_ / np.maximum(np.linalg.norm(dt_, axis=1), 1e-6)[:, None]
+        Jk = Jp[:3 * N_KP].reshape(N_KP, 3, self.n)
+        P = (np.eye(3)[None] - u[:, :, None] * u[:, None, :]) / L[:, None, None]
+        J_l = np.einsum("lij,ljn->lin", P, Jk[b] - Jk[a]).reshape(-1, self.n)
+        v_l = np.clip(cfg.gain * (ut - u), -5.0, 5.0).reshape(-1)
+        w = cfg.limb_direction_weight * ((wk[a] > 0) & (wk[b] > 0))
+        return J_l, v_l, np.repeat(w, 3)
+
+    def _redirect(self, xd, H):
         """App. A: remove the approaching part of each active pair's normal velocity (Eq. A.2, blended
-        by b(d), Eq. A.6-A.7), never below the damper bound; minimal weighted correction (A.3)."""
+        by b(d), Eq. A.6-A.7), never below the damper bound. The correction is the one that costs the
+        weighted tasks of Eq. 4.3 least (``H`` is that objective's Hessian, so the KKT step of the
+        constrained least squares): a hand brushing a thigh is moved by the arm, whose task gives way
+        more cheaply, rather than by stopping the swing leg."""
         cfg = self.cfg
         rows = self._collision_rows(self.dres)
         if rows is None:
@@ -844,7 +907,6 @@ class _Solver:
         b = _blend(d, self.pair_dc[idx], cfg.blend_alpha, cfg.blend_delta)
         floor = -cfg.damper_gain * (d - self.pair_ds[idx])                   # velocity damper
         self._rows = (Jd, floor)
-        Winv = 1.0 / Wd
         sel = np.zeros(len(d), dtype=bool)
         for _ in range(3):
             dd = Jd @ xd
@@ -855,10 +917,10 @@ class _Solver:
                 break
             J_s = Jd[sel]
             target = np.maximum(want[sel], dd[sel])
-            JW = J_s * Winv
-            M = JW @ J_s.T
-            M[np.diag_indices_from(M)] += cfg.collision_damping ** 2
-            xd = xd + JW.T @ np.linalg.solve(M, target - dd[sel])
+            HJ = np.linalg.solve(H, J_s.T)                                   # H^-1 J_s^T
+            M = J_s @ HJ
+            M[np.diag_indices_from(M)] += cfg.collision_damping ** 2 * float(np.mean(np.diag(M)))
+            xd = xd + HJ @ np.linalg.solve(M, target - dd[sel])
         return xd, int(len(d))
 
     def _constraints_hold(self, xd):
@@ -1048,7 +1110,8 @@ def retarget_job(model: RobotModel, source: SourceMotion, config: RobotRetargetC
         "frames_per_second": (N - 1) / elapsed if elapsed > 0 and N > 1 else 0.0,
         "leg_scale": tg.scale, "init_residual_m": init_res,
         "checked_pairs": collision.n_pairs if collision is not None else 0,
-        "min_distance_pair": pair, "correspondence": corr.source, "source": source.name,
+        "min_distance_pair": pair, "correspondence": corr.source, "correspondence_notes": list(corr.notes),
+        "source": source.name,
         "robot_lengths_m": tg.robot_lengths_m,
     }
     return RobotRetargetResult(model.name, cfg.rate_hz, tuple(model.joint_names), out_q, out_p, out_quat,

@@ -78,19 +78,23 @@ def _package_name(folder: Path) -> str | None:
 def find_package(pkg: str, start_dir: str | os.PathLike, package_dirs=None) -> Path | None:
     """The folder of ROS package ``pkg`` for a file in ``start_dir``, without ROS.
 
-    Looked for, in order: an ancestor of ``start_dir`` (or a folder inside an ancestor, two
-    levels deep) whose ``package.xml`` declares that name; then the same in ``package_dirs``;
-    then, by folder name alone, an ancestor named ``pkg`` or a folder ``pkg`` inside one.
+    Looked for, in order: ``start_dir`` or one of its four nearest ancestors, or a folder right
+    inside one of them (a package beside the file's own), whose ``package.xml`` declares that
+    name; then the same in ``package_dirs``; then, by folder name alone, such an ancestor named
+    ``pkg`` or a folder ``pkg`` inside one.
     """
     start = Path(start_dir).resolve()
-    bases = [start, *start.parents][:8] + [Path(d).resolve() for d in package_dirs or ()]
+    bases = [start, *start.parents][:5] + [Path(d).resolve() for d in package_dirs or ()]
     for b in bases:
         if _package_name(b) == pkg:
             return b
-        for pattern in ("*/package.xml", "*/*/package.xml"):
-            for f in sorted(b.glob(pattern)) if b.is_dir() else ():
-                if _package_name(f.parent) == pkg:
-                    return f.parent
+        try:
+            beside = sorted(c for c in b.iterdir() if c.is_dir()) if b.is_dir() else []
+        except OSError:                     # a folder we may not list, or one that vanished
+            beside = []
+        for c in beside:
+            if _package_name(c) == pkg:
+                return c
     for b in bases:
         if b.name == pkg:
             return b
@@ -251,11 +255,15 @@ def load_xacro(path: str | os.PathLike, mappings: dict | None = None, package_di
     except ImportError:
         raise RobotModelError("expanding xacro needs the 'xacro' package; run: pip install xacro") from None
 
+    not_found: list[RobotModelError] = []
+
     def eval_find(pkg):
         found = find_package(pkg, p.parent, package_dirs)
         if found is None:
-            raise RobotModelError(f"{p}: $(find {pkg}) names a package not found above or beside the file "
-                                  f"(no package.xml declaring {pkg!r}); pass package_dirs= with its folder")
+            not_found.append(RobotModelError(
+                f"{p}: $(find {pkg}) names a package not found above or beside the file (no package.xml "
+                f"declaring {pkg!r}); pass package_dirs= with its folder"))
+            raise not_found[-1]
         return str(found)
 
     saved = subst._eval_find
@@ -263,9 +271,9 @@ def load_xacro(path: str | os.PathLike, mappings: dict | None = None, package_di
     try:
         doc = xacro.process_file(str(p), mappings=dict(mappings or {}))
         text = doc.toxml()
-    except RobotModelError:
-        raise
     except Exception as exc:                # xacro raises XacroException, NameError, ... with a message
+        if not_found:                       # xacro wraps the lookup's own error: give that one
+            raise not_found[0] from None
         raise RobotModelError(f"{p}: xacro cannot expand this file: {exc}") from None
     finally:
         subst._eval_find = saved

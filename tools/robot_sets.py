@@ -1,12 +1,15 @@
 #!/usr/bin/env python3
-"""Vendor real humanoid robot models into tests/data/robots/ (the tests run without network).
+"""Prepare real humanoid robot model sets for the shared data folder the robot tests read.
 
-    .venv/dev/bin/python tools/vendor_robots.py                      # every set, then --check
-    .venv/dev/bin/python tools/vendor_robots.py --set unitree_ros     # one set
-    .venv/dev/bin/python tools/vendor_robots.py --mirrors DIR --max-vertices 120 --no-check
+    .venv/dev/bin/python tools/robot_sets.py --out ../shared/data/robots             # every set, then --check
+    .venv/dev/bin/python tools/robot_sets.py --out DIR --set unitree_ros              # one set
+    .venv/dev/bin/python tools/robot_sets.py --out DIR --mirrors DIR --max-vertices 120 --no-check
 
-Reads local bare git mirrors (``<mirrors>/<owner>+<name>/repo``, default /work/.mirror) at
-their HEAD and writes ``tests/data/robots/<set>/``:
+The makers' files are data from their own repositories: the project does not commit them. The
+tests (``tests/real_robots.py``) read them from ``../shared/data/robots/<set>/`` or
+``$DEPTH_MOCAP_ROBOT_SETS/<set>/`` and say so when they are absent. This tool makes such a
+folder from local bare git mirrors (``<mirrors>/<owner>+<name>/repo``, default /work/.mirror)
+at their HEAD, writing ``<out>/<set>/``:
 
 * the model files (URDF, xacro, MJCF .xml, package.xml, CMakeLists.txt) BYTE FOR BYTE, each at
   its path inside its repository, so relative mesh paths, ``package://`` URIs (resolved by an
@@ -23,8 +26,8 @@ their HEAD and writes ``tests/data/robots/<set>/``:
 
 A mirror may list a file whose blob it does not hold (its snapshots lack files of 4 MiB and
 more): such meshes are reported and skipped, and listed in SOURCE.md. The set folder is
-deleted and rewritten on every run (nothing else is touched), and tests/data/robots/README.md
-is regenerated. --check then compiles every vendored MJCF with MuJoCo and loads every URDF
+deleted and rewritten on every run (nothing else is touched), and ``<out>/README.md`` is
+regenerated. --check then compiles every vendored MJCF with MuJoCo and loads every URDF
 with depth_mocap.core.robot.load_urdf (xacro files are only vendored, not expanded).
 """
 from __future__ import annotations
@@ -43,7 +46,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "tests" / "data" / "robots"
 MIRRORS = Path("/work/.mirror")
 
 
@@ -353,16 +355,16 @@ def source_md(rs: RobotSet, mirror: Mirror, res: Result, max_vertices: int) -> s
     if res.missing or res.absent or res.unresolved:
         L += ["## Missing", ""]
         L += [f"- `{p}`: listed at this commit but absent from the mirror it was copied from "
-              f"(large file), so not vendored" for p in res.missing]
+              f"(large file), so not copied" for p in res.missing]
         L += [f"- `{p}`: referenced but not in the repository" for p in res.absent]
         L += [f"- unresolved reference {u}" for u in res.unresolved]
         L += [""]
-    L += ["Regenerate: `.venv/dev/bin/python tools/vendor_robots.py --set " + rs.name + "`", ""]
+    L += ["Regenerate: `.venv/dev/bin/python tools/robot_sets.py --out DIR --set " + rs.name + "`", ""]
     return "\n".join(L)
 
 
 def readme_md(results: dict[str, Result]) -> str:
-    L = ["# Vendored robot models", "",
+    L = ["# Robot model sets", "",
          "Real humanoid robot models, as their makers ship them, for tests that run without "
          "network. Model files (URDF, xacro, MJCF, package.xml) are byte-for-byte copies at "
          "their paths inside their repositories; the meshes they reference are DECIMATED "
@@ -370,7 +372,7 @@ def readme_md(results: dict[str, Result]) -> str:
          "are coarse and collisions nearly unchanged. Each set has its repository's `LICENSE` "
          "and a `SOURCE.md` (commit, files, what was missing).", "",
          "Regenerate (reads the local git mirrors under /work/.mirror):", "",
-         "    .venv/dev/bin/python tools/vendor_robots.py", "",
+         "    .venv/dev/bin/python tools/robot_sets.py --out DIR", "",
          "| set | robots | model files | meshes | licence |",
          "| --- | --- | --- | --- | --- |"]
     for rs in SETS:
@@ -428,7 +430,7 @@ def main(argv=None) -> int:
                     help="only this set (repeatable); default: every set")
     ap.add_argument("--mirrors", type=Path, default=MIRRORS,
                     help="folder of mirrors <owner>+<name>/repo (default %(default)s)")
-    ap.add_argument("--out", type=Path, default=OUT, help="default %(default)s")
+    ap.add_argument("--out", type=Path, required=True, help="the robot sets' folder, e.g. ../shared/data/robots")
     ap.add_argument("--max-vertices", type=int, default=120)
     ap.add_argument("--no-check", action="store_true", help="skip the MuJoCo / load_urdf check")
     a = ap.parse_args(argv)
