@@ -286,3 +286,28 @@ def test_retarget_real_model(rid, motion):
     bad = {k: v for k, v in limbs.items() if v is None or v > LIMB_BOUND_DEG}
     assert not bad, f"limbs more than {LIMB_BOUND_DEG} degrees off in the median: {bad}"
     assert set(limbs) == set(LIMBS)
+
+
+@pytest.mark.parametrize("rid", _param(["unitree_g1_urdf", "iit_icub_urdf"]))
+def test_names_only_break_ties(rid, tmp_path):
+    """The same file with every link and joint renamed to a meaningless one (and left and right
+    nowhere in a name): the key-points land on the same points of the body."""
+    path = REAL_ROBOTS[rid][0]
+    m = _model(rid)
+    text = path.read_text()
+    names = sorted({lk.name for lk in m.links} | {j.name for j in m.joints}, key=len, reverse=True)
+    for k, n in enumerate(names):
+        text = re.sub(rf'(?<=")({re.escape(n)})(?=")', f"part{k:03d}", text)
+    (tmp_path / "renamed.urdf").write_text(text)
+    from depth_mocap.core.robot import load_urdf
+    renamed = load_urdf(tmp_path / "renamed.urdf", package_dirs=[path.parent.parent.parent])
+    assert not set(renamed.link_names) & {lk.name for lk in m.links if len(lk.name) > 7}
+
+    def world(model):
+        bp = find_body_parts(model)
+        T = model.fk(model.neutral_q(), np.eye(4))[0]
+        return np.array([T[model.link_index[ln]][:3, :3] @ p + T[model.link_index[ln]][:3, 3]
+                         for ln, p in bp.points.values()])
+    worst = np.abs(world(m) - world(renamed)).max()
+    print(f"{rid}: renamed model's key-points within {1000 * worst:.3f} mm of the named one's")
+    assert worst < 1e-9
