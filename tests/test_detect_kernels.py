@@ -431,3 +431,63 @@ def test_elbow_ik_is_the_same_in_both_backends():
             assert np.array_equal(a, c, equal_nan=True), trial
             n_near += int(np.nanmin(np.linalg.norm(poly - a, axis=1)) < 0.08)
     assert n_near > 50
+
+
+
+def test_grid_points_and_the_person_centroid_are_the_same_in_both_backends():
+    """WorkGrid.points (the grid's (h, w, 3) float32 camera points) and the person's centroid
+    (segment._centroid: np.mean's float32 row-by-row sums, divided in float32) over random grids
+    with holes and random pixel selections, large and of one pixel: the same bits."""
+    from depth_mocap.core.camera import Intrinsics
+    from depth_mocap.core.detect.grid import WorkGrid
+    from depth_mocap.core.detect.segment import _centroid
+
+    rng = np.random.default_rng(41)
+    intr = Intrinsics(640, 480, 525.0, 525.0, 319.5, 239.5)
+    for trial in range(60):
+        k = int(rng.integers(2, 12))
+        d = rng.uniform(0.5, 6.0, (480, 640)).astype(np.float32)
+        d[rng.random(d.shape) < 0.3] = 0.0
+        roi = None if trial % 2 else (int(rng.integers(0, 200)), int(rng.integers(0, 150)), 640, 480)
+        grid = WorkGrid.build(d, intr, k, roi)
+        n = grid.shape[0] * grid.shape[1]
+        sels = [np.flatnonzero(rng.random(n) < q) for q in (0.9, 0.3, 0.01)] + [np.array([n - 1])]
+        got = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                P = grid.points()
+                got[b] = (P, [_centroid(P.reshape(-1, 3), sel) for sel in sels if sel.size])
+        (Pa, ca), (Pc, cc) = got["numba"], got["numpy"]
+        assert Pa.dtype == Pc.dtype == np.float32 and Pa.shape == grid.shape + (3,), trial
+        assert np.array_equal(Pa, Pc), trial
+        assert all(a.dtype == np.float64 and np.array_equal(a, c) for a, c in zip(ca, cc)), trial
+
+
+def test_sanitised_depth_and_its_sample_are_the_same_in_both_backends():
+    """grid.sanitize_depth_sampled (a fresh detector's reference depths, every 7th valid one):
+    images with NaN, +-inf, negative, out-of-range and no valid depths at all, odd shapes and a
+    strided view; the same sanitised bits and the same sample as d[d > 0][::every]."""
+    from depth_mocap.core.detect.grid import sanitize_depth, sanitize_depth_sampled
+
+    rng = np.random.default_rng(43)
+    n_empty = 0
+    for trial in range(80):
+        h, w = (int(x) for x in rng.integers(1, 90, 2))
+        d = rng.uniform(-1.0, 9.0, (h, w)).astype(np.float32)
+        for bad in (np.nan, np.inf, -np.inf, 0.0):
+            d[rng.random((h, w)) < 0.05] = bad
+        if trial % 10 == 0:
+            d[:] = np.nan
+        src = d if trial % 3 else np.asarray(d, np.float64)[:, ::-1]   # float64, not contiguous
+        every = int(rng.choice([1, 2, 7, 13]))
+        got = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                got[b] = sanitize_depth_sampled(src, 0.3, 7.0, every)
+        want = sanitize_depth(src, 0.3, 7.0)
+        for out, sample in got.values():
+            assert out.dtype == sample.dtype == np.float32
+            assert np.array_equal(out.view(np.int32), want.view(np.int32)), trial
+            assert np.array_equal(sample, want[want > 0][::every]), trial
+        n_empty += got["numba"][1].size == 0
+    assert n_empty >= 8

@@ -10,6 +10,7 @@ measured" at the T-pose).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields, replace
 
@@ -118,7 +119,14 @@ class BodyCalibration:
         H = float(height_m)
         if not math.isfinite(H):
             raise ConfigError(f"stature must be a finite number of metres, got {height_m!r}")
-        H = min(2.5, max(0.8, H))
+        return cls._scaled(min(2.5, max(0.8, H)), source, n_frames)
+
+    @classmethod
+    @functools.lru_cache(maxsize=64)
+    def _scaled(cls, H: float, source: str, n_frames: int) -> "BodyCalibration":
+        """:meth:`from_height` of a stature already clipped to 0.8-2.5 m. Cached: a calibration is
+        immutable, and every new detector asks for the default stature's (the fields' validation
+        costs 40 microseconds)."""
         r = STATURE_RATIOS
         return cls(
             height_m=H,

@@ -16,7 +16,7 @@ import numpy as np
 from ..camera import Intrinsics
 from .accel import compiled
 
-__all__ = ["WorkGrid", "GridCamera", "reduce_factor", "sanitize_depth", "pixels_of", "flat_pixels_of"]
+__all__ = ["WorkGrid", "GridCamera", "reduce_factor", "sanitize_depth", "sanitize_depth_sampled", "pixels_of", "flat_pixels_of"]
 
 
 def pixels_of(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -69,6 +69,59 @@ def _sanitize_loop(d, lo, hi):
             v = d[y, x]
             out[y, x] = v if (v >= lo) & (v <= hi) else zero
     return out
+
+
+def _points_loop(z, ray_x, ray_y):
+    """numba kernel of :meth:`WorkGrid.points` (z: (h, w) float32, the ray slopes float32): the
+    same float32 products written into the (h, w, 3) array directly (no three temporaries and
+    their stack)."""
+    h, w = z.shape
+    out = np.empty((h, w, 3), np.float32)
+    for y in range(h):
+        ry = ray_y[y]
+        for x in range(w):
+            zz = z[y, x]
+            out[y, x, 0] = zz * ray_x[x]
+            out[y, x, 1] = zz * ry
+            out[y, x, 2] = zz
+    return out
+
+
+def sanitize_depth_sampled(depth_m: np.ndarray, min_depth_m: float, max_depth_m: float,
+                           every: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sanitize_depth` and every ``every``-th valid depth of the result in raster order
+    (``d[d > 0][::every]``, float32; empty when no depth is valid): a fresh detector's reference
+    depth comes from their median."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    kern = compiled(_sanitize_sample_loop)
+    if kern is not None and d.ndim == 2:
+        return kern(d, np.float32(min_depth_m), np.float32(max_depth_m), int(every))
+    out = sanitize_depth(d, min_depth_m, max_depth_m)
+    return out, out[out > 0][::every]
+
+
+def _sanitize_sample_loop(d, lo, hi, every):
+    """numba kernel of :func:`sanitize_depth_sampled`: each row sanitised as by
+    :func:`_sanitize_loop`, then its valid depths counted off, every ``every``-th kept (one pass over
+    the image instead of the comparison, the boolean gather and its slice)."""
+    H, W = d.shape
+    out = np.empty((H, W), np.float32)
+    sample = np.empty(H * W // every + 1, np.float32)
+    zero = np.float32(0)
+    n, left = 0, 0          # samples kept; valid depths to skip before the next one
+    for y in range(H):
+        for x in range(W):
+            v = d[y, x]
+            out[y, x] = v if (v >= lo) & (v <= hi) else zero
+        for x in range(W):
+            v = out[y, x]
+            if v > zero:
+                if left == 0:
+                    sample[n] = v
+                    n += 1
+                    left = every
+                left -= 1
+    return out, sample[:n].copy()
 
 
 def reduce_factor(intr: Intrinsics, depth_ref_m: float, grid_m: float) -> int:
@@ -265,8 +318,12 @@ class WorkGrid:
         return self.focal_px / max(float(depth_m), 1e-3)
 
     def points(self) -> np.ndarray:
-        """(h, w, 3) float32 OpenCV-camera points of every grid pixel (0 depth gives the origin)."""
+        """(h, w, 3) float32 OpenCV-camera points of every grid pixel (0 depth gives the origin):
+        (z x/z, z y/z, z), float32 products."""
         z = self.depth_m
+        kern = compiled(_points_loop)
+        if kern is not None:
+            return kern(z, self.ray_x, self.ray_y)
         return np.stack((z * self.ray_x[None, :], z * self.ray_y[:, None], z), axis=-1)
 
     def points_at(self, v: np.ndarray, u: np.ndarray) -> np.ndarray:

@@ -81,9 +81,9 @@ def _least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     when they are singular or ill-conditioned (pixels on a line)."""
     M = A.T @ A
     sv = np.linalg.svd(M, compute_uv=False)  # = np.linalg.cond(M) (its ratio), a third of its time
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cond = sv[0] / sv[-1]                # NaN (no pixels' spread at all) fails the test as inf would
-    if cond < 1e12:
+    s_max, s_min = float(sv[0]), float(sv[-1])
+    # cond < 1e12; a zero or NaN smallest value (no pixels' spread at all) fails it as inf / NaN would
+    if s_min > 0.0 and s_max / s_min < 1e12:
         return np.linalg.solve(M, A.T @ b)
     return np.linalg.lstsq(A, b, rcond=None)[0]
 

@@ -344,6 +344,30 @@ def _component_sums_loop(labels, z, P3, f, n_lab):
     return area, sums
 
 
+def _centroid(P3: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """(3,) float64 mean of the float32 points ``P3[sel]`` (sel: flat pixel indices, at least one) as
+    ``P3[sel].mean(axis=0)`` computes it: float32 sums row after row (numpy reduces the points'
+    axis sequentially, not pairwise: it is not the inner one), divided by the count in float32."""
+    kern = compiled(_centroid_loop)
+    if kern is not None:
+        return kern(P3, sel).astype(np.float64)
+    return np.take(P3, sel, axis=0).mean(axis=0).astype(np.float64)
+
+
+def _centroid_loop(P3, sel):
+    """numba kernel of :func:`_centroid` (without the gather): the float32 column sums in the order
+    of ``sel``, each divided by the count as a float32."""
+    acc = np.zeros(3, np.float32)
+    for i in range(sel.size):
+        r = sel[i]
+        for c in range(3):
+            acc[c] += P3[r, c]
+    n = np.float32(sel.size)
+    for c in range(3):
+        acc[c] = acc[c] / n
+    return acc
+
+
 def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | None = None,
                    person_prior_cam_m: np.ndarray | None = None, refit_floor: bool = True,
                    gate: SubjectGate | None = None, choose: str = "auto",
@@ -556,13 +580,12 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
                 person[v0:v1, u0:u1] |= fill[hl]
     sel = np.flatnonzero(person & valid)
     zs = np.take(z.ravel(), sel)
-    pts = np.take(P3, sel, axis=0)
     hh = np.take(hgt_img.ravel(), sel)
     sub = max(1, zs.size // 3000)
     z_lo, z_med, z_hi = percentile(zs[::sub], [2, 50, 98])
     h_lo, h_bot, h_top, h_hi = percentile(hh, [0.5, 0.3, 99.7, 99.5])
     return Segmentation(
-        mask=person, found=True, bbox=(u0, v0, u1, v1), centroid_cam_m=pts.mean(axis=0).astype(np.float64),
+        mask=person, found=True, bbox=(u0, v0, u1, v1), centroid_cam_m=_centroid(P3, sel),
         depth_median_m=float(z_med), depth_lo_m=float(z_lo), depth_hi_m=float(z_hi),
         area_m2=float(np.sum((zs / f) ** 2)), height_m=float(h_hi - h_lo),
         top_above_floor_m=float(h_top + floor.offset_m) if floor is not None else float("nan"),

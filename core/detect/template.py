@@ -342,8 +342,8 @@ class _Scorer:
         self.s_coef = coef
         self.t_waist = np.concatenate((-_WT_ * hw, _BT_WAIST * hw, _BT_WAIST * hw))
         mu, sig = _priors(calib, s, measured, fore)
-        self.mu8 = np.r_[mu, 0.0, 0.0]
-        self.sig8 = np.r_[sig, 0.45, 0.5]
+        self.mu8 = np.concatenate((mu, (0.0, 0.0)))    # = np.r_[mu, 0.0, 0.0]
+        self.sig8 = np.concatenate((sig, (0.45, 0.5)))
         self.s = s
         self.set_predicted(predicted)
 

@@ -29,7 +29,7 @@ from .body import STATURE_RATIOS, BodyCalibration
 from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
 from .export import SOURCE_CONFIDENCE, KeypointHistory, border_cut, evidence_factor
-from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth
+from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth, sanitize_depth_sampled
 from .loops import arm_regions, find_loops, head_on_loop, head_under_loop, template_mask, wrist_at_contact
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_distances, depth_histogram, depth_slices,
                     fit_limbs, front_depth_slope, label_limbs, trunk_depth_model)
@@ -262,12 +262,16 @@ class KeypointDetector:
             raise ConfigError(f"time_s must be a number of seconds, got {time_s!r}") from None
         if not math.isfinite(time_s):
             time_s = float(index)
-        d = sanitize_depth(arr, cfg.min_depth_m, cfg.max_depth_m)
-        valid = d > 0
-        if not valid.any():
+        if self._person_c is None:  # no subject to take the depth from: every 7th valid depth's median
+            d, ref = sanitize_depth_sampled(arr, cfg.min_depth_m, cfg.max_depth_m, 7)
+            has_depth = ref.size > 0
+        else:
+            d = sanitize_depth(arr, cfg.min_depth_m, cfg.max_depth_m)
+            has_depth = bool((d > 0).any())
+        if not has_depth:
             timing["segment"] = time.perf_counter() - t0
             return self._no_person(index, time_s, timing, "no valid depth", None)
-        zref = float(self._person_c[2]) if self._person_c is not None else float(median(d[valid][::7]))
+        zref = float(self._person_c[2]) if self._person_c is not None else float(median(ref))
         k = reduce_factor(intr, zref, cfg.grid_m)
         if self._k is not None and abs(k - self._k) <= 1:
             kk = cfg.grid_m * 0.5 * (intr.fx + intr.fy) / max(zref, 0.3)
