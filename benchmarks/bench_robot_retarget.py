@@ -7,8 +7,9 @@ The robots: ``tests/real_robots.py`` (example-robot-data's, and the makers' own 
 shared robot sets when present), plus ``asimo_like``. Source: CMU 02_01 walking (120 Hz),
 resampled to the 100 Hz solver rate; a frame is one solver step (FK, Jacobians, fcl distances of
 the pairs within the influence distance, the solve, backtracking). Setup (model, collision
-geometry, scaling, first-frame convergence) is not counted. Figures are printed, never asserted;
-the best of ``--repeat`` runs is shown.
+geometry, scaling) and the first frame's convergence from several starting poses are not counted
+in the rate (that convergence's seconds are printed beside it). Figures are printed, never
+asserted; the best of ``--repeat`` runs is shown.
 """
 from __future__ import annotations
 
@@ -48,7 +49,8 @@ def main() -> None:
             print(f"{k}: not here ({MISSING[k]})")
     src = load_source(a.motion).window(0.0, a.seconds)
     print(f"source {Path(a.motion).name}, {src.duration_s:.1f} s; best of {a.repeat} runs; frames/s with avoidance on / off\n")
-    print(f"{'robot':24s} {'joints':>6s} {'pairs':>6s} {'on':>8s} {'off':>8s}  tracking median (on)  closest links (on)")
+    print(f"{'robot':24s} {'joints':>6s} {'pairs':>6s} {'on':>8s} {'off':>8s}  first frame (on)  tracking median (on)  "
+          "closest links (on)")
     rates_on = []
     for rid in ids:
         spec = "asimo_like" if rid == "asimo_like" else str(REAL_ROBOTS[rid][0])
@@ -66,6 +68,7 @@ def main() -> None:
         rates_on.append(best[True])
         d = np.nanmin(res[True].min_link_distance_m)
         print(f"{rid:24s} {m.n_joints:6d} {c.n_pairs:6d} {best[True]:8.1f} {best[False]:8.1f}  "
+              f"{res[True].diagnostics['init_seconds']:8.2f} s        "
               f"{100 * np.nanmedian(res[True].tracking_error_m):6.1f} cm             {1000 * d:6.1f} mm", flush=True)
     print(f"\nslowest with avoidance: {min(rates_on):.1f} frames/s; median {np.median(rates_on):.1f}")
 

@@ -672,7 +672,8 @@ class RobotRetargetResult:
             "sole_min_height_m": float(self.sole_min_z_m.min()),
             "stance_fraction": [float(x) for x in self.stance.mean(axis=0)],
             "solver": {k: dg[k] for k in ("steps", "init_steps", "backtracks", "refused_steps", "active_pair_steps",
-                                          "frames_per_second", "leg_scale", "checked_pairs", "init_residual_m")
+                                          "frames_per_second", "init_seconds", "leg_scale", "checked_pairs",
+                                          "init_residual_m")
                        if k in dg},
         }
 
@@ -1005,7 +1006,7 @@ def retarget_job(model: RobotModel, source: SourceMotion, config: RobotRetargetC
     dmin = np.full(N, np.nan)
     sole_z = np.empty(N)
     yield Progress("retarget", 0, N)
-    t_start = time.perf_counter()
+    t_init = time.perf_counter()
     # first frame: root at the waist target, facing the human; converge from several starts (the zero
     # pose, the collision model's rest pose, and seeded in-limit perturbations of the zero pose) without
     # collision rows and without velocity limits, keep the start that fits best, then polish it with
@@ -1058,6 +1059,8 @@ def retarget_job(model: RobotModel, source: SourceMotion, config: RobotRetargetC
     solver.pins = [None, None]
     init_res = float(np.sqrt(np.nanmean(np.sum((solver.keypoints() - tg.points_m[0]) ** 2, axis=1))))
     steps_init = solver.stats["steps"]
+    t_start = time.perf_counter()                        # frames per second: the frames after the first
+    init_seconds = t_start - t_init
     dt = 1.0 / cfg.rate_hz
     vel_use = np.zeros(N)
     report_every = max(1, N // 50)
@@ -1106,7 +1109,8 @@ def retarget_job(model: RobotModel, source: SourceMotion, config: RobotRetargetC
     diag = {
         "steps": st["steps"], "init_steps": steps_init, "backtracks": st["backtracks"],
         "refused_steps": st["refused_steps"], "active_pair_steps": st["active_pair_steps"],
-        "floor_lifts": st["floor_lifts"], "seconds": elapsed, "limit_range_use_max": range_use,
+        "floor_lifts": st["floor_lifts"], "seconds": elapsed, "init_seconds": init_seconds,
+        "limit_range_use_max": range_use,
         "frames_per_second": (N - 1) / elapsed if elapsed > 0 and N > 1 else 0.0,
         "leg_scale": tg.scale, "init_residual_m": init_res,
         "checked_pairs": collision.n_pairs if collision is not None else 0,
