@@ -34,7 +34,7 @@ from depth_mocap.core.robot.retarget import LIMBS, RobotRetargetConfig, retarget
 from depth_mocap.core.robot.source import load_source
 from depth_mocap.core.robot.structure import find_body_parts
 
-from real_robots import MISSING, REAL_ROBOTS
+from real_robots import MISSING, REAL_ROBOTS, VENDORED
 
 mujoco = pytest.importorskip("mujoco", reason="the MuJoCo checks need the mujoco package (dev requirements)")
 
@@ -311,3 +311,20 @@ def test_names_only_break_ties(rid, tmp_path):
     worst = np.abs(world(m) - world(renamed)).max()
     print(f"{rid}: renamed model's key-points within {1000 * worst:.3f} mm of the named one's")
     assert worst < 1e-9
+
+
+def test_robotis_op3_xacro_as_shipped():
+    """ROBOTIS OP3's description as its maker ships it: robotis_op3.urdf.xacro, which includes eight
+    other xacro files through $(find op3_description), expanded without ROS; the set in the shared
+    data lacks five meshes its mirror did not hold, which the model names and leaves out."""
+    path = VENDORED / "robotis_op3" / "op3_description" / "urdf" / "robotis_op3.urdf.xacro"
+    if not path.is_file():
+        pytest.skip(f"{path} is missing (the robot sets of tools/robot_sets.py)")
+    m = load_robot(str(path))
+    print(f"{m.name}: {m.n_joints} joints, {m.n_links} links; notices {list(m.notices)}")
+    assert m.name == "robotis_op3" and m.n_joints == 20 and m.floating_base
+    legs = [n for n in m.joint_names if n.startswith(("l_hip", "r_hip", "l_knee", "r_knee", "l_ank", "r_ank"))]
+    assert len(legs) == 12
+    present = [p.name for p in (path.parents[1] / "meshes").glob("*.stl")]
+    for n in m.notices:                  # only meshes that are not there are named
+        assert "missing or unreadable" in n and all(f"/{x}" not in n for x in present)
