@@ -491,3 +491,31 @@ def test_sanitised_depth_and_its_sample_are_the_same_in_both_backends():
             assert np.array_equal(sample, want[want > 0][::every]), trial
         n_empty += got["numba"][1].size == 0
     assert n_empty >= 8
+
+
+def test_crop_line_maps_are_the_same_in_both_backends():
+    """tracker.line_maps (the crop's signed offsets to the crotch line, the trunk axis and the hip
+    midline) over random crops, points, directions and scales of +-1 and others: the same bits in
+    both backends, equal to the broadcast expressions the detector used before."""
+    from depth_mocap.core.detect.tracker import _open_grid, line_maps
+
+    rng = np.random.default_rng(47)
+    for trial in range(200):
+        shape = (int(rng.integers(1, 90)), int(rng.integers(1, 90)))
+        k = int(rng.integers(1, 8))
+        pts = rng.uniform(-20, 110, (k, 2))
+        dirs = rng.normal(0, 1, (k, 2))
+        dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+        scales = rng.choice([-1.0, 1.0, 0.37, -2.5], k)
+        got = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                got[b] = line_maps(shape, pts, dirs, scales)
+        assert got["numba"].shape == (k,) + shape and got["numba"].dtype == np.float64, trial
+        assert np.array_equal(got["numba"], got["numpy"]), trial
+        vv, uu = _open_grid(shape)
+        for j in range(k):
+            line = (uu - pts[j, 0]) * dirs[j, 0] + (vv - pts[j, 1]) * dirs[j, 1]
+            assert np.array_equal(got["numba"][j], scales[j] * line), (trial, j)
+            if scales[j] == -1.0:
+                assert np.array_equal(got["numba"][j], -line), (trial, j)

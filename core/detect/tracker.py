@@ -25,6 +25,7 @@ from ..camera import Intrinsics
 from ..errors import ClipFormatError, ConfigError
 from ..keypoints import KEYPOINT_NAMES, FrameKeypoints, KeypointTrack
 from ..progress import Progress
+from .accel import compiled
 from .body import STATURE_RATIOS, BodyCalibration
 from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
@@ -133,6 +134,38 @@ def _open_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """``np.ogrid[0:h, 0:w]`` (rows (h, 1), columns (1, w), intp) without its index-trick overhead."""
     h, w = shape
     return np.arange(h, dtype=np.intp)[:, None], np.arange(w, dtype=np.intp)[None, :]
+
+
+def line_maps(shape: tuple[int, int], points: np.ndarray, dirs: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """Signed offsets of every pixel of an (h, w) crop along directions (grid px): map ``k`` is
+    ``scales[k] * ((u - points[k, 0]) * dirs[k, 0] + (v - points[k, 1]) * dirs[k, 1])`` (u the
+    column, v the row), (k, h, w) float64. With a unit normal of a line it is the pixel's signed
+    distance to that line (the crotch line, the trunk axis, the hip midline of Sec. 3.2.6-3.2.7);
+    scales of +-1 give either side. The kernel writes all maps in one pass with the same products
+    and sums as the broadcast array form."""
+    kern = compiled(_line_maps_loop)
+    if kern is not None:
+        return kern(shape[0], shape[1], np.ascontiguousarray(points, np.float64), np.ascontiguousarray(dirs, np.float64),
+                    np.ascontiguousarray(scales, np.float64))
+    vv, uu = _open_grid(shape)
+    out = np.empty((len(scales),) + tuple(shape))
+    for k in range(len(scales)):
+        np.multiply(scales[k], (uu - points[k, 0]) * dirs[k, 0] + (vv - points[k, 1]) * dirs[k, 1], out=out[k])
+    return out
+
+
+def _line_maps_loop(h, w, points, dirs, scales):
+    """numba kernel of :func:`line_maps`: per pixel and map the column and row terms, their sum and
+    its scaling, in the array form's order."""
+    m = scales.shape[0]
+    out = np.empty((m, h, w))
+    for k in range(m):
+        p0, p1, d0, d1, sc = points[k, 0], points[k, 1], dirs[k, 0], dirs[k, 1], scales[k]
+        for v in range(h):
+            row = (v - p1) * d1
+            for u in range(w):
+                out[k, v, u] = sc * ((u - p0) * d0 + row)
+    return out
 
 
 def _band_window(origin: np.ndarray, axis: np.ndarray, side: np.ndarray, t_lo: float, t_hi: float, half: float,
@@ -522,8 +555,14 @@ class KeypointDetector:
         # upper / lower body separation at the crotch line (Sec. 3.2.6)
         aw = tp.waist_axis
         crotch = tp.waist - aw * (body.waist_to_hip_m + 0.7 * body.thigh_r_m) * s
-        vv, uu = _open_grid(mask.shape)  # (h, 1), (1, w): broadcast below
-        under = -((uu - crotch[0]) * aw[0] + (vv - crotch[1]) * aw[1])  # grid px below the crotch line
+        # the crop's offsets (grid px): below the crotch line, beside the shoulders' trunk axis on each
+        # arm's side, beside the hip midline on each leg's side, below the shoulders along the axis
+        ax, sd, f = tp.axis, tp.side, tp.facing
+        sw = np.array([-aw[1], aw[0]])
+        sm, wst = tp.shoulder_mid, tp.waist
+        maps = line_maps(mask.shape, np.array((crotch, sm, sm, wst, wst, sm)), np.array((aw, sd, sd, sw, sw, ax)),
+                         np.array((-1.0, f, -f, f, -f, -1.0)))
+        under = maps[0]
         below = under > 0
         # looped arms (R3 / R4, Sec. 3.2.7): labelled by the loop, not by the Bayesian network
         # (not in a non-occluded frame: both arms end in free hands there, a hole is something else)
@@ -535,12 +574,7 @@ class KeypointDetector:
         groups = {"arms": cand & (~below | front)}
         if not cfg.upper_only:
             groups["legs"] = cand & below & ~front
-        ax, sd = tp.axis, tp.side
-        lat_sh = (uu - tp.shoulder_mid[0]) * sd[0] + (vv - tp.shoulder_mid[1]) * sd[1]
-        sw = np.array([-aw[1], aw[0]])
-        lat_hip = (uu - tp.waist[0]) * sw[0] + (vv - tp.waist[1]) * sw[1]
-        f = tp.facing
-        side_sign = {"left_arm": f * lat_sh, "right_arm": -f * lat_sh, "left_leg": f * lat_hip, "right_leg": -f * lat_hip}
+        side_sign = {"left_arm": maps[1], "right_arm": maps[2], "left_leg": maps[3], "right_leg": maps[4]}
         self._axis_cache = tp.axis if not cfg.upper_only else tp.axis
         # predictions: skeleton branches in a non-occluded frame, else last frame's limbs
         roots = {"left_arm": (lsh, points[_LSH]), "right_arm": (rsh, points[_RSH]),
@@ -552,10 +586,10 @@ class KeypointDetector:
             preds[limb] = self._predict_limb(limb, grid, off, roots[limb], body, s, ana, f, time_s)
         # in front of the trunk and 15 cm below the shoulders (a forearm held in front, not a hand
         # raised to the face, which recedes towards the face): the side it recedes to, its elbow's
-        below_sh = -((uu - tp.shoulder_mid[0]) * ax[0] + (vv - tp.shoulder_mid[1]) * ax[1]) > 0.15 * s
+        below_sh = maps[5] > 0.15 * s
         slope = front_depth_slope(z, front & below_sh, f * tp.side)
         if "legs" in groups:
-            hands = self._hands_below_crotch(groups["legs"], preds, under, lat_hip, body, s)
+            hands = self._hands_below_crotch(groups["legs"], preds, under, side_sign["left_leg"], body, s)
             if hands is not None:
                 groups["legs"] = groups["legs"] & ~hands
                 groups["arms"] = groups["arms"] | hands
@@ -630,6 +664,7 @@ class KeypointDetector:
         # on the window holding the disc of radius rad about hc (a pixel more each way): the same
         # per-pixel values as on the whole crop, in the same raster order
         win = _disc_window(hc, rad, mask.shape)
+        vv, uu = _open_grid(mask.shape)
         uw, vw, zw = uu[:, win[1]], vv[win[0]], z[win]
         near_head = ((uw - hc[0]) ** 2 + (vw - hc[1]) ** 2 <= rad * rad) & mask[win] & (zw > 0) & ~front[win]
         for lm in labels.values():
@@ -831,7 +866,7 @@ class KeypointDetector:
         it, but hands hanging at the sides reach a hand's length below it, beside the thighs (on the
         simulated walk 53 of the 83 missed wrists were labelled as a leg). A pixel is a hand's when
         it lies beyond half the calibrated pelvis width (+ ``_HAND_ZONE_LAT_M``) from the hip
-        midline (``lat_hip``, grid px), at most a hand's length (+ ``_HAND_ZONE_BELOW_M``) below the
+        midline (``lat_hip``, grid px, either sign), at most a hand's length (+ ``_HAND_ZONE_BELOW_M``) below the
         crotch line (``under``: grid px below it, (h, w) or broadcasting), clear of both legs' predicted
         capsules by ``_HAND_ZONE_CLEAR_M`` and nearer an arm's predicted capsule than a leg's; only
         while both legs are tracked (an untracked leg's neutral capsule says nothing of where a
