@@ -173,3 +173,55 @@ def test_missing_mesh_files_fall_back_to_primitives(tmp_path):
     assert len(m.notices) == 1 and "missing.stl" in m.notices[0]
     with pytest.raises(RobotModelError, match=r"missing.*missing\.stl.*meshdir"):
         load_mjcf(p, missing_meshes="error")
+
+
+def test_compiled_by_mujoco_include_ball_joint_degrees_two_bodies(tmp_path):
+    """What MuJoCo's own compiler reads: an <include>d default class, angles in degrees, a ball joint
+    (three hinges x, y, z at its anchor), a hinge with a reference angle, and a second top-level
+    body (ignored, named in a notice). Forward kinematics equal mj_kinematics."""
+    mujoco = pytest.importorskip("mujoco")
+    from scipy.spatial.transform import Rotation
+    (tmp_path / "defaults.xml").write_text(textwrap.dedent("""\
+        <mujoco><default><default class="limb"><joint range="-90 90" damping="1"/>
+          <geom type="capsule" size="0.03" rgba="1 0 0 1"/></default></default></mujoco>"""))
+    p = _write(tmp_path, """\
+        <mujoco model="ball">
+          <compiler angle="degree"/>
+          <include file="defaults.xml"/>
+          <worldbody>
+            <body name="prop" pos="2 0 0"><geom type="box" size="0.1 0.1 0.1"/></body>
+            <body name="base" pos="0 0 1"><freejoint/><geom type="sphere" size="0.1"/>
+              <body name="upper" pos="0.1 0.2 0" euler="10 20 30" childclass="limb">
+                <joint name="shoulder" type="ball" pos="0 0 0.02" range="0 120"/>
+                <geom fromto="0 0 0 0 0 -0.3"/>
+                <body name="lower" pos="0 0 -0.3">
+                  <joint name="elbow" axis="0 1 0" ref="15" pos="0 0 0.01"/>
+                  <geom fromto="0 0 0 0 0 -0.25"/>
+                </body>
+              </body>
+            </body>
+          </worldbody>
+        </mujoco>""")
+    m = load_mjcf(p)
+    assert m.floating_base and m.root_link == "base"
+    assert m.joint_names == ("shoulder_x", "shoulder_y", "shoulder_z", "elbow")
+    assert any("prop" in n for n in m.notices)
+    assert np.allclose([m.lower[3], m.upper[3]], np.radians([-90, 90]))
+    mm = mujoco.MjModel.from_xml_path(str(p))
+    d = mujoco.MjData(mm)
+    rng = np.random.default_rng(3)
+    B = np.eye(4)
+    for _ in range(20):
+        q = rng.uniform(-1.2, 1.2, 4)
+        d.qpos[:] = mm.qpos0
+        d.qpos[:7] = [0, 0, 0, 1, 0, 0, 0]
+        ball = Rotation.from_matrix(Rotation.from_euler("XYZ", q[:3]).as_matrix()).as_quat()   # x y z w
+        adr = mm.jnt_qposadr[mm.joint("shoulder").id]
+        d.qpos[adr:adr + 4] = [ball[3], ball[0], ball[1], ball[2]]
+        d.qpos[mm.jnt_qposadr[mm.joint("elbow").id]] = q[3]
+        mujoco.mj_kinematics(mm, d)
+        T = m.fk(q, B)[0]
+        for name in ("upper", "lower"):
+            b = mm.body(name).id
+            assert np.allclose(T[m.link_index[name]][:3, 3], d.xpos[b], atol=1e-12), name
+            assert np.allclose(T[m.link_index[name]][:3, :3], d.xmat[b].reshape(3, 3), atol=1e-12), name
