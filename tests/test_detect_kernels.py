@@ -9,6 +9,7 @@ simulated clips. The thinning's kernel is tested with the other thinning tests
 """
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -382,8 +383,8 @@ def test_the_backends_reduce_the_depth_grid_to_the_same_bits():
 
 def test_the_backends_find_the_same_thesis_initial_template():
     """The thesis's HNT initialisation (Sec. 3.2.3: run lengths through the centre of gravity, the
-    shoulder line): the compiled run lengths and the array form agree to the bit, on random blobs at
-    every image angle of "up" and on silhouettes of a body."""
+    shoulder line): the compiled run lengths and shoulder rows and the array form agree to the bit,
+    on random blobs at every image angle of "up" and on silhouettes of a body."""
     from depth_mocap.core.detect.template import thesis_initial_params
 
     rng = np.random.default_rng(17)
@@ -519,3 +520,40 @@ def test_crop_line_maps_are_the_same_in_both_backends():
             assert np.array_equal(got["numba"][j], scales[j] * line), (trial, j)
             if scales[j] == -1.0:
                 assert np.array_equal(got["numba"][j], -line), (trial, j)
+
+
+def test_the_compiled_shoulder_rows_follow_their_definition():
+    """template._shoulder_row_loop (the thesis initialisation's shoulder line, Sec. 3.2.3) against
+    its definition step by step with template._lookup: the first foreground row whose segment
+    (background steps forward + backward) is shorter than the limit, or -1; both outcomes occur."""
+    from depth_mocap.core.detect.template import _lookup, _shoulder_row_loop
+
+    kern = accel.compiled(_shoulder_row_loop) if accel.backend() == "numba" else None
+    if kern is None:
+        pytest.skip("numba backend not available")
+    rng = np.random.default_rng(53)
+    outcomes = set()
+    for trial in range(150):
+        h, w = (int(x) for x in rng.integers(15, 80, 2))
+        m = _blobs(rng, h, w, float(rng.uniform(2.0, 6.0)), float(rng.uniform(0.35, 0.5)))
+        R = max(h, w)
+        centre = rng.uniform(0, 1, 2) * (w, h)
+        a = rng.uniform(-np.pi, np.pi)
+        axis, seg = np.array([math.cos(a), math.sin(a)]), np.array([math.sin(a), -math.cos(a)])
+        first, max_len = int(rng.integers(0, 10)), float(rng.uniform(2, 40))
+
+        def run(p, d):
+            steps = np.arange(1, R, dtype=np.float64)
+            out = ~_lookup(m, p[0] + d[0] * steps, p[1] + d[1] * steps)
+            return int(steps[out.argmax()]) if out.any() else 0
+
+        want = -1
+        for t in range(first, R):
+            p = centre + axis * float(t)
+            if _lookup(m, p[:1], p[1:])[0] and run(p, seg) + run(p, -seg) < max_len:
+                want = t
+                break
+        got = kern(m, centre, axis, seg, first, R, max_len)
+        assert got == want, (trial, got, want)
+        outcomes.add(want >= 0)
+    assert outcomes == {True, False}

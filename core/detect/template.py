@@ -631,14 +631,16 @@ def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up
     vs, us = pixels_of(mask)
     if vs.size < 20:
         return None
-    cog = np.array([us.mean(), vs.mean()])
+    n = vs.size
+    cog = np.array([us.sum() / n, vs.sum() / n])  # = the means (integer sums: exact in any order)
     h, w = mask.shape
     flat_mask = np.append(mask.ravel(), False)  # padded once for the many look-ups below
 
     def inside_at(u: np.ndarray, v: np.ndarray) -> np.ndarray:
         return _lookup(mask, u, v, flat_mask)
 
-    if not inside_at(cog[:1], cog[1:])[0]:
+    cu, cv = round(float(cog[0])), round(float(cog[1]))  # np.rint's nearest pixel (halves to even)
+    if not (0 <= cu < w and 0 <= cv < h and mask[cv, cu]):
         # the COG fell into a gap: start from the foreground pixel nearest to it
         j = int(np.argmin((us - cog[0]) ** 2 + (vs - cog[1]) ** 2))
         cog = np.array([us[j], vs[j]], dtype=np.float64)
@@ -683,20 +685,25 @@ def thesis_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up
     # shoulder line: the first perpendicular segment above the COG shorter than 90 % of the width,
     # skipping the first few rows (the narrowest cross-section is often at the COG itself); the
     # rows are tested in blocks (16, 32, 64 ... rows) from the first eligible one up to a hit
-    ts = np.arange(0, R, dtype=np.float64)
-    pts = centre[None] + axis[None] * ts[:, None]
     min_t = 0.15 * calib.torso_height_m * s
     t_sh = calib.torso_height_m * s * 0.6  # no narrowing found
-    dirs2 = np.stack((seg_dir, -seg_dir))[:, None]  # (2, 1, 2): forward, backward
-    lo, block = int(np.searchsorted(ts, min_t, side="right")), 16
-    while lo < R:
-        p = pts[lo:lo + block]
-        l_fb = run_len(np.broadcast_to(p, (2,) + p.shape), np.broadcast_to(dirs2, (2,) + p.shape))
-        hit = np.flatnonzero((l_fb[0] + l_fb[1] < 0.9 * width) & inside_at(p[:, 0], p[:, 1]))
-        if hit.size:
-            t_sh = float(ts[lo + hit[0]])
-            break
-        lo, block = lo + block, 2 * block
+    first = max(math.floor(min_t) + 1, 0)  # the first whole row above min_t (rows 0 .. R - 1)
+    rows = compiled(_shoulder_row_loop)
+    if rows is not None:
+        hit = rows(mask, centre, axis, seg_dir, first, R, 0.9 * width)
+    else:
+        hit = -1
+        pts = centre[None] + axis[None] * np.arange(0, R, dtype=np.float64)[:, None]
+        dirs2 = np.stack((seg_dir, -seg_dir))[:, None]  # (2, 1, 2): forward, backward
+        lo, block = first, 16
+        while lo < R and hit < 0:
+            p = pts[lo:lo + block]
+            l_fb = run_len(np.broadcast_to(p, (2,) + p.shape), np.broadcast_to(dirs2, (2,) + p.shape))
+            found = np.flatnonzero((l_fb[0] + l_fb[1] < 0.9 * width) & inside_at(p[:, 0], p[:, 1]))
+            hit = lo + int(found[0]) if found.size else -1
+            lo, block = lo + block, 2 * block
+    if hit >= 0:
+        t_sh = float(hit)
     shoulder_mid = centre + axis * t_sh
     alpha = math.atan2(axis[0], -axis[1]) - up_angle
     alpha = (alpha + math.pi) % (2 * math.pi) - math.pi
@@ -727,6 +734,38 @@ def _run_len_loop(mask, o, d, R):
                 out[i] = t
                 break
     return out
+
+
+def _shoulder_row_loop(mask, centre, axis, seg_dir, first, R, max_len):
+    """numba kernel of thesis_initial_params' shoulder line: the first row t (first .. R - 1) whose
+    point ``centre + axis t`` is foreground and whose segment along ``seg_dir`` through it, the run
+    lengths forward and backward as :func:`_run_len_loop` counts them, is shorter than ``max_len``;
+    -1 when there is none. The positions in float64 as the array form computes them."""
+    h, w = mask.shape
+    for t in range(first, R):
+        px = centre[0] + axis[0] * np.float64(t)
+        py = centre[1] + axis[1] * np.float64(t)
+        if not (np.isfinite(px) and np.isfinite(py)):
+            continue
+        ui, vi = np.int64(np.rint(px)), np.int64(np.rint(py))
+        if ui < 0 or ui >= w or vi < 0 or vi >= h or not mask[vi, ui]:
+            continue
+        total = 0
+        for sign in (1.0, -1.0):
+            dx, dy = sign * seg_dir[0], sign * seg_dir[1]
+            for k in range(1, R):
+                u = px + dx * np.float64(k)
+                v = py + dy * np.float64(k)
+                if not (np.isfinite(u) and np.isfinite(v)):
+                    total += k
+                    break
+                uk, vk = np.int64(np.rint(u)), np.int64(np.rint(v))
+                if uk < 0 or uk >= w or vk < 0 or vk >= h or not mask[vk, uk]:
+                    total += k
+                    break
+        if np.float64(total) < max_len:
+            return t
+    return -1
 
 
 def dt_initial_params(mask: np.ndarray, calib: BodyCalibration, s: float, up_angle: float,
