@@ -557,3 +557,27 @@ def test_the_compiled_shoulder_rows_follow_their_definition():
         assert got == want, (trial, got, want)
         outcomes.add(want >= 0)
     assert outcomes == {True, False}
+
+
+def test_a_candidates_values_are_the_same_in_both_backends():
+    """segment._member_values (a person candidate's x, z and heights gathered from its components
+    inside its box): random label images, member sets, boxes (also empty ones and ones without a
+    member): the same float32 values in the same raster order with either backend."""
+    from depth_mocap.core.detect.segment import _member_values
+
+    rng = np.random.default_rng(59)
+    for trial in range(100):
+        h, w = (int(x) for x in rng.integers(1, 70, 2))
+        n_lab = int(rng.integers(1, 12))
+        labels = rng.integers(0, n_lab, (h, w)).astype(np.int32)
+        member = rng.random(n_lab) < 0.4
+        P = rng.normal(0, 2, (h, w, 3)).astype(np.float32)
+        hgt = rng.normal(1, 0.5, (h, w)).astype(np.float32)
+        x0, x1 = sorted(int(x) for x in rng.integers(0, w + 1, 2))
+        y0, y1 = sorted(int(x) for x in rng.integers(0, h + 1, 2))
+        got = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                got[b] = _member_values(labels, member, P, hgt, (x0, y0, x1, y1))
+        for a, c in zip(got["numba"], got["numpy"]):
+            assert a.dtype == c.dtype == np.float32 and np.array_equal(a, c), trial

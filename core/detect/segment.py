@@ -368,6 +368,33 @@ def _centroid_loop(P3, sel):
     return acc
 
 
+def _member_values(labels: np.ndarray, member: np.ndarray, P: np.ndarray, hgt: np.ndarray,
+                   box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A candidate's points inside its bounding ``box`` (x0, y0, x1, y1): the x and z (camera,
+    metres) of the (h, w, 3) float32 points ``P`` and the heights ``hgt`` (h, w) of the pixels
+    whose component ``labels`` is a ``member`` (bool per label), in raster order, float32."""
+    x0, y0, x1, y1 = box
+    kern = compiled(_member_values_loop) if P.dtype == hgt.dtype == np.float32 else None
+    if kern is not None:
+        return kern(labels, member, P, hgt, x0, y0, x1, y1)
+    sub = member[labels[y0:y1, x0:x1]]
+    pts = P[y0:y1, x0:x1][sub]
+    return pts[:, 0], pts[:, 2], hgt[y0:y1, x0:x1][sub]
+
+
+def _member_values_loop(labels, member, P, hgt, x0, y0, x1, y1):
+    """numba kernel of :func:`_member_values`: one pass over the box, the values copied."""
+    n = (y1 - y0) * (x1 - x0)
+    xs, zs, hs = np.empty(n, np.float32), np.empty(n, np.float32), np.empty(n, np.float32)
+    k = 0
+    for v in range(y0, y1):
+        for u in range(x0, x1):
+            if member[labels[v, u]]:
+                xs[k], zs[k], hs[k] = P[v, u, 0], P[v, u, 2], hgt[v, u]
+                k += 1
+    return xs[:k], zs[:k], hs[:k]
+
+
 def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | None = None,
                    person_prior_cam_m: np.ndarray | None = None, refit_floor: bool = True,
                    gate: SubjectGate | None = None, choose: str = "auto",
@@ -504,17 +531,15 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         y1 = int((cc[members, 1] + cc[members, 3]).max())
         member = np.zeros(n_lab, bool)
         member[members] = True
-        sub = member[labels[y0:y1, x0:x1]]
-        pts = P[y0:y1, x0:x1][sub]
-        hs = hgt_img[y0:y1, x0:x1][sub]
+        xs, zs_c, hs = _member_values(labels, member, P, hgt_img, (x0, y0, x1, y1))
         c = g_cen[g].astype(np.float64)
-        x_lo, x_hi = percentile(pts[:, 0], [2, 98])
+        x_lo, x_hi = percentile(xs, [2, 98])
         h_lo, h_hi = percentile(hs, [1, 99])
         width, height = float(x_hi - x_lo), float(h_hi - h_lo)
         at_border = y0 == 0 or y1 >= h
         if width > cfg.max_person_width_m or height > cfg.max_person_height_m:
             continue
-        z_lo_c, z_hi_c = percentile(pts[:, 2], [2, 98])
+        z_lo_c, z_hi_c = percentile(zs_c, [2, 98])
         if z_hi_c - z_lo_c > cfg.max_person_depth_m:  # a slanted wall, a desk, a floor patch left over
             continue
         if height < cfg.min_person_height_m and not at_border:
@@ -538,7 +563,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         elif choose == "center":
             s = -ang
         else:  # "pixel": 0 inside the blob, else minus the grid-pixel distance to its nearest pixel
-            vs, us = pixels_of(sub)
+            vs, us = pixels_of(member[labels[y0:y1, x0:x1]])
             s = -float(np.min(np.hypot(us + x0 - pick_uv[0], vs + y0 - pick_uv[1]))) if len(vs) else -math.inf
             if s > -0.75:
                 s = 0.0
