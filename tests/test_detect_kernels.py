@@ -581,3 +581,32 @@ def test_a_candidates_values_are_the_same_in_both_backends():
                 got[b] = _member_values(labels, member, P, hgt, (x0, y0, x1, y1))
         for a, c in zip(got["numba"], got["numpy"]):
             assert a.dtype == c.dtype == np.float32 and np.array_equal(a, c), trial
+
+
+def test_the_limb_axis_polyline_is_the_same_in_both_backends():
+    """limbs._axis_polyline (the medial bins' means pushed back to the limb's axis, the vertices off
+    both neighbours' depth dropped): one to forty bins, depth outliers, both radii; the same
+    vertices and the same kept ones in both backends."""
+    from depth_mocap.core.detect.limbs import _axis_polyline
+
+    rng = np.random.default_rng(61)
+    n_dropped = 0
+    for trial in range(300):
+        n = int(rng.integers(1, 40))
+        means = np.empty((n, 5))
+        means[:, :3] = np.array([0.1, -0.2, 2.4]) + np.cumsum(rng.normal(0, 0.03, (n, 3)), axis=0)
+        means[:, 2] += np.where(rng.random(n) < 0.1, rng.choice([-0.3, 0.3], n), 0.0)  # flying pixels
+        means[:, 3:] = rng.uniform(0, 80, (n, 2))
+        bins = np.sort(rng.choice(np.arange(n + 10), n, replace=False)).astype(np.int64)
+        bw = float(rng.uniform(0.025, 0.05))
+        split = float(rng.uniform(0.0, 0.4))
+        radii = tuple(float(r) for r in rng.uniform(0.03, 0.08, 2))
+        got = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                got[b] = _axis_polyline(means, bins, bw, split, radii)
+        (pa, ga), (pc, gc) = got["numba"], got["numpy"]
+        assert pa.shape == (n, 3) and ga.dtype == bool and ga.shape == (n,), trial
+        assert np.array_equal(pa, pc) and np.array_equal(ga, gc), trial
+        n_dropped += int((~ga).sum())
+    assert n_dropped > 50

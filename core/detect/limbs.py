@@ -1105,6 +1105,50 @@ def _bin_sums_loop(bb, pts, gu, gv, nb):
     return cnt, sums
 
 
+def _axis_polyline(means: np.ndarray, bins: np.ndarray, bw: float, split_m: float,
+                   radii_m: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The limb's axis polyline from its medial bins (:func:`fit_limb_geodesic`, Eq. 3.24 data):
+    each bin's mean surface point (``means`` (n, 5), x, y, z first; ``bins`` their bin numbers of
+    width ``bw`` m) pushed back along its viewing ray by ~pi/4 of the radius (the mean depth of a
+    cylinder's visible half lies pi/4 r in front of its axis; the lower segment's radius beyond
+    ``split_m`` along the limb), (n, 3); and which vertices are kept (n,) bool: not off the depth
+    of both neighbours by 0.1 m or more (flying pixels, a crossing limb; all with fewer than three)."""
+    kern = compiled(_axis_polyline_loop)
+    if kern is not None:
+        return kern(means, bins, bw, split_m, float(radii_m[0]), float(radii_m[1]))
+    mean = means[:, :3]
+    gm = (bins + 0.5) * bw
+    r_axis = np.where(gm > split_m, float(radii_m[1]), float(radii_m[0]))
+    ray = mean / row_norms(mean)[:, None]
+    poly = mean + ray * (0.785 * r_axis)[:, None]
+    if len(poly) < 3:
+        return poly, np.ones(len(poly), bool)
+    zp = poly[:, 2]
+    return poly, np.abs(zp - median3(zp)) < 0.1
+
+
+def _axis_polyline_loop(means, bins, bw, split_m, r0, r1):
+    """numba kernel of :func:`_axis_polyline`: per vertex the same norm ((x^2 + y^2) + z^2, as
+    row_norms), quotients, products and sums; the running median of three by np.minimum /
+    np.maximum, as median3."""
+    n = means.shape[0]
+    poly = np.empty((n, 3))
+    for i in range(n):
+        off = 0.785 * (r1 if (bins[i] + 0.5) * bw > split_m else r0)
+        x, y, z = means[i, 0], means[i, 1], means[i, 2]
+        norm = math.sqrt((x * x + y * y) + z * z)
+        poly[i, 0] = x + (x / norm) * off
+        poly[i, 1] = y + (y / norm) * off
+        poly[i, 2] = z + (z / norm) * off
+    good = np.ones(n, np.bool_)
+    if n >= 3:
+        for i in range(n):
+            prv, cur, nxt = poly[max(i - 1, 0), 2], poly[i, 2], poly[min(i + 1, n - 1), 2]
+            med = np.maximum(np.minimum(prv, cur), np.minimum(np.maximum(prv, cur), nxt))
+            good[i] = abs(cur - med) < 0.1
+    return poly, good
+
+
 def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarray, root_cam: np.ndarray,
                       lengths_m: tuple[float, float], radii_m: tuple[float, float], grid_px_m: float,
                       end_m: float | None = None, barrier: np.ndarray | None = None,
@@ -1126,21 +1170,11 @@ def fit_limb_geodesic(gv: np.ndarray, gu: np.ndarray, g: np.ndarray, P: np.ndarr
         if _bins is None:
             return None
     nb, cnt, keep, means = _bins
-    mean, uvm = means[:, :3], means[:, 3:]
-    # surface points -> axis: push back along the viewing ray by ~pi/4 of the radius (the mean
-    # depth of a cylinder's visible half lies pi/4 r in front of its axis)
-    gm = (np.arange(nb)[keep] + 0.5) * bw
-    r_axis = np.where(gm > lengths_m[0] * 0.9, float(radii_m[1]), float(radii_m[0]))
-    ray = mean / row_norms(mean)[:, None]
-    poly = mean + ray * (0.785 * r_axis)[:, None]
+    uvm = means[:, 3:]
+    poly, good = _axis_polyline(means, np.flatnonzero(keep), bw, lengths_m[0] * 0.9, radii_m)
     weight = cnt[keep]
-    # a vertex far off the depth of both neighbours is an outlier (flying pixels, a crossing limb)
-    if len(poly) >= 3:
-        zp = poly[:, 2]
-        med3 = median3(zp)
-        good = np.abs(zp - med3) < 0.1
-        if not good.all():
-            poly, uvm, weight = poly[good], uvm[good], weight[good]
+    if not good.all():
+        poly, uvm, weight = poly[good], uvm[good], weight[good]
     # drop a bin holding a single stray pixel at the far end
     if len(poly) > 3 and weight[-1] <= 1:
         poly, uvm, weight = poly[:-1], uvm[:-1], weight[:-1]
