@@ -610,3 +610,31 @@ def test_the_limb_axis_polyline_is_the_same_in_both_backends():
         assert np.array_equal(pa, pc) and np.array_equal(ga, gc), trial
         n_dropped += int((~ga).sum())
     assert n_dropped > 50
+
+
+def test_a_segments_own_axis_is_the_same_in_both_backends():
+    """limbs._along_segment (a segment's own axis: the mean direction to the vertices in a band of
+    distances, Eq. 3.24-3.25 fits) over random medial lines, bands and first indices, also too few
+    vertices and directions cancelling out: the same point to the bit, or the fallback in both."""
+    from depth_mocap.core.detect.limbs import _along_segment
+    from depth_mocap.core.vecmath import row_norms
+
+    rng = np.random.default_rng(67)
+    n_fit = 0
+    for trial in range(2000):
+        n = int(rng.integers(1, 40))
+        poly = np.cumsum(rng.normal(0, 0.04, (n, 3)), axis=0) + np.array([0.0, 0.0, 2.5])
+        start = poly[0] + rng.normal(0, 0.03, 3)
+        if trial % 10 == 0:
+            start = poly.mean(axis=0)  # vertices on all sides: the mean direction may cancel out
+        d = row_norms(poly - start[None])
+        length = float(rng.uniform(0.15, 0.4))
+        lo, hi = float(rng.uniform(0.0, 0.4)), float(rng.uniform(0.5, 0.95))
+        first, fb = int(rng.integers(0, 4)), rng.normal(0, 1, 3)
+        got = {}
+        for b in BACKENDS:
+            with use_backend(b):
+                got[b] = _along_segment(poly, start, length, lo, hi, fb, d=d, first=first)
+        assert np.array_equal(got["numba"], got["numpy"]), trial
+        n_fit += got["numba"] is not fb
+    assert 500 < n_fit < 2000

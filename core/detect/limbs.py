@@ -566,21 +566,45 @@ def _along_segment(poly: np.ndarray, start: np.ndarray, length: float, lo: float
     d: the vertices' distances from ``start`` when the caller has them."""
     if d is None:
         d = row_norms(poly - start[None])
-    sel = (d >= lo * length) & (d <= hi * length)
-    if allowed is not None:
-        sel &= allowed
-    if first > 0:
-        sel[:first] = False
-    if np.count_nonzero(sel) < 2:
+    kern = compiled(_mean_direction_loop) if allowed is None else None
+    if kern is not None:
+        m, n_sel = kern(poly, start, d, lo * length, hi * length, first)
+    else:
+        sel = (d >= lo * length) & (d <= hi * length)
+        if allowed is not None:
+            sel &= allowed
+        if first > 0:
+            sel[:first] = False
+        n_sel = int(np.count_nonzero(sel))
+        if n_sel >= 2:
+            u = poly[sel]  # a copy: (poly[sel] - start) / d[sel, None] in place
+            u -= start
+            u /= d[sel][:, None]
+            m = np.add.reduce(u, axis=0) / n_sel  # = u.mean(axis=0)
+    if n_sel < 2:
         return fallback
-    u = poly[sel]  # a copy: (poly[sel] - start) / d[sel, None] in place
-    u -= start
-    u /= d[sel][:, None]
-    m = np.add.reduce(u, axis=0) / len(u)  # = u.mean(axis=0)
     n = math.sqrt(m.dot(m))  # = np.linalg.norm(m)
     if n < 0.5:
         return fallback
     return start + length * m / n
+
+
+def _mean_direction_loop(poly, start, d, lo_m, hi_m, first):
+    """numba kernel of :func:`_along_segment`'s mean direction: the unit vectors from ``start`` to
+    the vertices from index ``first`` on whose distance ``d`` lies in [lo_m, hi_m], summed vertex by
+    vertex from the first (numpy's reduction over the rows) and divided by their number; returns
+    (mean (3,), number)."""
+    m = np.zeros(3)
+    k = 0
+    for i in range(first, poly.shape[0]):
+        if d[i] >= lo_m and d[i] <= hi_m:
+            for c in range(3):
+                u = (poly[i, c] - start[c]) / d[i]
+                m[c] = u if k == 0 else m[c] + u
+            k += 1
+    if k > 0:
+        m /= k
+    return m, k
 
 
 def limb_sources(limb_mask: np.ndarray, P: np.ndarray, root_uv: np.ndarray,
