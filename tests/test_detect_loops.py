@@ -267,7 +267,7 @@ def test_head_caught_on_the_arms_is_refitted_only_into_the_arch():
     loops = find_loops(mask, S, BODY.upper_arm_r_m)
     r = 4.0
     assert head_on_loop(loops, np.array([45.0, 6.0]))        # on the hands over the head
-    assert head_on_loop(loops, np.array([45.0, 2.0]))        # above the arch
+    assert head_on_loop(loops, np.array([45.0, 2.0])) == "above"   # above the arch
     assert not head_on_loop(loops, np.array([45.0, 21.0]))   # the head itself, inside the arch
     assert not head_on_loop(loops, np.array([45.0, 50.0]))   # on the chest
     assert not head_on_loop(loops, np.array([np.nan, 1.0]))

@@ -37,9 +37,11 @@ Forearms over the head lie in the head template's buffer region (Eq. 3.12's ``N0
 head onto the hands: when the fitted head centre lies on the strip of a hole at the top of the
 silhouette (:data:`UPPER_FRACTION`), or above that hole (:func:`head_on_loop`), the template is
 fitted again on the mask without those strips (:func:`template_mask`), and the refit is kept when
-its head lies inside the arch (:func:`head_under_loop`). The refit starts from the detection
-hypotheses alone, without the tracked configuration and its temporal prior (that configuration
-is the trap: its prior held the refit on the hands), and the mask loses what the strips' removal
+its head lies inside the arch (:func:`head_under_loop`). When the tracked head sits above the
+hole (on the hands over the head), the refit starts from the detection hypotheses alone, without
+the tracked configuration and its temporal prior (that configuration is the trap: its prior held
+the refit on the hands); when it only touches a strip, from the tracked configuration (without
+the prior there, a swordsman's template jumped off a head that was right). The mask loses what the strips' removal
 cuts off above the hole (the hands joined over the head, wider than a strip). Fitting every
 such frame on that mask instead moved the sample clip's template off the head for good where one
 hand touches the head (its neck and head lie between the hole and the outside, as thin as an arm
@@ -254,27 +256,28 @@ def template_mask(mask: np.ndarray, loops: tuple[Loop, ...], up_angle: float = 0
     return out
 
 
-def head_on_loop(loops: tuple[Loop, ...], head_uv: np.ndarray, up_angle: float = 0.0) -> bool:
-    """Whether the head centre ``head_uv`` ((2,) crop px) of a fitted template lies above the top
-    of the hole of a loop :func:`template_mask` would take out and within its extent across
-    (``up_angle`` as for :func:`find_loops`), or on (within a pixel of) its strip: the head
-    template caught on the arms over the head, to be refitted on that mask (:func:`head_under_loop`
-    says whether the refit is kept)."""
+def head_on_loop(loops: tuple[Loop, ...], head_uv: np.ndarray, up_angle: float = 0.0) -> str | None:
+    """Whether the head centre ``head_uv`` ((2,) crop px) of a fitted template is caught on the arms
+    of a loop :func:`template_mask` would take out, to be refitted on that mask
+    (:func:`head_under_loop` says whether the refit is kept): ``"above"`` when it lies above the top
+    of the hole and within its extent across (``up_angle`` as for :func:`find_loops`): the template
+    sits on the hands over the head; ``"strip"`` when it lies on (within a pixel of) the strip; else
+    None."""
     if not np.all(np.isfinite(head_uv)):
-        return False
+        return None
     hu, hv = float(head_uv[0]), float(head_uv[1])
     t = hu * math.sin(up_angle) - hv * math.cos(up_angle)
     ll = hu * math.cos(up_angle) + hv * math.sin(up_angle)
     u, v = int(round(hu)), int(round(hv))
+    on_strip = False
     for lp in loops:
         if not (lp.upper and lp.rim_strip_share <= MAX_ONE_ARM_RIM_SHARE):
             continue
         if t >= lp.top_t and lp.span_l[0] <= ll <= lp.span_l[1]:
-            return True
+            return "above"
         h, w = lp.strip.shape
-        if lp.strip[max(v - 1, 0):min(v + 2, h), max(u - 1, 0):min(u + 2, w)].any():
-            return True
-    return False
+        on_strip |= bool(lp.strip[max(v - 1, 0):min(v + 2, h), max(u - 1, 0):min(u + 2, w)].any())
+    return "strip" if on_strip else None
 
 
 def head_under_loop(loops: tuple[Loop, ...], head_uv: np.ndarray, head_r: float, up_angle: float = 0.0) -> bool:

@@ -450,14 +450,16 @@ class KeypointDetector:
         steady = prev is not None and self._steady >= 5
         tp = fit_template(mask_t, body, s, up_angle, prev, self.calibration is not None, cfg.template_accept_logp,
                           self._rng, fore=self._fore, detect=not steady or index % 3 == 0)
-        if tp is not None and loops and head_on_loop(loops, tp.head_centre, up_angle):
-            # the head caught on the arms over it: fitted again without them (module loops), from
-            # the detection hypotheses alone (the tracked configuration is the trap: its temporal
-            # prior held the refit on the hands); its own random draws: a refit, kept or not,
-            # leaves the tracking's sequence alone
-            refit = fit_template(template_mask(mask_t, loops, up_angle), body, s, up_angle, None,
-                                 self.calibration is not None, cfg.template_accept_logp, np.random.default_rng(index),
-                                 fore=self._fore)
+        caught = head_on_loop(loops, tp.head_centre, up_angle) if tp is not None and loops else None
+        if caught:
+            # the head caught on the arms over it: fitted again without them (module loops); from
+            # the detection hypotheses alone when it sits on the hands above the hole (the tracked
+            # configuration is the trap there: its temporal prior held the refit on the hands),
+            # else from the tracked one; its own random draws: a refit, kept or not, leaves the
+            # tracking's sequence alone
+            refit = fit_template(template_mask(mask_t, loops, up_angle), body, s, up_angle,
+                                 None if caught == "above" else prev, self.calibration is not None,
+                                 cfg.template_accept_logp, np.random.default_rng(index), fore=self._fore)
             if refit is not None and head_under_loop(loops, refit.head_centre, refit.head_radius,
                                                                         up_angle):
                 tp = refit
