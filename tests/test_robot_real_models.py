@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from depth_mocap.core.keypoints import KEYPOINT_INDEX, KEYPOINT_NAMES
+from depth_mocap.core.keypoints import KEYPOINT_NAMES
 from depth_mocap.core.robot import load_correspondence, load_mjcf
 from depth_mocap.core.robot.correspondence import preset_paths
 from depth_mocap.core.robot.named import collision_for, load_robot

@@ -69,21 +69,6 @@ def _fcl():
     return fcl
 
 
-def _joints_on_path(model: RobotModel, a: str, b: str) -> list[str]:
-    """Names of the movable joints on the tree path between links ``a`` and ``b``."""
-    up = {j.child: j for j in model.joints}
-
-    def chain(x):
-        out = []
-        while x in up:
-            out.append(up[x])
-            x = up[x].parent
-        return out
-    ca, cb = chain(a), chain(b)
-    common = {j.name for j in ca} & {j.name for j in cb}
-    return [j.name for j in ca + cb if j.name not in common and j.movable]
-
-
 def _bounding_capsule(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """A capsule (segment ends p0, p1 (3,), radius) containing the convex hull of ``pts`` (K, 3).
 
@@ -271,10 +256,10 @@ class RobotCollision:
         idx = m.joint_index
         lo = np.where(np.isfinite(m.lower), m.lower, -np.pi)
         hi = np.where(np.isfinite(m.upper), m.upper, np.pi)
-        hits = np.zeros(len(near))
         self._set_pairs([cand[k] for k in near])
         Q = np.tile(q0, (samples, 1))
-        cols = [[idx[j] for j in _joints_on_path(m, names[cand[k][0]], names[cand[k][1]]) if j in idx] for k in near]
+        cols = [[idx[j.name] for j in m.joints_on_path(names[cand[k][0]], names[cand[k][1]]) if j.name in idx]
+                for k in near]
         # one batch per pair would repeat the FK; sample every near pair's joints at once instead
         # (pairs sharing joints see the same draws, which is what each of them needs)
         allc = sorted({c for cc in cols for c in cc})

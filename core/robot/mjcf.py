@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RobotModelError
+from ..motion.rotations import quat_wxyz_to_matrix
 from .meshes import load_mesh_arrays
 from .model import Geometry, Joint, Link, RobotModel, read_xml_root, rotation_about_axis
 
@@ -63,12 +64,7 @@ def mujoco_module():
 def _T(pos, quat_wxyz=None) -> np.ndarray:
     T = np.eye(4)
     if quat_wxyz is not None:
-        w, x, y, z = (float(v) for v in quat_wxyz)
-        n = math.sqrt(w * w + x * x + y * y + z * z)
-        w, x, y, z = w / n, x / n, y / n, z / n
-        T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+        T[:3, :3] = quat_wxyz_to_matrix(quat_wxyz)
     T[:3, 3] = pos
     return T
 
@@ -129,7 +125,7 @@ def _compile(path: Path, missing_meshes: str):
         model = spec.compile()
     except Exception as exc:
         raise RobotModelError(f"{path}: MuJoCo cannot compile this MJCF file: {_message(exc)}") from None
-    return mujoco, spec, model, dropped
+    return spec, model, dropped
 
 
 def _geometry(m, g: int, spec_mesh_of: dict) -> Geometry | None:
@@ -199,7 +195,7 @@ def load_mjcf(path: str | os.PathLike, missing_meshes: str = "drop") -> RobotMod
     if missing_meshes not in ("drop", "error"):
         raise RobotModelError(f"missing_meshes must be 'drop' or 'error', not {missing_meshes!r}")
     p, root_el = read_xml_root(path, "mujoco", "MJCF")
-    mujoco, spec, m, dropped = _compile(p, missing_meshes)
+    spec, m, dropped = _compile(p, missing_meshes)
     trees = _trees(m)
     if not trees:
         raise RobotModelError(f"{p}: the worldbody holds no body; an MJCF robot is a <body> tree in <worldbody>")

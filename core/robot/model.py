@@ -102,6 +102,27 @@ class Geometry:
             raise RobotModelError("mesh geometry without a file name")
         object.__setattr__(self, "T_link_geom", _readonly(self.T_link_geom))
 
+    def outline_points(self) -> np.ndarray:
+        """(P, 3) points on the shape's convex hull in the geometry frame: a mesh's hull vertices
+        (scaled), a box's corners, a sphere's six poles, a cylinder's or capsule's two rims of 12
+        points (and a capsule's two tips)."""
+        s = np.asarray(self.size, dtype=np.float64)
+        if self.kind == "mesh":
+            from .meshes import convex_hull_arrays
+            return convex_hull_arrays(self.mesh_path, self.size)[0]
+        if self.kind == "box":
+            return 0.5 * s * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+        if self.kind == "sphere":
+            return s[0] * np.vstack([np.eye(3), -np.eye(3)])
+        h = 0.5 * s[1] + (s[0] if self.kind == "capsule" else 0.0)
+        ring = np.array([[s[0] * math.cos(a), s[0] * math.sin(a)]
+                         for a in np.linspace(0, 2 * math.pi, 12, endpoint=False)])
+        ends = 0.5 * s[1]
+        pts = [np.c_[ring, np.full(12, z)] for z in (-ends, ends)]
+        if self.kind == "capsule":
+            pts.append(np.array([[0.0, 0.0, -h], [0.0, 0.0, h]]))
+        return np.vstack(pts)
+
     def mesh_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(vertices (V, 3) float64 in the geometry frame, scaled; faces (F, 3) int64) of a mesh."""
         if self.kind != "mesh":
@@ -476,8 +497,9 @@ class RobotModel:
                 group[find(j.child)] = find(j.parent)
         return {n: find(n) for n in self.link_names}
 
-    def joints_between(self, a: str, b: str) -> int:
-        """Number of movable joints on the tree path between links ``a`` and ``b``."""
+    def joints_on_path(self, a: str, b: str) -> tuple[Joint, ...]:
+        """The movable joints on the tree path between links ``a`` and ``b`` (from ``a`` up to their
+        common ancestor, then from ``b`` up to it)."""
         up = {p[0].child: p[0] for p in self._plan}
 
         def chain(x):
@@ -489,11 +511,11 @@ class RobotModel:
 
         ca, cb = chain(self.link(a).name), chain(self.link(b).name)
         common = next(x for x in ca if x in set(cb))
-        n = 0
-        for c in (ca, cb):
-            for x in c[:c.index(common)]:
-                n += up[x].movable
-        return n
+        return tuple(up[x] for c in (ca, cb) for x in c[:c.index(common)] if up[x].movable)
+
+    def joints_between(self, a: str, b: str) -> int:
+        """Number of movable joints on the tree path between links ``a`` and ``b``."""
+        return len(self.joints_on_path(a, b))
 
     def adjacent_link_pairs(self) -> frozenset[tuple[str, str]]:
         """Pairs (a, b), a < b, of links that touch by construction: parent and child of any joint,

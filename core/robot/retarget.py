@@ -396,7 +396,7 @@ def _robot_reference(model: RobotModel, corr: Correspondence, kin: RobotKinemati
                 continue
             Tl = T0[model.link_index[lk_name]]
             for geo in model.link(lk_name).collisions or model.link(lk_name).visuals:
-                pts.append((Tl @ geo.T_link_geom, _geometry_points(geo)))
+                pts.append((Tl @ geo.T_link_geom, geo.outline_points()))
         if not pts:
             raise RobotModelError(f"robot {model.name!r}: the foot link {ln!r} has no geometry, so its sole is "
                                   "unknown; give the foot a collision shape")
@@ -407,24 +407,6 @@ def _robot_reference(model: RobotModel, corr: Correspondence, kin: RobotKinemati
         soles[side] = (model.link_index[ln], (pick - Ta[:3, 3]) @ Ta[:3, :3])   # in the ankle link's frame
     sole_z = min(float((T0[soles[s][0], :3, :3] @ soles[s][1].T)[2].min() + T0[soles[s][0], 2, 3]) for s in _SIDES)
     return q0, T0, r0, R_body, R_body_root, soles, sole_z
-
-
-def _geometry_points(g) -> np.ndarray:
-    s = np.asarray(g.size, dtype=np.float64)
-    if g.kind == "mesh":
-        from .meshes import convex_hull_arrays
-        return convex_hull_arrays(g.mesh_path, g.size)[0]
-    if g.kind == "box":
-        return 0.5 * s * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
-    if g.kind == "sphere":
-        return s[0] * np.vstack([np.eye(3), -np.eye(3)])
-    h = 0.5 * s[1] + (s[0] if g.kind == "capsule" else 0.0)
-    ring = np.array([[s[0] * math.cos(a), s[0] * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 12, endpoint=False)])
-    ends = 0.5 * s[1]
-    pts = [np.c_[ring, np.full(12, z)] for z in (-ends, ends)]
-    if g.kind == "capsule":
-        pts.append(np.array([[0.0, 0.0, -h], [0.0, 0.0, h]]))
-    return np.vstack(pts)
 
 
 def scale_to_robot(source: SourceMotion, model: RobotModel, corr: Correspondence, config: RobotRetargetConfig,
@@ -703,12 +685,6 @@ def _ancestors(model, links) -> set:
     return out
 
 
-def _path_joints(model, a: str, b: str) -> set:
-    """Names of the movable, non-mimic joints on the tree path between links ``a`` and ``b``."""
-    from .collision import _joints_on_path
-    return {n for n in _joints_on_path(model, a, b) if model.joint(n).mimic is None}
-
-
 def _sole_links(model, corr) -> list:
     """The ankle key-points' links (their soles are pinned in stance)."""
     return [corr.links[KEYPOINT_INDEX["left_ankle"]], corr.links[KEYPOINT_INDEX["right_ankle"]]]
@@ -746,7 +722,8 @@ class _Solver:
         self.driven = np.array([j.child in driven_links for j in model.actuated_joints], dtype=bool)
         if collision is not None:
             undriven = {j.name for j, d in zip(model.actuated_joints, self.driven) if not d}
-            self.pair_use = np.array([bool(_path_joints(model, a, b) - undriven) for a, b in collision.pairs], dtype=bool)
+            self.pair_use = np.array([any(j.mimic is None and j.name not in undriven for j in model.joints_on_path(a, b))
+                                      for a, b in collision.pairs], dtype=bool)
         self.stats = {"backtracks": 0, "refused_steps": 0, "active_pair_steps": 0, "steps": 0, "floor_lifts": 0}
         self.pins = [None, None]
         self.base_w = np.ones(self.n)

@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import RobotModelError
 from ..keypoints import KEYPOINT_NAMES
-from .model import RobotModel
+from .model import RobotModel, rotation_about_axis
 
 __all__ = ["BodyParts", "find_body_parts", "link_geometry_points"]
 
@@ -61,26 +61,12 @@ class BodyParts:
     notes: tuple[str, ...]
 
 
-def _primitive_points(g) -> np.ndarray:
-    """Extreme points of a box, sphere, cylinder or capsule in its geometry frame."""
-    s = np.asarray(g.size, dtype=np.float64)
-    if g.kind == "box":
-        return 0.5 * s * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
-    if g.kind == "sphere":
-        return s[0] * np.vstack([np.eye(3), -np.eye(3)])
-    r, half = s[0], 0.5 * s[1]
-    cap = r if g.kind == "capsule" else 0.0
-    ring = np.array([[r, 0, 0], [-r, 0, 0], [0, r, 0], [0, -r, 0]])
-    return np.vstack([ring + [0, 0, half], ring - [0, 0, half], [[0, 0, half + cap], [0, 0, -half - cap]]])
-
-
 def link_geometry_points(model: RobotModel, link: str) -> np.ndarray:
     """(P, 3) points on the hull of a link's geometry (collision, else visual), link frame."""
-    from .meshes import convex_hull_arrays
     lk = model.link(link)
     pts = []
     for g in lk.collisions or lk.visuals:
-        v = convex_hull_arrays(g.mesh_path, g.size)[0] if g.kind == "mesh" else _primitive_points(g)
+        v = g.outline_points()
         pts.append(v @ g.T_link_geom[:3, :3].T + g.T_link_geom[:3, 3])
     return np.vstack(pts) if pts else np.zeros((0, 3))
 
@@ -161,11 +147,6 @@ def _meeting_point(lines, prior, reg=1e-3):
     x = np.linalg.solve(A, b)
     worst = max((np.linalg.norm((np.eye(3) - np.outer(u, u)) @ (x - a)) for a, u in lines), default=0.0)
     return x, worst
-
-
-def _rot(u, angle):
-    K = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
 _SIDE_TOKENS = {"left": ("left", "l", "lft"), "right": ("right", "r", "rgt")}
@@ -359,7 +340,6 @@ def find_body_parts(model: RobotModel) -> BodyParts:
 
     def limb(root_link: str) -> _Limb:
         first = next(x for x in t.subtree(root_link) if t.movable(x) and x not in leg_links)
-        path = t.path_to_root(first)
         start = t.joint_line(first)[0]
         main, end = _main_path(t, first, start)
         return _Limb(t, main, end)
@@ -387,7 +367,7 @@ def find_body_parts(model: RobotModel) -> BodyParts:
         if abs(flex) > 0.2:
             a, u = t.joint_line(knee)
             ankle = kp[("leg", s_)][2][1]
-            fwd -= horizontal(a + _rot(u, np.clip(flex, -0.5, 0.5)) @ (ankle - a) - ankle)
+            fwd -= horizontal(a + rotation_about_axis(u, np.clip(flex, -0.5, 0.5)) @ (ankle - a) - ankle)
     if np.linalg.norm(fwd) >= 0.01:
         how = "the knees' bend"
     else:
