@@ -83,8 +83,20 @@ def find_package(pkg: str, start_dir: str | os.PathLike, package_dirs=None) -> P
     name; then the same in ``package_dirs``; then, by folder name alone, such an ancestor named
     ``pkg`` or a folder ``pkg`` inside one.
     """
-    start = Path(start_dir).resolve()
-    bases = [start, *start.parents][:5] + [Path(d).resolve() for d in package_dirs or ()]
+    key = (pkg, Path(start_dir).resolve(), tuple(Path(d).resolve() for d in package_dirs or ()))
+    if key not in _FOUND_PACKAGES:          # every mesh of a model asks again; only finds are kept
+        found = _find_package(*key)
+        if found is None:
+            return None
+        _FOUND_PACKAGES[key] = found
+    return _FOUND_PACKAGES[key]
+
+
+_FOUND_PACKAGES: dict[tuple, Path] = {}
+
+
+def _find_package(pkg: str, start: Path, package_dirs: tuple[Path, ...]) -> Path | None:
+    bases = [start, *start.parents][:5] + list(package_dirs)
     for b in bases:
         if _package_name(b) == pkg:
             return b
