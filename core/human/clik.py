@@ -38,7 +38,7 @@ One solver step (rate ``ClikConfig.rate_hz``, 100 Hz by default, Sec. 4.1):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Sequence
 
 import numpy as np
@@ -50,6 +50,7 @@ from .kinematics import KinematicState, _fk, point_jacobian
 from .limits import clamp_to_limits, limit_gradient, limit_margin_rad, wln_weights
 from .model import (BODY_MODES, N_DOF, N_JOINTS, R_CAM_BODY_FACING, BodyDimensions, HumanModel, HumanPose,
                     exp_so3, fit_body_dimensions, quat_wxyz_from_matrix)
+from .track import PoseTrack
 
 __all__ = ["ClikConfig", "ClikSolver", "PoseTrack", "StepInfo", "blend", "select_candidates"]
 
@@ -155,37 +156,6 @@ class StepInfo:
     limit_margin_rad: float
     active_pairs: int
     backtracks: int
-
-
-@dataclass(frozen=True, eq=False)
-class PoseTrack:
-    """Poses per input frame (observation frame: the OpenCV camera for detector output).
-
-    times_s: (N,); root_pos_m: (N, 3); root_quat_wxyz: (N, 4) pelvis orientation (body frame x left,
-    y up, z forward); joint_angles_rad: (N, 19) in ``JOINT_DOF_NAMES`` order; keypoints_m: (N, 14, 3)
-    model key-points; diagnostics per frame: min_distance_m (smallest collision-pair distance over
-    the solver steps leading to the frame), limit_margin_rad, solver_steps, residual_m (RMS model -
-    observed over the observed key-points at the frame, NaN if none).
-    """
-
-    times_s: np.ndarray
-    root_pos_m: np.ndarray
-    root_quat_wxyz: np.ndarray
-    joint_angles_rad: np.ndarray
-    keypoints_m: np.ndarray
-    min_distance_m: np.ndarray
-    limit_margin_rad: np.ndarray
-    solver_steps: np.ndarray
-    residual_m: np.ndarray
-    dims: BodyDimensions
-    body: str
-    diagnostics: dict = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.times_s)
-
-    def pose(self, i: int) -> HumanPose:
-        return HumanPose(self.root_pos_m[i], self.root_quat_wxyz[i], self.joint_angles_rad[i])
 
 
 class ClikSolver:
