@@ -3,10 +3,11 @@ import pytest
 
 
 def test_extension_registers_the_cli_command(blender):
-    from depth_mocap.addon import compat, registration
+    import depth_mocap
+    from depth_mocap.addon import compat
 
     assert compat.cli_commands_supported()
-    assert registration._cli_handle is not None
+    assert depth_mocap._cli_handle is not None
 
 
 def test_blender_command_imports_into_the_running_scene(blender, tiny_clip, capsys):
