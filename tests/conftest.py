@@ -69,6 +69,39 @@ def shared_data() -> Path:
 
 
 @pytest.fixture(scope="session")
+def cmu_takes() -> Path:
+    """The CMU takes' folder (``core.sim.scenarios.cmu_dir``: beside the checkout, or
+    ``$DEPTH_MOCAP_CMU_DIR``); a test that needs them skips, saying where they were looked for."""
+    from depth_mocap.core.errors import ConfigError
+    from depth_mocap.core.sim.scenarios import cmu_dir
+
+    try:
+        return cmu_dir()
+    except ConfigError as exc:
+        pytest.skip(str(exc))
+
+
+@pytest.fixture(scope="session")
+def azure_recording(shared_data) -> Path:
+    """The shared Azure Kinect DK recording (``sensors/azure_kinect/recording.mkv``, its
+    ``calibration.json`` beside it); a test that needs it skips when it is absent."""
+    p = shared_data / "sensors" / "azure_kinect" / "recording.mkv"
+    if not p.is_file():
+        pytest.skip(f"the Azure Kinect recording {p} is not present")
+    return p
+
+
+@pytest.fixture(scope="session")
+def kinect_v1_frames(shared_data) -> Path:
+    """The shared real Kinect v1 frames (``sensors/kinect_v1_people/<clip>/frames/*.png``); a test
+    that needs them skips when they are absent."""
+    d = shared_data / "sensors" / "kinect_v1_people"
+    if not d.is_dir():
+        pytest.skip(f"the Kinect v1 frames {d} are not present")
+    return d
+
+
+@pytest.fixture(scope="session")
 def sample_clip() -> Path:
     p = ROOT / "sample_depth" / "clip"
     assert (p / "camera.json").is_file(), "sample_depth/clip is missing; run tools/make_sample.py"

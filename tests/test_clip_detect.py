@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import shutil
 import zipfile
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -17,7 +16,6 @@ from depth_mocap.core.clip import (
 )
 from depth_mocap.core.errors import ClipFormatError, MocapError
 
-RECORDING = Path(__file__).resolve().parents[2] / "shared" / "data" / "sensors" / "azure_kinect" / "recording.mkv"
 INTR = Intrinsics(32, 24, 30.0, 30.0, 15.5, 11.5)
 
 
@@ -86,10 +84,9 @@ def test_files_are_detected_by_content_not_extension(tmp_path):
     assert open_clip(renamed_bag, topic="/cam/depth").topic == "/cam/depth"
 
 
-@pytest.mark.skipif(not RECORDING.is_file(), reason="shared Azure Kinect recording not present")
-def test_mkv_by_content(tmp_path):
+def test_mkv_by_content(tmp_path, azure_recording):
     copy = tmp_path / "take.bin"
-    shutil.copyfile(RECORDING, copy)
+    shutil.copyfile(azure_recording, copy)
     assert detect_format(copy) == "mkv" and isinstance(open_clip(copy), MkvClip)
 
 

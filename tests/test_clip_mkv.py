@@ -11,9 +11,6 @@ import pytest
 from depth_mocap.core.clip import MkvClip, azure_depth_intrinsics, open_clip
 from depth_mocap.core.errors import CalibrationError, ClipFormatError
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "sensors" / "azure_kinect"
-RECORDING = DATA / "recording.mkv"
-needs_recording = pytest.mark.skipif(not RECORDING.is_file(), reason="shared Azure Kinect recording not present")
 
 
 # -- a small Matroska writer (test-only) --------------------------------------------------
@@ -119,9 +116,8 @@ TIMES = [10, 343, 677, 1010, 1343, 1677]
 
 
 # -- the real recording -------------------------------------------------------------------
-@needs_recording
-def test_real_recording():
-    with open_clip(RECORDING) as clip:
+def test_real_recording(azure_recording):
+    with open_clip(azure_recording) as clip:
         assert isinstance(clip, MkvClip) and clip.depth_mode == "NFOV_UNBINNED" and not clip.truncated
         assert len(clip) == 1 and clip.timestamps_s.tolist() == [0.0]
         assert clip.fps == 5.0 and not clip.fps_assumed  # DefaultDuration 200 ms (k4arecorder at 5 fps)
@@ -136,8 +132,9 @@ def test_real_recording():
         assert clip.distortion["k1"] == pytest.approx(0.54793977737426758)
         assert clip.distortion["p1"] == pytest.approx(2.0557534298859537e-05)  # stored after p2
         assert clip.distortion["metric_radius"] == pytest.approx(1.74, abs=1e-4)
-        if (DATA / "calibration.json").is_file():
-            assert clip.calibration == json.loads((DATA / "calibration.json").read_text())
+        calibration = azure_recording.parent / "calibration.json"
+        if calibration.is_file():
+            assert clip.calibration == json.loads(calibration.read_text())
         d = clip.depth_m(0)
         valid = d[d > 0]
         assert d.shape == (576, 640) and d.dtype == np.float32
@@ -148,10 +145,9 @@ def test_real_recording():
         assert 0.1 < lo < med < hi < 4.0 and 0.8 < med < 2.5  # a desk scene within NFOV range
 
 
-@needs_recording
-def test_truncated_real_recording(tmp_path):
-    data = RECORDING.read_bytes()
-    full = MkvClip(RECORDING).depth_m(0)
+def test_truncated_real_recording(tmp_path, azure_recording):
+    data = azure_recording.read_bytes()
+    full = MkvClip(azure_recording).depth_m(0)
     # cut inside the IR block that follows the depth block of the one capture
     cut = tmp_path / "cut_after_depth.mkv"
     cut.write_bytes(data[:1_300_000])
@@ -171,9 +167,8 @@ def test_truncated_real_recording(tmp_path):
         MkvClip(cut3)
 
 
-@needs_recording
-def test_garbage_after_a_real_header(tmp_path):
-    data = RECORDING.read_bytes()
+def test_garbage_after_a_real_header(tmp_path, azure_recording):
+    data = azure_recording.read_bytes()
     rng = np.random.default_rng(3)
     bad = tmp_path / "garbage_tail.mkv"
     bad.write_bytes(data[:7481] + rng.integers(0, 256, 200_000, dtype=np.uint8).tobytes())

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import warnings
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -20,9 +19,8 @@ from depth_mocap.core.lens import (AZURE_KINECT_DEPTH_FACTORY, DistortionWarning
                                    undistort_map, undistort_pixels)
 from depth_mocap.core.progress import drain
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "sensors" / "azure_kinect"
-RECORDING = DATA / "recording.mkv"
-needs_recording = pytest.mark.skipif(not RECORDING.is_file(), reason="shared Azure Kinect recording not present")
+from cmu_data import needs_cmu
+
 
 AZURE_DICT = {"model": "BrownConrady", "k1": 0.5479397773742676, "k2": -0.020971370860934258,
               "k3": -0.002652231603860855, "k4": 0.8896790742874146, "k5": 0.08613020926713943,
@@ -205,10 +203,9 @@ def test_simulator_lens_setting_is_checked():
 
 
 # -- the real Azure Kinect recording ------------------------------------------------------
-@needs_recording
-def test_real_azure_recording_is_undistorted(tmp_path, capsys):
-    with open_clip(RECORDING) as clip:
-        lens = lens_distortion(clip.distortion, str(RECORDING))
+def test_real_azure_recording_is_undistorted(tmp_path, capsys, azure_recording):
+    with open_clip(azure_recording) as clip:
+        lens = lens_distortion(clip.distortion, str(azure_recording))
         assert lens.model == "brown_conrady" and lens.coeffs == AZURE_KINECT_DEPTH_FACTORY.coeffs
         und, report = undistort_clip(clip)
         assert report.applied and report.source == clip.intrinsics and und.distortion is None
@@ -230,7 +227,7 @@ def test_real_azure_recording_is_undistorted(tmp_path, capsys):
         print(f"\nreal recording: {report.reason}; valid pixels {valid_raw} raw, {valid_und} undistorted")
         assert valid_und > 0.9 * valid_raw
     # conversion keeps the lens with the recorded frames, and the canonical clip undistorts the same way
-    with open_clip(RECORDING) as clip:
+    with open_clip(azure_recording) as clip:
         conv = drain(to_canonical(clip, tmp_path / "conv"))
     assert conv.distortion["model"] == "BrownConrady" and lens_distortion(conv.distortion).coeffs == lens.coeffs
     und2, rep2 = undistort_clip(conv)
@@ -239,7 +236,7 @@ def test_real_azure_recording_is_undistorted(tmp_path, capsys):
     # the command line says it is applied
     from depth_mocap.cli import main
 
-    assert main(["info", str(RECORDING)]) == 0
+    assert main(["info", str(azure_recording)]) == 0
     out = capsys.readouterr().out
     assert "applied when tracking" in out and "not applied" not in out
 
@@ -259,13 +256,11 @@ def test_canonical_clip_round_trips_its_distortion(tmp_path):
 
 
 # -- the gain near the borders, in the simulator ------------------------------------------
+@needs_cmu
 def test_distorted_clip_carries_its_lens_and_keypoint_pixels_are_distorted():
     from depth_mocap.core.sim import scenarios as S, simulate_in_memory
 
-    try:
-        sc = S.build_scenario("subject_near_border", camera="azure_wfov", distance_m=2.2)
-    except ConfigError as exc:
-        pytest.skip(str(exc))
+    sc = S.build_scenario("subject_near_border", camera="azure_wfov", distance_m=2.2)
     m = sc.motion.slice(0, 3)
     clip, res = simulate_in_memory(m, sc.config.replace(tpose_hold_s=0.0, tpose_blend_s=0.0))
     assert lens_distortion(clip.distortion).coeffs == AZURE_KINECT_DEPTH_FACTORY.coeffs and res.lens is not None
@@ -278,6 +273,7 @@ def test_distorted_clip_carries_its_lens_and_keypoint_pixels_are_distorted():
     assert off_axis.max() > 35  # far out in the 120 degree field
 
 
+@needs_cmu
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
 def test_undistortion_is_more_accurate_near_the_borders(seed):
     """WFOV 2x2 binned at half size (256x256), the subject's outer joint 14 px from the right border.
@@ -288,11 +284,8 @@ def test_undistortion_is_more_accurate_near_the_borders(seed):
     from depth_mocap.core.evaluate_lens import lens_errors
     from depth_mocap.core.sim import scenarios as S, simulate_in_memory
 
-    try:
-        sc = S.build_scenario("subject_near_border", camera="azure_wfov", distance_m=2.2, tpose_hold_s=0.3,
-                              tpose_blend_s=0.3)
-    except ConfigError as exc:
-        pytest.skip(str(exc))
+    sc = S.build_scenario("subject_near_border", camera="azure_wfov", distance_m=2.2, tpose_hold_s=0.3,
+                          tpose_blend_s=0.3)
     m = sc.motion.slice(0, 24)
     clip, res = simulate_in_memory(m, sc.config.replace(seed=seed))
     e = lens_errors(clip, res, sc.config.lens_model, skip_frames=sc.n_tpose_frames)

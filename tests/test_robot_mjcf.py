@@ -179,7 +179,7 @@ def test_compiled_by_mujoco_include_ball_joint_degrees_two_bodies(tmp_path):
     """What MuJoCo's own compiler reads: an <include>d default class, angles in degrees, a ball joint
     (three hinges x, y, z at its anchor), a hinge with a reference angle, and a second top-level
     body (ignored, named in a notice). Forward kinematics equal mj_kinematics."""
-    mujoco = pytest.importorskip("mujoco")
+    import mujoco
     from scipy.spatial.transform import Rotation
     (tmp_path / "defaults.xml").write_text(textwrap.dedent("""\
         <mujoco><default><default class="limb"><joint range="-90 90" damping="1"/>

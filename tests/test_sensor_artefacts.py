@@ -8,7 +8,6 @@ Statistical bounds are five standard errors of the model's own prediction and ho
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -22,9 +21,6 @@ from depth_mocap.core.sim.sensor import (ARTEFACT_PRESETS, SENSOR_PRESETS, Senso
                                          sensor_preset)
 
 SEEDS = range(10)
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "sensors"
-AZURE_RECORDING = SHARED / "azure_kinect" / "recording.mkv"
-KINECT_V1_FRAMES = SHARED / "kinect_v1_people"
 WALL, CLUTTER, CHEST, PERSON = 18, 19, 2, 20  # scene / body-part label ids of core.sim
 
 
@@ -211,14 +207,13 @@ def test_shadow_follows_the_projector_side():
     assert b[cols[-1] + 1] and not b[cols[0] - 1]  # projector at -x: on the right
 
 
-@pytest.mark.skipif(not KINECT_V1_FRAMES.is_dir(), reason="shared Kinect v1 frames not present")
-def test_real_kinect_v1_gaps_of_shadow_width_have_the_near_surface_on_their_right():
+def test_real_kinect_v1_gaps_of_shadow_width_have_the_near_surface_on_their_right(kinect_v1_frames):
     """In the 12 real libfreenect frames (not mirrored), gaps in a row between two surfaces whose width
     is within 30 % of the shadow model's ``f b (1/z1 - 1/z2)`` have the nearer surface on their right
     (projector at +x) several times as often as on their left."""
     fb = 580.0 * 0.075
     match = {"right": 0, "left": 0}
-    for frame in sorted(KINECT_V1_FRAMES.glob("*/frames/000000.png")):
+    for frame in sorted(kinect_v1_frames.glob("*/frames/000000.png")):
         z = cv2.imread(str(frame), cv2.IMREAD_UNCHANGED).astype(np.float64) / 1000.0
         for row in z:
             idx = np.flatnonzero(row > 0)
@@ -368,11 +363,10 @@ def test_nfov_hexagon_mask_area_and_shape():
     assert not out[~m].any() and (out[m] > 0).mean() > 0.99
 
 
-@pytest.mark.skipif(not AZURE_RECORDING.is_file(), reason="shared Azure Kinect recording not present")
-def test_nfov_hexagon_matches_the_real_recording():
+def test_nfov_hexagon_matches_the_real_recording(azure_recording):
     from depth_mocap.core.clip import open_clip
 
-    with open_clip(AZURE_RECORDING) as clip:
+    with open_clip(azure_recording) as clip:
         real = np.zeros((clip.intrinsics.height, clip.intrinsics.width), bool)
         for i in range(len(clip)):
             real |= clip.depth_m(i) > 0

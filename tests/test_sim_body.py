@@ -1,7 +1,6 @@
 """BodyShape of core.sim: anthropometric defaults, spec parsing, validation, retargeting, geometry."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,13 +12,11 @@ from depth_mocap.core.sim.body import (
     tpose_standard_positions,
 )
 
-CMU = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mocap" / "cmu"
-needs_cmu = pytest.mark.skipif(not (CMU / "02_07.amc").exists(), reason="CMU sample data not installed")
 
 
 @pytest.fixture(scope="module")
-def cmu_0207():
-    return load_motion(CMU / "02_07.amc").slice(360, 720)
+def cmu_0207(cmu_takes):
+    return load_motion(cmu_takes / "02_07.amc").slice(360, 720)
 
 
 def bone_lengths(P: np.ndarray, child: str) -> np.ndarray:
@@ -87,7 +84,6 @@ def test_tpose_positions_have_the_shape_lengths():
     assert P[0, J["left_wrist"], 0] < P[0, J["right_wrist"], 0]
 
 
-@needs_cmu
 @pytest.mark.parametrize("spec", ["height=1.6", "height=1.9,girth=1.2", "height=1.75,upper_arm=0.36,shin=0.39"])
 def test_retarget_sets_every_bone_length_and_keeps_directions(cmu_0207, spec):
     shape = BodyShape.from_spec(spec)
@@ -115,7 +111,6 @@ def test_retarget_sets_every_bone_length_and_keeps_directions(cmu_0207, spec):
     assert top + 0.02 == pytest.approx(shape.standing_height_m, abs=0.12)
 
 
-@needs_cmu
 def test_source_height_estimate_matches_the_motion_skeleton(cmu_0207):
     h = estimate_source_height_m(cmu_0207.standard_positions_m)
     assert h == pytest.approx(cmu_0207.skeleton.standing_height(), abs=0.05)

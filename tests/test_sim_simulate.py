@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -21,8 +20,6 @@ from depth_mocap.core.sim import (
 )
 from depth_mocap.core.sim.body import BODY_PART_INDEX
 
-CMU = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mocap" / "cmu"
-needs_cmu = pytest.mark.skipif(not (CMU / "02_07.amc").exists(), reason="CMU sample data not installed")
 SMALL = dict(camera="kinect_v1", scale=0.5, tpose_hold_s=0.0)
 
 
@@ -191,7 +188,7 @@ def test_explicit_camera_pose_and_config_errors():
     T[:3, 3] = [0.5, -3.5, 1.0]
     _, res = drain(simulate(motion, SimulationConfig(**SMALL, T_world_cam=T, noise=False)))
     np.testing.assert_allclose(res.T_world_cam, T)
-    # seen from behind: the subject's left is now on the image's left
+    # seen from behind: the subject's left is on the image's left
     uv = res.keypoints_uv_px[0]
     assert uv[K["left_wrist"], 0] < uv[K["right_wrist"], 0]
     with pytest.raises(ConfigError, match="rigid"):
@@ -293,20 +290,18 @@ def hands_in_front_of_torso(P: np.ndarray) -> np.ndarray:
     return np.stack(out, axis=1)
 
 
-@needs_cmu
-def test_cmu_takes_with_hands_in_front_of_the_torso():
+def test_cmu_takes_with_hands_in_front_of_the_torso(cmu_takes):
     """02_07-02_09 (swordplay) bring the hands in front of the torso; walks and runs never do."""
     share = {}
     for name in ("01_01.bvh", "02_01.amc", "02_03.amc", "02_07.amc", "02_09.amc"):
-        share[name] = hands_in_front_of_torso(load_motion(CMU / name).standard_positions_m).any(axis=1).mean()
+        share[name] = hands_in_front_of_torso(load_motion(cmu_takes / name).standard_positions_m).any(axis=1).mean()
     print({k: round(float(v), 3) for k, v in share.items()})
     assert share["02_07.amc"] > 0.3 and share["02_09.amc"] > 0.3
     assert share["01_01.bvh"] < 0.01 and share["02_01.amc"] < 0.01 and share["02_03.amc"] < 0.01
 
 
-@needs_cmu
-def test_simulate_real_cmu_swordplay_with_tpose_hold():
-    motion = load_motion(CMU / "02_07.amc")
+def test_simulate_real_cmu_swordplay_with_tpose_hold(cmu_takes):
+    motion = load_motion(cmu_takes / "02_07.amc")
     cfg = SimulationConfig(camera="kinect_v1", scale=0.5, start_s=3.0, duration_s=2.0, tpose_hold_s=1.0,
                            scene=SceneConfig(floor=True))
     frames, res = drain(simulate(motion, cfg))
@@ -330,40 +325,39 @@ def test_simulate_real_cmu_swordplay_with_tpose_hold():
           f"visible then {later[front[:, 1], K['right_wrist']].mean():.2f}")
 
 
-@needs_cmu
-def test_simulate_cli_on_bvh_and_amc(tmp_path):
-    gen = simulate_cli(CMU / "01_01.bvh", tmp_path / "a", camera="sr3000", subject_spec="girth=1.1", seconds=0.5,
+def test_simulate_cli_on_bvh_and_amc(tmp_path, cmu_takes):
+    gen = simulate_cli(cmu_takes / "01_01.bvh", tmp_path / "a", camera="sr3000", subject_spec="girth=1.1", seconds=0.5,
                        tpose_hold_s=0.5, clutter=2, walls=True, seed=1)
     frames, res = drain(gen)
     assert res.n_frames == len(open_clip(tmp_path / "a")) == 15 + 15 + 16  # 0.5 s hold + 0.5 s blend + 0.5 s at 30 fps
     assert res.body_shape.thigh_r_m == pytest.approx(BodyShape.from_height(res.body_shape.height_m, 1.1).thigh_r_m)
-    _, res = drain(simulate_cli(CMU / "02_01.amc", tmp_path / "b", fps=15.0, seconds=1.0, noise=False,
+    _, res = drain(simulate_cli(cmu_takes / "02_01.amc", tmp_path / "b", fps=15.0, seconds=1.0, noise=False,
                                 tpose_hold_s=0.0))
     assert res.fps == 15.0 and res.n_frames == 16 and res.sensor is None
     with pytest.raises(MocapError):
-        simulate_cli(CMU / "02_01.amc", tmp_path / "c", camera="nope")
+        simulate_cli(cmu_takes / "02_01.amc", tmp_path / "c", camera="nope")
     with pytest.raises(MocapError):
-        simulate_cli(CMU / "missing.bvh", tmp_path / "d")
+        simulate_cli(cmu_takes / "missing.bvh", tmp_path / "d")
     with pytest.raises(ConfigError, match="valid keys"):
-        simulate_cli(CMU / "02_01.amc", tmp_path / "e", subject_spec="arms=2")
+        simulate_cli(cmu_takes / "02_01.amc", tmp_path / "e", subject_spec="arms=2")
 
 
-def test_simulate_cli_with_the_cameras_artefacts(tmp_path):
+def test_simulate_cli_with_the_cameras_artefacts(tmp_path, cmu_takes):
     """--artefacts: the camera's own artefact model (docs/sensors.md) renders the clip; a camera
     without one, or no noise at all, is refused with what to do."""
-    _, res = drain(simulate_cli(CMU / "02_01.amc", tmp_path / "a", camera="kinect_v1", scale=0.5, seconds=0.2,
+    _, res = drain(simulate_cli(cmu_takes / "02_01.amc", tmp_path / "a", camera="kinect_v1", scale=0.5, seconds=0.2,
                                 tpose_hold_s=0.0, artefacts=True))
     assert res.sensor.name == "kinect_v1+artefacts"
     plain = open_clip(tmp_path / "a")
-    _, res2 = drain(simulate_cli(CMU / "02_01.amc", tmp_path / "b", camera="kinect_v1", scale=0.5, seconds=0.2,
+    _, res2 = drain(simulate_cli(cmu_takes / "02_01.amc", tmp_path / "b", camera="kinect_v1", scale=0.5, seconds=0.2,
                                  tpose_hold_s=0.0))
     assert res2.sensor.name == "kinect_v1"
     # the frames are those of the artefact model (its effects are measured in test_sensor_artefacts.py)
     assert not np.array_equal(plain.depth_m(3), open_clip(tmp_path / "b").depth_m(3))
     with pytest.raises(ConfigError, match="no artefact model for camera 'sr3000'"):
-        simulate_cli(CMU / "02_01.amc", tmp_path / "c", camera="sr3000", artefacts=True)
-    with pytest.raises(ConfigError, match="leave out --no-noise"):
-        simulate_cli(CMU / "02_01.amc", tmp_path / "d", noise=False, artefacts=True)
+        simulate_cli(cmu_takes / "02_01.amc", tmp_path / "c", camera="sr3000", artefacts=True)
+    with pytest.raises(ConfigError, match="keep noise=True"):
+        simulate_cli(cmu_takes / "02_01.amc", tmp_path / "d", noise=False, artefacts=True)
 
 
 def test_sample_clip_matches_its_ground_truth(sample_clip):
