@@ -56,8 +56,11 @@ def test_smoothing_reduces_jitter_without_lag():
     print(f"\nsmoothing amount 0.5 (cutoff {smoothing_cutoff_hz(0.5):.2f} Hz) on a 0.8 Hz swing + 30 mrad noise: "
           f"RMS error {1000 * err_before:.1f} -> {1000 * err_after:.1f} mrad, jitter (2nd difference) "
           f"{1000 * jitter_before:.1f} -> {1000 * jitter_after:.1f} mrad, lag {lag} frames")
-    # white noise keeps about sqrt(f_c / f_Nyquist) = sqrt(4.74 / 15) = 0.56 of its RMS through the low-pass
-    assert err_after < 0.65 * err_before and jitter_after < 0.25 * jitter_before and lag == 0   # measured 0.53, 0.18
+    # white noise keeps about sqrt(f_c / f_Nyquist) = sqrt(4.74 / 15) = 0.56 of its RMS through the low-pass:
+    # 0.65 is that plus room for the swing's own filtering error; the second difference weighs the high
+    # frequencies the low-pass removes, so the jitter must fall far more (to a quarter); a zero-phase filter
+    # has no lag
+    assert err_after < 0.65 * err_before and jitter_after < 0.25 * jitter_before and lag == 0
     assert np.allclose(np.linalg.norm(s.quat_wxyz, axis=2), 1.0)
     assert np.sqrt(np.mean((s.location_m[:, 0, 0] - clean) ** 2)) < 0.65 * err_before     # locations too
     assert smooth(a, 0.0) is a

@@ -163,7 +163,9 @@ def test_retarget_same_layout_reproduces_joints(source, kind):
 
 def test_retarget_other_proportions(source):
     """Longer legs, shorter arms, a wider chest, A-pose: directions still match exactly; joints differ by
-    what the proportions imply (measured)."""
+    what the proportions imply: scaled by the legs, the arms' and the chest's length differences add up
+    along each chain, which leaves the joints a median under 8 cm and at most 15 cm off, the size of the
+    proportion changes themselves."""
     anim, kw, dims = source
     target_dims = BodyDimensions.from_height(1.85, thigh_m=0.50, upper_arm_m=0.30, shoulder_width_m=0.42)
     target = mixamo_skeleton(target_dims, 35.0, np.random.default_rng(4))
@@ -175,7 +177,7 @@ def test_retarget_other_proportions(source):
     print(f"\nother proportions: scale {res.scale:.3f} (leg ratio), direction error max {de:.1e} deg, joint error after "
           f"scaling median {100 * med:.1f} cm, max {100 * mx:.1f} cm (from the proportion differences)")
     assert de < 1e-4
-    assert med < 0.08 and mx < 0.15          # measured 4.0 / 13.0 cm
+    assert med < 0.08 and mx < 0.15
 
 
 def test_root_motion_modes(source):

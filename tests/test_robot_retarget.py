@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +16,6 @@ from depth_mocap.core.robot.retarget import (RobotKinematics, RobotRetargetConfi
                                              retarget_job)
 from depth_mocap.core.robot.source import load_source
 
-CMU = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap" / "cmu"
 needs_erd = pytest.mark.skipif(example_robot_data_dir() is None, reason="example-robot-data is not installed")
 TOL = RobotRetargetConfig().tolerance_m  # 5 mm
 
@@ -29,9 +27,9 @@ def g1():
 
 
 @pytest.fixture(scope="module")
-def walk():
+def walk(cmu_takes):
     """Walking (CMU 02_01, 120 Hz), the first 2.5 s: the hands swing past the hips."""
-    return load_source(CMU / "02_01.amc").window(0.0, 2.5)
+    return load_source(cmu_takes / "02_01.amc").window(0.0, 2.5)
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +92,7 @@ def test_g1_walk_within_limits_and_collision_free(g1, g1_runs):
           f"p90 {np.percentile(e, 90) * 100:.1f} cm; {on.diagnostics['backtracks']} backtracks, "
           f"{on.diagnostics['refused_steps']} refused steps")
     assert d.min() >= -TOL
-    assert np.median(e) < 0.05           # measured 2.4 cm
+    assert np.median(e) < 0.05           # avoidance must not cost the tracking: the detector's own aim, 5 cm
 
 
 @needs_erd
@@ -106,7 +104,7 @@ def test_g1_walk_collides_without_avoidance(g1, g1_runs):
     k = int(np.argmin(d_off))
     print(f"G1 walk, avoidance off: min link distance {d_off.min() * 1000:.1f} mm at frame {k} "
           f"({off.diagnostics['min_distance_pair']}), tracking error median {np.median(off.tracking_error_m) * 100:.1f} cm")
-    assert d_off.min() < -2 * TOL        # the hand passes into the hip (measured about -37 mm)
+    assert d_off.min() < -2 * TOL        # the hand passes into the hip, well past the solver's tolerance
     # the two runs are the same motion: avoidance changes the arms, not the clip
     assert on.q.shape == off.q.shape and np.median(off.tracking_error_m) < np.median(on.tracking_error_m)
 
@@ -118,7 +116,7 @@ def test_g1_feet_stay_on_the_floor_and_heading_follows(g1_runs, walk):
     # in stance the sole is on the floor: its lowest point within 1 cm of z = 0
     assert on.sole_min_z_m.min() >= -1e-9 and np.median(on.sole_min_z_m) < 0.01
     # heading: the robot's forward axis (root x) against the human's from the hips
-    from depth_mocap.core.motion.rotations import quat_wxyz_to_matrix
+    from depth_mocap.core.kin.so3 import quat_wxyz_to_matrix
     fwd = quat_wxyz_to_matrix(on.root_quat_wxyz)[:, :, 0]
     yaw_r = np.arctan2(fwd[:, 1], fwd[:, 0])
     P = walk.points_m
@@ -131,10 +129,10 @@ def test_g1_feet_stay_on_the_floor_and_heading_follows(g1_runs, walk):
 
 
 @needs_erd
-def test_talos_walk_within_limits_and_collision_free():
+def test_talos_walk_within_limits_and_collision_free(cmu_takes):
     m = load_robot("talos")
     c = collision_for(m)
-    src = load_source(CMU / "01_01.bvh").window(1.0, 1.5)
+    src = load_source(cmu_takes / "01_01.bvh").window(1.0, 1.5)
     r = retarget(m, src, RobotRetargetConfig(), collision=c)
     _check_hard_limits(m, r)
     fresh = RobotCollision(m, rest_q=c.rest_q)
@@ -162,9 +160,9 @@ def test_asimo_like_from_a_track_folder(tmp_path, sample_clip):
     assert np.median(r.tracking_error_m) < 0.08
 
 
-def test_outputs_written_atomically_and_read_back(tmp_path):
+def test_outputs_written_atomically_and_read_back(tmp_path, cmu_takes):
     m = load_robot("asimo_like")
-    src = load_source(CMU / "02_01.amc").window(0.0, 0.5)
+    src = load_source(cmu_takes / "02_01.amc").window(0.0, 0.5)
     r = retarget(m, src, RobotRetargetConfig(rate_hz=50.0), collision=collision_for(m))
     out = tmp_path / "out"
     write_robot_outputs(r, out)
@@ -197,10 +195,10 @@ def test_outputs_written_atomically_and_read_back(tmp_path):
     assert sorted(p.name for p in out2.iterdir()) == []
 
 
-def test_command_line(tmp_path, capsys):
+def test_command_line(tmp_path, capsys, cmu_takes):
     from depth_mocap.cli import main
     out = tmp_path / "rt"
-    st = main(["retarget", "--motion", str(CMU / "02_01.amc"), "--robot", "asimo_like", "--out", str(out),
+    st = main(["retarget", "--motion", str(cmu_takes / "02_01.amc"), "--robot", "asimo_like", "--out", str(out),
                "--seconds", "0.5", "--rate", "50", "--no-blend"])  # robot.blend: tests/test_blender_robot.py
     text = capsys.readouterr().out
     print(text)
@@ -208,7 +206,7 @@ def test_command_line(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == sorted(ROBOT_OUTPUTS)
 
 
-def test_bad_input_clear_errors_nothing_written(tmp_path, capsys):
+def test_bad_input_clear_errors_nothing_written(tmp_path, capsys, cmu_takes):
     from depth_mocap.cli import main
     bad = tmp_path / "odd.bvh"
     bad.write_text("HIERARCHY\nROOT Foo\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation "
@@ -229,12 +227,12 @@ def test_bad_input_clear_errors_nothing_written(tmp_path, capsys):
         assert st == 2 and want in err, err
         assert not out.exists() or not any(out.iterdir())
     out = tmp_path / "o_robot"
-    st = main(["retarget", "--motion", str(CMU / "02_01.amc"), "--robot", str(tmp_path / "nope.urdf"), "--out", str(out),
-               "--no-blend"])
+    st = main(["retarget", "--motion", str(cmu_takes / "02_01.amc"), "--robot", str(tmp_path / "nope.urdf"),
+               "--out", str(out), "--no-blend"])
     assert st == 2 and "no such robot model" in capsys.readouterr().err and not out.exists()
 
 
-def test_model_without_arms_is_refused(tmp_path):
+def test_model_without_arms_is_refused(tmp_path, cmu_takes):
     legs = tmp_path / "legs.urdf"
     box = '<collision><geometry><box size="0.1 0.1 0.1"/></geometry></collision>'
     links = ["base", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle"]
@@ -249,12 +247,12 @@ def test_model_without_arms_is_refused(tmp_path):
                     for j, p, c, o in joints) + "</robot>"
     legs.write_text(text)
     m = load_urdf(legs)
-    src = load_source(CMU / "02_01.amc").window(0.0, 0.2)
+    src = load_source(cmu_takes / "02_01.amc").window(0.0, 0.2)
     with pytest.raises(RobotModelError, match="left_shoulder"):
         retarget(m, src, RobotRetargetConfig(collision=False, measure_distances=False))
     from depth_mocap.cli import main
     out = tmp_path / "o"
-    assert main(["retarget", "--motion", str(CMU / "02_01.amc"), "--robot", str(legs), "--out", str(out), "--no-blend"]) == 2
+    assert main(["retarget", "--motion", str(cmu_takes / "02_01.amc"), "--robot", str(legs), "--out", str(out), "--no-blend"]) == 2
     assert not out.exists() or not any(out.iterdir())
 
 

@@ -295,12 +295,9 @@ def test_the_rasteriser_gives_the_same_bits_with_either_backend(name):
     Vc = np.stack([-V[:, 0], -(V[:, 2] - 0.9), 2.5 - V[:, 1]], axis=1)
     groups = [Planes([[0.0, -0.3, -1.0]], [-3.2], 20), Triangles(Vc, b.faces, b.face_label)]
     out = {}
-    for be in BACKENDS:
-        try:
-            with use_backend(be):
-                out[be] = DepthRenderer(camera_preset("kinect_v2")).render(groups)
-        except RuntimeError:
-            pytest.skip("numba is not installed here")
+    for be in BACKENDS:  # numba is a dependency: a numba that does not import fails here
+        with use_backend(be):
+            out[be] = DepthRenderer(camera_preset("kinect_v2")).render(groups)
     a, c = out["numba"], out["numpy"]
     assert np.array_equal(a.depth_m, c.depth_m) and np.array_equal(a.label, c.label)
     assert (a.label >= 0).sum() > 5000 and (a.label == 20).sum() > 1000
