@@ -6,7 +6,7 @@ calibration and free space (a joint centre never floats in front of the measured
 clip test ranks observed key-points by confidence and by 3D error (Spearman's rho; the more
 negative, the better the confidence predicts the error) with and without the evidence (the
 source-only confidence is rebuilt from the track's sources and template diagnostics) and checks
-that the evidence ranks better. Figures measured on 13 Dec 2026 are noted beside the bounds.
+that the evidence ranks better; the bounds are stated beside each check.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from depth_mocap.core.clip import open_clip
 from depth_mocap.core.evaluate import load_ground_truth
 from depth_mocap.core.progress import drain
 from depth_mocap.core.detect import DetectConfig, track_clip
-from depth_mocap.core.detect.export import SEGMENT_PARENT, SOURCE_CONFIDENCE, evidence_factor
+from depth_mocap.core.detect.keypoint_output import SEGMENT_PARENT, SOURCE_CONFIDENCE, evidence_factor
 from depth_mocap.core.sim import scenarios as S
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_depth" / "clip"
@@ -118,9 +118,9 @@ def _ranks(clip_dir):
 
 def test_sample_clip_confidence_ranks_errors_better():
     r = _ranks(SAMPLE)
-    # measured: arms -0.734 -> -0.764, legs -0.490 -> -0.506 (before the later detector changes
-    # -0.713 -> -0.766 and -0.526 -> -0.552: the source alone ranks the arms better now that fewer
-    # bad arm points are reported, and evidence adds less on top)
+    # the evidence must rank the errors better than the source alone (rank correlations lower by
+    # 0.02 for the arms, 0.01 for the legs, where there is less to gain), and the arms' confidence
+    # must order their errors strongly (rho under -0.74)
     assert r["arms"][0] < r["arms"][1] - 0.02
     assert r["arms"][0] < -0.74
     assert r["legs"][0] < r["legs"][1] - 0.01
@@ -130,13 +130,8 @@ def test_sample_clip_confidence_ranks_errors_better():
 def test_arms_crossing_confidence_ranks_errors_better(tmp_path):
     S.write_scenario(S.build_scenario("arms_crossing_in_front"), tmp_path / "clip")
     r = _ranks(tmp_path / "clip")
-    # measured: arms -0.547 -> -0.591 (legs -0.498 -> -0.509). Before the later detector
-    # changes -0.411 -> -0.501: fewer bad arm points are reported now, so the source alone ranks
-    # better and evidence adds less
-    # Since the forearms joined across the trunk (limbs.BRIDGE_M): -0.471 -> -0.512. The
-    # arm points themselves are better (more than 15 cm off 26 -> 24 of 269 -> 271 observed, within
-    # 10 cm 219 -> 227, median 3.0 -> 2.7 cm, p90 14.7 -> 13.6 cm), but the confidence ranks their
-    # errors less well: scaling the joined joints' confidence down by 0.6-0.8 gave -0.54 here and
-    # cost the sample clip -0.754 -> -0.71, so it was left out
+    # crossed arms: the evidence must improve the arms' ranking by 0.03, and their confidence must
+    # still order the errors (rho under -0.5) where the forearms join across the trunk
+    # (limbs.BRIDGE_M) and the joined joints keep the confidence of their source
     assert r["arms"][0] < r["arms"][1] - 0.03
     assert r["arms"][0] < -0.50

@@ -15,7 +15,7 @@ import pytest
 from scipy.sparse.csgraph import dijkstra
 
 from depth_mocap.core.camera import Intrinsics
-from depth_mocap.core.detect.export import ROOT_OF, KeypointHistory
+from depth_mocap.core.detect.keypoint_output import ROOT_OF, KeypointHistory
 from depth_mocap.core.detect.grid import WorkGrid, sanitize_depth
 from depth_mocap.core.detect.robust import median, median3, percentile
 from depth_mocap.core.detect.accel import BACKENDS, use_backend
@@ -275,7 +275,7 @@ def test_sanitize_depth_zeroes_invalid_and_out_of_volume_values():
 
 
 def _reference_history_step(state, t, points, observed, decay, max_s, neutral):
-    """The history update written with numpy rows, as before the speed work."""
+    """The history update written plainly with numpy rows: the reference the fast form must equal."""
     off, vel, seen, missed, last_t = state
     dt = 0.0 if last_t is None else float(np.clip(t - last_t, 0.0, 1.0))
     out = np.array(points, dtype=np.float64)
@@ -378,7 +378,7 @@ def test_capsule_distance_equals_the_segment_by_segment_form():
 
 # -- segmentation and grid fast paths (compared with the plain numpy forms they replace) ----------------
 def _reference_block_reduce(d, k):
-    """The grid reduction written with np.where and a k x k erosion, as before the speed work."""
+    """The grid reduction written plainly with np.where and a k x k erosion: the reference form."""
     h, w = d.shape[0] // k, d.shape[1] // k
     d = np.ascontiguousarray(d[: h * k, : w * k])
     valid = d > 0
@@ -437,7 +437,7 @@ def test_block_reduce_and_sanitize_equal_the_plain_forms_on_any_input():
 
 # the 2026-12 speed round (masked copies through cv2.copyTo), against the forms they replaced
 def _old_sanitize(depth_m, lo, hi):
-    """grid.sanitize_depth before the round (np.copyto into zeros)."""
+    """grid.sanitize_depth in its plain form (np.copyto into zeros): the reference."""
     d = np.asarray(depth_m, dtype=np.float32)
     ok = d >= lo
     ok &= d <= hi
@@ -459,7 +459,7 @@ def test_sanitize_depth_equals_the_copyto_form_to_the_bit():
 
 
 def _old_masked(keep, d):
-    """np.where(keep, d, np.float32(0)) of _block_reduce before the round."""
+    """_block_reduce's masking in its plain form, np.where(keep, d, np.float32(0)): the reference."""
     return np.where(keep, d, np.float32(0))
 
 
@@ -503,7 +503,7 @@ def test_crop_depth_masked_copy_equals_np_where_to_the_bit():
 
 
 def _old_front_depth_slope(z, front, direction):
-    """limbs.front_depth_slope before the round (np.where(..., g, 0).astype(np.float32))."""
+    """limbs.front_depth_slope in its plain form (np.where(..., g, 0).astype(np.float32)): the reference."""
     wgt = (front & (z > 0)).astype(np.float32)
     if not wgt.any():
         return np.zeros(z.shape, np.float32)
@@ -620,7 +620,7 @@ def test_template_rasterisation_equals_the_vector_form():
 
 # -- HNT template scoring and hypotheses ---------------------------------------------------------------
 def _reference_score_params(P, mask, calib, s, up_angle, measured, predicted=None, fore=1.0):
-    """score_params part by part (the form before the one-pass scorer): (logp, N, temporal)."""
+    """score_params part by part (the plain form the one-pass scorer must equal): (logp, N, temporal)."""
     from depth_mocap.core.detect import template as T
 
     n = len(P)
@@ -743,7 +743,8 @@ def test_perturb_and_head_centre_equal_the_array_forms():
 
 
 def _reference_thesis_initial_params(mask, calib, s, up_angle):
-    """thesis_initial_params scanning every step and every shoulder row (the form before blocks)."""
+    """thesis_initial_params scanning every step and every shoulder row (the plain form the blocked
+    scan must equal)."""
     from depth_mocap.core.detect.template import _lookup, _priors
 
     vs, us = np.nonzero(mask)

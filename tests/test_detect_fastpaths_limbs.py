@@ -351,7 +351,7 @@ def test_limb_start_pixels_are_the_same_in_both_backends():
                 n_some += 1
             else:
                 n_none += 1
-    assert n_some > 2000 and n_none > 10  # measured: 2972 starts, 28 None
+    assert n_some > 2000 and n_none > 10  # both outcomes, a start found and none, are compared many times
 
 
 def _geodesic_seeds_image(region, seed_ok, root_uv, side, px_per_m):
@@ -979,7 +979,7 @@ def test_row_norms_equal_np_linalg_norm_with_nan_and_inf():
             x[rng.random(x.shape) < 0.05] = np.inf
         assert np.array_equal(row_norms(x), np.linalg.norm(x, axis=1), equal_nan=True)
     # the column-by-column path for rows of three: long, float32, strided, Fortran-ordered and
-    # (far, unreached, 3) stacks as _bridges makes them; other widths and one vector as before
+    # (far, unreached, 3) stacks as _bridges makes them; other widths and one vector above
     for trial in range(60):
         n = int(rng.integers(1, 5000))
         x = rng.normal(0, rng.uniform(0.01, 100), (n, 3)).astype(np.float32 if trial % 2 else np.float64)

@@ -264,7 +264,7 @@ def test_floor_normals_are_the_same_in_both_backends():
 def test_key_point_evidence_is_the_same_in_both_backends():
     """The confidence's evidence factor (segment lengths, free space in front of the surface) on
     random key-points, depth images with holes, points off the image, behind the camera and NaN."""
-    from depth_mocap.core.detect.export import evidence_factor
+    from depth_mocap.core.detect.keypoint_output import evidence_factor
 
     rng = np.random.default_rng(16)
     n_low = 0
@@ -497,7 +497,7 @@ def test_sanitised_depth_and_its_sample_are_the_same_in_both_backends():
 def test_crop_line_maps_are_the_same_in_both_backends():
     """tracker.line_maps (the crop's signed offsets to the crotch line, the trunk axis and the hip
     midline) over random crops, points, directions and scales of +-1 and others: the same bits in
-    both backends, equal to the broadcast expressions the detector used before."""
+    both backends, equal to the plain broadcast expressions they stand for."""
     from depth_mocap.core.detect.tracker import _open_grid, line_maps
 
     rng = np.random.default_rng(47)

@@ -130,7 +130,7 @@ def test_hands_joined_over_the_arch_are_cut_from_the_template_mask():
     assert (tm | ~(mask & head.astype(bool) & ~arm)).all()  # the head is kept
     n, _ = cv2.connectedComponents(tm.view(np.uint8), connectivity=8)
     assert n == 2  # one body
-    # strips alone (no hands wider than them): only the strips go, as before
+    # strips alone (no hands wider than them): only the strips go
     mask0, _ = _body("over_head")
     tm0 = template_mask(mask0, find_loops(mask0, S, BODY.upper_arm_r_m))
     assert np.array_equal(tm0, mask0 & ~find_loops(mask0, S, BODY.upper_arm_r_m)[0].strip)
@@ -285,8 +285,8 @@ def test_sample_clip_sword_arm_is_no_loop_on_the_body(sample_clip):
     """The sample clip (CMU 02_07) holds the sword forward with both hands in frames 109-135: the
     left arm, the sword and the right hand close a loop in front of the body that looks like a
     hand on the hip in the silhouette. Its strip lies 9-23 cm in front of the trunk: not resolved
-    as a looped arm (resolved, its wrist went to the far hand: frames 112-125 wrists 13.6 cm off
-    in the median), so the left wrist there stays within the issue's 4 cm (measured 2.6 cm)."""
+    as a looped arm (resolved as one, its wrist would go to the far hand, a forearm's length off),
+    so the left wrist there stays within the issue's 4 cm."""
     from depth_mocap.core.clip import open_clip
     from depth_mocap.core.detect import DetectConfig, track_clip
     from depth_mocap.core.progress import drain

@@ -284,7 +284,8 @@ def test_upper_body_mode_leaves_legs_empty(sample_frames):
 def test_single_frame_clip_mid_motion_gives_keypoints(tmp_path, sample_frames):
     """Initialisation on any frame where the trunk is found, not only a T-pose: a one-frame clip
     cut from the middle of the motion (no calibration, no history) still yields key-points.
-    Measured on this frame: head 1 cm, median of the 14 key-points 10 cm (uncalibrated body)."""
+    Bounds: the head within 5 cm (the detector's aim: it needs no calibration), the median of the 14
+    key-points within 14 cm (the uncalibrated body's limb lengths are guessed from its stature)."""
     clip, gt = sample_frames
     i = 100
     path = tmp_path / "one"
@@ -388,7 +389,8 @@ def test_trunk_surface_stays_on_the_trunk_behind_the_arms():
     print(f"\ntrunk surface bias on {bias.size} frames: p90 {100 * np.percentile(bias, 90):.1f} cm, "
           f"max {100 * bias.max():.1f} cm")
     assert bias.size >= 50
-    # measured 1.7 / 2.7 cm (the symmetric outlier cut before: 3.9 / 6.8 cm)
+    # the fitted surface lies on the true trunk within the sensor's depth noise and the skin's
+    # curvature (p90 2.5 cm, at most 3.5 cm): the arms in front of it must not pull it forward
     assert np.percentile(bias, 90) < 0.025 and bias.max() < 0.035
 
 
