@@ -517,6 +517,26 @@ def build_parser(prog: str = "depth-mocap") -> argparse.ArgumentParser:
     return ap
 
 
+#: core's errors name the config field or argument their advice is about (``MocapError.setting``);
+#: the command line's own way to set it, added to the message
+SETTING_FLAGS = {
+    "overwrite": "--overwrite",
+    "out_dir": "--out",
+    "undistort": "--no-undistort (track, convert)",
+    "noise": "leave out --no-noise",
+    "joint_map": "--map MAP.json",
+    "correspondence": "--map MAP.json (retarget)",
+    "rig": "--rig RIG.blend:ARMATURE",
+    "debug_dir": "--debug (track)",
+}
+
+
+def error_text(exc: MocapError) -> str:
+    """``exc``'s message, with the command line's flag for the setting it names (``SETTING_FLAGS``)."""
+    flag = SETTING_FLAGS.get(getattr(exc, "setting", None))
+    return f"{exc} [command line: {flag}]" if flag else str(exc)
+
+
 def _dispatch(argv, prog: str, in_blender: bool) -> int:
     args = build_parser(prog).parse_args(argv)
     try:
@@ -524,7 +544,7 @@ def _dispatch(argv, prog: str, in_blender: bool) -> int:
             return args.func(args, in_blender)
         return args.func(args)
     except MocapError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {error_text(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

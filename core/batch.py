@@ -35,8 +35,8 @@ class RigSpec:
 def parse_rig_spec(text: str) -> RigSpec:
     path, sep, name = str(text).rpartition(":")
     if not sep or not path.lower().endswith(".blend") or not name:
-        raise ConfigError(f"--rig must be RIG.blend:ARMATURE (the .blend file and the armature object's name); "
-                          f"got {text!r}")
+        raise ConfigError(f"a rig is given as RIG.blend:ARMATURE (the .blend file and the armature object's name); "
+                          f"got {text!r}", setting="rig")
     p = Path(path).expanduser().resolve()
     if not p.is_file():
         raise ClipFormatError(f"rig file {p} does not exist")

@@ -19,7 +19,17 @@ __all__ = [
 
 
 class MocapError(Exception):
-    """Base class of every error DepthMocap reports to the user."""
+    """Base class of every error DepthMocap reports to the user.
+
+    Messages speak of the API (config fields, argument names), never of one front end's
+    controls. ``setting``, when given, names the config field or argument the advice is about
+    (e.g. ``"overwrite"``, ``"joint_map"``), so a front end can add its own name for it (the
+    command line adds its flag).
+    """
+
+    def __init__(self, *args, setting: str | None = None):
+        super().__init__(*args)
+        self.setting = setting
 
 
 class ClipFormatError(MocapError):

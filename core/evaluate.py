@@ -330,7 +330,7 @@ def load_ground_truth(clip_dir: str | os.PathLike) -> GroundTruth:
     p = d / "ground_truth.npz"
     if not p.is_file():
         raise ClipFormatError(f"{d}: no ground_truth.npz; only clips written by the simulator "
-                              "(depth-mocap simulate) carry ground truth")
+                              "(core.sim.simulate_to_clip) carry ground truth")
     try:
         with np.load(p, allow_pickle=False) as z:
             names = tuple(str(n) for n in z["keypoint_names"])

@@ -116,10 +116,12 @@ class LensDistortion:
         what = self.source or self.model
         if not all(math.isfinite(c) for c in coeffs + centre):
             raise CalibrationError(f"{what}: distortion coefficients {list(coeffs)} are not all finite; the "
-                                   "calibration is corrupt (re-export it from the device, or pass --no-undistort)")
+                                   "calibration is corrupt (re-export it from the device, or turn undistortion "
+                                   "off: undistort=False)", setting="undistort")
         if any(abs(c) > 1e4 for c in coeffs) or any(abs(c) > 1.0 for c in centre):
             raise CalibrationError(f"{what}: distortion coefficients {list(coeffs)} (centre {list(centre)}) are "
-                                   "absurd for a lens; check the calibration (or pass --no-undistort)")
+                                   "absurd for a lens; check the calibration (or turn undistortion off: "
+                                   "undistort=False)", setting="undistort")
         if self.model == "kannala_brandt" and any(centre):
             raise CalibrationError(f"{what}: the kannala_brandt model has no centre of distortion")
         mr = self.max_radius
@@ -135,7 +137,8 @@ class LensDistortion:
         if r < 0.2:
             raise CalibrationError(f"{what}: distortion coefficients {list(coeffs)} fold the image back "
                                    f"{math.degrees(math.atan(r)):.0f} degrees off axis; they are absurd for a "
-                                   "lens (check their order and units, or pass --no-undistort)")
+                                   "lens (check their order and units, or turn undistortion off: "
+                                   "undistort=False)", setting="undistort")
 
     # -- the model ---------------------------------------------------------------------
     @property
@@ -294,7 +297,8 @@ def _numbers(values, where: str) -> list[float]:
         raise CalibrationError(f"{where}: distortion coefficients {values!r} are not numbers") from None
     if not all(math.isfinite(v) for v in out):
         raise CalibrationError(f"{where}: distortion coefficients {out} are not all finite (NaN or inf); the "
-                               "calibration is corrupt (re-export it, or track with --no-undistort)")
+                               "calibration is corrupt (re-export it, or track with undistortion off: "
+                               "undistort=False)", setting="undistort")
     return out
 
 

@@ -408,7 +408,7 @@ def test_unknown_naming_lists_what_is_missing_and_points_at_the_map(tmp_path):
         load_motion(p)
     msg = str(err.value)
     print(f"\nunknown naming: {msg}")
-    for expected in ("unknown joint naming", "'head'", "left_ankle", "Bone12", "Bone04", "cmu_bvh", "--map"):
+    for expected in ("unknown joint naming", "'head'", "left_ankle", "Bone12", "Bone04", "cmu_bvh", "joint_map"):
         assert expected in msg
 
 

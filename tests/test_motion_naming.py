@@ -363,7 +363,7 @@ def test_unknown_naming_says_what_is_missing(tmp_path):
         load_motion(_odd_names(tmp_path))
     msg = str(e.value)
     print(f"\n{msg}")
-    for want in ("unknown joint naming", "left_wrist", "'head'", "Bone09", "--map", "docs/formats.md"):
+    for want in ("unknown joint naming", "left_wrist", "'head'", "Bone09", "joint_map", "docs/formats.md"):
         assert want in msg
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Intrinsics
+from ..errors import CalibrationError
 from ..lens import UndistortMap, UnsupportedDistortionError, lens_distortion, undistort_map, warn_unsupported
 from .base import DepthClip
 
@@ -78,7 +79,8 @@ def undistort_clip(clip: DepthClip, enabled: bool = True) -> tuple[DepthClip, Un
     """``(clip to track, report)``: an :class:`UndistortedClip` when ``clip`` states a supported,
     nonzero lens distortion and ``enabled``; otherwise ``clip`` itself and why not. A model this
     package does not implement warns (:class:`~core.lens.DistortionWarning`, naming it) and is
-    not applied; NaN / absurd coefficients raise :class:`CalibrationError`."""
+    not applied; NaN / absurd coefficients raise :class:`CalibrationError`, unless ``enabled`` is
+    False (the frames are left as they are then, so a clip with a corrupt calibration still tracks)."""
     if clip.distortion is None:
         return clip, UndistortReport(False, None, "the clip states no lens distortion")
     try:
@@ -87,12 +89,17 @@ def undistort_clip(clip: DepthClip, enabled: bool = True) -> tuple[DepthClip, Un
         warn_unsupported(exc)
         return clip, UndistortReport(False, exc.model, f"distortion model {exc.model!r} is not supported: "
                                                        "tracked on the pinhole model")
+    except CalibrationError:
+        if enabled:
+            raise
+        return clip, UndistortReport(False, str(clip.distortion.get("model")), "undistortion turned off (the "
+                                     "stated coefficients are unusable): tracked on the pinhole model")
     if lens is None:
         return clip, UndistortReport(False, str(clip.distortion.get("model")),
                                      "the stated distortion coefficients are all zero: nothing to undo")
     if not enabled:
-        return clip, UndistortReport(False, lens.model, "undistortion turned off (--no-undistort): tracked on "
-                                                        "the pinhole model")
+        return clip, UndistortReport(False, lens.model, "undistortion turned off: tracked on the pinhole "
+                                                        "model")
     umap = undistort_map(clip.intrinsics, lens)
     return UndistortedClip(clip, umap), UndistortReport(True, lens.model, umap.summary(), clip.intrinsics,
                                                         umap.ideal)

@@ -284,7 +284,8 @@ def _init_frame(V: np.ndarray, active: np.ndarray, min_kp: int) -> int:
         ok = (V & active).sum(1) >= 3
     if not ok.any():
         raise ConfigError("no frame of the key-point track observes the waist and both shoulders (or any three "
-                          "key-points); nothing to fit the model to. Check the detection (depth-mocap track --debug)")
+                          "key-points); nothing to fit the model to. Check the detection (the overlays that "
+                          "tracking writes into debug_dir)", setting="debug_dir")
     return int(np.argmax(ok))
 
 

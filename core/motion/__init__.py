@@ -135,8 +135,9 @@ def load_motion(
         )
     if ext == ".fbx":
         raise MotionFormatError(
-            f"{p}: an .fbx is read through Blender's FBX importer: run the command in the project environment "
-            "(with Blender's Python module) or as 'blender --background --command depth_mocap ...'"
+            f"{p}: an .fbx is read through Blender's FBX importer, which this Blender-free loader does not use: "
+            "read it with depth_mocap.addon.fbx_motion.load_fbx_motion (needs Blender's Python module) and "
+            "pass the MotionClip it returns"
         )
     raise MotionFormatError(
         f"{p}: unknown motion file type {ext or '(no extension)'!r}; supported: {', '.join(MOTION_EXTENSIONS)}"

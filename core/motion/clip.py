@@ -549,7 +549,7 @@ def make_skeleton(
     the detection's warnings (e.g. sides swapped by the rest geometry).
 
     Raises :class:`MotionFormatError` naming the standard joints that could not be placed, the
-    file's joints, and the ``--map`` way out.
+    file's joints, and the way out (a joint map, ``joint_map``).
     """
     from .joint_map import convention_from_parts, detect_parts
 
@@ -600,7 +600,7 @@ def make_skeleton(
     raise MotionFormatError(
         f"{where}: unknown joint naming: cannot place {missing} (found {found_txt}){detail}; tables tried: "
         f"{tried}. Joints in the file: {list(joint_names)}. Name the missing joints in a joint map "
-        "(docs/formats.md) and pass it with --map."
+        "(docs/formats.md) and pass it as joint_map.", setting="joint_map"
     )
 
 

@@ -98,7 +98,8 @@ def load_joint_map(path: str | os.PathLike) -> JointMap:
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise MotionFormatError(f"joint map {p} does not exist; check the --map path") from None
+        raise MotionFormatError(f"joint map {p} does not exist; check its path",
+                                setting="joint_map") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise MotionFormatError(f"cannot read joint map {p}: {exc}") from None
     try:

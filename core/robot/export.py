@@ -62,9 +62,11 @@ def write_robot_outputs(result, out_dir: str | os.PathLike, overwrite: bool = Fa
     out = Path(out_dir)
     existing = [out / n for n in ROBOT_OUTPUTS if (out / n).exists()]
     if existing and not overwrite:
-        raise MocapError(f"{existing[0]} exists; pass --overwrite (or choose another output folder)")
+        raise MocapError(f"{existing[0]} exists; pass overwrite=True (or choose another output folder)",
+                         setting="overwrite")
     if out.exists() and not out.is_dir():
-        raise MocapError(f"{out} is a file, not a folder; choose another --out")
+        raise MocapError(f"{out} is a file, not a folder; choose another output folder (out_dir)",
+                         setting="out_dir")
     out.mkdir(parents=True, exist_ok=True)
     with staged_files() as parts:
         p = out / "robot_motion.npz.part"

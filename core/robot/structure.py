@@ -177,7 +177,8 @@ class _Limb:
         self.joints = [n for n in links if tree.movable(n) and tree.pjoint[n].type != "prismatic"]
         if len(self.joints) < 2:
             raise RobotModelError(f"robot {tree.m.name!r}: the limb ending at {links[-1]!r} has fewer than "
-                                  "two hinges; write a correspondence file (--map) for this robot")
+                                  "two hinges; write a correspondence file for this robot (docs/formats.md; "
+                                  "load_correspondence(model, path))", setting="correspondence")
 
     def clusters(self) -> list[tuple[list[str], np.ndarray]]:
         """Consecutive hinges whose axes meet (within 1.5 cm) grouped, each with its meeting point."""
@@ -220,7 +221,8 @@ class _Limb:
                 best, i_best = l0 + l1, i
         if i_best is None:
             raise RobotModelError(f"robot {t.m.name!r}: the limb ending at {self.links[-1]!r} has no joint that "
-                                  "bends it in the middle (an elbow or knee); write a correspondence file (--map)")
+                                  "bends it in the middle (an elbow or knee); write a correspondence file "
+                                  "(docs/formats.md; load_correspondence(model, path))", setting="correspondence")
         root_j, mid_j = cl[i_best - 1][0], cl[i_best][0]
         bend = next(n for n in mid_j if abs(float(t.joint_line(n)[1] @ (nodes[i_best] - nodes[i_best - 1]))) <
                     0.7 * np.linalg.norm(nodes[i_best] - nodes[i_best - 1]))
@@ -268,7 +270,8 @@ def find_body_parts(model: RobotModel) -> BodyParts:
     alln = [n for n in t.names if len(t.pts[n])]
     if not alln:
         raise RobotModelError(f"robot {model.name!r} has no geometry, so its body parts cannot be found; "
-                              "write a correspondence file (--map)")
+                              "write a correspondence file (docs/formats.md; load_correspondence(model, path))",
+                              setting="correspondence")
     low = {n: float(t.pts[n][:, 2].min()) for n in alln}
     foot_a = min(low, key=low.get)
     path_a = set(t.path_to_root(foot_a))
@@ -279,7 +282,8 @@ def find_body_parts(model: RobotModel) -> BodyParts:
             continue
         cands.append(n)
     if not cands:
-        raise RobotModelError(f"robot {model.name!r}: only one leg found; write a correspondence file (--map)")
+        raise RobotModelError(f"robot {model.name!r}: only one leg found; write a correspondence file "
+                              "(docs/formats.md; load_correspondence(model, path))", setting="correspondence")
     # prefer a link whose branch point is not far down foot A's own leg
     foot_b = min(cands, key=lambda n: low[n])
     pelvis = next(x for x in t.path_to_root(foot_b) if x in path_a)
@@ -288,7 +292,8 @@ def find_body_parts(model: RobotModel) -> BodyParts:
     stature = z_max - z_min
     if low[foot_b] - z_min > 0.15 * stature:
         raise RobotModelError(f"robot {model.name!r}: no second foot near the floor (lowest links {foot_a!r} and "
-                              f"{foot_b!r}); is it a humanoid standing in its zero pose? write a correspondence file (--map)")
+                              f"{foot_b!r}); is it a humanoid standing in its zero pose? write a correspondence "
+                              "file (docs/formats.md; load_correspondence(model, path))", setting="correspondence")
 
     def leg_path(foot):
         p = t.path_to_root(foot)
@@ -336,7 +341,8 @@ def find_body_parts(model: RobotModel) -> BodyParts:
         raise RobotModelError(
             f"robot {model.name!r}: found {len(arm_roots)} arm(s) (branches of the upper body with two or more "
             "joints on one side), so left_shoulder, right_shoulder, left_elbow, right_elbow, left_wrist and "
-            "right_wrist have no place; write a correspondence file (--map)")
+            "right_wrist have no place; write a correspondence file (docs/formats.md; "
+            "load_correspondence(model, path))", setting="correspondence")
 
     def limb(root_link: str) -> _Limb:
         first = next(x for x in t.subtree(root_link) if t.movable(x) and x not in leg_links)

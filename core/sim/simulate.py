@@ -827,7 +827,8 @@ def simulate_cli(motion_path, out_dir, camera: str = "kinect_v1", subject_spec: 
     sensor = None
     if artefacts:
         if not noise:
-            raise ConfigError("artefacts need the sensor model: leave out --no-noise")
+            raise ConfigError("artefacts need the sensor model: keep noise=True (or artefacts=False)",
+                              setting="noise")
         try:
             sensor = sensor_preset(camera, artefacts=True)
         except ConfigError as exc:
