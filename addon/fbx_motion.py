@@ -12,7 +12,7 @@ action is evaluated and each bone's armature-space matrix read:
   to the rest), ``L_j = W_parent^T @ W_j``; per-frame offsets only where a non-root bone moves
   relative to its parent by more than 0.1 mm.
 
-Then the same naming detection and upright-rest rule as the BVH reader (``core.motion.clip``).
+Then the same naming detection and upright-rest rule as the BVH reader (``core.motion.mocap``).
 The imported objects, armature and action are removed again: the open file is left as it was.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 
 from ..core.errors import MotionFormatError
 from ..core.motion.bvh import BVH_CONVENTIONS
-from ..core.motion.clip import MotionClip, clip_from_rotations, make_skeleton, upright_rest
+from ..core.motion.mocap import MotionClip, clip_from_rotations, make_skeleton, upright_rest
 from . import compat
 
 __all__ = ["load_fbx_motion"]

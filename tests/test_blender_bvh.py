@@ -5,7 +5,7 @@ from depth_mocap.core.frames import T_BCAM_CAM
 from depth_mocap.core.human import BodyDimensions, HumanModel, forward_keypoints
 from depth_mocap.core.keypoints import KEYPOINT_INDEX as K
 from depth_mocap.core.motion.bvh_write import HUMAN_BVH_JOINTS, write_human_bvh
-from depth_mocap.core.motion.clip import R_WORLD_MOCAP
+from depth_mocap.core.motion.mocap import R_WORLD_MOCAP
 
 #: Blender bone whose head is the key-point
 HEADS = {"Hips": "waist", "LeftArm": "left_shoulder", "RightArm": "right_shoulder", "LeftForeArm": "left_elbow",

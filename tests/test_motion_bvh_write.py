@@ -10,7 +10,7 @@ from depth_mocap.core.human import BodyDimensions, HumanModel, forward_keypoints
 from depth_mocap.core.keypoints import KEYPOINT_NAMES
 from depth_mocap.core.motion.bvh import load_bvh, parse_bvh
 from depth_mocap.core.motion.bvh_write import HUMAN_BVH_JOINTS, human_bvh_text, write_human_bvh
-from depth_mocap.core.motion.clip import R_WORLD_MOCAP, STANDARD_INDEX
+from depth_mocap.core.motion.mocap import R_WORLD_MOCAP, STANDARD_INDEX
 
 #: the reader's standard joint that is each model key-point
 STD = {n: ("pelvis" if n == "waist" else n) for n in KEYPOINT_NAMES}

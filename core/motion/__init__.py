@@ -2,7 +2,7 @@
 
 :func:`load_motion` reads a file into a :class:`MotionClip`: source joint angles, world
 (z-up, metres) positions of the source joints and of the 22 ``STANDARD_JOINTS``.
-Coordinate, scaling and T-pose rules are in :mod:`.clip`; format rules in :mod:`.bvh` and
+Coordinate, scaling and T-pose rules are in :mod:`.mocap`; format rules in :mod:`.bvh` and
 :mod:`.asf_amc`.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ from ..errors import MotionFormatError
 from .asf_amc import CMU_AMC_FPS, load_asf_amc
 from .bvh import load_bvh
 from .joint_map import JOINT_MAP_FORMAT_ID, JointMap, load_joint_map
-from .clip import (
+from .mocap import (
     DEFAULT_STANDING_HEIGHT_M,
     FOOT_JOINTS,
     KEYPOINT_STANDARD_JOINTS,

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MotionFormatError
-from .clip import (
+from .mocap import (
     MotionClip,
     NamingConvention,
     PointRef,

@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MotionFormatError
-from .clip import (
+from .mocap import (
     DEFAULT_STANDING_HEIGHT_M,
     SOLE_OFFSET_M,
     MotionClip,

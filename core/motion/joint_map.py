@@ -36,7 +36,7 @@ import numpy as np
 
 from ..body_naming import BodyParts, find_body_parts
 from ..errors import MotionFormatError
-from .clip import STANDARD_JOINTS, STANDARD_INDEX, NamingConvention, PointRef
+from .mocap import STANDARD_JOINTS, STANDARD_INDEX, NamingConvention, PointRef
 
 __all__ = ["JOINT_MAP_FORMAT_ID", "JointMap", "load_joint_map", "joint_map_from_dict", "convention_from_parts",
            "PART_OF_JOINT", "detect_parts", "resolve_joint_map"]

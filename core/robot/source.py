@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ClipFormatError, ConfigError, MocapError, MotionFormatError
 from ..keypoints import KEYPOINT_INDEX, KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS
-from ..motion.clip import KEYPOINT_STANDARD_JOINTS
+from ..motion.mocap import KEYPOINT_STANDARD_JOINTS
 
 __all__ = ["SourceMotion", "load_source", "source_from_motion_clip", "source_from_track_folder",
            "MOTION_SOURCE_EXTENSIONS", "ANKLE_HEIGHT_M", "KEYPOINT_STANDARD_JOINTS"]
