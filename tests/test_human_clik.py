@@ -121,7 +121,7 @@ def test_overlapping_capsules_match_fcl_also_for_the_head_ball():
                       for i, j in m.collision_pairs[over])
         assert np.allclose(ref[over], ours[over], rtol=0, atol=1e-9)
     print(f"\noverlapping capsule pairs over 300 random poses: {n_overlaps}, {n_ball} with the head's ball")
-    assert n_ball >= 10  # measured 26 (of 261)
+    assert n_ball >= 10  # the head's ball (a capsule of zero length) is among the pairs checked, often enough to count
 
 
 def _min_fcl_distance(model, track, pair_names=None):
