@@ -4,10 +4,11 @@ Every test prints its measured figures per key-point group: median / 90th percen
 cm over the frames where the key-point is visible in the ground truth *and* reported visible
 (observed), the share of ground-truth-visible key-points reported visible ("found"), and the
 median error of the detector's estimate over all ground-truth-visible frames (observed or
-predicted: what the pose solver receives). The asserted bounds are the figures measured when the
-tests were written plus a small margin (about +1 cm on medians, -5 points on found rates); where
-they miss the issue's targets (median under 4 cm, 95 % found) the bound records what the detector
-achieves, not the target: elbows and wrists are reported observed only when the arm's fit reaches
+predicted: what the pose solver receives). The asserted bounds hold the detector at what it achieves
+on each clip (about 1 cm above on medians, 5 points below on found rates, so that the seeded clips'
+figures do not fail on noise), per key-point group; where that misses the issue's targets (median
+under 4 cm, 95 % found) the bound records the shortfall, not the target: elbows and wrists are
+reported observed only when the arm's fit reaches
 them along its medial line (see ``limbs.LimbFit.reliable``), which keeps their error low but their
 found rate at 50-90 % (hanging arms merged with the trunk: 20-45 %).
 """
@@ -33,7 +34,7 @@ GROUPS = {"head": [0], "waist": [1], "shoulders": [2, 3], "elbows": [4, 5], "wri
           "hips": [8, 9], "knees": [10, 11], "ankles": [12, 13]}
 
 
-#: measured when written plus margins (see the module notes): medians of observed key-points (cm),
+#: what the detector achieves plus margins (see the module notes): medians of observed key-points (cm),
 #: found rates (%), medians of the estimates, observed or predicted (cm), overall observed median
 BOUNDS: dict = {
     "sample": {
@@ -72,27 +73,23 @@ BOUNDS: dict = {
                        "wrists": 3.8, "hips": 4.2, "knees": 3.4, "ankles": 5},
         "overall_cm": 3.5,
     },
-    # re-measured 13 Dec when the stature without a T-pose came to be read from the top
-    # of the head in the full-resolution depth, from the first upright frame on: medians
-    # improved (all 4.7 -> 4.2 cm, p90 10.8 -> 8.9, ankles 10.5 -> 9.9, hips 5.4 -> 4.9), the
-    # ankles' found rate fell 88.9 -> 82.1 % (with the longer, right shins more ankles are
-    # extrapolated past the end of the medial line and so not reported observed)
+    # without a T-pose the stature is read from the top of the head in the full-resolution depth,
+    # from the first upright frame on; the arms hang beside the trunk most of the walk (elbows and
+    # wrists found in under a third of the frames), and ankles extrapolated past the end of a
+    # shin's medial line are not reported observed
     "no_tpose": {
         "median_cm": {"head": 2.6, "waist": 3.8, "shoulders": 4.5, "elbows": 5.8,
                      "wrists": 6.0, "hips": 6.2, "knees": 7.2, "ankles": 11.5},
-        # wrists 27.4 -> 31.6 % found on 14 Dec, when hands hanging below the crotch line went to the arms
+        # hands hanging below the crotch line go to the arms, not the legs
         "found_pct": {"head": 95, "waist": 95, "shoulders": 95, "elbows": 29,
                      "wrists": 26, "hips": 95, "knees": 92, "ankles": 77},
         "estimate_cm": {"head": 2.7, "waist": 4, "shoulders": 4.7, "elbows": 8.5,
                        "wrists": 14, "hips": 6.4, "knees": 7.4, "ankles": 12.5},
         "overall_cm": 5.0,
     },
-    # 24 Dec, the elbows and wrists along a straight medial line (limbs.ALONG_STRAIGHT):
-    # elbows found 90.9 -> 94.5 %, wrists 84.5 -> 87.7 %; the joints it adds are harder ones, so the
-    # median of the observed elbows rose 3.5 -> 3.7 cm and of the wrists 2.8 -> 3.5 cm (p90 14.3 cm
-    # either way), while the median of all wrist estimates fell 5.4 -> 5.0 cm (elbows 3.8 cm either
-    # way): the median bounds 3.7 -> 3.9 and 3.2 -> 3.8 cm, the found and estimate bounds tightened
-    # to the new figures
+    # upper-body mode: the elbows and wrists along a straight medial line (limbs.ALONG_STRAIGHT)
+    # are reported too; they are harder joints, so the observed elbows' and wrists' medians allow a
+    # little more than the sample's full-body ones
     "upper": {
         "median_cm": {"head": 2.9, "waist": 5.1, "shoulders": 5.2, "elbows": 3.9,
                      "wrists": 3.8},
@@ -209,9 +206,9 @@ def test_kinect_v2_bvh_motion(kinect_v2_clip):
     _, stats, overall = _evaluate(kinect_v2_clip)
     _check(stats, overall, BOUNDS["kinect_v2"])
     # CMU 01_01 jumps twice here: the trunk template must follow the body up (its position is
-    # predicted at constant velocity in fast motion). It stayed behind before, with the head,
-    # waist and shoulders 15-40 cm off for 25 frames (p90 25.0 / 15.8 / 22.6 cm; now 2.0 / 6.1 /
-    # 6.9 cm)
+    # predicted at constant velocity in fast motion). A template left behind would put the head,
+    # waist and shoulders 15-40 cm off for the length of a jump: the p90 of observed key-points is
+    # bounded at the head's radius (4 cm) for the head, at 8 cm (half a trunk's width) for the others
     for g, p90_cm in (("head", 4), ("waist", 8), ("shoulders", 8)):
         assert 100 * stats[g][1] <= p90_cm, (g, "p90 of observed", stats[g])
 
@@ -230,22 +227,26 @@ def test_upper_body_mode(sample_clip):
     _check(stats, overall, BOUNDS["upper"])
 
 
-def test_held_out_take_keeps_the_trunk_while_bending():
+@pytest.mark.parametrize("seed", range(5))
+def test_held_out_take_keeps_the_trunk_while_bending(seed):
     """CMU 02_09 (washing: the subject bends over), which no bound was tuned on: after a few poor
     template fits in a row the template is detected afresh instead of staying in the trap of the
-    tracked configuration (tracker.TEMPLATE_RESTART_AFTER). Before, the waist was more than 12 cm
-    off in 55 of the 166 frames (head p90 28.5 cm); measured now 2 (head p90 2.0 cm)."""
+    tracked configuration (tracker.TEMPLATE_RESTART_AFTER). A template left in that trap puts the
+    waist more than 12 cm off (beyond the trunk's half width) for a third of the clip; the bounds
+    below allow a few such frames only, on every seed 0-4 of the sensor noise and of the detector's
+    template sampling."""
     from depth_mocap.core.detect import KeypointDetector
     from depth_mocap.core.sim import simulate_in_memory
     from depth_mocap.core.sim.scenarios import cmu_motion
 
     clip, res = simulate_in_memory(cmu_motion("02_09"), SimulationConfig(camera="kinect_v2", start_s=0.5,
-                                                                           duration_s=4.0, seed=2, noise=True))
+                                                                           duration_s=4.0, seed=seed, noise=True))
     det = KeypointDetector(res.intrinsics)
+    det._rng = np.random.default_rng(seed)
     err = np.array([np.linalg.norm(det.process(clip.depth_m(i), float(clip.timestamps_s[i]), i).points_cam_m
                                    - res.keypoints_cam_m[i], axis=1) for i in range(len(clip))])
     lost = int(np.sum(err[:, 1] > 0.12))
-    print(f"\n02_09: waist over 12 cm off in {lost} of {len(clip)} frames, head p90 "
+    print(f"\n02_09 seed {seed}: waist over 12 cm off in {lost} of {len(clip)} frames, head p90 "
           f"{100 * np.nanpercentile(err[:, 0], 90):.1f} cm")
     assert lost <= 10
     assert np.nanpercentile(err[:, 0], 90) < 0.05
