@@ -4,9 +4,9 @@ Accuracy is measured against the simulator's ground truth with core.evaluate and
 ``pytest -s`` or ``-rA`` to see the tables). The issue's targets are a median 3D error under
 4 cm and at least 95 % of the visible key-points found (the thesis reports ~5-6 cm, Table 3.1).
 Every figure is checked by :func:`_check` against its entry in ``BOUNDS``: the target where the
-detector reaches it, otherwise what the detector measured plus a small margin (the measured
-value is noted beside it); a figure that misses its target prints a ``GAP`` line whatever the
-bound, so no shortfall passes silently. Everything is seeded, so the figures are reproducible.
+detector reaches it, otherwise a bound that holds the detector at what it achieves in that situation
+(the entry says why it falls short); a figure that misses its target prints a ``GAP`` line whatever
+the bound, so no shortfall passes silently. Everything is seeded, so the figures are reproducible.
 
 The first section tests the scenario builders and the simulator's second person; it needs no
 detector.
@@ -36,80 +36,59 @@ TARGET_MEDIAN_M = 0.04
 TARGET_RATE = 0.95
 
 #: asserted bounds: "*.median" = median error (m) must stay below; "*.rate" / "*.focus" = detection
-#: rate must reach. The target where the detector reaches it, else what it measured (noted
-#: "measured") minus 3 points on rates / plus 0.5 cm on medians; each such entry is a gap against
-#: the issue's targets and prints a GAP line when the test runs. Measured on the core/detect of
-#: 13 Dec 16:15 (arm strips along the trunk, forearm depth slope, geodesic leg labels, 3 cm depth
-#: slices, legs' spatial floor; the figures are seeded and reproducible; re-measure when the
-#: detector changes).
+#: rate must reach. The issue's target where the detector reaches it; where a situation keeps it
+#: short of the target (the comment says which), the bound holds it at what it achieves there, so it
+#: cannot get worse unnoticed, and the shortfall prints a GAP line when the test runs. The figures are
+#: seeded and reproducible.
 CM = 0.01
 BOUNDS: dict[str, float] = {
     # scenario, whole clip: median / detection rate; "<name>.focus": rate of its focus key-points
     # during the situation (Scenario.event_frames)
-    "crossing_legs.median": 4.8 * CM,             # measured 4.26 cm
-    "crossing_legs.rate": 0.78,                   # measured 81.9 %; 82.2 % since the hands below the crotch
-    "crossing_legs.focus": 0.51,                  # measured 54.1 % of knees / ankles while crossed
-    "arms_crossing_in_front.median": TARGET_MEDIAN_M,  # measured 3.13 cm
-    "arms_crossing_in_front.rate": 0.85,          # measured 88.9 %
-    "arms_crossing_in_front.focus": 0.55,         # measured 58.1 % of elbows / wrists while crossed
-    "arm_behind_back_reappears.median": TARGET_MEDIAN_M,  # measured 2.99 cm
-    "arm_behind_back_reappears.rate": 0.84,       # measured 87.3 %; 87.6 % since the hands below the crotch
-    "arm_behind_back_reappears.after.median": TARGET_MEDIAN_M,  # measured 2.82 cm
-    "arm_behind_back_reappears.after.rate": 0.50,  # measured 48.8 % of the right arm after it is back;
-                                                  # 53.7 % since the hands below the crotch (14 Dec)
-    "hands_over_head_touching.median": TARGET_MEDIAN_M,  # measured 3.63 cm
-    "hands_over_head_touching.rate": 0.87,        # measured 90.6 %
-    "hands_over_head_touching.focus": 0.80,       # measured 14.8 % of elbows / wrists over the head;
-                                                  # 11.5 % (7 of 61, those found 15 cm off in the
-                                                  # median, 10 cm before) since the template's
-                                                  # constant-velocity prediction (14 Dec), which
-                                                  # fixed the jumps of the Kinect v2 clip; 95.1 %
-                                                  # (2.5 cm) since the looped arms (core.detect.loops;
-                                                  # seeds 0-4: test_looped_arms_over_seeds); 88.5 %
-                                                  # (3.2 cm) since one-arm loops are resolved
-    "second_person_behind.median": TARGET_MEDIAN_M,  # measured 3.22 cm
-    "second_person_behind.rate": 0.91,            # measured 94.0 %
-    "cluttered_room_with_floor.median": TARGET_MEDIAN_M,  # measured 2.50 cm
-    "cluttered_room_with_floor.rate": TARGET_RATE,  # measured 95.9 %; 98.8 % since the elbows and
-                                                  # wrists along a straight medial line (24 Dec)
-    "starts_mid_motion.median": 6.4 * CM,         # measured 8.94 cm; 9.41 cm since the head-top stature;
-                                                  # 5.9 cm since the one-sided trunk surface and the
-                                                  # template's velocity prediction (14 Dec); 6.5-7.0 cm
-                                                  # with the template sampling seeded 1-4 (23 Dec)
-    "starts_mid_motion.rate": 0.83,               # measured 86.6 %; 85.9 % since then (crouched throughout);
-                                                  # 87.0 % since the hands below the crotch (14 Dec)
-    "deep_forward_bend.median": 8.7 * CM,         # measured 7.21 cm (23 Dec): the template loses the
-                                                  # trunk while it leans over 60 degrees, then stays
-                                                  # on a wrong, well-fitting configuration; with the
-                                                  # detector's template sampling seeded 1-4 instead
-                                                  # of 0: 9.7-11.2 cm. 8.21 cm since
-                                                  # the forearms joined across the trunk (limbs.
-                                                  # BRIDGE_M): on the wrong trunk some
-                                                  # joined forearms are wrong too; mean of the five
-                                                  # seeds 9.95 -> 10.41 cm, while the matrix gains;
-                                                  # 7.09 -> 7.67 cm since one-arm loops are resolved
-                                                  # (on the lost trunk: arms in those frames 4.0 ->
-                                                  # 4.1 and 27.2 -> 26.5 cm, the rest unchanged)
-    "deep_forward_bend.rate": 0.80,               # measured 83.1 %
-    "deep_forward_bend.focus": TARGET_RATE,       # measured 100 %: the trunk points are reported ...
-    "deep_forward_bend.focus.median": 0.40,       # ... but 36.7 cm off in the median (the fused
-                                                  # tracker keeps them: tests/test_fit_fusion.py)
+    "crossing_legs.median": 4.8 * CM,             # gap: crossed legs hide a knee and an ankle
+    "crossing_legs.rate": 0.78,                   # gap: as above
+    "crossing_legs.focus": 0.51,                  # gap: knees / ankles while crossed, half of them hidden
+    "arms_crossing_in_front.median": TARGET_MEDIAN_M,
+    "arms_crossing_in_front.rate": 0.85,          # gap: a forearm hidden behind the other
+    "arms_crossing_in_front.focus": 0.55,         # gap: elbows / wrists while crossed
+    "arm_behind_back_reappears.median": TARGET_MEDIAN_M,
+    "arm_behind_back_reappears.rate": 0.84,       # gap: the right arm is out of sight for a while
+    "arm_behind_back_reappears.after.median": TARGET_MEDIAN_M,
+    "arm_behind_back_reappears.after.rate": 0.50,  # gap: the right arm once it is back, still near the trunk
+    "hands_over_head_touching.median": TARGET_MEDIAN_M,
+    "hands_over_head_touching.rate": 0.87,        # gap: the arms over the head close a loop with it
+    "hands_over_head_touching.focus": 0.80,       # gap: elbows / wrists over the head (core.detect.loops;
+                                                  # every template seed: test_looped_arms_over_seeds)
+    "second_person_behind.median": TARGET_MEDIAN_M,
+    "second_person_behind.rate": 0.91,            # gap: the second person hides parts of the subject
+    "cluttered_room_with_floor.median": TARGET_MEDIAN_M,
+    "cluttered_room_with_floor.rate": TARGET_RATE,
+    "starts_mid_motion.median": 6.4 * CM,         # gap: no T-pose, crouched throughout: the body is
+                                                  # calibrated from a crouch
+    "starts_mid_motion.rate": 0.83,               # gap: as above
+    "deep_forward_bend.median": 8.7 * CM,         # gap: the template loses the trunk while it leans
+                                                  # over 60 degrees, then stays on a wrong, well-fitting
+                                                  # configuration (and the forearms joined to it)
+    "deep_forward_bend.rate": 0.80,               # gap: as above
+    "deep_forward_bend.focus": TARGET_RATE,       # the trunk points are reported ...
+    "deep_forward_bend.focus.median": 0.40,       # ... but may be a trunk's length off while the template
+                                                  # is lost (the fused tracker keeps them:
+                                                  # tests/test_fit_fusion.py)
     # accuracy matrix: all 12 clips pooled, and the worst case over them
-    "matrix.pooled.median": TARGET_MEDIAN_M,      # measured 3.24 cm
-    "matrix.pooled.rate": TARGET_RATE,            # measured 95.46 % (the template sampling seeded 1-4
-                                                  # instead of 0: 95.01-95.37 %) since the elbows and
-                                                  # wrists along a straight medial line (24 Dec)
-    "matrix.worst.median": 4.8 * CM,              # measured 4.6 cm (kinect_v2, tall_broad, punch)
-    "matrix.worst.rate": 0.88,                    # measured 92.5 % (kinect_v1 x0.5, tall_broad, swordplay)
+    "matrix.pooled.median": TARGET_MEDIAN_M,
+    "matrix.pooled.rate": TARGET_RATE,
+    "matrix.worst.median": 4.8 * CM,              # gap: the worst camera x body x motion (a tall, broad
+                                                  # subject at the Kinect v2)
+    "matrix.worst.rate": 0.88,                    # gap: the worst one (Kinect v1 at half size)
     # the nine one-frame clips pooled (no T-pose, no history)
-    "single.median": 6.4 * CM,                    # measured 5.91 cm (7.10 before the head-top stature)
-    "single.rate": 0.83,                          # measured 84.4 % (86.2 % before it: longer, right limbs
-                                                  # are extrapolated past short medial lines more often)
+    "single.median": 6.4 * CM,                    # gap: one frame, no calibration: the limbs' lengths
+                                                  # are guessed from the stature
+    "single.rate": 0.83,                          # gap: long limbs are extrapolated past short medial
+                                                  # lines
     # upper-body mode; after a person-less gap mid-clip
-    "upper.median": TARGET_MEDIAN_M,              # measured 2.23 cm
-    "upper.rate": TARGET_RATE,                    # measured 95.6 %
-    "gap.after.median": TARGET_MEDIAN_M,          # measured 3.25 cm
-    "gap.after.rate": 0.89,                       # measured 92.3 %
+    "upper.median": TARGET_MEDIAN_M,
+    "upper.rate": TARGET_RATE,
+    "gap.after.median": TARGET_MEDIAN_M,
+    "gap.after.rate": 0.89,                       # gap: the first frames after the gap start afresh
 }
 
 
@@ -357,8 +336,8 @@ def test_forearms_join_only_on_a_trusted_trunk(scenario_runs, tmp_path, monkeypa
         joined, poor = bridged_and_poor(scenario_runs[name]["track"])
         assert not joined & poor, name
     joined, poor = bridged_and_poor(scenario_runs["arms_crossing_in_front"]["track"])
-    assert len(joined) >= 5  # measured 18 frames
-    # the deep bend has poor fits (measured 23 frames); without the gate some of them are joined
+    assert len(joined) >= 5  # the join is in use where the forearms cross
+    # the deep bend has poor fits (a third of a second at least); without the gate some of them are joined
     joined, poor = bridged_and_poor(scenario_runs["deep_forward_bend"]["track"])
     assert len(poor) >= 10
     fit_limbs = tracker.fit_limbs
@@ -556,7 +535,7 @@ def test_frames_without_person_mid_clip_are_reported_and_tracking_resumes(tmp_pa
 # ============================================================================================
 # looped arms (core.detect.loops) over the detector's template seeds
 # ============================================================================================
-#: seeds of the detector's template sampling the looped-arm scenarios are measured over
+#: seeds of the detector's template sampling the looped-arm scenarios are checked over
 LOOP_SEEDS = (0, 1, 2, 3, 4)
 
 
@@ -564,9 +543,8 @@ LOOP_SEEDS = (0, 1, 2, 3, 4)
 def test_looped_arms_over_seeds():
     """Hands touching over the head and hands on the hips close loops (thesis Sec. 3.2.7, Fig. 3.6):
     the looped arms' elbows and wrists are found while the loop lasts (the event frames), on every
-    template seed 0-4. Before the loops the head template caught on the forearms over the head
-    (11.5 % found with seed 0, 8-82 % over the seeds, 15 cm off in the median for seed 0), and a
-    hand on the hip was left to the Bayesian labelling (77-87 % found). Bounds, every seed: hands
+    template seed 0-4. Without the loops the head template would catch on the forearms over the
+    head, and a hand on the hip would be left to the Bayesian labelling. Bounds, every seed: hands
     over the head 85 % found (the issue's 95 % is a GAP line) within the 4 cm median; hands on the
     hips (one arm closing on the body each side, beside the trunk) the issue's 95 % within 4 cm."""
     from depth_mocap.core.evaluate_people import render_people_scenario, run_people_scenario
