@@ -38,11 +38,12 @@ def _angle(a: BoneAnimation) -> np.ndarray:
     return 2 * np.arctan2(a.quat_wxyz[:, 1, 1], a.quat_wxyz[:, 1, 0])
 
 
-def test_smoothing_reduces_jitter_without_lag():
+@pytest.mark.parametrize("seed", range(5))
+def test_smoothing_reduces_jitter_without_lag(seed):
     fps, n = 30.0, 300
     t = np.arange(n) / fps
     clean = 0.6 * np.sin(2 * np.pi * 0.8 * t)
-    noisy = clean + np.random.default_rng(0).normal(scale=0.03, size=n)
+    noisy = clean + np.random.default_rng(seed).normal(scale=0.03, size=n)  # every noise draw 0-4
     a = _chain(n, fps, noisy)
     s = smooth(a, 0.5)
     got = _angle(s)
