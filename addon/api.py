@@ -309,10 +309,11 @@ def load_track(folder: str | os.PathLike):
     return load_outputs(bpy.path.abspath(str(folder)))
 
 
-def _poses(outputs) -> dict:
-    if outputs.arrays is None:
+def _poses(outputs):
+    """``outputs``' solved :class:`~..core.human.track.PoseTrack` (its model is built once, on first use)."""
+    if outputs.track is None:
         raise ConfigError("this track holds detections only (no solved poses); track again with the model solve")
-    return outputs.arrays
+    return outputs.track
 
 
 def _clip_name(outputs) -> str:
@@ -329,9 +330,9 @@ def _clip_name(outputs) -> str:
 def create_human_rig(context, outputs, name: str | None = None, collection=None):
     """Create the DepthMocap human armature scaled to the solved subject (``outputs``' segment
     lengths), marked as ours, at the world origin. Returns the armature object."""
-    from ..core.anim.human import dims_from_poses, human_skeleton
+    from ..core.anim.human import human_skeleton
 
-    skeleton = human_skeleton(dims_from_poses(_poses(outputs)))
+    skeleton = human_skeleton(_poses(outputs).model())
     obj = armature.create_armature(context, skeleton, name or f"{_clip_name(outputs)}_rig", collection=collection)
     obj[TRACK_PROPERTY] = outputs.folder or ""
     return obj
@@ -390,10 +391,10 @@ def _human_rig_skeleton(arm_obj, outputs):
     (bone names and hierarchy), and how far ``arm_obj``'s rest joints are from it (m). The bake uses
     the exact skeleton: bone rests of the human rig have the same orientations for every subject, so a
     rig made for another subject gets the same rotations (only its key-points sit elsewhere)."""
-    from ..core.anim.human import dims_from_poses, human_skeleton
+    from ..core.anim.human import human_skeleton
 
     have = armature.skeleton_from_armature(arm_obj)
-    want = human_skeleton(dims_from_poses(_poses(outputs)))
+    want = human_skeleton(_poses(outputs).model())
     missing = sorted(set(want.names) - set(have.names))
     if missing:
         raise MissingBonesError(f"{arm_obj.name!r} is not a DepthMocap human rig (no bones {', '.join(missing)}); "
@@ -436,9 +437,9 @@ def bake(context, arm_obj, outputs, cleanup=None, frame_start: int = 1, use_scen
     from ..core.anim.human import human_animation
 
     t0 = time.perf_counter()
-    arrays = _poses(outputs)
+    track = _poses(outputs)
     skeleton, mismatch = _human_rig_skeleton(arm_obj, outputs)
-    anim = human_animation(arrays, skeleton=skeleton)
+    anim = human_animation(track, skeleton=skeleton)
     anim, stats = _cleanup(anim, cleanup, outputs)
     stats["rig_mismatch_m"] = mismatch
     return _write(context, arm_obj, anim, name or f"{_clip_name(outputs)}_mocap", frame_start, use_scene_fps,
@@ -477,17 +478,17 @@ def retarget_bake(context, arm_obj, outputs, bone_map=None, retarget_config=None
     """Retarget a track onto a user's armature through ``bone_map`` (None: detected from the bone
     names) and bake it as a NEW action. Raises MissingBonesError listing mapped bones the rig lacks."""
     from ..core.anim.bonemap import check_bone_map
-    from ..core.anim.human import dims_from_poses, human_animation, human_skeleton
+    from ..core.anim.human import human_animation
     from ..core.anim.retarget import RetargetConfig, retarget
 
     t0 = time.perf_counter()
-    arrays = _poses(outputs)
+    track = _poses(outputs)
     target = armature.skeleton_from_armature(arm_obj)
     if bone_map is None:
         bone_map = detect_bone_map(arm_obj).bone_map
     check_bone_map(bone_map, target.names)
     switched = _rigify_use_fk(arm_obj) if getattr(bone_map, "preset", None) == "rigify_controls" else []
-    source = human_animation(arrays, skeleton=human_skeleton(dims_from_poses(arrays)))
+    source = human_animation(track)                  # on the human rig of the track's model
     source, stats = _cleanup(source, cleanup, outputs)
     cfg = RetargetConfig() if retarget_config is None else retarget_config
     if cfg.root_motion == "object" and cfg.T_world_armature is None:
@@ -507,9 +508,9 @@ def show_keypoints(context, outputs, frame_start: int = 1, use_scene_fps: bool =
     from ..core.anim.human import keypoints_world
     from ..core.keypoints import KEYPOINT_NAMES
 
-    arrays = _poses(outputs)
-    kp = np.asarray(keypoints_world(arrays), dtype=np.float64)  # (N, 14, 3) world, metres
-    fps = float(np.asarray(arrays["fps"]))
+    track = _poses(outputs)
+    kp = np.asarray(keypoints_world(track), dtype=np.float64)  # (N, 14, 3) world, metres
+    fps = track.fps
     step = _scene_fps(context.scene) / fps if use_scene_fps else 1.0
     frames = frame_start + np.arange(kp.shape[0]) * step
     coll = bpy.data.collections.new(f"{_clip_name(outputs)}_keypoints")

@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,7 +22,8 @@ import numpy as np
 
 from .atomic import staged_files
 from .errors import ClipFormatError, ConfigError, MocapError
-from .frames import T_world_cam_from_floor, default_T_world_cam
+from .frames import default_T_world_cam
+from .human.track import DenseDiagnostics, PoseTrack, estimate_T_world_cam
 from .keypoints import KeypointTrack, read_keypoints_json
 from .progress import Job, Progress
 
@@ -36,12 +36,6 @@ METHODS = ("features", "lpicp", "icp", "fused")
 #: one that keeps its speed aim (fused: 1.6-2.9 cm median on the simulator's clips against 3.0-5.1 cm
 #: for features, about 20 frames per second at 320x240 on one core; features is about 3x faster)
 DEFAULT_METHOD = "fused"
-
-#: ankle and waist heights above the floor as fractions of stature (rigs.human: the waist at
-#: 0.585 H; the ankle joint 0.039 H above the sole, Drillis & Contini via Winter)
-_ANKLE_HEIGHT_H = 0.039
-_WAIST_HEIGHT_H = 0.585
-
 
 @dataclass(frozen=True)
 class TrackConfig:
@@ -91,16 +85,15 @@ class TrackOutputs:
     """Result of :func:`track_job` (or of :func:`load_outputs` on a folder it wrote).
 
     detections: the detector's key-points; keypoints: the model's key-points (None without a solve);
-    arrays: the ``poses.npz`` content (None without a solve); solve: the
-    :class:`~.human.solve.SolveResult` when just computed (None when loaded from files); model: the
-    scaled :class:`~.human.model.HumanModel` (None without a solve); text: one summary line.
+    track: the solved :class:`~.human.track.PoseTrack` (``poses.npz``; None without a solve); solve:
+    the :class:`~.human.solve.SolveResult` when just computed (None when loaded from files); text:
+    one summary line; folder: where it was read from.
     """
 
     config: TrackConfig
     detections: KeypointTrack
     keypoints: KeypointTrack | None
-    arrays: dict | None
-    model: object | None = None
+    track: PoseTrack | None
     solve: object | None = None
     text: str = ""
     folder: str | None = None
@@ -111,86 +104,53 @@ class TrackOutputs:
         return float(self.detections.fps)
 
     @property
+    def model(self):
+        """The subject's :class:`~.human.model.HumanModel` (``track.model()``; None without a solve)."""
+        return None if self.track is None else self.track.model()
+
+    @property
+    def arrays(self) -> dict | None:
+        """The ``poses.npz`` content (:meth:`PoseTrack.to_arrays`; None without a solve)."""
+        return None if self.track is None else self.track.to_arrays()
+
+    @property
     def T_world_cam(self) -> np.ndarray:
-        if self.arrays is not None and "T_world_cam" in self.arrays:
-            return np.asarray(self.arrays["T_world_cam"], dtype=np.float64)
-        return default_T_world_cam(1.0)
+        return default_T_world_cam(1.0) if self.track is None else self.track.T_world_cam
 
     def summary(self) -> str:
         return self.text
 
-    def write(self, out_dir: str | os.PathLike, overwrite: bool = False) -> list[Path]:
+    def write(self, out_dir: str | os.PathLike, overwrite: bool = False, bvh: bool = True) -> list[Path]:
         """Write the track files into ``out_dir`` (created): all of them or none (each goes to a
-        ``.part`` file first; they are renamed only once all are written)."""
+        ``.part`` file first; they are renamed only once all are written). ``bvh``: also write
+        ``animation.bvh`` from the model (:func:`~.motion.bvh_write.write_human_bvh`); ``convert``
+        passes False and exports the baked rig's instead."""
         out = Path(out_dir)
-        names = TRACK_OUTPUTS if self.arrays is not None else ("keypoints.json",)
+        names = (TRACK_OUTPUTS if bvh else tuple(n for n in TRACK_OUTPUTS if n != "animation.bvh")) \
+            if self.track is not None else ("keypoints.json",)
         existing = [out / n for n in names if (out / n).exists()]
         if existing and not overwrite:
             raise MocapError(f"{existing[0]} exists; pass --overwrite (or choose another output folder)")
         out.mkdir(parents=True, exist_ok=True)
         with staged_files() as parts:
-            if self.arrays is None:
+            if self.track is None:
                 self.detections.write(out / "keypoints.json.part")
                 parts.append((out / "keypoints.json.part", out / "keypoints.json"))
             else:
-                from .motion.bvh_write import write_human_bvh
-
+                t = self.track
                 self.detections.write(out / "detections.json.part")
                 parts.append((out / "detections.json.part", out / "detections.json"))
                 self.keypoints.write(out / "keypoints.json.part")
                 parts.append((out / "keypoints.json.part", out / "keypoints.json"))
-                with open(out / "poses.npz.part", "wb") as fh:
-                    np.savez(fh, **self.arrays)
+                t.to_npz(out / "poses.npz.part")
                 parts.append((out / "poses.npz.part", out / "poses.npz"))
-                a = self.arrays
-                write_human_bvh(out / "animation.bvh.part", _model_from_arrays(a) if self.model is None else self.model,
-                                a["root_pos_m"], a["root_quat_wxyz"], a["joint_angles_rad"], self.fps)
-                parts.append((out / "animation.bvh.part", out / "animation.bvh"))
+                if bvh:
+                    from .motion.bvh_write import write_human_bvh
+
+                    write_human_bvh(out / "animation.bvh.part", t.model(), t.root_pos_m, t.root_quat_wxyz,
+                                    t.joint_angles_rad, self.fps)
+                    parts.append((out / "animation.bvh.part", out / "animation.bvh"))
         return [final for _, final in parts]
-
-
-def _model_from_arrays(a: dict):
-    from .human.model import BodyDimensions, HumanModel
-
-    dims = BodyDimensions(**{str(k): float(v) for k, v in zip(a["segment_names"], a["segment_lengths_m"])})
-    return HumanModel.build(dims, str(a["body"]))
-
-
-def estimate_T_world_cam(floor: dict | None, arrays: dict) -> tuple[np.ndarray, str]:
-    """The camera's pose in the Blender world (see module notes) and where it came from:
-    'floor', 'subject' or 'default'."""
-    if floor is not None:
-        try:
-            return T_world_cam_from_floor(np.asarray(floor["up_cam"]), float(floor["offset_m"])), "floor"
-        except (KeyError, TypeError, ValueError):
-            pass
-    from .human.model import matrix_from_quat_wxyz
-
-    valid = np.asarray(arrays["pose_valid"], dtype=bool)
-    if valid.sum() >= 1:
-        Q = np.asarray(arrays["root_quat_wxyz"])[valid]
-        up = np.mean([matrix_from_quat_wxyz(q)[:, 1] for q in Q], axis=0)  # pelvis y axis = the subject's up
-        if np.linalg.norm(up) > 0.5:
-            up /= np.linalg.norm(up)
-            K = np.asarray(arrays["keypoints_m"])[valid]
-            names = [str(n) for n in arrays["keypoint_names"]]
-            lens = dict(zip([str(n) for n in arrays["segment_names"]], np.asarray(arrays["segment_lengths_m"])))
-            H = float(_model_from_arrays(arrays).dims.implied_height_m) if lens else 1.7
-            # the lower ankle of each frame stands on the floor (a median over frames, so jumps and
-            # single bad frames do not decide)
-            h_ank = K[:, [names.index("left_ankle"), names.index("right_ankle")]] @ up
-            low = np.nanmin(np.where(np.isfinite(h_ank), h_ank, np.inf), axis=1)
-            low = low[np.isfinite(low)]
-            if len(low):
-                offset = _ANKLE_HEIGHT_H * H - float(np.median(low))
-            else:
-                w = K[:, names.index("waist")]
-                w = w[np.isfinite(w).all(1)]
-                if not len(w):
-                    return default_T_world_cam(1.0), "default"
-                offset = _WAIST_HEIGHT_H * H - float(np.median(w @ up))
-            return T_world_cam_from_floor(up, offset), "subject"
-    return default_T_world_cam(1.0), "default"
 
 
 def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
@@ -210,7 +170,7 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
             track = yield from track_clip(clip, det_cfg, debug_dir=debug_dir)
         else:
             from .fit import DenseConfig, FitConfig, dense_track_clip
-            from .fit.clip import NoPersonError
+            from .fit.dense_clip import NoPersonError
 
             dense = DenseConfig(method=cfg.method, body=cfg.body, fit=FitConfig(collision=cfg.collision))
             try:
@@ -240,20 +200,16 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
         clik = ClikConfig(rate_hz=cfg.solver_rate_hz, gain=min(ClikConfig.gain, cfg.solver_rate_hz), body=cfg.body,
                           collision=cfg.collision)
         result = yield from solve_keypoints(track, SolveConfig(clik=clik, body=cfg.body, height_m=cfg.height_m))
-        arrays = result.arrays()
+        dense = None
     else:
         result = dense_result.solve
-        arrays = dense_result.arrays()
-    if not np.any(arrays["pose_valid"]):
+        dense = dense_result.dense_diagnostics()
+    poses = _pose_track(result, cfg.method, dense, lens_report.to_json(), track.diagnostics.get("calibration"))
+    if not np.any(poses.pose_valid):
         raise MocapError(f"{clip_path}: no frame could be fitted (no person found, or too few key-points); "
                          "check that the subject is in view and within the depth range")
-    arrays.setdefault("method", np.array(cfg.method))
-    arrays["undistortion_json"] = np.array(lens_report.to_json())
-    # the subject's body as the detector measured it (which fields were measured: "measured")
-    arrays["calibration_json"] = np.array(json.dumps(track.diagnostics.get("calibration"), sort_keys=True))
-    T, source = estimate_T_world_cam(track.diagnostics.get("floor"), arrays)
-    arrays["T_world_cam"] = T
-    arrays["T_world_cam_source"] = np.array(source)
+    T, source = estimate_T_world_cam(track.diagnostics.get("floor"), poses)
+    poses = dataclasses.replace(poses, T_world_cam=T, T_world_cam_source=source)
     s = result.summary_dict()
     if dense_result is not None:
         d = dense_result.summary_dict()
@@ -267,38 +223,33 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
                 f"{s['dims_source']}), residual median {100 * s['residual_median_m']:.1f} cm, p90 "
                 f"{100 * s['residual_p90_m']:.1f} cm, closest segments {1000 * s['min_distance_m']:.0f} mm, "
                 f"{s['steps'] / max(s['tracking_seconds'], 1e-9):.0f} solver steps/s")
-    return TrackOutputs(cfg, track, result.model_track(track), arrays, model=result.model, solve=result, text=text)
+    return TrackOutputs(cfg, track, result.model_track(track), poses, solve=result, text=text)
+
+
+def _pose_track(result, method: str, dense: DenseDiagnostics | None, undistortion_json: str,
+                calibration: dict | None) -> PoseTrack:
+    """The whole-clip :class:`PoseTrack` of a solve (a :class:`~.human.solve.SolveResult`): the
+    solver's poses with the validity, the observations, the model key-points (NaN where there is
+    no pose or outside the body mode), the lens report and the detector's measure of the subject
+    (which fields were measured: "measured")."""
+    return dataclasses.replace(
+        result.poses, keypoints_m=result.keypoints_m, dims=result.model.dims, body=result.model.body,
+        pose_valid=result.pose_valid, observed=result.observed, confidence=result.confidence, method=method,
+        start_frame=result.start_frame, dims_source=result.dims_source, undistortion_json=undistortion_json,
+        calibration_json=json.dumps(calibration, sort_keys=True), dense=dense)
 
 
 def load_outputs(folder: str | os.PathLike) -> TrackOutputs:
-    """Read a folder written by :meth:`TrackOutputs.write` (``depth-mocap track``) back."""
+    """Read a folder written by :meth:`TrackOutputs.write` (``depth-mocap track``) back; ``poses.npz``
+    through :meth:`PoseTrack.from_npz` (raises :class:`ClipFormatError` saying what is wrong)."""
     d = Path(folder)
     if not (d / "poses.npz").is_file() or not (d / "keypoints.json").is_file():
         raise ClipFormatError(f"{d} holds no tracking result (poses.npz and keypoints.json); run "
                               "'depth-mocap track CLIP --out FOLDER' (or Track in Blender) first")
-    try:
-        with np.load(d / "poses.npz", allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ClipFormatError(f"{d / 'poses.npz'} cannot be read ({exc}); track the clip again") from None
-    need = ("format", "fps", "joint_angles_rad", "root_pos_m", "root_quat_wxyz", "pose_valid", "segment_names",
-            "segment_lengths_m", "keypoints_m", "keypoint_names", "body")
-    missing = [k for k in need if k not in arrays]
-    if missing or str(arrays["format"]) != "depth_mocap.poses/1":
-        raise ClipFormatError(f"{d / 'poses.npz'} is not a DepthMocap poses file (missing {', '.join(missing) or 'format'}); "
-                              "track the clip again")
-    n = len(arrays["pose_valid"])
-    shapes = {"joint_angles_rad": (n, 19), "root_pos_m": (n, 3), "root_quat_wxyz": (n, 4), "keypoints_m": (n, 14, 3)}
-    bad = [f"{k} {arrays[k].shape} (want {s})" for k, s in shapes.items() if arrays[k].shape != s]
-    if bad:
-        raise ClipFormatError(f"{d / 'poses.npz'} is inconsistent: {'; '.join(bad)}; track the clip again")
-    if "T_world_cam" not in arrays:  # written before the camera pose was stored
-        T, source = estimate_T_world_cam(None, arrays)
-        arrays["T_world_cam"], arrays["T_world_cam_source"] = T, np.array(source)
+    poses = PoseTrack.from_npz(d / "poses.npz")
     keypoints = read_keypoints_json(d / "keypoints.json")
     detections = read_keypoints_json(d / "detections.json") if (d / "detections.json").is_file() else keypoints
-    method = str(arrays["method"]) if "method" in arrays else "features"
-    cfg = TrackConfig(method=method if method in METHODS else "features", body=str(arrays["body"]))
-    valid = int(np.asarray(arrays["pose_valid"]).sum())
-    return TrackOutputs(cfg, detections, keypoints, arrays, model=_model_from_arrays(arrays),
-                        text=f"{d}: {n} frames, {valid} with a pose ({method})", folder=str(d))
+    method = poses.method
+    cfg = TrackConfig(method=method if method in METHODS else "features", body=poses.body)
+    return TrackOutputs(cfg, detections, keypoints, poses,
+                        text=f"{d}: {len(poses)} frames, {poses.valid_frames} with a pose ({method})", folder=str(d))

@@ -7,14 +7,15 @@ import pytest
 
 from anim_rigs import solved_sample_poses
 from depth_mocap.core.anim import BoneAnimation, Skeleton
-from depth_mocap.core.anim.human import (R_ARMATURE_MODEL, body_frames_world, dims_from_poses, human_animation,
+from depth_mocap.core.anim.human import (R_ARMATURE_MODEL, as_pose_track, body_frames_world, human_animation,
                                          human_skeleton, keypoints_world, skeleton_keypoints)
 from depth_mocap.core.anim.skeleton import (basis_from_pose, basis_matrices, pose_from_basis, pose_matrices,
                                             skeleton_from_bones)
-from depth_mocap.core.errors import ConfigError
+from depth_mocap.core.errors import ClipFormatError, ConfigError
 from depth_mocap.core.frames import default_T_world_cam, transform_points
 from depth_mocap.core.human.kinematics import forward_kinematics
 from depth_mocap.core.human.model import BodyDimensions, HumanModel, HumanPose
+from depth_mocap.core.human.track import PoseTrack
 from depth_mocap.rigs import human_armature as arm
 
 
@@ -56,16 +57,14 @@ def test_batched_fk_matches_model_fk():
     assert worst < 1e-12
 
 
-def _poses_from_model(model: HumanModel, poses: list[HumanPose], T_world_cam=None) -> dict:
-    d = model.dims
-    names = [f for f in BodyDimensions.__dataclass_fields__]
-    out = {"root_pos_m": np.array([p.root_pos_m for p in poses]), "root_quat_wxyz": np.array([p.root_quat_wxyz for p in poses]),
-           "joint_angles_rad": np.array([p.joint_angles_rad for p in poses]), "segment_names": np.array(names),
-           "segment_lengths_m": np.array([getattr(d, n) for n in names]), "fps": np.array(30.0),
-           "pose_valid": np.ones(len(poses), bool), "body": np.array(model.body)}
-    if T_world_cam is not None:
-        out["T_world_cam"] = T_world_cam
-    return out
+def _poses_from_model(model: HumanModel, poses: list[HumanPose], valid=None, nan_root=()) -> PoseTrack:
+    """A typed track of ``poses`` (default camera), ``valid`` frames (default all), NaN roots in ``nan_root``."""
+    n = len(poses)
+    p = np.array([p.root_pos_m for p in poses])
+    p[list(nan_root)] = np.nan
+    return PoseTrack(np.arange(n) / 30.0, p, np.array([p.root_quat_wxyz for p in poses]),
+                     np.array([p.joint_angles_rad for p in poses]), np.zeros((n, 14, 3)), np.zeros(n), np.zeros(n),
+                     np.zeros(n, np.int64), np.zeros(n), model.dims, model.body, pose_valid=valid, fps=30.0)
 
 
 def test_round_trip_on_solved_sample_poses():
@@ -97,11 +96,11 @@ def test_round_trip_random_poses_default_camera_and_invalid_frames():
     model = HumanModel.build(BodyDimensions.from_height(1.8))
     rng = np.random.default_rng(5)
     poses = [model.random_pose(rng) for _ in range(30)]
-    d = _poses_from_model(model, poses)                       # no T_world_cam: the default camera 1 m high
-    d["pose_valid"][[0, 7, 8, 29]] = False
-    d["root_pos_m"][7] = np.nan                               # invalid frames may hold NaN
+    valid = np.ones(30, bool)
+    valid[[0, 7, 8, 29]] = False
+    d = _poses_from_model(model, poses, valid, nan_root=[7])  # invalid frames may hold NaN; the default camera
     anim = human_animation(d)
-    assert np.array_equal(anim.valid, d["pose_valid"])
+    assert np.array_equal(anim.valid, valid)
     assert np.all(np.isfinite(anim.quat_wxyz)) and np.all(np.isfinite(anim.location_m))
     K = skeleton_keypoints(anim.skeleton, pose_matrices(anim))
     T = default_T_world_cam(1.0)
@@ -166,24 +165,29 @@ def test_skeleton_from_bones_and_bad_shapes():
 
 def test_bad_poses_input():
     d = dict(solved_sample_poses())
-    with pytest.raises(ConfigError, match="mapping"):
+    with pytest.raises(ConfigError, match="PoseTrack"):
         human_animation([1, 2, 3])
     bad = dict(d, root_pos_m=d["root_pos_m"][:, :2])
-    with pytest.raises(ConfigError, match="root_pos_m"):
+    with pytest.raises(ClipFormatError, match="root_pos_m"):
         human_animation(bad)
     nan = dict(d, joint_angles_rad=d["joint_angles_rad"].copy())
     nan["joint_angles_rad"][3, 2] = np.nan
-    with pytest.raises(ConfigError, match="pose_valid"):
+    with pytest.raises(ClipFormatError, match="marked valid"):
         human_animation(nan)
     with pytest.raises(ConfigError, match="no frame"):
         human_animation(dict(d, pose_valid=np.zeros(len(d["pose_valid"]), bool)))
     missing = {k: v for k, v in d.items() if k != "segment_lengths_m"}
-    with pytest.raises(ConfigError, match="segment_lengths_m"):
+    with pytest.raises(ClipFormatError, match="segment_lengths_m"):
         human_animation(missing)
-    with pytest.raises(ConfigError, match="rigid"):
+    with pytest.raises(ClipFormatError, match="rigid"):
         human_animation(dict(d, T_world_cam=np.diag([2.0, 1, 1, 1])))
     with pytest.raises(ConfigError, match="human rig"):
         human_animation(d, skeleton_from_bones(["a"], [None], [[0, 0, 0]], [[0, 0, 1]]))
     with pytest.raises(ConfigError, match="BodyDimensions"):
         human_skeleton("tall")
-    assert dims_from_poses(d).thigh_m > 0.3
+    # the arrays of a poses.npz and the typed track bake alike; the track's model makes the skeleton
+    track = as_pose_track(d)
+    assert track.dims.thigh_m > 0.3 and as_pose_track(track) is track
+    assert human_skeleton(track.model()).heads_m.tolist() == human_skeleton(track.dims).heads_m.tolist()
+    a, b = human_animation(d), human_animation(track)
+    assert np.array_equal(a.quat_wxyz, b.quat_wxyz) and np.array_equal(a.location_m, b.location_m)

@@ -11,7 +11,7 @@ import pytest
 from anim_rigs import JOINT_HEADS, mixamo_skeleton, rigify_skeleton, solved_sample_poses
 from depth_mocap.core.anim.bonemap import (PRESETS, BoneMap, check_bone_map, detect_bone_map, load_bone_map,
                                            preset_bone_map, save_bone_map)
-from depth_mocap.core.anim.human import dims_from_poses, human_animation, keypoints_world
+from depth_mocap.core.anim.human import as_pose_track, human_animation, keypoints_world
 from depth_mocap.core.anim.retarget import RetargetConfig, retarget
 from depth_mocap.core.anim.skeleton import pose_matrices, world_pose_matrices
 from depth_mocap.core.errors import ConfigError, MissingBonesError
@@ -23,7 +23,7 @@ from depth_mocap.rigs.human_armature import BONE_NAMES
 @pytest.fixture(scope="module")
 def source():
     d = solved_sample_poses()
-    return human_animation(d), keypoints_world(d), dims_from_poses(d)
+    return human_animation(d), keypoints_world(d), as_pose_track(d).dims
 
 
 # -- bone maps -------------------------------------------------------------------------------------

@@ -126,13 +126,13 @@ def test_retarget_reproduces_keypoints_on_a_scaled_rig(blender, track_dir, style
     """A rig that is the subject scaled by k (any rest pose, rolls, extra bones): its mapped joints must
     land on k x the solved key-points (world), read back from Blender's evaluated pose."""
     from depth_mocap.addon import api
-    from depth_mocap.core.anim.human import dims_from_poses, human_skeleton, keypoints_world
+    from depth_mocap.core.anim.human import human_skeleton, keypoints_world
 
     bpy = blender
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = 30, 1.0
     outputs = api.load_track(track_dir)
-    src = human_skeleton(dims_from_poses(outputs.arrays))
+    src = human_skeleton(outputs.track.dims)
     rig = _make_rig(bpy, f"{style}_rig", _user_rig_bones(src, style, k=k, arm_out_deg=arm_out), seed=len(style))
     match = api.detect_bone_map(rig)
     assert match.preset == style and not match.missing_required
@@ -154,13 +154,13 @@ def test_retarget_other_proportions_follows_directions(blender, track_dir):
     """Arms 25 % longer than the subject's, T-pose: joints cannot coincide, but every mapped limb
     segment points where the subject's does, and the hips follow the leg-scaled root motion."""
     from depth_mocap.addon import api
-    from depth_mocap.core.anim.human import dims_from_poses, human_skeleton, keypoints_world
+    from depth_mocap.core.anim.human import human_skeleton, keypoints_world
     from depth_mocap.core.keypoints import KEYPOINT_INDEX as KI
 
     bpy = blender
     bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 30, 1.0
     outputs = api.load_track(track_dir)
-    src = human_skeleton(dims_from_poses(outputs.arrays))
+    src = human_skeleton(outputs.track.dims)
     rig = _make_rig(bpy, "long_arms", _user_rig_bones(src, "mixamo", k=1.05, arm_factor=1.25, arm_out_deg=90.0), 7)
     match = api.detect_bone_map(rig)
     api.retarget_bake(bpy.context, rig, outputs, match.bone_map, cleanup=None)
@@ -188,13 +188,13 @@ def test_root_motion_modes(blender, track_dir):
     """'object' moves the armature object (same world motion as 'root_bone'); 'in_place' keeps the
     hip joints (the midpoint of the thigh heads, where the legs hang from) over one spot."""
     from depth_mocap.addon import api, compat
-    from depth_mocap.core.anim.human import dims_from_poses, human_skeleton
+    from depth_mocap.core.anim.human import human_skeleton
     from depth_mocap.core.anim.retarget import RetargetConfig
 
     bpy = blender
     bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 30, 1.0
     outputs = api.load_track(track_dir)
-    src = human_skeleton(dims_from_poses(outputs.arrays))
+    src = human_skeleton(outputs.track.dims)
     hips = {}
     for mode in ("root_bone", "object", "in_place"):
         rig = _make_rig(bpy, f"r_{mode}", _user_rig_bones(src, "rigify", k=1.0), 3)
@@ -215,11 +215,11 @@ def test_root_motion_modes(blender, track_dir):
 
 def test_retarget_missing_bones_are_listed(blender, track_dir):
     from depth_mocap.addon import api
-    from depth_mocap.core.anim.human import dims_from_poses, human_skeleton
+    from depth_mocap.core.anim.human import human_skeleton
 
     bpy = blender
     outputs = api.load_track(track_dir)
-    src = human_skeleton(dims_from_poses(outputs.arrays))
+    src = human_skeleton(outputs.track.dims)
     full = _make_rig(bpy, "full", _user_rig_bones(src, "mixamo"), 1)
     bone_map = api.detect_bone_map(full).bone_map
     bones = [b for b in _user_rig_bones(src, "mixamo") if not b[0].endswith(("LeftForeArm", "LeftHand", "RightLeg", "RightFoot"))]
@@ -241,13 +241,13 @@ def test_retarget_missing_bones_are_listed(blender, track_dir):
 def test_retarget_and_bone_map_operators(blender, track_dir, tmp_path):
     """detect -> edit a row -> save -> clear -> load -> retarget, all through the operators."""
     from depth_mocap.addon import bake
-    from depth_mocap.core.anim.human import dims_from_poses, human_skeleton
+    from depth_mocap.core.anim.human import human_skeleton
     from depth_mocap.core.pipeline import load_outputs
 
     bpy = blender
     s = bpy.context.scene.depth_mocap
     s.track_dir = str(track_dir)
-    src = human_skeleton(dims_from_poses(load_outputs(track_dir).arrays))
+    src = human_skeleton(load_outputs(track_dir).track.dims)
     rig = _make_rig(bpy, "char", _user_rig_bones(src, "rigify", k=0.95), 5)
     s.target_rig = rig
     assert bpy.ops.mocap.bone_map_detect() == {"FINISHED"}

@@ -44,7 +44,7 @@ def test_camera_pose_from_the_fitted_floor_matches_the_simulators(sample_outputs
     # without the floor, from the subject (pelvis axis, lowest ankles): coarser but usable
     # (the height error there is mostly the tilt error times the subject's distance); what a user sees
     # is where the subject stands: the waist's height in the estimated world against the true one
-    T_s, src = estimate_T_world_cam(None, a)
+    T_s, src = estimate_T_world_cam(None, sample_outputs.track)
     ang_s, dh_s = _up_and_height_error(T_s, T_true)
     with np.load(sample_clip / "ground_truth.npz") as z:
         waist_true = z["keypoints_world_m"][:, 1, 2]
@@ -88,6 +88,15 @@ def test_outputs_round_trip_through_their_files(sample_outputs, tmp_path):
     # keypoints.json stores 10 micrometre steps
     np.testing.assert_allclose(back.keypoints.points(), sample_outputs.keypoints.points(), atol=6e-6)
     assert back.model.dims == sample_outputs.model.dims
+    assert back.track.method == "features" and back.track.T_world_cam_source == sample_outputs.track.T_world_cam_source
+
+
+def test_outputs_without_the_model_bvh(sample_outputs, tmp_path):
+    """convert writes the track files without core's BVH (it exports the baked rig's instead)."""
+    written = sample_outputs.write(tmp_path / "t", bvh=False)
+    assert sorted(p.name for p in written) == sorted(n for n in TRACK_OUTPUTS if n != "animation.bvh")
+    assert not (tmp_path / "t" / "animation.bvh").exists()
+    assert load_outputs(tmp_path / "t").track.valid_frames == sample_outputs.track.valid_frames
 
 
 def test_bad_folders_and_settings_are_refused(tmp_path, sample_outputs):

@@ -33,9 +33,14 @@ def test_mocap_files_give_upright_keypoints_on_the_floor(name):
 def test_track_folder_and_keypoints_json(tmp_path, sample_clip):
     from depth_mocap.core.pipeline import track_job
     from depth_mocap.core.progress import drain
-    drain(track_job(sample_clip)).write(tmp_path / "t")
+    out = drain(track_job(sample_clip))
+    out.write(tmp_path / "t")
     s = load_source(tmp_path / "t")
     assert s.kind == "track" and s.fps == 30.0
+    from depth_mocap.core.robot.source import source_from_pose_track
+    typed = source_from_pose_track(out.track, "in memory")  # the typed track, no files: the same source
+    assert np.array_equal(np.nan_to_num(typed.points_m), np.nan_to_num(s.points_m))
+    assert np.array_equal(typed.weights, s.weights) and typed.diagnostics == s.diagnostics
     same = load_source(tmp_path / "t" / "keypoints.json")       # poses.npz beside it: the same source
     assert np.array_equal(np.nan_to_num(same.points_m), np.nan_to_num(s.points_m))
     P = s.points_m[s.weights[:, K["waist"]] > 0]

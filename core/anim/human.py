@@ -1,6 +1,6 @@
-"""The human rig (:mod:`depth_mocap.rigs.human_armature`) as a :class:`Skeleton`, and solved poses
-(``poses.npz``, :meth:`depth_mocap.core.human.solve.SolveResult.arrays`) as its bone animation in
-Blender's world.
+"""The human rig (:mod:`depth_mocap.rigs.human_armature`) as a :class:`Skeleton`, and a solved
+:class:`~depth_mocap.core.human.track.PoseTrack` (``poses.npz``) as its bone animation in Blender's
+world.
 
 Each bone is rigid on one model body (thesis Sec. 4.1 model, :mod:`depth_mocap.rigs.human`), so with
 ``M[b]`` the bone's frame in its body's segment frame (constant) and ``T_world_body(t)`` from the
@@ -15,23 +15,23 @@ the identity (armature space = world); the root motion is the pelvis bone's ``lo
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import fields
 
 import numpy as np
 
 from ...rigs import human as rig
 from ...rigs import human_armature as arm
 from ..errors import ConfigError
-from ..frames import default_T_world_cam, transform_points
+from ..frames import transform_points
 from ..human.model import BodyDimensions, HumanModel
+from ..human.track import PoseTrack
 from ..keypoints import KEYPOINT_NAMES
 from ..motion.rotations import quat_wxyz_to_matrix
 from .skeleton import basis_from_pose
 from .types import BoneAnimation, Skeleton
 
 __all__ = [
-    "human_skeleton", "human_animation", "keypoints_world", "dims_from_poses", "T_world_cam_from_poses",
-    "body_frames_world", "skeleton_keypoints", "R_ARMATURE_MODEL", "HUMAN_BONE_NAMES",
+    "human_skeleton", "human_animation", "keypoints_world", "as_pose_track", "body_frames_world",
+    "skeleton_keypoints", "R_ARMATURE_MODEL", "HUMAN_BONE_NAMES",
 ]
 
 HUMAN_BONE_NAMES = arm.BONE_NAMES
@@ -114,11 +114,16 @@ def _rest_body_frames(model: HumanModel) -> np.ndarray:
     return T
 
 
-def human_skeleton(dims: BodyDimensions | None = None) -> Skeleton:
-    """The human rig scaled to ``dims`` (default: a 1.75 m adult), in its rest pose: the model's
-    neutral pose (standing, arms hanging), facing -Y, soles at z = 0 (armature space, metres)."""
-    dims = BodyDimensions.from_height() if dims is None else _check_dims(dims)
-    model = HumanModel.build(dims)
+def human_skeleton(dims: BodyDimensions | HumanModel | None = None) -> Skeleton:
+    """The human rig scaled to ``dims`` (default: a 1.75 m adult; a :class:`HumanModel`, e.g.
+    :meth:`PoseTrack.model`, is used as it is), in its rest pose: the model's neutral pose
+    (standing, arms hanging), facing -Y, soles at z = 0 (armature space, metres)."""
+    if isinstance(dims, HumanModel):
+        model = dims
+        dims = model.dims
+    else:
+        dims = BodyDimensions.from_height() if dims is None else _check_dims(dims)
+        model = HumanModel.build(dims)
     body, M, length = _bone_in_body(dims)
     rest = _rest_body_frames(model)[body] @ M
     names = arm.BONE_NAMES
@@ -126,121 +131,67 @@ def human_skeleton(dims: BodyDimensions | None = None) -> Skeleton:
     return Skeleton(names, parents, rest, length)
 
 
-def dims_from_poses(poses: Mapping[str, np.ndarray]) -> BodyDimensions:
-    """The subject's :class:`BodyDimensions` stored in ``poses`` (``segment_names`` / ``segment_lengths_m``)."""
-    if not isinstance(poses, Mapping):
-        raise ConfigError(f"poses must be a mapping of arrays (poses.npz content), got {type(poses).__name__}")
-    try:
-        names = [str(s) for s in np.asarray(poses["segment_names"]).reshape(-1)]
-        vals = np.asarray(poses["segment_lengths_m"], dtype=np.float64).reshape(-1)
-    except KeyError as e:
-        raise ConfigError(f"poses lack {e.args[0]!r}: give the arrays of a poses.npz written by depth-mocap track") from None
-    expected = {f.name for f in fields(BodyDimensions)}
-    if len(names) != len(vals) or set(names) != expected:
-        raise ConfigError(f"poses segment_names/segment_lengths_m must name every body dimension "
-                          f"({', '.join(sorted(expected))}); got {names}")
-    return BodyDimensions(**{n: float(v) for n, v in zip(names, vals)})
+def as_pose_track(poses: PoseTrack | Mapping[str, np.ndarray]) -> PoseTrack:
+    """``poses`` as a :class:`PoseTrack`: a track as it is, the arrays of a ``poses.npz``
+    (:meth:`PoseTrack.to_arrays`) read with :meth:`PoseTrack.from_arrays`."""
+    if isinstance(poses, PoseTrack):
+        return poses
+    if isinstance(poses, Mapping):
+        return PoseTrack.from_arrays(poses)
+    raise ConfigError(f"poses must be a PoseTrack (or the arrays of a poses.npz, a mapping), got {type(poses).__name__}")
 
 
-def T_world_cam_from_poses(poses: Mapping[str, np.ndarray]) -> np.ndarray:
-    """``poses['T_world_cam']`` (4, 4) checked rigid, or :func:`default_T_world_cam` (1 m high) without it."""
-    if "T_world_cam" not in poses:
-        return default_T_world_cam(1.0)
-    T = np.asarray(poses["T_world_cam"], dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise ConfigError(f"T_world_cam must be a finite 4x4 matrix, got shape {T.shape}")
-    R = T[:3, :3]
-    if np.abs(R @ R.T - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0 or np.abs(T[3] - (0, 0, 0, 1)).max() > 1e-9:
-        raise ConfigError("T_world_cam must be a rigid transform (rotation + translation, last row 0 0 0 1)")
-    return T
-
-
-def _pose_arrays(poses: Mapping[str, np.ndarray]):
-    if not isinstance(poses, Mapping):
-        raise ConfigError(f"poses must be a mapping of arrays (poses.npz content), got {type(poses).__name__}")
-    try:
-        p = np.asarray(poses["root_pos_m"], dtype=np.float64)
-        q = np.asarray(poses["root_quat_wxyz"], dtype=np.float64)
-        j = np.asarray(poses["joint_angles_rad"], dtype=np.float64)
-    except KeyError as e:
-        raise ConfigError(f"poses lack {e.args[0]!r}: give the arrays of a poses.npz written by depth-mocap track") from None
-    n = p.shape[0] if p.ndim == 2 else -1
-    nj = len(rig.JOINT_DOF_NAMES)
-    if p.shape != (n, 3) or q.shape != (n, 4) or j.shape != (n, nj) or n < 1:
-        raise ConfigError(f"poses must hold root_pos_m (N, 3), root_quat_wxyz (N, 4), joint_angles_rad (N, {nj}) "
-                          f"with N >= 1; got {p.shape}, {q.shape}, {j.shape}")
-    valid = np.asarray(poses.get("pose_valid", np.ones(n, bool)), dtype=bool).reshape(-1)
-    if valid.shape != (n,):
-        raise ConfigError(f"pose_valid must be (N,) = ({n},), got {valid.shape}")
-    finite = np.isfinite(p).all(1) & np.isfinite(q).all(1) & np.isfinite(j).all(1) & (np.linalg.norm(q, axis=1) > 1e-9)
-    if np.any(valid & ~finite):
-        bad = np.flatnonzero(valid & ~finite)
-        raise ConfigError(f"poses hold NaN or zero quaternions in frames marked valid ({bad[:5].tolist()} ...); "
-                          "mark those frames invalid in pose_valid")
+def _held_poses(track: PoseTrack):
+    """Root positions (N, 3), quaternions (N, 4) and joints (N, 19) with every invalid frame holding
+    the nearest valid one (so every array is finite and continuous), and the (N,) validity."""
+    valid = track.pose_valid
     if not valid.any():
         raise ConfigError("no frame of the poses is valid: nothing to animate (was the subject tracked?)")
-    if "joint_names" in poses:
-        names = tuple(str(s) for s in np.asarray(poses["joint_names"]).reshape(-1))
-        if names != rig.JOINT_DOF_NAMES:
-            raise ConfigError(f"poses joint_names must be {list(rig.JOINT_DOF_NAMES)}; got {list(names)}")
-    fps = float(np.asarray(poses.get("fps", np.nan)))
-    if not (np.isfinite(fps) and fps > 0):
-        t = np.asarray(poses.get("time_s", []), dtype=np.float64).reshape(-1)
-        dt = np.diff(t)
-        if t.shape == (n,) and n > 1 and np.all(np.isfinite(dt)) and np.all(dt > 0):
-            fps = 1.0 / float(np.median(dt))
-        else:
-            raise ConfigError("poses have no positive fps (and no usable time_s to derive it)")
-    # hold the nearest valid frame in invalid ones, so every array stays finite and continuous
+    n = len(track)
     idx = np.arange(n)
     vi = np.flatnonzero(valid)
     near = vi[np.clip(np.searchsorted(vi, idx), 0, len(vi) - 1)]
     prev = vi[np.clip(np.searchsorted(vi, idx, side="right") - 1, 0, len(vi) - 1)]
     near = np.where(np.abs(prev - idx) <= np.abs(near - idx), prev, near)
     src = np.where(valid, idx, near)
-    return p[src], q[src], j[src], valid, fps
+    return track.root_pos_m[src], track.root_quat_wxyz[src], track.joint_angles_rad[src], valid
 
 
-def _world_body_frames(poses: Mapping[str, np.ndarray], model: HumanModel):
-    p, q, j, valid, fps = _pose_arrays(poses)
-    T_wc = T_world_cam_from_poses(poses)
+def _world_body_frames(track: PoseTrack) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 10, 4, 4) body frames of ``track``'s model in the world (``T_world_cam``), (N,) validity."""
+    p, q, j, valid = _held_poses(track)
+    T_wc = track.T_world_cam
     Rw = T_wc[:3, :3] @ quat_wxyz_to_matrix(q)
     pw = transform_points(T_wc, p)
-    return body_frames_world(model, pw, Rw, j), valid, fps
+    return body_frames_world(track.model(), pw, Rw, j), valid
 
 
-def _body_mode(poses: Mapping[str, np.ndarray]) -> str:
-    body = str(np.asarray(poses.get("body", "full")))
-    if body not in ("full", "upper"):
-        raise ConfigError(f"poses body must be 'full' or 'upper', got {body!r}")
-    return body
-
-
-def human_animation(poses: Mapping[str, np.ndarray], skeleton: Skeleton | None = None) -> BoneAnimation:
+def human_animation(poses: PoseTrack | Mapping[str, np.ndarray], skeleton: Skeleton | None = None) -> BoneAnimation:
     """Basis channels of the human rig that reproduce the solved ``poses`` in Blender's world.
 
-    poses: the ``poses.npz`` arrays (root_pos_m (N, 3), root_quat_wxyz (N, 4) in the OpenCV camera
-    frame, joint_angles_rad (N, 19), segment_names / segment_lengths_m, fps, pose_valid; optional
-    T_world_cam (4, 4), default :func:`default_T_world_cam` (1 m)). skeleton: the rig being animated
-    (default :func:`human_skeleton` of the poses' dimensions); it must carry the human rig's bone names
-    and should be built from the same dimensions (else the bones follow the model's orientations but
-    the key-points are not reproduced exactly).
+    poses: a :class:`PoseTrack` (root pose in the OpenCV camera frame, mapped to the world by its
+    ``T_world_cam``), or the arrays of a ``poses.npz`` (:func:`as_pose_track`). skeleton: the rig being
+    animated (default :func:`human_skeleton` of the track's model); it must carry the human rig's bone
+    names and should be built from the same dimensions (else the bones follow the model's
+    orientations but the key-points are not reproduced exactly).
 
     Returns a :class:`BoneAnimation` at the poses' fps: the pelvis bone carries the root motion
     (``location``), every bone of :data:`rigs.human_armature.ANIMATED_BONES` its rotation, the
     armature object stays at the identity (``object_matrix`` None). Invalid frames are ``valid=False``
     and hold the nearest valid pose. In 'upper' body mode the legs keep their rest pose.
     """
-    dims = dims_from_poses(poses)
-    skel = human_skeleton(dims) if skeleton is None else skeleton
+    track = as_pose_track(poses)
+    if not (np.isfinite(track.fps) and track.fps > 0):
+        raise ConfigError("the poses have no positive fps (and no increasing times_s to derive it)")
+    model = track.model()
+    skel = human_skeleton(model) if skeleton is None else skeleton
     if not isinstance(skel, Skeleton):
         raise ConfigError(f"skeleton must be a Skeleton, got {type(skel).__name__}")
     if tuple(skel.names) != arm.BONE_NAMES:
         raise ConfigError(f"human_animation animates the human rig (bones {', '.join(arm.BONE_NAMES)}); "
                           "retarget onto other rigs with core.anim.retarget")
-    model = HumanModel.build(dims, body=_body_mode(poses))
-    T, valid, fps = _world_body_frames(poses, model)
-    body, M, _ = _bone_in_body(dims)
+    T, valid = _world_body_frames(track)
+    body, M, _ = _bone_in_body(model.dims)
     pose = T[:, body] @ M
     q, loc = basis_from_pose(skel, pose)
     animated = np.array([n in arm.ANIMATED_BONES for n in skel.names])
@@ -248,16 +199,16 @@ def human_animation(poses: Mapping[str, np.ndarray], skeleton: Skeleton | None =
         legs = np.array([n.startswith(("thigh", "shin", "foot")) for n in skel.names])
         animated &= ~legs
     loc[:, 1:] = np.where(np.abs(loc[:, 1:]) < 1e-12, 0.0, loc[:, 1:])
-    return BoneAnimation(skel, fps, q, loc, animated, valid)
+    return BoneAnimation(skel, track.fps, q, loc, animated, valid)
 
 
-def keypoints_world(poses: Mapping[str, np.ndarray]) -> np.ndarray:
+def keypoints_world(poses: PoseTrack | Mapping[str, np.ndarray]) -> np.ndarray:
     """(N, 14, 3) the model's key-points (FK of the poses, ``KEYPOINT_NAMES`` order) in Blender's
     world (via ``T_world_cam``), metres; NaN in invalid frames and for key-points outside the body
-    mode (the legs in 'upper' mode)."""
-    dims = dims_from_poses(poses)
-    model = HumanModel.build(dims, body=_body_mode(poses))
-    T, valid, _ = _world_body_frames(poses, model)
+    mode (the legs in 'upper' mode). ``poses``: as :func:`human_animation`'s."""
+    track = as_pose_track(poses)
+    model = track.model()
+    T, valid = _world_body_frames(track)
     kb = model.keypoint_body
     Tk = T[:, kb]
     K = Tk[..., :3, 3] + (Tk[..., :3, :3] @ model.keypoint_offset_m[:, :, None])[..., 0]

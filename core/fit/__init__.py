@@ -3,7 +3,7 @@ from .icp import FitConfig, FitResult, fit_pose, nearest_part_labels
 from .labeling import LabelingConfig, LabelingResult, label_segments, segment_costs, segment_samples
 from .segments import PersonCloud, Segments, cloud_from_depth, segment_cloud
 from .skin import PART_NAMES, UPPER_PART_NAMES, SkinModel, SurfaceMatch, girth_from_calibration
-from .clip import DenseResult, dense_track_clip
+from .dense_clip import DenseResult, dense_track_clip
 from .track import METHODS, DenseConfig, DenseFrame, DenseTracker, labeling_constraints, person_cloud
 
 __all__ = [

@@ -4,9 +4,11 @@ A :class:`SourceMotion` holds the 14 key-points of :data:`core.keypoints.KEYPOIN
 in the Blender world (z up, metres, floor at z = 0) with a weight per key-point (0 = not observed).
 :func:`load_source` reads one from
 
-- a ``depth-mocap track`` folder (``poses.npz`` + ``keypoints.json``): the fitted model's
-  key-points ``keypoints_m`` (OpenCV camera frame) mapped to the world by ``T_world_cam``;
-  frames without a fitted pose get weight 0 (upper-body tracks: the leg key-points too);
+- a ``depth-mocap track`` folder (``poses.npz`` + ``keypoints.json``), or a
+  :class:`~depth_mocap.core.human.track.PoseTrack` in memory (:func:`source_from_pose_track`):
+  the fitted model's key-points ``keypoints_m`` (OpenCV camera frame) mapped to the world by
+  ``T_world_cam``; frames without a fitted pose get weight 0 (upper-body tracks: the leg
+  key-points too);
 - a ``keypoints.json`` file: with a ``poses.npz`` beside it, as the folder above; alone (raw
   detections, confidences as weights), mapped by the level default camera and shifted so the
   ankles rest :data:`ANKLE_HEIGHT_M` above the floor;
@@ -30,8 +32,8 @@ from ..errors import ClipFormatError, ConfigError, MocapError, MotionFormatError
 from ..keypoints import KEYPOINT_INDEX, KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS
 from ..motion.mocap import KEYPOINT_STANDARD_JOINTS
 
-__all__ = ["SourceMotion", "load_source", "source_from_motion_clip", "source_from_track_folder",
-           "MOTION_SOURCE_EXTENSIONS", "ANKLE_HEIGHT_M", "KEYPOINT_STANDARD_JOINTS"]
+__all__ = ["SourceMotion", "load_source", "source_from_motion_clip", "source_from_pose_track",
+           "source_from_track_folder", "MOTION_SOURCE_EXTENSIONS", "ANKLE_HEIGHT_M", "KEYPOINT_STANDARD_JOINTS"]
 
 N_KP = len(KEYPOINT_NAMES)
 #: file types :func:`load_source` reads besides track folders
@@ -142,30 +144,31 @@ def _world(points_cam_m: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
     return transform_points(np.asarray(T_world_cam, dtype=np.float64), points_cam_m)
 
 
+def source_from_pose_track(track, name: str = "track") -> SourceMotion:
+    """Key-points of a solved :class:`~depth_mocap.core.human.track.PoseTrack` (the fitted model's,
+    ``keypoints_m``) mapped to the world by its ``T_world_cam``; frames without a pose get weight 0
+    (upper-body tracks: the leg key-points too)."""
+    from ..human.track import PoseTrack
+    if not isinstance(track, PoseTrack):
+        raise ConfigError(f"track must be a PoseTrack, got {type(track).__name__}")
+    P = _world(track.keypoints_m, track.T_world_cam)
+    valid = track.pose_valid
+    W = np.repeat(valid[:, None].astype(np.float64), N_KP, axis=1)
+    if track.body == "upper":
+        W[:, [KEYPOINT_INDEX[n] for n in KEYPOINT_NAMES if n not in UPPER_BODY_KEYPOINTS]] = 0.0
+    P = np.where(W[:, :, None] > 0, P, np.nan)
+    if not valid.any():
+        raise ClipFormatError(f"{name}: no frame has a fitted pose; track the clip again")
+    return SourceMotion(name, track.fps, P, W, "track",
+                        {"body": track.body, "frames_with_pose": track.valid_frames,
+                         "T_world_cam_source": track.T_world_cam_source})
+
+
 def source_from_track_folder(folder: str | os.PathLike) -> SourceMotion:
     """Key-points of a ``depth-mocap track`` folder (the fitted model's), in the world."""
     from ..pipeline import load_outputs
     out = load_outputs(folder)
-    a = out.arrays
-    names = tuple(str(n) for n in a["keypoint_names"])
-    if names != KEYPOINT_NAMES:
-        raise ClipFormatError(f"{folder}: poses.npz names key-points {list(names)}, expected {list(KEYPOINT_NAMES)}; "
-                              "track the clip again")
-    T = np.asarray(a["T_world_cam"], dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise ClipFormatError(f"{folder}: poses.npz has no valid T_world_cam (4, 4); track the clip again")
-    P = _world(np.asarray(a["keypoints_m"], dtype=np.float64), T)
-    valid = np.asarray(a["pose_valid"], dtype=bool)
-    W = np.repeat(valid[:, None].astype(np.float64), N_KP, axis=1)
-    body = str(a["body"])
-    if body == "upper":
-        W[:, [KEYPOINT_INDEX[n] for n in KEYPOINT_NAMES if n not in UPPER_BODY_KEYPOINTS]] = 0.0
-    P = np.where(W[:, :, None] > 0, P, np.nan)
-    if not valid.any():
-        raise ClipFormatError(f"{folder}: no frame has a fitted pose; track the clip again")
-    return SourceMotion(str(folder), out.fps, P, W, "track",
-                        {"body": body, "frames_with_pose": int(valid.sum()),
-                         "T_world_cam_source": str(a.get("T_world_cam_source", "unknown"))})
+    return source_from_pose_track(out.track, str(folder))
 
 
 def _source_from_keypoints_json(path: Path) -> SourceMotion:

@@ -4,7 +4,8 @@
 :class:`DenseResult`: the detector's key-point track, the poses in the same
 :class:`~depth_mocap.core.human.solve.SolveResult` form as the key-point solver (so every writer of
 ``track`` serves all methods), and the per-frame diagnostics of the dense methods (fitting
-residual, LP integrality, hypotheses, chosen source) that ``poses.npz`` also stores.
+residual, LP integrality, hypotheses, chosen source) that ``poses.npz`` also stores
+(:class:`~depth_mocap.core.human.track.DenseDiagnostics`).
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..human.clik import PoseTrack
+from ..human.track import DenseDiagnostics, PoseTrack
 from ..human.limits import limit_margin_rad
 from ..human.model import HumanPose
 from ..human.solve import SolveResult
@@ -48,13 +49,10 @@ class DenseResult:
     source: tuple[str, ...]
     timing_s: dict
 
-    def arrays(self) -> dict:
-        """``poses.npz`` content: :meth:`SolveResult.arrays` plus the dense diagnostics."""
-        a = self.solve.arrays()
-        a.update({"method": np.array(self.method), "fit_residual_m": self.fit_residual_m,
-                  "fit_iterations": self.fit_iterations, "lp_integral": self.lp_integral,
-                  "n_hypotheses": self.n_hypotheses, "pose_source": np.array(self.source)})
-        return a
+    def dense_diagnostics(self) -> DenseDiagnostics:
+        """The per-frame diagnostics as ``poses.npz`` stores them (:attr:`PoseTrack.dense`)."""
+        return DenseDiagnostics(self.fit_residual_m, self.fit_iterations, self.lp_integral, self.n_hypotheses,
+                                self.source)
 
     def summary_dict(self) -> dict:
         s = self.solve.summary_dict()
