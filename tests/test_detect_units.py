@@ -355,18 +355,21 @@ def test_resolution_independence(tpose_sim):
 
 
 # -- trunk depth model ----------------------------------------------------------------------------
-def test_trunk_surface_stays_on_the_trunk_behind_the_arms():
+@pytest.mark.parametrize("seed", range(5))
+def test_trunk_surface_stays_on_the_trunk_behind_the_arms(seed):
     """The trunk's front surface (limbs.trunk_depth_model) against the simulator's true trunk
     pixels, on a clip where a broad subject's arms and hands cover much of the trunk (swordplay):
     the arms in front must not pull the surface towards the camera, or depth slicing misses the
-    forearms lying on it and the shoulders', waist's and hips' depths follow the arms."""
+    forearms lying on it and the shoulders', waist's and hips' depths follow the arms. On every seed
+    0-4 of the sensor noise and of the detector's template sampling."""
     from depth_mocap.core.sim import BodyShape
     from depth_mocap.core.sim import scenarios as S
 
     frames, res = collect(simulate(S.cmu_window("02_07", 180, 300), SimulationConfig(
         camera="kinect_v1", scale=0.5, fps=30.0, tpose_hold_s=0.5, tpose_blend_s=0.5,
-        subject=BodyShape.from_height(1.92, 1.3), noise=True, seed=7)))
+        subject=BodyShape.from_height(1.92, 1.3), noise=True, seed=seed)))
     det = KeypointDetector(res.intrinsics)
+    det._rng = np.random.default_rng(seed)
     trunk_ids = [BODY_PART_NAMES.index(n) for n in ("chest", "abdomen", "pelvis")]
     bias = []
     for f in frames:
@@ -386,7 +389,7 @@ def test_trunk_surface_stays_on_the_trunk_behind_the_arms():
         r = model.depth(uu[on_trunk].astype(float), vv[on_trunk].astype(float)) - f.depth_clean_m[fv, fu][on_trunk]
         bias.append(float(np.median(r)))  # metres; < 0: the surface in front of the true trunk
     bias = np.abs(np.array(bias))
-    print(f"\ntrunk surface bias on {bias.size} frames: p90 {100 * np.percentile(bias, 90):.1f} cm, "
+    print(f"\nseed {seed}: trunk surface bias on {bias.size} frames: p90 {100 * np.percentile(bias, 90):.1f} cm, "
           f"max {100 * bias.max():.1f} cm")
     assert bias.size >= 50
     # the fitted surface lies on the true trunk within the sensor's depth noise and the skin's
