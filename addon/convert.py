@@ -2,7 +2,10 @@
 
 :func:`convert_clip` tracks the clip (:mod:`core.pipeline`), builds the scene (the DepthMocap human
 rig scaled to the subject, or the user's own rig from a .blend), bakes the motion into a new
-action, exports ``animation.bvh`` with Blender's BVH exporter and saves ``scene.blend``. Every
+action, exports ``animation.bvh`` with Blender's BVH exporter and saves ``scene.blend``. The
+track files are written without core's model BVH (``TrackOutputs.write(bvh=False)``): the one
+``animation.bvh`` is the baked rig's, so it matches ``scene.blend`` (clean-up included, on the
+user's rig when one is given). Every
 output goes to a staging folder first and is moved into place only when all of them are
 written, so a failed conversion leaves the output folder as it was. The user's rig file is only
 read (the scene is saved under the new name).
@@ -90,7 +93,7 @@ def convert_clip_job(clip: str | os.PathLike, out_dir: str | os.PathLike, *, rig
     if stage.exists():
         shutil.rmtree(stage)
     try:
-        files = outputs.write(stage)
+        files = outputs.write(stage, bvh=False)
         outputs = dataclasses.replace(outputs, folder=str(out))
         if rig is None:
             bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -107,11 +110,9 @@ def convert_clip_job(clip: str | os.PathLike, out_dir: str | os.PathLike, *, rig
         api.show_keypoints(bpy.context, outputs, frame_start=frame_start)
         if with_clip:
             _import_clip(clip, out, outputs, frame_start)
-        # Blender's BVH exporter writes the baked rig's animation (the track's own BVH, written from
-        # the model, is replaced: this one matches scene.blend, on the user's rig when one is given)
         api.export_bvh(bpy.context, arm, stage / "animation.bvh")
         bpy.ops.wm.save_as_mainfile(filepath=str(stage / "scene.blend"), check_existing=False)
-        names = [Path(f).name for f in files if Path(f).name != "animation.bvh"] + ["animation.bvh", "scene.blend"]
+        names = [Path(f).name for f in files] + ["animation.bvh", "scene.blend"]
         out.mkdir(parents=True, exist_ok=True)
         for n in names:
             (stage / n).replace(out / n)

@@ -1,6 +1,7 @@
 """``depth-mocap convert``: one clip or a folder of clips to scene.blend + animation.bvh + track files."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -119,3 +120,55 @@ def test_blender_command_convert_runs_in_the_running_blender(blender, sample_cli
     assert "wrote" in capsys.readouterr().out
     assert (out / "scene.blend").is_file()
     assert cli.blender_command(["convert", str(sample_clip), "--out", str(out), "--smooth", "2"]) == 2
+
+
+#: paths opened for writing while :data:`_WATCH` is set (a process-wide audit hook: it cannot be
+#: removed, so it records only while asked to)
+_WATCH: list = []
+_OPENED: list = []
+
+
+def _record_open(event, args):
+    if _WATCH and event == "open" and args and isinstance(args[0], (str, bytes, Path)):
+        mode = args[1] if len(args) > 1 and isinstance(args[1], str) else ""
+        flags = args[2] if len(args) > 2 and isinstance(args[2], int) else 0
+        if any(c in mode for c in "wax+") or flags & (os.O_WRONLY | os.O_RDWR):
+            _OPENED.append(str(args[0] if not isinstance(args[0], bytes) else args[0].decode()))
+
+
+def test_convert_writes_animation_bvh_once_with_blenders_exporter(blender, sample_clip, tmp_path):
+    """One writer for animation.bvh in convert: Blender's exporter of the baked rig (it carries the
+    clean-up and the user's rig); the track files are staged without core's model BVH."""
+    from depth_mocap.addon.convert import convert_clip_job
+    from depth_mocap.core.pipeline import TrackConfig
+    from depth_mocap.core.progress import drain
+
+    sys.addaudithook(_record_open)
+    out = tmp_path / "once"
+    _OPENED.clear()
+    _WATCH.append(True)
+    try:
+        report = drain(convert_clip_job(sample_clip, out, track_config=TrackConfig(method="features")))
+    finally:
+        _WATCH.clear()
+    bvh_writes = [p for p in _OPENED if Path(p).name.startswith("animation.bvh")]
+    print(f"animation.bvh opened for writing {len(bvh_writes)} time(s): {bvh_writes}")
+    assert len(bvh_writes) == 1, bvh_writes
+    assert any(Path(p).name == "poses.npz.part" for p in _OPENED)  # the hook sees the track files being written
+    assert str(out / "animation.bvh") in report.files and (out / "animation.bvh").is_file()
+    joints, frames = _bvh_joints_and_frames(out / "animation.bvh")
+    from depth_mocap.rigs import human_armature
+
+    assert joints[0] == human_armature.BONE_NAMES[0] != "Hips"  # the rig's bones, not core's CMU joint names
+    with np.load(out / "poses.npz") as z:
+        assert frames == len(z["time_s"])
+    # the counter sees core's writer too: ``track``'s files written from the same folder
+    from depth_mocap.core.pipeline import load_outputs
+
+    _OPENED.clear()
+    _WATCH.append(True)
+    try:
+        load_outputs(out).write(tmp_path / "track")
+    finally:
+        _WATCH.clear()
+    assert len([p for p in _OPENED if Path(p).name.startswith("animation.bvh")]) == 1
