@@ -33,7 +33,8 @@ from depth_mocap.core.anim.bonemap import detect_bone_map  # noqa: E402
 from depth_mocap.core.anim.cleanup import CleanupConfig, run_cleanup  # noqa: E402
 from depth_mocap.core.anim.human import human_animation  # noqa: E402
 from depth_mocap.core.anim.retarget import RetargetConfig, retarget  # noqa: E402
-from depth_mocap.core.human.model import R_CAM_BODY_FACING, BodyDimensions, HumanModel, quat_wxyz_from_matrix  # noqa: E402
+from depth_mocap.core.human.model import R_CAM_BODY_FACING, BodyDimensions, HumanModel  # noqa: E402
+from depth_mocap.core.kin.so3 import matrix_to_quat_wxyz  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from anim_rigs import mixamo_skeleton  # noqa: E402
@@ -53,7 +54,7 @@ def make_poses(n_frames: int, fps: float = 30.0, seed: int = 0) -> dict:
     mid, half = 0.5 * (lo + hi), 0.35 * (hi - lo)
     joints = np.clip(mid + half * s, lo, hi)
     root = np.column_stack([0.3 * np.sin(0.2 * t), 0.02 * np.sin(4 * t), 3.0 + 0.2 * np.sin(0.13 * t)])
-    q = np.tile(quat_wxyz_from_matrix(R_CAM_BODY_FACING), (n_frames, 1))
+    q = np.tile(matrix_to_quat_wxyz(R_CAM_BODY_FACING), (n_frames, 1))
     names = [f.name for f in fields(BodyDimensions)]
     return {"root_pos_m": root, "root_quat_wxyz": q, "joint_angles_rad": joints, "fps": np.array(fps),
             "segment_names": np.array(names), "segment_lengths_m": np.array([getattr(dims, n) for n in names]),

@@ -14,7 +14,8 @@ from depth_mocap.core.fit import (DenseConfig, DenseTracker, FitConfig, Labeling
 from depth_mocap.core.fit.icp import normal_rows
 from depth_mocap.core.fit.segments import PersonCloud, Segments
 from depth_mocap.core.human.kinematics import forward_kinematics, point_jacobian
-from depth_mocap.core.human.model import HumanModel, HumanPose, exp_so3, quat_wxyz_from_matrix
+from depth_mocap.core.human.model import HumanModel, HumanPose
+from depth_mocap.core.kin.so3 import exp_so3, matrix_to_quat_wxyz
 
 INTR = Intrinsics(width=160, height=120, fx=150.0, fy=150.0, cx=79.5, cy=59.5)
 
@@ -184,7 +185,7 @@ def test_lp_labels_a_rendered_body_like_its_true_parts(model, skin, seed):
 def _perturbed(model, pose, dx_m, drot_rad, rng) -> HumanPose:
     R = exp_so3(rng.normal(size=3) * drot_rad / np.sqrt(3)) @ pose.R_world_pelvis
     q = model.clamp_joints(pose.joint_angles_rad + rng.normal(scale=drot_rad, size=19))
-    return HumanPose(pose.root_pos_m + rng.normal(size=3) * dx_m / np.sqrt(3), quat_wxyz_from_matrix(R), q)
+    return HumanPose(pose.root_pos_m + rng.normal(size=3) * dx_m / np.sqrt(3), matrix_to_quat_wxyz(R), q)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -6,9 +6,9 @@ import pytest
 
 from depth_mocap.core.errors import ConfigError
 from depth_mocap.core.human import BodyDimensions, HumanModel, HumanPose, forward_keypoints, forward_kinematics
-from depth_mocap.core.human.clik import ClikConfig, ClikSolver, blend, select_candidates
+from depth_mocap.core.human.clik import ClikConfig, ClikSolver, select_candidates
 from depth_mocap.core.human.collision import capsule_distances, fcl_capsule_distances
-from depth_mocap.core.human.limits import limit_criterion, limit_gradient
+from depth_mocap.core.kin.limits import limit_criterion, limit_gradient
 from depth_mocap.core.keypoints import KEYPOINT_INDEX as K
 
 FPS = 30.0
@@ -77,13 +77,13 @@ def test_wln_gradient_matches_criterion():
     m = HumanModel.build()
     rng = np.random.default_rng(0)
     q = m.random_pose(rng, margin=0.05).joint_angles_rad
-    g = limit_gradient(q, m.limits_rad)
+    g = limit_gradient(q, *m.limits_rad.T)
     eps = 1e-7
-    fd = np.array([(limit_criterion(q + eps * e, m.limits_rad) - limit_criterion(q - eps * e, m.limits_rad)) / (2 * eps)
+    fd = np.array([(limit_criterion(q + eps * e, *m.limits_rad.T) - limit_criterion(q - eps * e, *m.limits_rad.T)) / (2 * eps)
                    for e in np.eye(19)])
     assert np.allclose(g, fd, rtol=1e-5, atol=1e-5)
     mid = m.limits_rad.mean(axis=1)
-    assert np.allclose(limit_gradient(mid, m.limits_rad), 0)
+    assert np.allclose(limit_gradient(mid, *m.limits_rad.T), 0)
 
 
 def test_capsule_distance_matches_fcl():
@@ -221,13 +221,6 @@ def test_candidate_nearest_prediction_wins():
     for _ in range(100):
         s.step(tg, w, candidates=cands)
     assert np.linalg.norm(s.keypoints_m[K["left_wrist"]] - true) < 0.005
-
-
-def test_blend_function():
-    d_c = 0.04
-    b = blend(np.array([0.0, 0.5 * d_c, d_c, 3 * d_c, 1e3]), d_c, 15.0, 0.5)
-    assert b[0] > 0.999 and abs(b[1] - 0.5) < 1e-12 and b[2] < 1e-3 and b[4] == 0.0
-    assert np.all(np.diff(b) <= 0)
 
 
 def test_config_and_input_validation():

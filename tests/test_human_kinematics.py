@@ -9,7 +9,7 @@ from depth_mocap.core.human import (
     DOF_NAMES, N_DOF, BodyDimensions, HumanModel, HumanPose, capsule_segments, fit_body_dimensions,
     forward_keypoints, forward_kinematics, keypoint_jacobian, point_jacobian,
 )
-from depth_mocap.core.human.model import exp_so3, log_so3, matrix_from_quat_wxyz, quat_wxyz_from_matrix
+from depth_mocap.core.kin.so3 import exp_so3, log_so3, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from depth_mocap.core.keypoints import KEYPOINT_INDEX
 from depth_mocap.rigs import human as rig
 
@@ -111,7 +111,7 @@ def test_rotation_helpers_round_trip():
         R = exp_so3(w)
         assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
         assert np.allclose(exp_so3(log_so3(R)), R, atol=1e-9)
-        assert np.allclose(matrix_from_quat_wxyz(quat_wxyz_from_matrix(R)), R, atol=1e-12)
+        assert np.allclose(quat_wxyz_to_matrix(matrix_to_quat_wxyz(R)), R, atol=1e-12)
     pose = HumanPose.from_q(np.r_[rng.normal(size=6), np.zeros(19)])
     assert np.allclose(HumanPose.from_q(pose.q).q, pose.q)
 

@@ -17,7 +17,7 @@ from depth_mocap.core.motion import (
     heading_yaw_rad,
     load_motion,
 )
-from depth_mocap.core.motion.rotations import (
+from depth_mocap.core.kin.so3 import (
     euler_to_matrix,
     matrix_to_quat_wxyz,
     quat_wxyz_continuous,

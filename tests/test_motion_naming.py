@@ -276,7 +276,7 @@ def test_detection_reproduces_the_cmu_table_on_real_cmu(shared_data):
                                end_offsets_m=sk.end_offsets_m, end_child=sk.end_child, conventions=(),
                                where="01_01")
     assert det.convention == "detected" and notes == ()
-    from depth_mocap.core.motion.rotations import quat_wxyz_to_matrix
+    from depth_mocap.core.kin.so3 import quat_wxyz_to_matrix
     _, starts, ends = forward_kinematics(det, quat_wxyz_to_matrix(c.local_quat_wxyz), c.root_position_m)
     std = standard_positions(det, starts, ends)
     np.testing.assert_allclose(std[:, KP], c.standard_positions_m[:, KP], atol=1e-9)

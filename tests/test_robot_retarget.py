@@ -12,8 +12,8 @@ from depth_mocap.core.errors import MocapError, MotionFormatError, RobotModelErr
 from depth_mocap.core.robot import RobotCollision, example_robot_data_dir, load_urdf
 from depth_mocap.core.robot.export import ROBOT_OUTPUTS, read_robot_motion, write_robot_outputs
 from depth_mocap.core.robot.named import collision_for, load_robot
-from depth_mocap.core.robot.retarget import (RobotKinematics, RobotRetargetConfig, _base_matrices, retarget,
-                                             retarget_job)
+from depth_mocap.core.robot.kinematics import RobotKinematics, base_matrices
+from depth_mocap.core.robot.retarget import RobotRetargetConfig, retarget, retarget_job
 from depth_mocap.core.robot.source import load_source
 
 needs_erd = pytest.mark.skipif(example_robot_data_dir() is None, reason="example-robot-data is not installed")
@@ -43,7 +43,7 @@ def g1_runs(g1, walk):
 def _independent_min_distance(model, result) -> np.ndarray:
     """(N,) smallest checked-pair distance, from a fresh RobotCollision and the model's own FK."""
     fresh = RobotCollision(model)
-    T = model.fk(result.q, _base_matrices(result.root_pos, result.root_quat_wxyz))
+    T = model.fk(result.q, base_matrices(result.root_pos, result.root_quat_wxyz))
     return fresh.query(T, cutoff_m=0.02).min_distance_m
 
 
@@ -64,7 +64,7 @@ def test_fast_kinematics_match_the_model():
     rng = np.random.default_rng(1)
     for _ in range(3):
         q = np.clip(rng.normal(0, 0.6, m.n_joints), m.lower, m.upper)
-        B = _base_matrices(rng.normal(0, 0.3, (1, 3)), _unit_quat(rng))[0]
+        B = base_matrices(rng.normal(0, 0.3, (1, 3)), _unit_quat(rng))[0]
         T = kin.fk(B, q)
         assert np.abs(T - m.fk(q, B)[0]).max() < 1e-12
         link = m.link_names[-1]
@@ -136,7 +136,7 @@ def test_talos_walk_within_limits_and_collision_free(cmu_takes):
     r = retarget(m, src, RobotRetargetConfig(), collision=c)
     _check_hard_limits(m, r)
     fresh = RobotCollision(m, rest_q=c.rest_q)
-    T = m.fk(r.q, _base_matrices(r.root_pos, r.root_quat_wxyz))
+    T = m.fk(r.q, base_matrices(r.root_pos, r.root_quat_wxyz))
     d = fresh.query(T, cutoff_m=0.02).min_distance_m
     print(f"Talos 01_01: min link distance {d.min() * 1000:.1f} mm, tracking error median "
           f"{np.median(r.tracking_error_m) * 100:.1f} cm; {r.summary()}")
@@ -154,7 +154,7 @@ def test_asimo_like_from_a_track_folder(tmp_path, sample_clip):
     c = collision_for(m)
     r = retarget(m, src.window(0.0, 2.0), RobotRetargetConfig(), collision=c)
     _check_hard_limits(m, r)
-    d = RobotCollision(m).query(m.fk(r.q, _base_matrices(r.root_pos, r.root_quat_wxyz)), cutoff_m=0.02).min_distance_m
+    d = RobotCollision(m).query(m.fk(r.q, base_matrices(r.root_pos, r.root_quat_wxyz)), cutoff_m=0.02).min_distance_m
     print(f"track -> asimo_like: {r.summary()}; independent min distance {d.min() * 1000:.1f} mm")
     assert d.min() >= -TOL
     assert np.median(r.tracking_error_m) < 0.08

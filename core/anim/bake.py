@@ -70,7 +70,7 @@ def fcurve_data(anim: BoneAnimation, frame_start: int = 1, scene_fps: float | No
     frames = float(frame_start) + idx.astype(np.float64)
     out: list[FCurveData] = []
     if anim.object_matrix is not None:
-        from ..motion.rotations import matrix_to_quat_wxyz
+        from ..kin.so3 import matrix_to_quat_wxyz
         om = anim.object_matrix[idx]
         _curves(frames, om[:, :3, 3], "location", OBJECT_GROUP, out)
         _curves(frames, _continuous(matrix_to_quat_wxyz(om[:, :3, :3])), "rotation_quaternion", OBJECT_GROUP, out)

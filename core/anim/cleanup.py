@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import ConfigError
-from ..motion.rotations import matrix_to_quat_wxyz, quat_wxyz_continuous, quat_wxyz_slerp, quat_wxyz_to_matrix
+from ..kin.so3 import matrix_to_quat_wxyz, quat_wxyz_continuous, quat_wxyz_slerp, quat_wxyz_to_matrix
 from .skeleton import bone_basis, partial_pose_matrices, rigid_inverse
 from .types import BoneAnimation
 

@@ -25,7 +25,7 @@ from ..frames import transform_points
 from ..human.model import BodyDimensions, HumanModel
 from ..human.track import PoseTrack
 from ..keypoints import KEYPOINT_NAMES
-from ..motion.rotations import quat_wxyz_to_matrix
+from ..kin.so3 import quat_wxyz_to_matrix
 from .skeleton import basis_from_pose
 from .types import BoneAnimation, Skeleton
 

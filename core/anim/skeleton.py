@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigError
-from ..motion.rotations import matrix_to_quat_wxyz, quat_wxyz_continuous, quat_wxyz_to_matrix
+from ..kin.so3 import matrix_to_quat_wxyz, quat_wxyz_continuous, quat_wxyz_to_matrix
 from .types import BoneAnimation, Skeleton
 
 __all__ = [

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..human.track import DenseDiagnostics, PoseTrack
-from ..human.limits import limit_margin_rad
+from ..kin.limits import limit_margin
 from ..human.model import HumanPose
 from ..human.solve import SolveResult
 from ..keypoints import KeypointTrack
@@ -153,7 +153,7 @@ def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None
         st = forward_kinematics(model, p)
         kp[i] = st.keypoints_m
         dmin[i] = float(capsule_distances(model, st).distance_m.min()) if len(model.collision_pairs) else np.inf
-        margin[i] = limit_margin_rad(p.joint_angles_rad, model.limits_rad, model.active_dof[6:])
+        margin[i] = limit_margin(p.joint_angles_rad, *model.limits_rad.T, model.active_dof[6:])
     resid = np.array([f.rms_m if f is not None else np.nan for f in fits])
     iters = np.array([f.iterations if f is not None else 0 for f in fits], dtype=np.int64)
     track = PoseTrack(

@@ -26,7 +26,8 @@ import numpy as np
 from ..errors import ConfigError, SolverError
 from ..human.collision import capsule_distances
 from ..human.kinematics import _fk, forward_kinematics, point_jacobian
-from ..human.model import HumanModel, HumanPose, exp_so3, log_so3, quat_wxyz_from_matrix
+from ..human.model import HumanModel, HumanPose
+from ..kin.so3 import exp_so3, matrix_to_quat_wxyz
 from ..vecmath import cross
 from .skin import SkinModel
 
@@ -99,7 +100,7 @@ def normal_rows(model: HumanModel, state, bodies: np.ndarray, points_m: np.ndarr
 
 def _pose_from(p, R, q) -> HumanPose:
     u, _, vt = np.linalg.svd(R)
-    return HumanPose(p, quat_wxyz_from_matrix(u @ vt), q)
+    return HumanPose(p, matrix_to_quat_wxyz(u @ vt), q)
 
 
 def fit_pose(model: HumanModel, skin: SkinModel, pose: HumanPose, points_m: np.ndarray, labels: np.ndarray,

@@ -22,7 +22,8 @@ from ..camera import Intrinsics
 from ..errors import ConfigError
 from ..human.clik import ClikConfig, ClikSolver
 from ..human.kinematics import forward_kinematics
-from ..human.model import BodyDimensions, HumanModel, HumanPose, exp_so3, log_so3, quat_wxyz_from_matrix
+from ..human.model import BodyDimensions, HumanModel, HumanPose
+from ..kin.so3 import exp_so3, log_so3, matrix_to_quat_wxyz
 from ..keypoints import KEYPOINT_INDEX as K, FrameKeypoints
 from .icp import FitConfig, FitResult, fit_pose, nearest_part_labels
 from .labeling import LabelingConfig, LabelingResult, label_segments, segment_costs, segment_samples
@@ -337,7 +338,7 @@ class DenseTracker:
         R = exp_so3(a * log_so3(R_rel)) @ cur.R_world_pelvis
         p = cur.root_pos_m + a * (cur.root_pos_m - prev.root_pos_m)
         q = self.model.clamp_joints(cur.joint_angles_rad + a * (cur.joint_angles_rad - prev.joint_angles_rad))
-        return HumanPose(p, quat_wxyz_from_matrix(R), q)
+        return HumanPose(p, matrix_to_quat_wxyz(R), q)
 
     def _labels(self, cloud: PersonCloud, det: FrameKeypoints, poses: list, timing: dict):
         """Point labels of ``cloud``: LP labeling (Sec. 5.2.2) with costs from the model surface at the
@@ -489,7 +490,7 @@ class DenseTracker:
         R = exp_so3(rng.normal(scale=s * c.prior_rot_rad / np.sqrt(3), size=3)) @ ref.R_world_pelvis
         q = self.model.clamp_joints(ref.joint_angles_rad + rng.normal(scale=s * c.prior_joint_rad, size=19) * 0.5)
         p = ref.root_pos_m + rng.normal(scale=s * c.prior_root_m / np.sqrt(3), size=3)
-        return HumanPose(p, quat_wxyz_from_matrix(R), q)
+        return HumanPose(p, matrix_to_quat_wxyz(R), q)
 
     def _posterior_modes(self, map_pose: HumanPose, map_lw: float, cands: list, full: bool) -> list:
         """Eq. 6.16-6.18: the M dominant hypotheses of this frame (weights from their log weights,

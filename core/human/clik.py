@@ -47,12 +47,15 @@ from ..errors import ConfigError, SolverError
 from ..keypoints import KEYPOINT_NAMES
 from .collision import capsule_distances
 from .kinematics import KinematicState, _fk, point_jacobian
-from .limits import clamp_to_limits, limit_gradient, limit_margin_rad, wln_weights
+from ..kin.collision import approach_removed, blend, least_change_correction, normal_rate_rows
+from ..kin.dls import capped_feedback, damped_solve, normal_equations
+from ..kin.limits import clamp_to_limits, limit_gradient, limit_margin, wln_weights
+from ..kin.so3 import exp_so3, matrix_to_quat_wxyz, orthonormalize
 from .model import (BODY_MODES, N_DOF, N_JOINTS, R_CAM_BODY_FACING, BodyDimensions, HumanModel, HumanPose,
-                    exp_so3, fit_body_dimensions, quat_wxyz_from_matrix)
+                    fit_body_dimensions)
 from .track import PoseTrack
 
-__all__ = ["ClikConfig", "ClikSolver", "PoseTrack", "StepInfo", "blend", "select_candidates"]
+__all__ = ["ClikConfig", "ClikSolver", "PoseTrack", "StepInfo", "select_candidates"]
 
 N_KP = len(KEYPOINT_NAMES)
 
@@ -114,12 +117,6 @@ class ClikConfig:
         for name in ("feedforward", "joint_limits", "collision"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"ClikConfig.{name} must be True or False")
-
-
-def blend(d_m: np.ndarray, d_c: float, alpha: float, delta: float) -> np.ndarray:
-    """b(d) = e^{-alpha (d/d_c - delta)} / (1 + e^{-alpha (d/d_c - delta)}) (Eq. A.7), overflow-safe."""
-    x = alpha * (np.asarray(d_m, float) / d_c - delta)
-    return 0.5 * (1.0 - np.tanh(0.5 * x))
 
 
 def select_candidates(predicted_m: np.ndarray, candidates: Sequence, gate_m: float = np.inf):
@@ -210,7 +207,7 @@ class ClikSolver:
 
     @property
     def pose(self) -> HumanPose:
-        return HumanPose(self._p, quat_wxyz_from_matrix(self._R), self._q)
+        return HumanPose(self._p, matrix_to_quat_wxyz(self._R), self._q)
 
     @property
     def keypoints_m(self) -> np.ndarray:
@@ -274,10 +271,7 @@ class ClikSolver:
             if active.size:                                                   # Eq. A.5: adaptive gain K'
                 scale = 1.0 - (1.0 - cfg.collision_gain_floor) * b[:, None] * self._pair_kp[active]
                 K = K * scale.min(axis=0)
-        fb = K[:, None] * e
-        nfb = np.linalg.norm(fb, axis=1)
-        cap = cfg.max_feedback_speed_mps
-        fb *= np.where(nfb > cap, cap / np.maximum(nfb, 1e-12), 1.0)[:, None]
+        fb = capped_feedback(e, K, cfg.max_feedback_speed_mps)
         vd = fb + (v * (w * ramp)[:, None] if cfg.feedforward else 0.0)      # p_dot_d + K e
         vd = np.where(obs[:, None], vd, 0.0)
         row_w = np.where(obs, 1.0, cfg.missing_weight) * model.keypoint_active
@@ -286,18 +280,13 @@ class ClikSolver:
         J = point_jacobian(model, st, model.keypoint_body, p)                 # (14, 3, 25)
         Wdiag = self._base_w.copy()
         a = self._act
-        Ja = J[:, :, a].reshape(-1, a.size)
-        Jw = Ja * np.repeat(row_w, 3)[:, None]
-        JtJ = Jw.T @ Ja
-        rhs = Jw.T @ vd.reshape(-1)
-        lam2 = cfg.damping ** 2
+        JtJ, rhs = normal_equations(J[:, :, a].reshape(-1, a.size), np.repeat(row_w, 3), vd.reshape(-1))
         qd = np.zeros(N_DOF)
-        qd[a] = np.linalg.solve(JtJ + lam2 * np.diag(Wdiag[a]), rhs)          # Eq. 4.3 (n x n form)
+        qd[a] = damped_solve(JtJ, rhs, cfg.damping, Wdiag[a])                # Eq. 4.3 (n x n form)
         if cfg.joint_limits:                                                  # Eq. 4.6-4.7 (WLN)
-            g = limit_gradient(self._q, model.limits_rad)
+            g = limit_gradient(self._q, *model.limits_rad.T)
             Wdiag[6:] *= wln_weights(g, qd[6:])      # direction predicted from the unweighted solution
-            # W^-1 J^T (J W^-1 J^T + lambda^2 I)^-1 = (J^T J + lambda^2 W)^-1 J^T (Eq. 4.3)
-            qd[a] = np.linalg.solve(JtJ + lam2 * np.diag(Wdiag[a]), rhs)
+            qd[a] = damped_solve(JtJ, rhs, cfg.damping, Wdiag[a])
 
         if active.size:                                                       # App. A redirection
             qd = self._redirect(st, dres, active, b, qd, Wdiag, dt)
@@ -315,7 +304,7 @@ class ClikSolver:
                               "ClikConfig (gain, damping)")
         backtracks = self._integrate(qd, dt)
         dmin = float(self._dist.distance_m.min()) if self._dist is not None else float("inf")
-        return StepInfo(residual, dmin, limit_margin_rad(self._q, model.limits_rad, model.active_dof[6:]),
+        return StepInfo(residual, dmin, limit_margin(self._q, *model.limits_rad.T, model.active_dof[6:]),
                         int(active.size), backtracks)
 
     def _redirect(self, st, dres, active, b, qd, Wdiag, dt):
@@ -324,20 +313,14 @@ class ClikSolver:
         ia, ib = self._pairs[active, 0], self._pairs[active, 1]
         Ja = point_jacobian(model, st, model.capsule_body[ia], dres.point_a_m[active])
         Jb = point_jacobian(model, st, model.capsule_body[ib], dres.point_b_m[active])
-        n = dres.normal[active]
-        Jd = np.einsum("pi,pij->pj", n, Jb - Ja)                              # d_dot = n^T (p_dot_b - p_dot_a)
+        Jd = normal_rate_rows(dres.normal[active], Ja, Jb)                    # d_dot = n^T (p_dot_b - p_dot_a)
         dd = Jd @ qd
         d = dres.distance_m[active]
         # Eq. A.2 + A.6: the approaching part of d_dot scaled by (1 - b); overlap pushed apart
-        dd_new = dd + b * np.maximum(-dd, 0.0) + cfg.separation_gain * np.maximum(-d, 0.0)
-        delta = dd_new - dd
+        delta = approach_removed(dd, b) + cfg.separation_gain * np.maximum(-d, 0.0) - dd
         if not np.any(np.abs(delta) > 1e-12):
             return qd
-        Winv = 1.0 / Wdiag
-        JW = Jd * Winv
-        M = JW @ Jd.T
-        M[np.diag_indices_from(M)] += cfg.collision_damping ** 2
-        return qd + JW.T @ np.linalg.solve(M, delta)
+        return qd + least_change_correction(Jd, delta, dof_weights=Wdiag, damping=cfg.collision_damping)
 
     def _integrate(self, qd: np.ndarray, dt: float) -> int:
         cfg, model = self.config, self.model
@@ -346,7 +329,7 @@ class ClikSolver:
         for k in range(5):
             p = self._p + qd[:3] * h
             R = exp_so3(qd[3:6] * h) @ self._R
-            q = model.clamp_joints(clamp_to_limits(self._q + qd[6:] * h, model.limits_rad))
+            q = model.clamp_joints(clamp_to_limits(self._q + qd[6:] * h, *model.limits_rad.T))
             st = _fk(model, p, R, q)
             dres = self._distances(st)
             if dres is None or not cfg.collision:
@@ -357,9 +340,7 @@ class ClikSolver:
             h *= 0.5
         else:
             return 5  # refused: keep the current pose
-        # re-orthonormalise the root rotation now and then
-        u, _, vt = np.linalg.svd(R)
-        self._p, self._R, self._q, self._state, self._dist = p, u @ vt, q, st, dres
+        self._p, self._R, self._q, self._state, self._dist = p, orthonormalize(R), q, st, dres
         return k
 
     # -- static solve and whole clips ---------------------------------------------------------
@@ -406,7 +387,7 @@ class ClikSolver:
             y /= np.linalg.norm(y)
             R = np.stack([x, y, np.cross(x, y)], axis=1)
         q0 = np.zeros(N_JOINTS) if joint_angles_rad is None else np.asarray(joint_angles_rad, float)
-        self.reset(HumanPose(root, quat_wxyz_from_matrix(R), q0))
+        self.reset(HumanPose(root, matrix_to_quat_wxyz(R), q0))
         self.solve(t, vis.astype(float))
         return self.pose
 
@@ -456,13 +437,13 @@ class ClikSolver:
 
         def record(i: int, pts, vis, dm):
             st = self._state
-            out_p[i], out_q[i], out_j[i] = self._p, quat_wxyz_from_matrix(self._R), self._q
+            out_p[i], out_q[i], out_j[i] = self._p, matrix_to_quat_wxyz(self._R), self._q
             out_k[i] = st.keypoints_m
             obs = vis & self.model.keypoint_active
             resid[i] = (float(np.sqrt(((st.keypoints_m[obs] - pts[obs]) ** 2).sum(1).mean())) if obs.any()
                         else float("nan"))
             dmin[i] = dm
-            margin[i] = limit_margin_rad(self._q, self.model.limits_rad, self.model.active_dof[6:])
+            margin[i] = limit_margin(self._q, *self.model.limits_rad.T, self.model.active_dof[6:])
 
         record(0, p_prev, v_prev, float(self._dist.distance_m.min()) if self._dist is not None else float("inf"))
         for i in range(1, n):

@@ -19,11 +19,11 @@ import numpy as np
 from ...rigs import human as rig
 from ..errors import ConfigError
 from ..keypoints import KEYPOINT_INDEX, KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS
+from ..kin.so3 import exp_so3, log_so3, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 
 __all__ = [
     "BodyDimensions", "HumanModel", "HumanPose", "BODY_MODES",
     "DOF_NAMES", "JOINT_DOF_NAMES", "N_DOF", "N_JOINTS",
-    "quat_wxyz_from_matrix", "matrix_from_quat_wxyz", "exp_so3", "log_so3",
     "fit_body_dimensions", "R_CAM_BODY_FACING",
 ]
 
@@ -38,62 +38,6 @@ BODY_MODES = ("full", "upper")
 R_CAM_BODY_FACING = np.diag([1.0, -1.0, -1.0])
 
 _HEIGHT_RANGE_M = (0.8, 2.5)
-
-
-# -- rotations -------------------------------------------------------------------------------
-def exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix of rotation vector ``w`` (3,) rad (Rodrigues)."""
-    w = np.asarray(w, dtype=np.float64)
-    th = math.sqrt(float(w @ w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if th < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + (math.sin(th) / th) * K + ((1.0 - math.cos(th)) / (th * th)) * (K @ K)
-
-
-def log_so3(R: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) rad of rotation matrix ``R`` (inverse of :func:`exp_so3`)."""
-    q = quat_wxyz_from_matrix(R)
-    if q[0] < 0:
-        q = -q
-    s = float(np.linalg.norm(q[1:]))
-    if s < 1e-12:
-        return 2.0 * q[1:]
-    return (2.0 * math.atan2(s, q[0]) / s) * q[1:]
-
-
-def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z), w >= 0, of rotation matrix ``R`` (3, 3)."""
-    R = np.asarray(R, dtype=np.float64)
-    t = R[0, 0] + R[1, 1] + R[2, 2]
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
-        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
-    elif R[1, 1] > R[2, 2]:
-        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
-        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
-    else:
-        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
-        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
-    q /= np.linalg.norm(q)
-    return -q if q[0] < 0 else q
-
-
-def matrix_from_quat_wxyz(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3) of a quaternion (w, x, y, z) (normalised first)."""
-    q = np.asarray(q, dtype=np.float64).reshape(4)
-    n = np.linalg.norm(q)
-    if not np.isfinite(n) or n < 1e-9:
-        raise ConfigError(f"quat_wxyz must be a non-zero finite quaternion, got {q.tolist()}")
-    w, x, y, z = q / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 # -- body dimensions --------------------------------------------------------------------------
@@ -402,7 +346,7 @@ class HumanModel:
         """Standing straight, arms hanging, at ``root_pos_m`` (default: 3 m in front of an OpenCV
         camera, facing it). Zero is inside every limit except where a limit starts at zero."""
         R = R_CAM_BODY_FACING if R_world_pelvis is None else R_world_pelvis
-        return HumanPose(np.asarray(root_pos_m, float), quat_wxyz_from_matrix(R), self.clamp_joints(np.zeros(N_JOINTS)))
+        return HumanPose(np.asarray(root_pos_m, float), matrix_to_quat_wxyz(R), self.clamp_joints(np.zeros(N_JOINTS)))
 
     def random_pose(self, rng: np.random.Generator, root_pos_m=(0.0, 0.0, 3.0), margin: float = 0.0,
                     spread: float = 1.0) -> "HumanPose":
@@ -412,7 +356,7 @@ class HumanModel:
         mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo) * spread
         q = rng.uniform(mid - half, mid + half)
         R = exp_so3(rng.normal(scale=0.3, size=3)) @ R_CAM_BODY_FACING
-        return HumanPose(np.asarray(root_pos_m, float) + rng.normal(scale=0.1, size=3), quat_wxyz_from_matrix(R),
+        return HumanPose(np.asarray(root_pos_m, float) + rng.normal(scale=0.1, size=3), matrix_to_quat_wxyz(R),
                          self.clamp_joints(q))
 
 
@@ -441,7 +385,7 @@ class HumanPose:
         for name, a in (("root_pos_m", p), ("root_quat_wxyz", q), ("joint_angles_rad", j)):
             a.setflags(write=False)
             object.__setattr__(self, name, a)
-        R = matrix_from_quat_wxyz(q)
+        R = quat_wxyz_to_matrix(q)
         R.setflags(write=False)
         object.__setattr__(self, "_R", R)
 
@@ -458,11 +402,11 @@ class HumanPose:
     @classmethod
     def from_q(cls, q: np.ndarray) -> "HumanPose":
         q = np.asarray(q, dtype=np.float64).reshape(N_DOF)
-        return cls(q[:3], quat_wxyz_from_matrix(exp_so3(q[3:6])), q[6:])
+        return cls(q[:3], matrix_to_quat_wxyz(exp_so3(q[3:6])), q[6:])
 
     def retract(self, v: np.ndarray, dt: float = 1.0) -> "HumanPose":
         """The pose moved by tangent velocity ``v`` (25,) for ``dt`` seconds (root rotation by the
         exponential map of the observation-frame angular velocity)."""
         v = np.asarray(v, dtype=np.float64).reshape(N_DOF) * dt
         R = exp_so3(v[3:6]) @ self.R_world_pelvis
-        return HumanPose(self.root_pos_m + v[:3], quat_wxyz_from_matrix(R), self.joint_angles_rad + v[6:])
+        return HumanPose(self.root_pos_m + v[:3], matrix_to_quat_wxyz(R), self.joint_angles_rad + v[6:])

@@ -45,7 +45,7 @@ from ..errors import ConfigError
 from ..keypoints import KEYPOINT_INDEX, KEYPOINT_NAMES, FrameKeypoints, KeypointTrack
 from ..progress import Progress
 from .clik import ClikConfig, ClikSolver, PoseTrack
-from .limits import limit_margin_rad
+from ..kin.limits import limit_margin
 from .model import BODY_MODES, JOINT_DOF_NAMES, N_JOINTS, BodyDimensions, HumanModel, fit_body_dimensions
 
 __all__ = ["SolveConfig", "SolveResult", "solve_keypoints", "choose_dimensions", "dimensions_from_calibration",
@@ -372,7 +372,7 @@ def solve_keypoints(track: KeypointTrack, config: SolveConfig | None = None):
         if obs.any():
             resid[i] = float(np.sqrt(((k[obs] - P[i, obs]) ** 2).sum(1).mean()))
         dmin[i] = dm
-        margin[i] = limit_margin_rad(pose.joint_angles_rad, model.limits_rad, model.active_dof[6:])
+        margin[i] = limit_margin(pose.joint_angles_rad, *model.limits_rad.T, model.active_dof[6:])
 
     d0 = solver._dist.distance_m.min() if solver._dist is not None else float("inf")
     for i in range(start + 1):

@@ -50,7 +50,7 @@ from .mocap import (
     clip_from_rotations,
     make_skeleton,
 )
-from .rotations import euler_to_matrix
+from ..kin.so3 import euler_to_matrix
 
 __all__ = [
     "AsfSkeleton",

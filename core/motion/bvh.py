@@ -55,7 +55,7 @@ from .mocap import (
     R_WORLD_MOCAP,
     upright_rest,
 )
-from .rotations import euler_to_matrix
+from ..kin.so3 import euler_to_matrix
 
 __all__ = ["load_bvh", "parse_bvh", "CMU_BVH", "BVH_CONVENTIONS"]
 

@@ -81,7 +81,7 @@ def human_bvh_text(model, root_pos_m: np.ndarray, root_quat_wxyz: np.ndarray, jo
     joint_angles_rad: (N, 19); fps: frames per second (> 0)."""
     from ..frames import T_BCAM_CAM
     from ..human.kinematics import _fk
-    from ..human.model import matrix_from_quat_wxyz
+    from ..kin.so3 import quat_wxyz_to_matrix
     from ...rigs.human import BODY_NAMES
 
     P = np.asarray(root_pos_m, dtype=np.float64)
@@ -103,7 +103,7 @@ def human_bvh_text(model, root_pos_m: np.ndarray, root_quat_wxyz: np.ndarray, jo
     # local rotation of each animated joint, all frames (N, J, 3, 3)
     L = np.broadcast_to(np.eye(3), (n, len(names), 3, 3)).copy()
     for i in range(n):
-        st = _fk(model, P[i], matrix_from_quat_wxyz(Q[i]), J[i])
+        st = _fk(model, P[i], quat_wxyz_to_matrix(Q[i]), J[i])
         for k, (name, parent, body, _, _) in enumerate(HUMAN_BVH_JOINTS):
             if body is None:
                 continue

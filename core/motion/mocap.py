@@ -48,7 +48,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..errors import ConfigError, MotionFormatError
-from .rotations import (
+from ..kin.so3 import (
     matrix_to_quat_wxyz,
     quat_wxyz_continuous,
     quat_wxyz_slerp,

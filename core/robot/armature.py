@@ -236,7 +236,7 @@ class RobotMotion:
 
     def base_matrices(self) -> np.ndarray:
         """(N, 4, 4) T_world_root of every frame."""
-        from ..motion.rotations import quat_wxyz_to_matrix
+        from ..kin.so3 import quat_wxyz_to_matrix
         B = np.tile(np.eye(4), (len(self), 1, 1))
         B[:, :3, :3] = quat_wxyz_to_matrix(self.root_quat_wxyz)
         B[:, :3, 3] = self.root_pos

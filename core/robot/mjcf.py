@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RobotModelError
-from ..motion.rotations import quat_wxyz_to_matrix
+from ..kin.so3 import quat_wxyz_to_matrix
 from .meshes import load_mesh_arrays
 from .model import Geometry, Joint, Link, RobotModel, read_xml_root, rotation_about_axis
 

@@ -47,7 +47,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..motion import STANDARD_JOINTS
-from ..motion.rotations import quat_wxyz_to_matrix, rotation_between_vectors
+from ..kin.so3 import quat_wxyz_to_matrix, rotation_between_vectors
 from .body import BODY_PART_INDEX, BODY_PART_NAMES, BodyShape
 
 __all__ = ["MeshBody", "BODY_DIR", "body_names", "load_body", "pose_body", "skin", "PosedBody", "mesh_body_shape"]

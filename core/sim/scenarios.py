@@ -64,7 +64,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..motion import STANDARD_INDEX, MotionClip, forward_kinematics, heading_yaw_rad, load_motion, \
     standard_positions
-from ..motion.rotations import matrix_to_quat_wxyz, quat_wxyz_continuous, quat_wxyz_slerp, quat_wxyz_to_matrix
+from ..kin.so3 import matrix_to_quat_wxyz, quat_wxyz_continuous, quat_wxyz_slerp, quat_wxyz_to_matrix
 from ..progress import drain
 from ..frames import look_at_T_world_cam
 from .body import BodyShape, estimate_source_height_m
