@@ -55,11 +55,9 @@ torso capsule, not the limit, keeps the arm out of the body. Clinical ranges are
 measurements; applying them as boxes on this Euler parametrisation is an approximation (a
 limit on one angle does not depend on the others).
 
-Segment lengths: Drillis & Contini (1966), "Body segment parameters", NYU Report 1166-03, as
-reproduced in D. A. Winter, "Biomechanics and Motor Control of Human Movement", 4th ed. (2009),
-Fig. 4.1, fractions of stature H, with joint-centre widths as in the simulator
-(:mod:`depth_mocap.core.sim.body`, which documents their derivation): shoulder (gleno-humeral)
-centres 0.210 H apart, hip-joint centres 0.105 H apart, upper arm 0.186 H, forearm 0.146 H,
+Segment lengths: fractions of stature H from the one table of body proportions,
+:mod:`depth_mocap.rigs.anthropometry` (Drillis & Contini via Winter, with its sources and
+derivations): shoulder (gleno-humeral) centres 0.210 H apart, hip-joint centres 0.105 H apart, upper arm 0.186 H, forearm 0.146 H,
 hand 0.108 H, thigh 0.245 H, shin 0.246 H; the waist key-point (pelvis centre, Table 6.1) sits
 0.585 H above the floor, the hip-joint centres 0.530 H, so the hips hang hip_drop = 0.055 H below
 the waist in the pelvis frame (the simulator's CMU skeletons measure 0.06 H); torso = waist ->
@@ -73,6 +71,8 @@ from passing each other) so that a relaxed standing pose is free of contact; the
 geometry, not a body surface.
 """
 from __future__ import annotations
+
+from .anthropometry import STATURE_RATIOS as _S
 
 __all__ = [
     "ROOT_DOF_NAMES", "JOINT_DOF_NAMES", "DOF_NAMES", "N_DOF", "UPPER_BODY_DOF_NAMES",
@@ -201,10 +201,14 @@ JOINT_LIMITS_DEG: dict[str, tuple[float, float]] = {
 LIMIT_SOURCE = ("AAOS (1965) 'Joint Motion: Method of Measuring and Recording', averages as in "
                 "Greene & Heckman (1994); shoulder adduction -40 deg after Kapandji vol. 1")
 
-#: Segment lengths as fractions of stature (Drillis & Contini via Winter, see module notes).
+#: The tracking model's segment lengths as fractions of stature, from the one table of body
+#: proportions (:data:`~depth_mocap.rigs.anthropometry.STATURE_RATIOS`; see the module notes).
 LENGTH_RATIOS: dict[str, float] = {
-    "shoulder_width_m": 0.210, "hip_width_m": 0.105, "hip_drop_m": 0.055, "torso_m": 0.208, "head_m": 0.142,
-    "upper_arm_m": 0.186, "forearm_m": 0.146, "hand_m": 0.108, "thigh_m": 0.245, "shin_m": 0.246,
+    "shoulder_width_m": _S["shoulder_width_m"], "hip_width_m": _S["hip_width_m"],
+    "hip_drop_m": _S["waist_to_hips_m"], "torso_m": _S["waist_to_shoulders_m"],
+    "head_m": _S["shoulders_to_head_centre_m"],
+    "upper_arm_m": _S["upper_arm_m"], "forearm_m": _S["forearm_m"], "hand_m": _S["hand_m"],
+    "thigh_m": _S["thigh_m"], "shin_m": _S["shin_m"],
 }
 #: Collision-capsule radii as fractions of stature (inside the skin, see module notes).
 RADIUS_RATIOS: dict[str, float] = {

@@ -14,29 +14,10 @@ import functools
 import math
 from dataclasses import dataclass, fields, replace
 
+from ...rigs.anthropometry import STATURE_RATIOS
 from ..errors import ConfigError
 
 __all__ = ["BodyCalibration", "STATURE_RATIOS"]
-
-#: segment lengths and girths as fractions of stature H (Winter 1990 / Drillis-Contini 1966)
-STATURE_RATIOS: dict[str, float] = {
-    # joint-centre lengths
-    "upper_arm_m": 0.186, "forearm_m": 0.146, "hand_m": 0.108,
-    "thigh_m": 0.245, "shin_m": 0.246, "ankle_height_m": 0.039, "foot_m": 0.152,
-    "shoulder_width_m": 0.210,   # between the gleno-humeral centres (biacromial 0.259 H less the acromia)
-    "hip_width_m": 0.105,        # between the hip-joint centres
-    # heights above the floor of landmarks of the upright body
-    "shoulder_top_h": 0.818, "shoulder_joint_h": 0.793, "hip_joint_h": 0.530, "chin_h": 0.870,
-    "waist_h": 0.585,            # pelvis centre (the waist key-point, Table 6.1)
-    "crotch_h": 0.480,
-    # girths (half widths / radii), stature fractions
-    "chest_half_width_m": 0.095, "chest_half_depth_m": 0.070,
-    "pelvis_half_width_m": 0.100, "pelvis_half_depth_m": 0.070,
-    "head_half_width_m": 0.044, "head_half_depth_m": 0.056, "head_half_height_m": 0.065,
-    "neck_r_m": 0.034, "upper_arm_r_m": 0.027, "forearm_r_m": 0.022, "hand_r_m": 0.016,
-    "thigh_r_m": 0.046, "shin_r_m": 0.032,
-}
-
 
 @dataclass(frozen=True)
 class BodyCalibration:

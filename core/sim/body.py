@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
+from ...rigs.anthropometry import STATURE_RATIOS as _S
 from ..errors import ConfigError
 from ..motion import STANDARD_JOINTS, STANDARD_PARENTS
 
@@ -44,39 +45,21 @@ BODY_PART_NAMES: tuple[str, ...] = (
 )
 BODY_PART_INDEX: dict[str, int] = {n: i for i, n in enumerate(BODY_PART_NAMES)}
 
-# --------------------------------------------------------------------------------------------
-# Anthropometric ratios (fraction of stature H).
-#
-# Segment lengths: Drillis & Contini (1966), "Body segment parameters", Report 1166-03, New York
-# University, as reproduced in D. A. Winter, "Biomechanics and Motor Control of Human Movement",
-# 4th ed. (2009), Fig. 4.1: landmark heights 1.000 (vertex), 0.870 (chin), 0.818 (shoulder),
-# 0.530 (hip joint), 0.285 (knee), 0.039 (ankle); upper arm 0.186, forearm 0.146, hand 0.108;
-# foot length 0.152, biacromial width 0.259, hip width 0.191.
-#   torso (hip joint -> shoulder level) = 0.818 - 0.530 = 0.288, neck = 0.870 - 0.818 = 0.052,
-#   head (chin -> vertex) = 0.130, thigh = 0.530 - 0.285 = 0.245, shin = 0.285 - 0.039 = 0.246.
-#   foot here is ankle centre -> toe tip: the 0.152 foot length less ~0.040 behind the ankle,
-#   0.039 above the sole: sqrt(0.112^2 + 0.039^2) ~ 0.12.
-#   Joint-centre widths are narrower than the bony widths: glenohumeral centres ~0.21 H
-#   (biacromial 0.259 H less ~0.025 H per side), hip-joint centres ~0.105 H (Bell et al. 1990:
-#   each ~14 % of the ~0.25 m inter-ASIS width medial of the ASIS, ~0.18 m for a 1.75 m adult;
-#   CMU subject 2's skeleton has 0.187 m at 1.59 m).
-# Girths: approximate adult means of the order of ANSUR II (2012) values (circumferences / 2 pi,
-# breadths / 2) divided by stature and rounded; a capsule's radius is its segment's mean radius.
+# Anthropometric ratios (fractions of stature H) from the one table of body proportions
+# (rigs.anthropometry, with its sources). The capsule body's own quantities: ``torso_m`` hip-joint
+# line -> shoulder line, ``neck_m`` shoulder line -> chin, ``head_m`` chin -> vertex, ``foot_m``
+# ankle centre -> toe tip. A capsule's radius is its segment's mean radius.
 _LENGTH_RATIOS = {
-    "upper_arm_m": 0.186, "forearm_m": 0.146, "hand_m": 0.108,
-    "thigh_m": 0.245, "shin_m": 0.246, "foot_m": 0.120, "ankle_height_m": 0.039,
-    "shoulder_width_m": 0.210, "hip_width_m": 0.105,
-    "torso_m": 0.288, "neck_m": 0.052, "head_m": 0.130,
+    **{k: _S[k] for k in ("upper_arm_m", "forearm_m", "hand_m", "thigh_m", "shin_m", "ankle_height_m",
+                          "shoulder_width_m", "hip_width_m", "neck_m", "head_m")},
+    "foot_m": _S["ankle_to_toe_m"], "torso_m": _S["hip_to_shoulder_top_m"],
 }
-_GIRTH_RATIOS = {
-    "upper_arm_r_m": 0.027, "forearm_r_m": 0.022, "hand_r_m": 0.016,
-    "thigh_r_m": 0.046, "shin_r_m": 0.032, "foot_r_m": 0.021, "neck_r_m": 0.034,
-    "chest_half_width_m": 0.095, "chest_half_depth_m": 0.070,
-    "waist_half_width_m": 0.088, "waist_half_depth_m": 0.065,
-    "pelvis_half_width_m": 0.100, "pelvis_half_depth_m": 0.070,
-}
+_GIRTH_RATIOS = {k: _S[k] for k in (
+    "upper_arm_r_m", "forearm_r_m", "hand_r_m", "thigh_r_m", "shin_r_m", "foot_r_m", "neck_r_m",
+    "chest_half_width_m", "chest_half_depth_m", "waist_half_width_m", "waist_half_depth_m",
+    "pelvis_half_width_m", "pelvis_half_depth_m")}
 # Head size barely follows girth (obesity does not widen the skull): not scaled by girth_scale.
-_HEAD_RATIOS = {"head_half_width_m": 0.044, "head_half_depth_m": 0.056}
+_HEAD_RATIOS = {k: _S[k] for k in ("head_half_width_m", "head_half_depth_m")}
 
 _ALL_RATIOS = {**_LENGTH_RATIOS, **_GIRTH_RATIOS, **_HEAD_RATIOS}
 #: each value may lie within [lo, hi] times its nominal ratio * height_m
