@@ -22,6 +22,7 @@ from typing import IO, Mapping
 
 import numpy as np
 
+from ...rigs.anthropometry import STATURE_RATIOS
 from ..errors import ClipFormatError
 from ..frames import T_world_cam_from_floor, default_T_world_cam
 from ..keypoints import KEYPOINT_NAMES
@@ -37,10 +38,9 @@ N_KP = len(KEYPOINT_NAMES)
 N_JOINTS = len(JOINT_DOF_NAMES)
 _SEGMENT_NAMES = tuple(f.name for f in fields(BodyDimensions))
 
-#: ankle and waist heights above the floor as fractions of stature (rigs.human: the waist at
-#: 0.585 H; the ankle joint 0.039 H above the sole, Drillis & Contini via Winter)
-_ANKLE_HEIGHT_H = 0.039
-_WAIST_HEIGHT_H = 0.585
+#: ankle and waist heights above the floor as fractions of stature (rigs.anthropometry)
+_ANKLE_HEIGHT_H = STATURE_RATIOS["ankle_h"]
+_WAIST_HEIGHT_H = STATURE_RATIOS["waist_h"]
 
 
 @dataclass(frozen=True, eq=False)
