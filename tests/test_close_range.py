@@ -18,7 +18,7 @@ import pytest
 
 from depth_mocap.core.clip import undistort_clip
 from depth_mocap.core.detect import DetectConfig, KeypointDetector
-from depth_mocap.core.detect.export import BORDER_PX
+from depth_mocap.core.detect.keypoint_output import BORDER_PX
 from depth_mocap.core.evaluate import evaluate_keypoints
 from depth_mocap.core.keypoints import KEYPOINT_INDEX as K, KEYPOINT_NAMES, UPPER_BODY_KEYPOINTS
 from depth_mocap.core.sim import scenarios as S, simulate_in_memory

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from depth_mocap.core.detect.export import KeypointHistory
+from depth_mocap.core.detect.keypoint_output import KeypointHistory
 
 RW, RE, RSH = 7, 5, 3
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from depth_mocap.core.camera import Intrinsics
-from depth_mocap.core.detect.export import BORDER_PX, border_cut
+from depth_mocap.core.detect.keypoint_output import BORDER_PX, border_cut
 from depth_mocap.core.evaluate_real import left_right_consistent, segment_length_violations, silhouette_fraction, \
     track_real_clip
 from depth_mocap.core.keypoints import KEYPOINT_INDEX as K

@@ -7,8 +7,8 @@
 
 Modules, in the order of the thesis's Fig. 3.1: :mod:`.grid` (working grid at a metric
 resolution), :mod:`.segment` (Sec. 3.2.2), :mod:`.template` (HNT template, Sec. 3.2.3),
-:mod:`.skeleton` (Sec. 3.2.4-3.2.5), :mod:`.limbs` (Sec. 3.2.6-3.2.7), :mod:`.export` (key-points
-and prediction), :mod:`.body` (anthropometry and calibration), :mod:`.tracker` (the pipeline),
+:mod:`.skeleton` (Sec. 3.2.4-3.2.5), :mod:`.limbs` (Sec. 3.2.6-3.2.7), :mod:`.keypoint_output` (3D
+key-points and prediction), :mod:`.body` (anthropometry and calibration), :mod:`.tracker` (the pipeline),
 :mod:`.overlay` (debug images).
 """
 from __future__ import annotations

@@ -117,7 +117,7 @@ class DetectConfig:
     distance at the subject's depth); a limb is visible when at least ``visible_fraction`` of its
     predicted area is labelled (Eq. 3.22-3.23).
 
-    Export (:mod:`.export`): 3D positions come from many depths on the key-point's body part (never
+    Export (:mod:`.keypoint_output`): 3D positions come from many depths on the key-point's body part (never
     one pixel) pushed into the body; unobserved key-points are predicted at constant velocity
     decaying by ``predict_decay`` per frame for at most ``predict_max_s``; after ``lost_after_s``
     without a person the tracker re-initialises.

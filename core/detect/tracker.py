@@ -9,7 +9,7 @@ Per frame: segmentation (Sec. 3.2.2) -> HNT template (Sec. 3.2.3) -> skeleton an
 non-occluded-configuration / T-pose test (Sec. 3.2.4-3.2.5; a T-pose or any non-occluded frame
 also calibrates the body dimensions and (re-)initialises the limbs) -> otherwise upper / lower body
 separation, open-arm regions, depth slicing and two-slice Bayesian labeling with occlusion states
-(Sec. 3.2.6-3.2.7) -> per-limb fit (Eq. 3.24-3.25) -> 3D key-points (:mod:`.export`).
+(Sec. 3.2.6-3.2.7) -> per-limb fit (Eq. 3.24-3.25) -> 3D key-points (:mod:`.keypoint_output`).
 """
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ from .accel import compiled
 from .body import STATURE_RATIOS, BodyCalibration
 from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
-from .export import SOURCE_CONFIDENCE, KeypointHistory, border_cut, evidence_factor
+from .keypoint_output import SOURCE_CONFIDENCE, KeypointHistory, border_cut, evidence_factor
 from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth, sanitize_depth_sampled
 from .loops import arm_regions, find_loops, head_on_loop, head_under_loop, template_mask, wrist_at_contact
 from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_distances, depth_histogram, depth_slices,
@@ -695,7 +695,7 @@ class KeypointDetector:
         # -- calibration from T-pose / open frames (Sec. 5.2 "body dimensions are measured")
         if ana.noc:
             self._calibrate(ana, tp, seg, grid, off, s, model, fits, mask, body)
-        # -- export with temporal prediction (module export)
+        # -- export with temporal prediction (module keypoint_output)
         if cfg.upper_only:
             observed[8:] = False
         cut = border_cut(points, observed, seg.mask, grid.intr)
@@ -716,7 +716,7 @@ class KeypointDetector:
             scale[8:] = 0.0
         conf = np.zeros(N_KP)
         vis = observed.copy()
-        # how it was found, times this frame's evidence (segment lengths, free space; module export)
+        # how it was found, times this frame's evidence (segment lengths, free space; module keypoint_output)
         seg_len = np.full(N_KP, np.nan)
         seg_len[[4, 5]], seg_len[[6, 7]] = body.upper_arm_m, body.forearm_m
         seg_len[[10, 11]], seg_len[[12, 13]] = body.thigh_m, body.shin_m

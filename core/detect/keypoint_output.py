@@ -1,4 +1,4 @@
-"""Key-point export (thesis Fig. 3.1 step 11, Table 6.1) and temporal prediction.
+"""Key-point output (thesis Fig. 3.1 step 11, Table 6.1) and temporal prediction.
 
 3D positions are read from the depth robustly: a key-point's depth is the median of many valid
 depths on its body part (or the trunk's fitted surface), never one pixel, and it is then moved
