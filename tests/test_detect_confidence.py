@@ -20,7 +20,7 @@ from depth_mocap.core.clip import open_clip
 from depth_mocap.core.evaluate import load_ground_truth
 from depth_mocap.core.progress import drain
 from depth_mocap.core.detect import DetectConfig, track_clip
-from depth_mocap.core.detect.export import SEGMENT_PARENT, SOURCE_CONFIDENCE, evidence_factor
+from depth_mocap.core.detect.keypoint_output import SEGMENT_PARENT, SOURCE_CONFIDENCE, evidence_factor
 from depth_mocap.core.sim import scenarios as S
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_depth" / "clip"

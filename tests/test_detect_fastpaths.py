@@ -15,7 +15,7 @@ import pytest
 from scipy.sparse.csgraph import dijkstra
 
 from depth_mocap.core.camera import Intrinsics
-from depth_mocap.core.detect.export import ROOT_OF, KeypointHistory
+from depth_mocap.core.detect.keypoint_output import ROOT_OF, KeypointHistory
 from depth_mocap.core.detect.grid import WorkGrid, sanitize_depth
 from depth_mocap.core.detect.robust import median, median3, percentile
 from depth_mocap.core.detect.accel import BACKENDS, use_backend
