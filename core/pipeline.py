@@ -13,7 +13,6 @@ camera 1 m above the floor of :func:`~.frames.default_T_world_cam`.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -123,7 +122,7 @@ class TrackOutputs:
     def write(self, out_dir: str | os.PathLike, overwrite: bool = False, bvh: bool = True) -> list[Path]:
         """Write the track files into ``out_dir`` (created): all of them or none (each goes to a
         ``.part`` file first; they are renamed only once all are written). ``bvh``: also write
-        ``animation.bvh`` from the model (:func:`~.motion.bvh_write.write_human_bvh`); ``convert``
+        ``animation.bvh`` from the model (:func:`~.motion.bvh_write.human_bvh_text`); ``convert``
         passes False and exports the baked rig's instead."""
         out = Path(out_dir)
         names = (TRACK_OUTPUTS if bvh else tuple(n for n in TRACK_OUTPUTS if n != "animation.bvh")) \
@@ -145,10 +144,11 @@ class TrackOutputs:
                 t.to_npz(out / "poses.npz.part")
                 parts.append((out / "poses.npz.part", out / "poses.npz"))
                 if bvh:
-                    from .motion.bvh_write import write_human_bvh
+                    from .motion.bvh_write import human_bvh_text
 
-                    write_human_bvh(out / "animation.bvh.part", t.model(), t.root_pos_m, t.root_quat_wxyz,
-                                    t.joint_angles_rad, self.fps)
+                    (out / "animation.bvh.part").write_text(
+                        human_bvh_text(t.model(), t.root_pos_m, t.root_quat_wxyz, t.joint_angles_rad, self.fps),
+                        encoding="utf-8")
                     parts.append((out / "animation.bvh.part", out / "animation.bvh"))
         return [final for _, final in parts]
 
@@ -204,7 +204,7 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
     else:
         result = dense_result.solve
         dense = dense_result.dense_diagnostics()
-    poses = _pose_track(result, cfg.method, dense, lens_report.to_json(), track.diagnostics.get("calibration"))
+    poses = result.to_track(cfg.method, dense, lens_report.to_json(), track.diagnostics.get("calibration"))
     if not np.any(poses.pose_valid):
         raise MocapError(f"{clip_path}: no frame could be fitted (no person found, or too few key-points); "
                          "check that the subject is in view and within the depth range")
@@ -224,19 +224,6 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
                 f"{100 * s['residual_p90_m']:.1f} cm, closest segments {1000 * s['min_distance_m']:.0f} mm, "
                 f"{s['steps'] / max(s['tracking_seconds'], 1e-9):.0f} solver steps/s")
     return TrackOutputs(cfg, track, result.model_track(track), poses, solve=result, text=text)
-
-
-def _pose_track(result, method: str, dense: DenseDiagnostics | None, undistortion_json: str,
-                calibration: dict | None) -> PoseTrack:
-    """The whole-clip :class:`PoseTrack` of a solve (a :class:`~.human.solve.SolveResult`): the
-    solver's poses with the validity, the observations, the model key-points (NaN where there is
-    no pose or outside the body mode), the lens report and the detector's measure of the subject
-    (which fields were measured: "measured")."""
-    return dataclasses.replace(
-        result.poses, keypoints_m=result.keypoints_m, dims=result.model.dims, body=result.model.body,
-        pose_valid=result.pose_valid, observed=result.observed, confidence=result.confidence, method=method,
-        start_frame=result.start_frame, dims_source=result.dims_source, undistortion_json=undistortion_json,
-        calibration_json=json.dumps(calibration, sort_keys=True), dense=dense)
 
 
 def load_outputs(folder: str | os.PathLike) -> TrackOutputs:

@@ -29,7 +29,7 @@ def solved_sample_poses() -> dict:
     G = gt.keypoints_cam_m + rng.normal(scale=0.005, size=gt.keypoints_cam_m.shape)
     frames = tuple(FrameKeypoints(i, i / gt.fps, G[i], np.ones(14, bool), np.full(14, 0.9)) for i in range(len(G)))
     r = drain(solve_keypoints(KeypointTrack(float(gt.fps), None, frames), SolveConfig()))
-    a = r.arrays()
+    a = r.to_track().to_arrays()
     a["T_world_cam"] = np.asarray(gt.T_world_cam, dtype=np.float64)
     return a
 

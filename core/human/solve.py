@@ -35,6 +35,7 @@ False``; so are frames that come after ``max_unobserved_s`` without any observat
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field, fields, replace
@@ -44,8 +45,9 @@ import numpy as np
 from ..errors import ConfigError
 from ..keypoints import KEYPOINT_INDEX, KEYPOINT_NAMES, FrameKeypoints, KeypointTrack
 from ..progress import Progress
-from .clik import ClikConfig, ClikSolver, PoseTrack
 from ..kin.limits import limit_margin
+from .clik import ClikConfig, ClikSolver
+from .track import PoseTrack
 from .model import BODY_MODES, JOINT_DOF_NAMES, N_JOINTS, BodyDimensions, HumanModel, fit_body_dimensions
 
 __all__ = ["SolveConfig", "SolveResult", "solve_keypoints", "choose_dimensions", "dimensions_from_calibration",
@@ -184,35 +186,19 @@ class SolveResult:
                 "steps": int(self.steps), "seconds": float(self.seconds),
                 "tracking_seconds": float(self.tracking_seconds), "rate_hz": self.poses.diagnostics["rate_hz"]}
 
-    def arrays(self) -> dict:
-        """The ``poses.npz`` content (docs/formats.md): names -> numpy arrays."""
-        p, dims = self.poses, self.model.dims
-        return {
-            "format": np.array("depth_mocap.poses/1"),
-            "fps": np.array(float(p.diagnostics.get("fps", float("nan")))),
-            "time_s": p.times_s,
-            "body": np.array(self.model.body),
-            "joint_names": np.array(JOINT_DOF_NAMES),
-            "joint_angles_rad": p.joint_angles_rad,
-            "joint_limits_rad": np.array(self.model.limits_rad),
-            "root_pos_m": p.root_pos_m,
-            "root_quat_wxyz": p.root_quat_wxyz,
-            "frame": np.array("opencv_camera"),
-            "segment_names": np.array([f.name for f in fields(dims)]),
-            "segment_lengths_m": np.array([getattr(dims, f.name) for f in fields(dims)]),
-            "dims_source": np.array(self.dims_source),
-            "keypoint_names": np.array(KEYPOINT_NAMES),
-            "keypoints_m": self.keypoints_m,
-            "observed": self.observed,
-            "confidence": self.confidence,
-            "pose_valid": self.pose_valid,
-            "start_frame": np.array(self.start_frame),
-            "residual_m": p.residual_m,
-            "min_distance_m": p.min_distance_m,
-            "limit_margin_rad": p.limit_margin_rad,
-            "solver_steps": p.solver_steps,
-            "rate_hz": np.array(float(p.diagnostics["rate_hz"])),
-        }
+    def to_track(self, method: str = "features", dense=None, undistortion_json: str = "null",
+                 calibration: dict | None = None) -> PoseTrack:
+        """The whole-clip :class:`PoseTrack` (what ``poses.npz`` holds): the solver's poses with the
+        validity, the observations, the model key-points (NaN where there is no pose or outside the
+        body mode); ``method`` that made it, the dense methods' per-frame ``dense`` diagnostics, the
+        lens report (json) and the detector's measure of the subject (``calibration``, a dict)."""
+        track = replace(
+            self.poses, keypoints_m=self.keypoints_m, dims=self.model.dims, body=self.model.body,
+            pose_valid=self.pose_valid, observed=self.observed, confidence=self.confidence, method=method,
+            start_frame=self.start_frame, dims_source=self.dims_source, undistortion_json=undistortion_json,
+            calibration_json=json.dumps(calibration, sort_keys=True), dense=dense)
+        track.use_model(self.model)
+        return track
 
 
 # -- body dimensions ------------------------------------------------------------------------------

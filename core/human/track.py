@@ -209,6 +209,12 @@ class PoseTrack:
             object.__setattr__(self, "_model", m)
         return m
 
+    def use_model(self, model: HumanModel) -> None:
+        """Keep ``model`` (the solver's, already built for these ``dims`` and ``body``) as :meth:`model`."""
+        if model.dims != self.dims or model.body != self.body:
+            raise ValueError("use_model needs the model of the track's own dims and body")
+        object.__setattr__(self, "_model", model)
+
     @property
     def valid_frames(self) -> int:
         return int(self.pose_valid.sum())
