@@ -23,6 +23,7 @@ import xml.etree.ElementTree as ET
 from functools import lru_cache
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -33,10 +34,11 @@ from depth_mocap.core.robot.named import collision_for, load_robot
 from depth_mocap.core.robot.retarget import LIMBS, RobotRetargetConfig, retarget
 from depth_mocap.core.robot.source import load_source
 from depth_mocap.core.robot.structure import find_body_parts
+from depth_mocap.core.sim.scenarios import cmu_dir
 
+from cmu_data import CMU_MISSING
 from real_robots import MISSING, REAL_ROBOTS, VENDORED
 
-mujoco = pytest.importorskip("mujoco", reason="the MuJoCo checks need the mujoco package (dev requirements)")
 
 IDS = list(REAL_ROBOTS)
 FREE, SLIDE, HINGE = (int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE))
@@ -164,9 +166,9 @@ def test_each_preset_fits_its_makers_file(preset):
 
 @lru_cache(maxsize=None)
 def _motion(name):
-    cmu = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap" / "cmu"
-    if not (cmu / "02.asf").is_file():
-        pytest.skip(f"the CMU takes are not in {cmu}")
+    if CMU_MISSING:
+        pytest.skip(CMU_MISSING)
+    cmu = cmu_dir()
     take, start = {"walk": ("02_01.amc", 0.0), "punch": ("02_05.amc", 1.0)}[name]
     return load_source(cmu / take).window(start, 2.5)
 
@@ -236,7 +238,7 @@ def _mujoco_check(model, path, result):
     return (deepest, excess), None
 
 
-#: robot/motion pairs the retargeting does not yet bring within the bounds, with what was measured
+#: robot/motion pairs the retargeting does not bring within the bounds, with the shortfall measured
 #: (the solver's outcome on these is sensitive to small changes, so they are not strict)
 KNOWN_SHORT = {
     ("unitree_g1_urdf", "walk"): "left forearm 20-25 deg: the hand kept off the hip by bending the elbow",
