@@ -154,8 +154,9 @@ def test_track_defaults_to_the_fused_method_with_debug_overlays(sample_clip, tmp
     # the detector's overlays of the dense method, one per frame
     pngs = sorted((out / "debug").glob("*.png"))
     assert len(pngs) == n and pngs[0].name == "000000.png"
-    # the model's key-points against the sample's ground truth (measured 13 Dec: median 1.77 cm,
-    # p90 3.74 cm; the features method 3.92 / 11.89 cm)
+    # the model's key-points against the sample's ground truth: the fused median under the issue's
+    # aim for the dense methods (3 cm) with room to spare on this clip (2.2 cm), the p90 within the
+    # detector's aim (4.5 cm)
     gt = np.load(sample_clip / "ground_truth.npz")
     e = np.linalg.norm(read_keypoints_json(out / "keypoints.json").points() - gt["keypoints_cam_m"], axis=2)
     print(f"\nfused on the sample clip: median {100 * np.median(e):.2f} cm, p90 {100 * np.percentile(e, 90):.2f} cm")

@@ -208,8 +208,10 @@ def test_other_people_never_pull_keypoints_nor_take_the_subjects_place(people_ru
 
 @needs_cmu
 def test_the_subject_hidden_for_longer_than_lost_after_is_reacquired_as_itself(people_runs):
-    """person_stops_in_front: the other stands in front for 1.2 s (lost_after_s is 0.5 s); the
-    detector before the subject rule switched to it for 60 frames (378 key-points on it, seed 0)."""
+    """person_stops_in_front: the other stands in front for 1.2 s (lost_after_s is 0.5 s): without
+    the subject rule the detector would switch to the other person once the subject counts as lost;
+    on every seed it waits and takes the subject up again, and what it reports during the event is
+    the subject (median within 6 cm, closer to the subject than any other body)."""
     for r in people_runs["person_stops_in_front"]:
         hidden = np.flatnonzero(r.identity == 0)
         assert len(hidden) > 15 * DetectConfig().lost_after_s  # lost for longer than lost_after_s (30 fps)
