@@ -528,6 +528,7 @@ SETTING_FLAGS = {
     "correspondence": "--map MAP.json (retarget)",
     "rig": "--rig RIG.blend:ARMATURE",
     "debug_dir": "--debug (track)",
+    "asf": "--asf ASF (retarget)",
 }
 
 

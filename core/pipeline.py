@@ -129,7 +129,8 @@ class TrackOutputs:
             if self.track is not None else ("keypoints.json",)
         existing = [out / n for n in names if (out / n).exists()]
         if existing and not overwrite:
-            raise MocapError(f"{existing[0]} exists; pass --overwrite (or choose another output folder)")
+            raise MocapError(f"{existing[0]} exists; write with overwrite=True (or choose another output folder)",
+                             setting="overwrite")
         out.mkdir(parents=True, exist_ok=True)
         with staged_files() as parts:
             if self.track is None:
@@ -231,8 +232,8 @@ def load_outputs(folder: str | os.PathLike) -> TrackOutputs:
     through :meth:`PoseTrack.from_npz` (raises :class:`ClipFormatError` saying what is wrong)."""
     d = Path(folder)
     if not (d / "poses.npz").is_file() or not (d / "keypoints.json").is_file():
-        raise ClipFormatError(f"{d} holds no tracking result (poses.npz and keypoints.json); run "
-                              "'depth-mocap track CLIP --out FOLDER' (or Track in Blender) first")
+        raise ClipFormatError(f"{d} holds no tracking result (poses.npz and keypoints.json); track the clip "
+                              "into this folder first (the track command, or Track in Blender)")
     poses = PoseTrack.from_npz(d / "poses.npz")
     keypoints = read_keypoints_json(d / "keypoints.json")
     detections = read_keypoints_json(d / "detections.json") if (d / "detections.json").is_file() else keypoints

@@ -185,8 +185,8 @@ def _source_from_keypoints_json(path: Path) -> SourceMotion:
     low = np.nanmin(np.where(np.isfinite(ank), ank, np.inf), axis=1)
     low = low[np.isfinite(low)]
     if len(low) == 0:
-        raise ClipFormatError(f"{path}: no ankle is ever observed, so the floor is unknown; track the clip with "
-                              "'depth-mocap track' and pass the folder (its poses.npz places the floor)")
+        raise ClipFormatError(f"{path}: no ankle is ever observed, so the floor is unknown; track the clip and "
+                              "pass the tracking result's folder (its poses.npz places the floor)")
     P[..., 2] += ANKLE_HEIGHT_M - float(np.median(low))
     return SourceMotion(str(path), track.fps, P, W, "keypoints", {"floor": "ankles"})
 
@@ -196,7 +196,7 @@ def load_source(path: str | os.PathLike, asf: str | os.PathLike | None = None) -
     (``asf``: its skeleton, default the ``.asf`` beside it). See the module notes."""
     p = Path(path)
     if not p.exists():
-        raise MotionFormatError(f"{p}: no such file or folder; pass a 'depth-mocap track' output folder, a "
+        raise MotionFormatError(f"{p}: no such file or folder; pass a tracking result's folder, a "
                                 "keypoints.json, or a .bvh / .amc motion file")
     if p.is_dir():
         return source_from_track_folder(p)
@@ -208,7 +208,7 @@ def load_source(path: str | os.PathLike, asf: str | os.PathLike | None = None) -
     if ext in (".bvh", ".amc", ".asf"):
         from ..motion import load_motion
         if asf is not None and not Path(asf).is_file():
-            raise MotionFormatError(f"{asf}: no such ASF file; check the --asf path")
+            raise MotionFormatError(f"{asf}: no such ASF file; check the asf path", setting="asf")
         try:
             clip = load_motion(p, asf=asf)
         except MotionFormatError:
