@@ -139,13 +139,15 @@ def _gt_track(gt, start=0, seed=0, noise_m=0.01, drop=None):
     return KeypointTrack(float(gt.fps), None, tuple(frames))
 
 
+@pytest.mark.parametrize("seed", range(5))
 @pytest.mark.parametrize("which,start", [("sample", 0), ("sample", 60), ("walk", 0), ("walk", 40)])
-def test_model_error_with_ground_truth_keypoints(sample_run, walk_run, which, start):
+def test_model_error_with_ground_truth_keypoints(sample_run, walk_run, which, start, seed):
     """What the model and solver add on their own: ground-truth key-points with 1 cm noise as
-    input; start 60 / 40 initialises mid-motion (not a T-pose)."""
+    input (every noise draw 0-4); start 60 / 40 initialises mid-motion (not a T-pose)."""
     _, gt = sample_run if which == "sample" else walk_run
-    r = drain(solve_keypoints(_gt_track(gt, start), SolveConfig()))
-    med, p90 = _errors(r, gt.keypoints_cam_m[start:], f"ground truth + 1 cm noise, {which} from frame {start}")
+    r = drain(solve_keypoints(_gt_track(gt, start, seed=seed), SolveConfig()))
+    med, p90 = _errors(r, gt.keypoints_cam_m[start:],
+                       f"ground truth + 1 cm noise (seed {seed}), {which} from frame {start}")
     _check_valid_poses(r, ClikConfig().tolerance_m)
     # with 1 cm noise on the input, the model and solver add at most another centimetre in the median
     # (2 cm) and stay within 4 cm at p90 (twice that: the joints' limits and the bones' fixed lengths)
@@ -153,16 +155,18 @@ def test_model_error_with_ground_truth_keypoints(sample_run, walk_run, which, st
     assert med < 0.02 and p90 < 0.04
 
 
-def test_missing_keypoints_reappear_without_jumps(sample_run):
-    """The left elbow and wrist vanish for 20 frames while the arm moves most, then come back."""
+@pytest.mark.parametrize("seed", range(5))
+def test_missing_keypoints_reappear_without_jumps(sample_run, seed):
+    """The left elbow and wrist vanish for 20 frames while the arm moves most, then come back (every
+    noise draw 0-4 of the input)."""
     _, gt = sample_run
     G = gt.keypoints_cam_m
     n_gap = 20
     wrist = G[:, K["left_wrist"]]
     a = int(np.argmax(np.linalg.norm(wrist[n_gap:-15] - wrist[:-n_gap - 15], axis=1)))
     b = a + n_gap
-    full = drain(solve_keypoints(_gt_track(gt), SolveConfig()))
-    lost = drain(solve_keypoints(_gt_track(gt, drop=(a, b, ("left_elbow", "left_wrist"))), SolveConfig()))
+    full = drain(solve_keypoints(_gt_track(gt, seed=seed), SolveConfig()))
+    lost = drain(solve_keypoints(_gt_track(gt, seed=seed, drop=(a, b, ("left_elbow", "left_wrist"))), SolveConfig()))
     idx = [K["left_elbow"], K["left_wrist"]]
     e = np.linalg.norm(lost.keypoints_m - G, axis=2)[:, idx].max(axis=1)
     e_full = np.linalg.norm(full.keypoints_m - G, axis=2)[:, idx].max(axis=1)
