@@ -21,8 +21,8 @@ INCH = 0.0254
 
 
 @pytest.fixture(scope="module")
-def cmu(shared_data):
-    return shared_data / "mocap" / "cmu"
+def cmu(cmu_takes):
+    return cmu_takes
 
 
 @pytest.fixture(scope="module")
