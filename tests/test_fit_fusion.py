@@ -2,7 +2,7 @@
 plain ICP, LP-ICP and the Bayesian fusion: the depth stream breaks down for 3 s (a burst of
 corrupt frames: every pixel invalid) while the subject keeps moving, so when it comes back the
 subject's pose is far from the last one tracked. Plain ICP restarts from that stale pose and stays
-in a wrong local minimum for over a second (with earlier detectors for good); the fusion's
+in a wrong local minimum for over a second; the fusion's
 key-point IK hypotheses (Table 6.2) re-acquire the subject within a few frames (figures printed
 with ``pytest -s``)."""
 from __future__ import annotations
@@ -57,25 +57,17 @@ def test_fused_recovers_after_a_burst_of_corrupt_frames_sooner_than_icp_and_lpic
               f"first 3 frames {np.round(100 * after[:3], 1).tolist()} cm, last 20 frames "
               f"{100 * np.nanmedian(after[-20:]):.1f} cm, frames over 10 cm {int(np.sum(after > 0.10))}/{len(after)}, "
               f"first frame under 5 cm: {int(back[0]) if back.size else None}")
-    # measured 13 Dec: before the burst all 1.9 cm; after it plain ICP never gets under 5 cm again
-    # (last 20 frames 58 cm); LP-ICP is back under 5 cm after 8 frames with the rig of 17:00 (lost for
-    # good with earlier rigs and detectors); fused under 5 cm from the 4th frame on (last 20: 2.4 cm).
-    # Re-measured (girth from the chest width, highspy): before the burst 1.3 / 1.6 /
-    # 1.5 cm; ICP last 20 frames 68 cm; LP-ICP lost (21.7 cm); fused under 5 cm from the 3rd frame
-    # on, last 20 frames 2.3 cm
-    # Later (one-sided outlier cut of the detector's trunk surface, the template's velocity
-    # prediction, 14 Dec): before the burst 1.3 / 1.5 / 1.4 cm; plain ICP, whose first pose and
-    # trunk key-points come from the detector, now finds the subject again, but only 42 frames
-    # after the burst (39 of the 80 frames over 10 cm); LP-ICP back under 5 cm only after 75
-    # frames (44 over 10 cm, last 20 frames 8.4 cm); fused under 5 cm from the 3rd frame on, 1 frame
-    # over 10 cm, last 20 frames 2.2 cm
+    # before the burst every method tracks (median under 4 cm); after it the fusion is back within
+    # 5 cm (the detector's aim) within 10 frames (a third of a second) and stays there, while plain
+    # ICP, restarted from the stale pose, takes longer and is off by over a limb's thickness (10 cm)
+    # in far more frames
     for m in ("icp", "lpicp", "fused"):
         assert np.nanmedian(out[m][:a]) < 0.04, f"{m} does not even track before the burst"
     fused = out["fused"][b:]
     # plain ICP does not find the subject again within the 10 frames fused needs at most, and it
     # is off by over 10 cm in far more frames (the test bites); LP-ICP, whose labeling also takes
-    # the detected limbs, comes back after 2-3 s with one detector version and not with another:
-    # reported, not asserted
+    # the detected limbs, may or may not come back within the clip (it hangs on the detector's
+    # limbs): reported, not asserted
     assert not np.any(out["icp"][b:b + 10] < 0.05), "plain ICP recovered as fast as fused"
     assert np.sum(out["icp"][b:] > 0.10) >= 4 * max(1, int(np.sum(fused > 0.10)))
     assert np.nanmedian(fused[-20:]) < 0.05
@@ -118,7 +110,7 @@ def test_fused_with_two_posterior_modes_carries_them_and_recovers(swordplay_with
 
 def _trunk_errors(clip, res, trusted: bool):
     """(frames, 4) fused errors of head, waist and shoulders, and the detector's template_poor flags;
-    ``trusted``: the detection labels the points even when its template fit poorly (the old way)."""
+    ``trusted``: the detection labels the points even when its template fit poorly (the contrast case)."""
     tr = DenseTracker(clip.intrinsics, DenseConfig(method="fused"))
     if trusted:
         process = tr.detector.process
@@ -155,19 +147,22 @@ def test_fused_keeps_the_trunk_through_a_deep_forward_bend():
           f"{100 * np.median(ev_new):.1f} cm, p90 {100 * np.percentile(ev_new, 90):.1f} cm; with the detection "
           f"trusted {100 * np.median(ev_old):.1f} / {100 * np.percentile(ev_old, 90):.1f} cm; template poor on "
           f"{int(poor[a:b].sum())} of {b - a} frames")
-    assert poor[a:b].mean() > 0.5            # measured 23 of 29
+    # the detector flags most of the bend (over half its frames) and none of the upright part; the
+    # fusion keeps the trunk within 4 cm in the median and about a limb's thickness (12 cm) at p90,
+    # while the trusted detection is off by a trunk's width (20 cm): the test bites
+    assert poor[a:b].mean() > 0.5
     assert not poor[: a - 20].any()          # upright before the bend: never
-    assert np.median(ev_new) < 0.04          # measured 2.9 cm
-    assert np.percentile(ev_new, 90) < 0.12  # measured 9.6 cm
-    assert np.median(ev_old) > 0.2           # measured 35.6 cm: the test bites
+    assert np.median(ev_new) < 0.04
+    assert np.percentile(ev_new, 90) < 0.12
+    assert np.median(ev_old) > 0.2
 
 
 @pytest.mark.skipif(_CMU_MISSING is not None, reason=str(_CMU_MISSING))
 def test_fused_goes_on_through_frames_where_the_detector_sees_no_keypoint():
     """CMU 02_06 (striking low) at the Kinect v2, with the detector's template sampling seeded 1:
     in frame 58 the detector finds the person but loses the trunk and observes no key-point. The
-    rest-pose hypothesis (Table 6.2 q^2) needs one to stand on; it raised ConfigError there and
-    ended the whole run. It now waits for a frame with one; every frame gets a finite pose."""
+    rest-pose hypothesis (Table 6.2 q^2) needs one to stand on: it waits for a frame with one
+    instead of ending the run; every frame gets a finite pose."""
     clip, res = simulate_in_memory(S.cmu_motion("02_06"), SimulationConfig(camera="kinect_v2", start_s=0.5,
                                                                           duration_s=2.6, seed=2, noise=True))
     tr = DenseTracker(clip.intrinsics, DenseConfig(method="fused"))
