@@ -14,9 +14,9 @@ from depth_mocap.core.human.model import BodyDimensions, HumanModel
 from depth_mocap.core.human.track import POSES_FORMAT, DenseDiagnostics, PoseTrack
 
 DATA = Path(__file__).resolve().parent / "data"
-#: poses.npz files as ``depth-mocap track`` wrote them before the typed track (the sample clip's
-#: first 10 frames, features and fused), and what the dictionary code of that time made of them (the
-#: bake's F-curves, the world key-points, the camera estimated from the subject)
+#: poses.npz files of format 1 (the sample clip's first 10 frames, features and fused), and the
+#: stored reference of what the bake makes of their arrays (the F-curves, the world key-points, the
+#: camera estimated from the subject), which reading them through the typed track must reproduce
 OLD = {m: DATA / f"poses_v1_{m}.npz" for m in ("features", "fused")}
 BAKE_REFERENCE = DATA / "bake_v1_reference.npz"
 
@@ -99,7 +99,7 @@ def test_files_written_before_load_and_write_back_identically(method, tmp_path):
 
 
 def test_older_files_without_format_camera_or_method_load(tmp_path):
-    """Files from before the format key, the camera pose and the method were stored: read as format 1,
+    """Files without the format key, the camera pose and the method: read as format 1,
     the camera estimated from the subject (as the track folder reader did), method 'features'."""
     raw = _raw(OLD["features"])
     for k in ("format", "T_world_cam", "T_world_cam_source", "method", "calibration_json", "undistortion_json"):
@@ -107,7 +107,7 @@ def test_older_files_without_format_camera_or_method_load(tmp_path):
     np.savez(tmp_path / "old.npz", **raw)
     t = PoseTrack.from_npz(tmp_path / "old.npz")
     assert t.method == "features" and t.calibration_json == "null" and t.T_world_cam_source == "subject"
-    # the same estimate the track folder reader made of such a file before the typed track
+    # the camera estimated from the subject as in the stored reference for such a file
     np.testing.assert_allclose(t.T_world_cam, _raw(BAKE_REFERENCE)["features|T_world_cam_subject"], atol=1e-12)
 
 
@@ -165,7 +165,7 @@ def test_in_memory_values_are_checked():
 @pytest.mark.parametrize("method", ["features", "fused"])
 def test_the_bake_from_a_typed_track_gives_the_keys_of_the_dictionary_bake(method):
     """The F-curve keys (and world key-points) from the typed track equal what the bake made of the
-    same poses.npz arrays before the typed track (stored reference)."""
+    same poses.npz arrays read as plain arrays (stored reference)."""
     ref = _raw(BAKE_REFERENCE)
     track = PoseTrack.from_npz(OLD[method])
     curves = {f"{method}|{f.data_path}|{f.index}": f.co for f in fcurve_data(human_animation(track), 1, 24.0)}
