@@ -290,57 +290,7 @@ def retarget_job(model: RobotModel, source: SourceMotion, config: RobotRetargetC
     sole_z = np.empty(N)
     yield Progress("retarget", 0, N)
     t_init = time.perf_counter()
-    # first frame: root at the waist target, facing the human; converge from several starts (the zero
-    # pose, the collision model's rest pose, and seeded in-limit perturbations of the zero pose) without
-    # collision rows and without velocity limits, keep the start that fits best, then polish it with
-    # the full solver. One start alone can settle in a wrong branch (a T-pose robot's arm raised
-    # instead of lowered) that the clip then takes a second to leave.
-    T_root0 = T0[kin.root]
-    waist_off = r0[_K["waist"]] - T_root0[:3, 3]          # root -> waist key-point, zero pose, root frame axes
-    R_d0 = tg.R_world_root[0]
-    p_init = tg.points_m[0, _K["waist"]] - R_d0 @ (T_root0[:3, :3].T @ waist_off)
-    zero_v = np.zeros((N_KP, 3))
-    dt0 = 1.0 / cfg.rate_hz
-
-    def converge(iterations: int, tol: float = 1e-5) -> None:
-        for it in range(iterations):
-            before = solver.q.copy()
-            # no stance pins while converging: the feet go to their targets first
-            solver.step(tg.points_m[0], zero_v, tg.weights[0], (False, False), R_d0, dt0, velocity_limits=False)
-            if it > 20 and np.abs(solver.q - before).max() < tol:
-                break
-
-    def residual() -> float:
-        d = np.sum((solver.keypoints() - tg.points_m[0]) ** 2, axis=1)
-        w0 = tg.weights[0] > 0
-        return float(np.sqrt(np.mean(d[w0]))) if w0.any() else 0.0
-
-    starts = [q0]
-    rest_q = getattr(collision, "rest_q", None) if collision is not None else None
-    if rest_q is not None and np.abs(np.asarray(rest_q) - q0).max() > 1e-6:
-        starts.append(np.asarray(rest_q, dtype=np.float64))
-    lo_j, hi_j = np.asarray(model.lower), np.asarray(model.upper)
-    span = np.where(np.isfinite(hi_j - lo_j), hi_j - lo_j, 2.0 * np.pi)
-    rng = np.random.default_rng(0)
-    for _ in range(cfg.init_starts - len(starts)):
-        starts.append(np.clip(q0 + rng.uniform(-0.35, 0.35, size=q0.shape) * span, lo_j, hi_j))
-    coll_on = solver.coll
-    best = None
-    n_each = max(30, cfg.init_iterations // 5)
-    solver.coll = None                                   # the starts converge without collision rows
-    try:
-        for q_start in starts:
-            solver.set_state(p_init, R_d0, q_start)
-            converge(n_each)
-            r = residual()
-            if best is None or r < best[0]:
-                best = (r, solver.p.copy(), solver.R.copy(), solver.q.copy())
-    finally:
-        solver.coll = coll_on
-    solver.set_state(best[1], best[2], best[3])
-    converge(cfg.init_iterations)
-    solver.pins = [None, None]
-    init_res = float(np.sqrt(np.nanmean(np.sum((solver.keypoints() - tg.points_m[0]) ** 2, axis=1))))
+    init_res = solver.initialise(tg, q0, T0[kin.root], r0, getattr(collision, "rest_q", None))
     steps_init = solver.stats["steps"]
     t_start = time.perf_counter()                        # frames per second: the frames after the first
     init_seconds = t_start - t_init
@@ -374,20 +324,7 @@ def retarget_job(model: RobotModel, source: SourceMotion, config: RobotRetargetC
         k = np.unravel_index(int(np.argmin(rep.distances_m)), rep.distances_m.shape) if rep.distances_m.size else None
         pair = list(collision.pairs[k[1]]) if k is not None else None
         yield Progress("measure", N, N)
-    elif collision is not None and cfg.collision and np.isfinite(dmin).any():
-        pass
-    err = np.linalg.norm(out_kp - tg.points_m, axis=2)
-    w = tg.weights * (np.asarray(cfg.keypoint_weights) > 0)
-    err_k = np.where(w > 0, err, np.nan)
-    with np.errstate(invalid="ignore"):
-        track = np.sqrt(np.nansum(w * err ** 2, axis=1) / np.maximum(w.sum(axis=1), 1e-12))
-    track = np.where(w.sum(axis=1) > 0, track, np.nan)
-    lo, hi = np.asarray(model.lower), np.asarray(model.upper)
-    margin = np.minimum(out_q - lo, hi - out_q)
-    margin = np.where(np.isfinite(margin), margin, np.inf).min(axis=1) if J else np.full(N, np.inf)
-    fin = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
-    # share of each joint's half range used away from its middle (1 = at a limit), largest over the clip
-    range_use = float((np.abs(out_q[:, fin] - 0.5 * (lo + hi)[fin]) / (0.5 * (hi - lo)[fin])).max()) if fin.any() else 0.0
+    err_k, track, margin, range_use = _clip_figures(model, cfg, tg, out_q, out_kp)
     st = solver.stats
     diag = {
         "steps": st["steps"], "init_steps": steps_init, "backtracks": st["backtracks"],
@@ -404,6 +341,26 @@ def retarget_job(model: RobotModel, source: SourceMotion, config: RobotRetargetC
     return RobotRetargetResult(model.name, cfg.rate_hz, tuple(model.joint_names), out_q, out_p, out_quat,
                                tuple(model.link_names), out_links, tg.points_m, out_kp, tg.weights, track, err_k,
                                dmin, margin, vel_use, tg.stance, sole_z, cfg, diag)
+
+
+def _clip_figures(model: RobotModel, cfg: RobotRetargetConfig, tg, out_q: np.ndarray, out_kp: np.ndarray):
+    """Per-frame key-point errors (N, 14) (NaN where unweighted), the weighted RMS tracking error
+    (N,), the smallest joint-limit margin (N,) and the largest share of a joint's half range used."""
+    J = model.n_joints
+    N = len(out_q)
+    err = np.linalg.norm(out_kp - tg.points_m, axis=2)
+    w = tg.weights * (np.asarray(cfg.keypoint_weights) > 0)
+    err_k = np.where(w > 0, err, np.nan)
+    with np.errstate(invalid="ignore"):
+        track = np.sqrt(np.nansum(w * err ** 2, axis=1) / np.maximum(w.sum(axis=1), 1e-12))
+    track = np.where(w.sum(axis=1) > 0, track, np.nan)
+    lo, hi = np.asarray(model.lower), np.asarray(model.upper)
+    margin = np.minimum(out_q - lo, hi - out_q)
+    margin = np.where(np.isfinite(margin), margin, np.inf).min(axis=1) if J else np.full(N, np.inf)
+    fin = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+    # share of each joint's half range used away from its middle (1 = at a limit), largest over the clip
+    range_use = float((np.abs(out_q[:, fin] - 0.5 * (lo + hi)[fin]) / (0.5 * (hi - lo)[fin])).max()) if fin.any() else 0.0
+    return err_k, track, margin, range_use
 
 
 def retarget(model: RobotModel, source: SourceMotion, config: RobotRetargetConfig | None = None,

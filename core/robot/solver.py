@@ -109,6 +109,61 @@ class RetargetSolver:
         li, pts = self.soles[f]
         return pts @ T[li, :3, :3].T + T[li, :3, 3]
 
+    # first frame
+    def initialise(self, tg, q0: np.ndarray, T_root0: np.ndarray, r0: np.ndarray, rest_q=None) -> float:
+        """Settle on the first frame of the scaled targets ``tg``: root at the waist target, facing
+        the human; converge from several starts (the zero pose ``q0``, the collision model's rest pose
+        ``rest_q``, and seeded in-limit perturbations of the zero pose) without collision rows and
+        without velocity limits, keep the start that fits best, then polish it with the full solver.
+        One start alone can settle in a wrong branch (a T-pose robot's arm raised instead of lowered)
+        that the clip then takes a second to leave. ``T_root0``: the root link's zero-pose transform;
+        ``r0``: the zero-pose key-points. Returns the RMS key-point error after it (m)."""
+        cfg, model = self.cfg, self.model
+        waist_off = r0[_K["waist"]] - T_root0[:3, 3]          # root -> waist key-point, zero pose, root frame axes
+        R_d0 = tg.R_world_root[0]
+        p_init = tg.points_m[0, _K["waist"]] - R_d0 @ (T_root0[:3, :3].T @ waist_off)
+        zero_v = np.zeros((N_KP, 3))
+        dt0 = 1.0 / cfg.rate_hz
+
+        def converge(iterations: int, tol: float = 1e-5) -> None:
+            for it in range(iterations):
+                before = self.q.copy()
+                # no stance pins while converging: the feet go to their targets first
+                self.step(tg.points_m[0], zero_v, tg.weights[0], (False, False), R_d0, dt0, velocity_limits=False)
+                if it > 20 and np.abs(self.q - before).max() < tol:
+                    break
+
+        def residual() -> float:
+            d = np.sum((self.keypoints() - tg.points_m[0]) ** 2, axis=1)
+            w0 = tg.weights[0] > 0
+            return float(np.sqrt(np.mean(d[w0]))) if w0.any() else 0.0
+
+        starts = [q0]
+        if rest_q is not None and np.abs(np.asarray(rest_q) - q0).max() > 1e-6:
+            starts.append(np.asarray(rest_q, dtype=np.float64))
+        lo_j, hi_j = np.asarray(model.lower), np.asarray(model.upper)
+        span = np.where(np.isfinite(hi_j - lo_j), hi_j - lo_j, 2.0 * np.pi)
+        rng = np.random.default_rng(0)
+        for _ in range(cfg.init_starts - len(starts)):
+            starts.append(np.clip(q0 + rng.uniform(-0.35, 0.35, size=q0.shape) * span, lo_j, hi_j))
+        coll_on = self.coll
+        best = None
+        n_each = max(30, cfg.init_iterations // 5)
+        self.coll = None                                   # the starts converge without collision rows
+        try:
+            for q_start in starts:
+                self.set_state(p_init, R_d0, q_start)
+                converge(n_each)
+                r = residual()
+                if best is None or r < best[0]:
+                    best = (r, self.p.copy(), self.R.copy(), self.q.copy())
+        finally:
+            self.coll = coll_on
+        self.set_state(best[1], best[2], best[3])
+        converge(cfg.init_iterations)
+        self.pins = [None, None]
+        return float(np.sqrt(np.nanmean(np.sum((self.keypoints() - tg.points_m[0]) ** 2, axis=1))))
+
     # one step
     def step(self, target, vel, w, stance, R_d, dt, velocity_limits=True):
         cfg = self.cfg
