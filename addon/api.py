@@ -21,7 +21,7 @@ import numpy as np
 
 from ..core.clip import CanonicalClip, open_clip
 from ..core.clip.convert import to_canonical
-from ..core.anim.types import FCurveData, Skeleton
+from ..core.anim.types import FCurveData
 from ..core.errors import ClipFormatError, ConfigError, MissingBonesError, MocapError
 from ..core.frames import T_CAM_BCAM, default_T_world_cam
 from ..core.preview import ImportConfig, blender_camera_params

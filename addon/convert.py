@@ -21,7 +21,7 @@ from pathlib import Path
 
 import bpy
 
-from ..core.errors import ClipFormatError, ConfigError, MissingBonesError, MocapError
+from ..core.errors import ConfigError, MissingBonesError, MocapError
 from ..core.batch import RigSpec, parse_rig_spec
 from ..core.pipeline import TRACK_OUTPUTS, TrackConfig
 from ..core.progress import Job, Progress

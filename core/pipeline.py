@@ -22,9 +22,9 @@ import numpy as np
 from .atomic import staged_files
 from .errors import ClipFormatError, ConfigError, MocapError
 from .frames import default_T_world_cam
-from .human.track import DenseDiagnostics, PoseTrack, estimate_T_world_cam
+from .human.track import PoseTrack, estimate_T_world_cam
 from .keypoints import KeypointTrack, read_keypoints_json
-from .progress import Job, Progress
+from .progress import Job
 
 __all__ = ["TRACK_OUTPUTS", "METHODS", "DEFAULT_METHOD", "TrackConfig", "TrackOutputs", "track_job",
            "load_outputs", "estimate_T_world_cam"]

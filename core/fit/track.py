@@ -25,7 +25,7 @@ from ..human.kinematics import forward_kinematics
 from ..human.model import BodyDimensions, HumanModel, HumanPose
 from ..kin.so3 import exp_so3, log_so3, matrix_to_quat_wxyz
 from ..keypoints import KEYPOINT_INDEX as K, FrameKeypoints
-from .icp import FitConfig, FitResult, fit_pose, nearest_part_labels
+from .icp import FitConfig, FitResult, fit_pose
 from .labeling import LabelingConfig, LabelingResult, label_segments, segment_costs, segment_samples
 from .segments import PersonCloud, segment_cloud
 from .skin import SkinModel, girth_from_calibration
