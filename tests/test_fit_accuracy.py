@@ -1,7 +1,8 @@
 """Accuracy of the three tracking methods on simulator clips (noise on): features (Ch. 3 + 4),
 LP-ICP (Ch. 5) and the fusion (Ch. 6), model key-points against the ground truth. The thesis:
 ~9 cm for features, ~5 cm for LP-ICP, 7-8 cm fused; the issue aims at a fused median under 3 cm.
-Figures are printed (``pytest -s``); the bounds are what was measured plus a margin."""
+Figures are printed (``pytest -s``). The bounds: that aim pooled, a tenth more per clip, and a p90
+within a limb's thickness (10 cm: a key-point that far off is still on its body part)."""
 from __future__ import annotations
 
 import numpy as np
@@ -60,11 +61,8 @@ def test_dense_methods_against_features_on_simulated_clips(results):
     for r in results.values():
         assert np.isfinite(r["fused"][1:]).all() and np.isfinite(r["lpicp"][1:]).all()
     print(f"pooled: features {100 * np.nanmedian(feats):.2f} cm, fused {100 * np.nanmedian(fused):.2f} cm")
-    # measured 13 Dec, after the skin's girth came to be read from the measured chest width
-    # alone (median / p90 cm; features, lpicp, fused): swordplay medium 4.5/12.6, 1.5/4.1, 1.6/4.5;
-    # punch short_slim 3.0/7.3, 2.3/5.0, 2.3/4.9; swordplay tall_broad sr3000 5.1/15.3, 3.7/23.7
-    # (LP-ICP alone loses the subject for a while: Ch. 6's motivation), 2.9/8.9. Before (girth from
-    # a median over mostly prior radii): fused 1.7, 2.6, 4.2 cm; lpicp 1.8, 2.7, 5.0 (p90 65 cm).
+    # the fused median within the issue's aim pooled, a tenth more on any one clip, and better than the
+    # features alone (the fusion's reason to be); its p90 within a limb's thickness on every clip
     assert np.nanmedian(fused) < 0.03  # the issue's aim
     assert np.nanmedian(fused) < np.nanmedian(feats)
     for name, r in results.items():
@@ -79,8 +77,8 @@ MOTIONS = (("punch", "02_05", 210, 330), ("swordplay", "02_07", 180, 300))
 
 def test_fused_over_the_camera_presets_and_body_shapes():
     """The default method on every camera preset with every body shape (1 s of motion after the
-    T-pose; the motion alternates). Measured 13 Dec: medians 1.4-3.6 cm (worst: Kinect v2, tall
-    broad subject, punch), pooled 2.04 cm (p90 6.72 cm); per clip p90 3.6-16.7 cm."""
+    T-pose; the motion alternates). Bounds: pooled median 2.5 cm, within the issue's aim of 3 cm, and
+    no clip over 4 cm (the worst preset and body together, still within a limb's radius)."""
     if _CMU_MISSING:
         pytest.skip(_CMU_MISSING)
     rows, pooled = [], []
