@@ -147,7 +147,7 @@ def test_retarget_reproduces_keypoints_on_a_scaled_rig(blender, track_dir, style
     err = np.linalg.norm(got - want, axis=-1)[ok]
     print(f"{style} x{k} arms {arm_out:g} deg: key-point error on the rig median {np.median(err) * 1000:.4f} mm, "
           f"max {err.max() * 1000:.4f} mm over {ok.sum()} key-points")
-    assert err.max() < 5e-4  # measured ~1e-3 mm (float32 bone matrices); 0.5 mm leaves room, not slack
+    assert err.max() < 5e-4  # the rig reproduces the key-points exactly up to float32 bone matrices: 0.5 mm
 
 
 def test_retarget_other_proportions_follows_directions(blender, track_dir):

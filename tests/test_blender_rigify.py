@@ -113,6 +113,7 @@ def test_generated_rigify_fk_controls_follow_the_track(blender, track_dir):
     print(f"generated Rigify, FK controls: limb direction error median {np.median(allang):.5f} deg, "
           f"max {allang.max():.5f} deg over {allang.size} segment-frames")
     assert allang.size >= 8 * 40
-    # measured: median 2e-5 deg, max 7e-5 deg (float32 bone matrices); legs and arms alike. With the
-    # shoulder controls mapped the arms were ~30 deg off (constraint parent), hence not in the preset.
+    # the FK controls carry the directions exactly up to float32 bone matrices (1e-3 deg median, 1e-2 deg
+    # max), legs and arms alike. The preset leaves the shoulder controls unmapped: their constraint parent
+    # would turn the arms by some 30 deg.
     assert np.median(allang) < 1e-3 and allang.max() < 1e-2

@@ -395,7 +395,7 @@ def test_retarget_to_robot_needs_a_track(blender):
         bpy.ops.mocap.retarget_robot()
 
 
-def test_retarget_command_writes_robot_blend(blender, tmp_path):
+def test_retarget_command_writes_robot_blend(blender, tmp_path, cmu_takes):
     """``depth-mocap retarget`` (the command, in its own process) adds robot.blend beside its files."""
     import subprocess
     import sys
@@ -403,9 +403,8 @@ def test_retarget_command_writes_robot_blend(blender, tmp_path):
 
     from depth_mocap.addon import compat
 
-    cmu = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap" / "cmu"
     out = tmp_path / "rt"
-    r = subprocess.run([str(Path(sys.executable).parent / "depth-mocap"), "retarget", "--motion", str(cmu / "02_01.amc"),
+    r = subprocess.run([str(Path(sys.executable).parent / "depth-mocap"), "retarget", "--motion", str(cmu_takes / "02_01.amc"),
                         "--robot", "asimo_like", "--out", str(out), "--seconds", "0.5", "--rate", "50"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr

@@ -1,6 +1,6 @@
 """Track -> rig -> bake -> markers -> export inside Blender (pip bpy), on the sample clip.
 
-The track runs once per session (about 5-10 s) into a temporary folder; the operators then read it
+The track runs once per test run (about 5-10 s) into a temporary folder; the operators then read it
 from disk as they do in a user's file.
 """
 import numpy as np
@@ -308,7 +308,7 @@ def test_track_places_the_imported_camera_so_cloud_and_keypoints_line_up(blender
     print("nearest cloud point to the solved key-point (median over frames): "
           + ", ".join(f"{n} {100 * v:.1f} cm" for n, v in med.items()))
     # key-points are joint centres inside the body: the skin is a body radius away (head ~9 cm)
-    assert max(med.values()) < 0.10  # measured 2-6.5 cm
+    assert max(med.values()) < 0.10  # within a body radius of the skin: on the body part
 
 
 def test_bake_frame_rate_mapping(blender, track_dir):
