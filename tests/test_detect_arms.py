@@ -7,8 +7,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from depth_mocap.core.detect.limbs import (FRONT_SLOPE_MIN, LIMBS, LimbPrediction, front_depth_slope,
-                                           geodesic_split, label_limbs)
+from depth_mocap.core.detect.limb_labels import (FRONT_SLOPE_MIN, LIMBS, LimbPrediction, front_depth_slope,
+                                                geodesic_split, label_limbs)
 from depth_mocap.core.detect.tracker import KeypointDetector
 
 PX_M = 0.02           # metres per grid pixel at the subject
@@ -271,7 +271,7 @@ def _fit_folded(mask, P, root):
 
 
 def test_folded_arm_starts_at_the_shoulder_in_3d(monkeypatch):
-    import depth_mocap.core.detect.limbs as limbs
+    import depth_mocap.core.detect.limb_fit as limbs
 
     mask, P, root = _folded_arm()
     elbow = np.array([20 * PX_M, 28 * PX_M, Z0])
@@ -318,7 +318,7 @@ def _fit_across(mask, P, root, barrier):
 
 
 def test_forearm_cut_off_in_front_of_the_trunk_joins_its_upper_arm(monkeypatch):
-    import depth_mocap.core.detect.limbs as limbs
+    import depth_mocap.core.detect.limb_fit as limbs
 
     mask, P, root, elbow, wrist, barrier = _arm_across_the_belly()
     fit = _fit_across(mask, P, root, barrier)
@@ -339,7 +339,7 @@ def test_forearm_cut_off_in_front_of_the_trunk_joins_its_upper_arm(monkeypatch):
 
 
 def test_far_or_tiny_blobs_do_not_join_an_arm():
-    import depth_mocap.core.detect.limbs as limbs
+    import depth_mocap.core.detect.limb_fit as limbs
 
     # a gap of 8 pixels (16 cm in the image) is beyond BRIDGE_M
     mask, P, root, _, _, barrier = _arm_across_the_belly(gap_px=8)
@@ -367,7 +367,7 @@ def test_far_or_tiny_blobs_do_not_join_an_arm():
 
 # -- elbows and wrists along a straight medial line ------------------------------------------------
 def test_joints_along_a_straight_line_the_segment_lengths_from_the_shoulder():
-    from depth_mocap.core.detect.limbs import ALONG_STRAIGHT, _joints_along_line
+    from depth_mocap.core.detect.limb_joints import ALONG_STRAIGHT, _joints_along_line
 
     root = np.array([0.0, 0.0, 2.0])
     l1, l2 = 0.30, 0.26
@@ -436,7 +436,7 @@ WITHHELD_SHORT_SEEDS = {
 
 
 def _check_withheld_along_line(mp, clip, res, seed):
-    import depth_mocap.core.detect.limbs as limbs
+    import depth_mocap.core.detect.limb_joints as limbs
     from depth_mocap.core.detect.limbs import LIMB_KEYPOINTS
 
     def along_line():

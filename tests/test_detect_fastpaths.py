@@ -336,7 +336,7 @@ def test_keypoint_history_matches_the_row_by_row_reference():
 
 
 def test_limb_norm_helpers_equal_numpy_norm():
-    from depth_mocap.core.detect.limbs import _vnorm
+    from depth_mocap.core.detect.limb_joints import _vnorm
     from depth_mocap.core.vecmath import row_norms as _row_norms
 
     rng = np.random.default_rng(17)

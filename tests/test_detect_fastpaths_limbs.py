@@ -187,7 +187,7 @@ def _limb_sources_image(limb_mask, P, root_uv, has_depth):
 def _limb_sources_image_3d(limb_mask, P, root_cam, grid_px_m, has_depth, image_src):
     """The arms' start pixels on the full (h, w) images: those nearest to the root joint in 3D when
     the image start ``image_src`` ((h, w) bool or None) lies SOURCE_SWITCH_M farther from it."""
-    from depth_mocap.core.detect.limbs import SOURCE_MIN_PX, SOURCE_SWITCH_M
+    from depth_mocap.core.detect.limb_start_pixels import SOURCE_MIN_PX, SOURCE_SWITCH_M
     from depth_mocap.core.detect.robust import median
     from depth_mocap.core.vecmath import row_norms
 
@@ -218,7 +218,7 @@ def _fit_limbs_one_at_a_time(masks, P, roots, lengths, radii, grid_px_m, depth_j
     """fit_limbs as it was: each limb's start pixels from full-crop images (a nonzero per limb), the
     geodesic distance by geodesic_distance on the label image, and the geodesic bins of each limb
     computed in its own fit."""
-    from depth_mocap.core.detect.limbs import SOURCES_3D, fit_limb_geodesic
+    from depth_mocap.core.detect.limb_fit import SOURCES_3D, fit_limb_geodesic
     from depth_mocap.core.detect.skeleton import geodesic_distance
 
     limb_sources = _limb_sources_image
@@ -327,7 +327,7 @@ def test_limb_start_pixels_are_the_same_in_both_backends():
     """The image start (_source_index) and the 3D start (_source_index_3d) of random limbs: depths
     in one or two layers (the median's depth test keeps one), ties in the distances, even and odd
     counts near the root, fewer and more than SOURCE_MIN_PX candidates."""
-    from depth_mocap.core.detect.limbs import _source_index, _source_index_3d
+    from depth_mocap.core.detect.limb_start_pixels import _source_index, _source_index_3d
 
     rng = np.random.default_rng(24)
     n_some = n_none = 0
@@ -371,7 +371,7 @@ def _geodesic_seeds_image(region, seed_ok, root_uv, side, px_per_m):
 
 
 def test_geodesic_seeds_and_split_on_pixel_lists_equal_the_image_forms():
-    from depth_mocap.core.detect.limbs import _geodesic_split_px, _seed_index, geodesic_split
+    from depth_mocap.core.detect.limb_labels import _geodesic_split_px, _seed_index, geodesic_split
 
     rng = np.random.default_rng(13)
     n_seeded = 0
@@ -413,7 +413,7 @@ def _point_at_distance_numpy(poly, centre, dist, start, d):
 
 
 def test_point_at_distance_on_python_floats_equals_the_numpy_scalar_form():
-    from depth_mocap.core.detect.limbs import _point_at_distance
+    from depth_mocap.core.detect.limb_joints import _point_at_distance
     from depth_mocap.core.vecmath import row_norms
 
     rng = np.random.default_rng(15)
@@ -511,7 +511,7 @@ def _medial_bins_lexsort(gv, gu, g, P, bw, limb, n_limbs):
 def test_medial_bins_by_radix_sort_equal_the_lexsort_form(backend):
     """The radix-sorted array form (backend numpy) and the compiled per-bin sort (numba) against
     the lexsort form."""
-    from depth_mocap.core.detect.limbs import _medial_bins
+    from depth_mocap.core.detect.limb_medial_line import _medial_bins
 
     rng = np.random.default_rng(17)
     n_bins = 0
@@ -576,7 +576,7 @@ def test_side_strips_on_the_trunk_box_equal_the_full_grid_form():
 def _trunk_depth_model_stack(z, region, origin, side, px_per_m):
     """trunk_depth_model as it was: the design matrix by np.stack, the rms by np.mean (the least
     squares by the same solver: it is tested against lstsq on its own below)."""
-    from depth_mocap.core.detect.limbs import _least_squares
+    from depth_mocap.core.detect.trunk_surface import _least_squares
     from depth_mocap.core.detect.robust import median
 
     vs, us = np.nonzero(region & (z > 0))
@@ -605,7 +605,7 @@ def _trunk_depth_model_stack(z, region, origin, side, px_per_m):
 def test_trunk_least_squares_equal_lstsq():
     """The normal-equation solve of the trunk's depth surface against lstsq: the same coefficients to
     1e-9 of their scale on trunk-like systems, lstsq itself where the pixels lie on a line."""
-    from depth_mocap.core.detect.limbs import _least_squares
+    from depth_mocap.core.detect.trunk_surface import _least_squares
 
     rng = np.random.default_rng(23)
     for trial in range(300):
@@ -811,7 +811,7 @@ def _along_segment_old(poly, start, length, lo, hi, fallback, allowed, d):
 
 
 def test_along_segment_from_an_index_equals_the_allowed_mask_form():
-    from depth_mocap.core.detect.limbs import _along_segment
+    from depth_mocap.core.detect.limb_joints import _along_segment
     from depth_mocap.core.vecmath import row_norms
 
     rng = np.random.default_rng(24)
@@ -923,7 +923,7 @@ def test_cross3_on_python_floats_equals_np_cross():
 
 def _elbow_ik_3d(S, W, l1, l2, poly):
     """_elbow_ik as it was: the candidates' distances from an (36, n, 3) difference array."""
-    from depth_mocap.core.detect.limbs import _IK_COS, _IK_SIN, _X_AXIS, _Y_AXIS
+    from depth_mocap.core.detect.limb_joints import _IK_COS, _IK_SIN, _X_AXIS, _Y_AXIS
 
     d_vec = W - S
     d = math.sqrt(d_vec.dot(d_vec))
@@ -950,7 +950,7 @@ def _elbow_ik_3d(S, W, l1, l2, poly):
 
 
 def test_elbow_ik_on_component_planes_equals_the_3d_difference_form():
-    from depth_mocap.core.detect.limbs import _elbow_ik
+    from depth_mocap.core.detect.limb_joints import _elbow_ik
 
     rng = np.random.default_rng(32)
     n_found = 0
@@ -991,7 +991,7 @@ def test_row_norms_equal_np_linalg_norm_with_nan_and_inf():
 
 
 def test_histogram_bin_clamp_and_chain_array_equal_np_clip_and_np_stack():
-    from depth_mocap.core.detect.limbs import HIST_BIN_M, HIST_LO_M, HIST_N
+    from depth_mocap.core.detect.limb_labels import HIST_BIN_M, HIST_LO_M, HIST_N
 
     rng = np.random.default_rng(35)
     for trial in range(300):

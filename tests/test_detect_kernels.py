@@ -409,7 +409,7 @@ def test_the_backends_find_the_same_thesis_initial_template():
 def test_elbow_ik_is_the_same_in_both_backends():
     """The two-link elbow (limbs._elbow_ik) over random shoulders, wrists and medial lines (some far
     from the circle, some with NaN vertices): the same elbow to the bit, or None in both."""
-    from depth_mocap.core.detect.limbs import _elbow_ik
+    from depth_mocap.core.detect.limb_joints import _elbow_ik
 
     rng = np.random.default_rng(31)
     n_near = 0
@@ -587,7 +587,7 @@ def test_the_limb_axis_polyline_is_the_same_in_both_backends():
     """limbs._axis_polyline (the medial bins' means pushed back to the limb's axis, the vertices off
     both neighbours' depth dropped): one to forty bins, depth outliers, both radii; the same
     vertices and the same kept ones in both backends."""
-    from depth_mocap.core.detect.limbs import _axis_polyline
+    from depth_mocap.core.detect.limb_medial_line import _axis_polyline
 
     rng = np.random.default_rng(61)
     n_dropped = 0
@@ -616,7 +616,7 @@ def test_a_segments_own_axis_is_the_same_in_both_backends():
     """limbs._along_segment (a segment's own axis: the mean direction to the vertices in a band of
     distances, Eq. 3.24-3.25 fits) over random medial lines, bands and first indices, also too few
     vertices and directions cancelling out: the same point to the bit, or the fallback in both."""
-    from depth_mocap.core.detect.limbs import _along_segment
+    from depth_mocap.core.detect.limb_joints import _along_segment
     from depth_mocap.core.vecmath import row_norms
 
     rng = np.random.default_rng(67)

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics
-from .limbs import LIMBS
+from .limb_names import LIMBS
 
 __all__ = ["draw_overlay", "LIMB_COLOURS", "SOURCE_COLOURS"]
 
