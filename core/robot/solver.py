@@ -69,9 +69,10 @@ class RetargetSolver:
                                     np.clip(rest, 2e-3, config.influence_distance_m))
             self.pair_ds = np.minimum(config.safety_distance_m, 0.5 * self.pair_dc)
         # joints no task drives (fingers, grippers, a wrist beyond the wrist key-point: nothing tracked
-        # lies beyond them) have zero task columns, so the damping keeps them where they start unless
-        # collision avoidance turns them (a hand kept off a thigh by the wrist); pairs that only such
-        # joints move relative to each other are not checked
+        # lies beyond them) have zero task columns, so the damping keeps them still unless collision
+        # avoidance turns them (a hand kept off a thigh by the wrist: freezing them instead, base
+        # weight 1e8, took H2's walk from 3 to 38 cm); pairs that only such joints move relative to
+        # each other are not checked
         driven_links = _ancestors(model, [model.link_names[i] for i in self.kp_links] + list(_sole_links(model, corr)))
         self.driven = np.array([j.child in driven_links for j in model.actuated_joints], dtype=bool)
         if collision is not None:
