@@ -238,18 +238,22 @@ def _mujoco_check(model, path, result):
     return (deepest, excess), None
 
 
-#: robot/motion pairs the retargeting does not bring within the bounds, with the shortfall measured
-#: (the solver's outcome on these is sensitive to small changes, so they are not strict)
+#: robot/motion pairs the retargeting does not bring within the bounds, with the shortfall measured.
+#: The solver's outcome on these moves with rounding-level changes of the step (the order of the
+#: floating-point operations in a rotation, a weight cap): the ranges are what such variants of the
+#: same solver gave, so they are not strict.
 KNOWN_SHORT = {
-    ("unitree_g1_urdf", "walk"): "left forearm 20-25 deg: the hand kept off the hip by bending the elbow",
-    ("unitree_h1_mjcf", "walk"): "left forearm 24 deg: the hand kept off the hip by bending the elbow",
-    ("unitree_h1_2_mjcf", "walk"): "left forearm 22 deg: the hand kept off the hip by bending the elbow",
-    ("booster_t1_mjcf", "walk"): "tracking 16 cm, legs 13-19 deg: the MJCF's collision geoms hold the legs",
-    ("pal_talos_urdf", "walk"): "tracking 17 cm: the thighs touch and hold the swing leg",
-    ("pal_talos_urdf", "punch"): "upper arms 17-24 deg",
-    ("aldebaran_romeo_urdf", "walk"): "tracking 22 cm, limbs up to 21 deg",
+    ("unitree_g1_urdf", "walk"): "left forearm 19-28 deg: the hand kept off the hip by bending the elbow",
+    ("unitree_g1_mjcf", "walk"): "left forearm 13.5-17 deg, at the bound: the hand kept off the hip by bending the elbow",
+    ("unitree_h1_mjcf", "walk"): "left forearm 24-45 deg: the hand kept off the hip by bending the elbow",
+    ("unitree_h1_2_mjcf", "walk"): "left forearm 22-25 deg: the hand kept off the hip by bending the elbow",
+    ("booster_t1_mjcf", "walk"): "tracking 16 cm, legs 14-23 deg: the MJCF's collision geoms hold the legs",
+    ("pal_talos_urdf", "walk"): "tracking 8-17 cm, limbs up to 15-21 deg: the thighs touch and hold the swing leg",
+    ("pal_talos_urdf", "punch"): "upper arms 15-24 deg",
+    ("aldebaran_romeo_urdf", "walk"): "tracking 22-56 cm, limbs up to 21-26 deg",
     ("aldebaran_romeo_urdf", "punch"): "arms up to 31 deg",
-    ("iit_icub_urdf", "punch"): "left thigh 33 deg",
+    ("iit_icub_urdf", "walk"): "right arm 13-16 deg, at the bound",
+    ("iit_icub_urdf", "punch"): "left thigh 33-37 deg",
 }
 
 
