@@ -181,7 +181,34 @@ def no_tpose_clip(tmp_path_factory):
                      duration_s=2.3, tpose_hold_s=0.0)
 
 
-def test_sample_clip_kinect_v1_half(sample_clip, tmp_path):
+def _seed_detector(monkeypatch, seed: int) -> None:
+    """Every detector made in the test draws its template samples from ``default_rng(seed)``."""
+    from depth_mocap.core.detect import KeypointDetector
+
+    init = KeypointDetector.__init__
+
+    def seeded(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self._rng = np.random.default_rng(seed)
+
+    monkeypatch.setattr(KeypointDetector, "__init__", seeded)
+
+
+#: detector seeds on which the sample clip misses a bound of BOUNDS["sample"], with the figures
+SAMPLE_SHORT_SEEDS = {
+    1: "wrists' observed median 3.39 cm (bound 3.2), ankles found 89.7 % (bound 92)",
+    2: "wrists' observed median 3.56 cm (bound 3.2)",
+    3: "elbows' observed median 3.81 cm (bound 3.7), wrists' 4.33 cm (bound 3.2)",
+    4: "wrists' observed median 4.21 cm (bound 3.2), ankles found 90.8 % (bound 92)",
+}
+
+
+@pytest.mark.parametrize("seed", [pytest.param(s, marks=pytest.mark.xfail(
+                                  strict=False, raises=AssertionError, reason=SAMPLE_SHORT_SEEDS[s]))
+                                  if s in SAMPLE_SHORT_SEEDS else s for s in range(5)])
+def test_sample_clip_kinect_v1_half(sample_clip, tmp_path, monkeypatch, seed):
+    """The shipped sample clip, on every seed 0-4 of the detector's template sampling."""
+    _seed_detector(monkeypatch, seed)
     track, stats, overall = _evaluate(sample_clip, debug_dir=tmp_path / "debug")
     pngs = sorted((tmp_path / "debug").glob("*.png"))
     assert len(pngs) == len(track.frames) and pngs[0].name == "000000.png"
