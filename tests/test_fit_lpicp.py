@@ -157,7 +157,7 @@ def test_lp_labeling_honours_forbidden_labels_and_weak_edges():
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, pytest.param(3, marks=pytest.mark.xfail(
-    strict=False, reason="LP labels 74.2 % right (bound 80 %), the nearest part 75.6 %: this draw of the "
+    strict=False, raises=AssertionError, reason="LP labels 74.2 % right (bound 80 %), the nearest part 75.6 %: this draw of the "
     "perturbation moves the prediction across the parts' boundaries more than the others")), 4])
 def test_lp_labels_a_rendered_body_like_its_true_parts(model, skin, seed):
     """Costs from a prediction 6 cm / 0.2 rad off (perturbed at random: seeds 0-4); the LP labels
@@ -341,7 +341,7 @@ def test_girth_of_simulated_subjects_from_their_tpose(height, girth, seed, reque
     det = KeypointDetector(res.intrinsics, DetectConfig())
     det._rng = np.random.default_rng(seed)
     if (girth, seed) in GIRTH_SHORT:
-        request.applymarker(pytest.mark.xfail(strict=False, reason=GIRTH_SHORT[girth, seed]))
+        request.applymarker(pytest.mark.xfail(strict=False, raises=AssertionError, reason=GIRTH_SHORT[girth, seed]))
     for i in range(20):
         det.process(clip.depth_m(i), float(clip.timestamps_s[i]), i)
     assert det.calibration is not None and det.calibration.source == "tpose"
