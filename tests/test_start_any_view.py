@@ -11,7 +11,6 @@ from depth_mocap.core.motion import load_motion
 from depth_mocap.core.pipeline import TrackConfig, track_job
 from depth_mocap.core.progress import drain
 from depth_mocap.core.sim import SimulationConfig, simulate_to_clip
-from depth_mocap.core.sim.scenarios import cmu_dir
 
 METHODS = ("features", "lpicp", "icp", "fused")
 TRUNK = [K[n] for n in ("head", "waist", "left_shoulder", "right_shoulder")]
@@ -26,8 +25,8 @@ VIEWS = {
 
 
 @pytest.fixture(scope="module", params=sorted(VIEWS))
-def view_clip(request, tmp_path_factory):
-    motion = load_motion(cmu_dir() / "02_01.amc")
+def view_clip(request, tmp_path_factory, cmu_takes):
+    motion = load_motion(cmu_takes / "02_01.amc")
     cfg = SimulationConfig(camera="kinect_v1", scale=0.5, start_s=0.6, duration_s=0.4, tpose_hold_s=0.0,
                            tpose_blend_s=0.0, seed=3, **VIEWS[request.param])
     out = tmp_path_factory.mktemp(request.param) / "clip"
