@@ -47,8 +47,8 @@ def test_zip_installs_enables_and_imports_in_blender(built_zips, sample_clip, tm
     py = ROOT / ".venv" / env / "bin" / "python"
     assert py.exists(), f"{py} missing: run tools/setup_env.sh"
     free = shutil.disk_usage(tmp_path).free
-    # measured: the extension unpacks about 0.45 GB of wheels (the smoke stage peaks at 0.85 GB
-    # under pytest's folder, the zips and their wheel cache included)
+    # the extension unpacks about 0.45 GB of wheels (the smoke stage peaks at 0.85 GB under pytest's
+    # folder, the zips and their wheel cache included): 1 GB free is the least it needs
     assert free > 1e9, f"only {free / 1e9:.2f} GB free under {tmp_path}: installing the extension needs about 0.5 GB"
     try:
         proc = subprocess.run([str(py), str(ROOT / "tools" / "zip_smoke.py"), str(built_zips[line]), str(sample_clip),
