@@ -310,7 +310,7 @@ def cmd_convert(args, in_blender: bool = False) -> int:
 def cmd_retarget(args, in_blender: bool = False) -> int:
     """Retarget a tracked clip or a mocap file onto a humanoid robot (thesis Sec. 7.1, App. A)."""
     _single_thread_blas()
-    from .core.robot.export import ROBOT_OUTPUTS, write_robot_outputs
+    from .core.robot.motion_files import ROBOT_OUTPUTS, write_robot_outputs
     from .core.robot.named import collision_for, load_robot
     from .core.robot.retarget import RobotRetargetConfig, retarget_job
     from .core.robot.source import load_source

@@ -646,7 +646,7 @@ def retarget_robot_job(track_dir: str, robot_spec, config=None, out_dir=None,
     with ``out_dir``, write ``robot_motion.npz`` / ``.csv`` / ``report.json`` there. ``map_path``: a
     correspondence file (default: a preset, else the robot's structure). Touches nothing in ``bpy.data``;
     cancelling writes nothing."""
-    from ..core.robot.export import write_robot_outputs
+    from ..core.robot.motion_files import write_robot_outputs
     from ..core.robot.model import RobotModel
     from ..core.robot.named import collision_for
     from ..core.robot.retarget import RobotRetargetConfig, retarget_job

@@ -249,7 +249,7 @@ def _as_motion(motion) -> RobotMotion:
     if hasattr(motion, "joint_names") and hasattr(motion, "q"):
         return RobotMotion.from_result(motion)
     if isinstance(motion, (str, os.PathLike)):
-        from ..core.robot.export import read_robot_motion
+        from ..core.robot.motion_files import read_robot_motion
 
         return RobotMotion.from_arrays(read_robot_motion(bpy.path.abspath(str(motion))))
     return RobotMotion.from_arrays(motion)

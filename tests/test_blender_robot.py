@@ -342,7 +342,7 @@ def test_retarget_to_robot_end_to_end(blender, sample_track):
     from depth_mocap.addon import api
     from depth_mocap.addon.robot import load_robot_model
     from depth_mocap.core.robot.armature import RobotMotion, link_frames
-    from depth_mocap.core.robot.export import read_robot_motion
+    from depth_mocap.core.robot.motion_files import read_robot_motion
 
     bpy = blender
     s = bpy.context.scene.depth_mocap

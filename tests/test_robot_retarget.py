@@ -10,7 +10,7 @@ import pytest
 
 from depth_mocap.core.errors import MocapError, MotionFormatError, RobotModelError
 from depth_mocap.core.robot import RobotCollision, example_robot_data_dir, load_urdf
-from depth_mocap.core.robot.export import ROBOT_OUTPUTS, read_robot_motion, write_robot_outputs
+from depth_mocap.core.robot.motion_files import ROBOT_OUTPUTS, read_robot_motion, write_robot_outputs
 from depth_mocap.core.robot.named import collision_for, load_robot
 from depth_mocap.core.robot.kinematics import RobotKinematics, base_matrices
 from depth_mocap.core.robot.retarget import RobotRetargetConfig, retarget, retarget_job

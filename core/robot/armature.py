@@ -201,7 +201,7 @@ class RobotMotion:
         missing = [k for k in need if k not in arrays]
         if missing:
             raise ConfigError(f"robot motion lacks {', '.join(missing)}; expected a robot_motion.npz "
-                              "written by core.robot.export.write_robot_outputs")
+                              "written by core.robot.motion_files.write_robot_outputs")
         report = {k: np.asarray(arrays[k], dtype=np.float64) for k in
                   ("min_link_distance_m", "limit_margin", "tracking_error_m") if k in arrays}
         return cls(float(np.asarray(arrays["fps"])), tuple(str(n) for n in np.asarray(arrays["joint_names"]).ravel()),
