@@ -21,7 +21,7 @@ from depth_mocap.core.detect.robust import median, median3, percentile
 from depth_mocap.core.detect.accel import BACKENDS, use_backend
 from depth_mocap.core.detect.graphs import grid_graph
 from depth_mocap.core.detect.skeleton import SkeletonGraph, geodesic_distance, thin
-from depth_mocap.core.detect.template import _lookup, _rot
+from depth_mocap.core.detect.template_model import _lookup, _rot
 
 
 def _blobs(rng, h, w, sigma=3.0, level=0.5):
@@ -577,7 +577,7 @@ def test_normals_and_plane_fit_equal_np_cross_and_np_cov():
 
 def test_template_rasterisation_equals_the_vector_form():
     from depth_mocap.core.detect.body import BodyCalibration
-    from depth_mocap.core.detect.template import HNTTemplate, _neck_widths, _waist_dims
+    from depth_mocap.core.detect.template_model import HNTTemplate, _neck_widths, _waist_dims
 
     def reference_polygons(t):
         p, a, b, T = t.params, t.axis, t.side, t.shoulder_mid
@@ -621,7 +621,7 @@ def test_template_rasterisation_equals_the_vector_form():
 # -- HNT template scoring and hypotheses ---------------------------------------------------------------
 def _reference_score_params(P, mask, calib, s, up_angle, measured, predicted=None, fore=1.0):
     """score_params part by part (the plain form the one-pass scorer must equal): (logp, N, temporal)."""
-    from depth_mocap.core.detect import template as T
+    from depth_mocap.core.detect import template_model as T
 
     n = len(P)
     x, y = P[:, 0:1], P[:, 1:2]
@@ -691,7 +691,8 @@ def _body_mask(rng, h=90, w=70):
 
 def test_template_scorer_equals_the_part_by_part_form_row_by_row():
     from depth_mocap.core.detect.body import BodyCalibration
-    from depth_mocap.core.detect.template import _perturb, score_params
+    from depth_mocap.core.detect.template_model import score_params
+    from depth_mocap.core.detect.template_search import _perturb
 
     rng = np.random.default_rng(31)
     calib = BodyCalibration.from_height(1.75)
@@ -719,7 +720,7 @@ def test_template_scorer_equals_the_part_by_part_form_row_by_row():
 
 def test_perturb_and_head_centre_equal_the_array_forms():
     from depth_mocap.core.detect.body import BodyCalibration
-    from depth_mocap.core.detect.template import _STEP, HNTTemplate, _head_centre_xy, _perturb
+    from depth_mocap.core.detect.template_search import _STEP, HNTTemplate, _head_centre_xy, _perturb
 
     calib = BodyCalibration.from_height(1.7)
     rng = np.random.default_rng(8)
@@ -745,7 +746,7 @@ def test_perturb_and_head_centre_equal_the_array_forms():
 def _reference_thesis_initial_params(mask, calib, s, up_angle):
     """thesis_initial_params scanning every step and every shoulder row (the plain form the blocked
     scan must equal)."""
-    from depth_mocap.core.detect.template import _lookup, _priors
+    from depth_mocap.core.detect.template_model import _lookup, _priors
 
     vs, us = np.nonzero(mask)
     if vs.size < 20:

@@ -21,7 +21,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from depth_mocap.core.detect import DetectConfig, KeypointDetector
-from depth_mocap.core.detect import template as tpl
+from depth_mocap.core.detect import template_model as tpl
 from depth_mocap.core.detect.body import BodyCalibration
 from depth_mocap.core.detect import accel
 from depth_mocap.core.detect.accel import BACKENDS, use_backend
@@ -526,7 +526,7 @@ def test_the_compiled_shoulder_rows_follow_their_definition():
     """template._shoulder_row_loop (the thesis initialisation's shoulder line, Sec. 3.2.3) against
     its definition step by step with template._lookup: the first foreground row whose segment
     (background steps forward + backward) is shorter than the limit, or -1; both outcomes occur."""
-    from depth_mocap.core.detect.template import _lookup, _shoulder_row_loop
+    from depth_mocap.core.detect.template_search import _lookup, _shoulder_row_loop
 
     kern = accel.compiled(_shoulder_row_loop) if accel.backend() == "numba" else None
     if kern is None:

@@ -37,7 +37,8 @@ from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_d
 from .robust import median, percentile
 from .segment import _UP_GUESS, FloorPlane, Segmentation, SubjectGate, ground_distance, segment_person
 from .skeleton import SkeletonAnalysis, analyse_skeleton
-from .template import HNTTemplate, fit_template
+from .template_model import HNTTemplate
+from .template_search import fit_template
 
 __all__ = ["KeypointDetector", "track_clip", "STAGES"]
 
