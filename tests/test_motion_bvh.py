@@ -23,8 +23,8 @@ FEET = [STANDARD_INDEX[n] for n in ("left_ankle", "left_toe", "right_ankle", "ri
 
 
 @pytest.fixture(scope="module")
-def clip_0101(shared_data):
-    return load_motion(shared_data / "mocap" / "cmu" / "01_01.bvh")
+def clip_0101(cmu_takes):
+    return load_motion(cmu_takes / "01_01.bvh")
 
 
 # ------------------------------------------------------------------------------------------

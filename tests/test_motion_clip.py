@@ -31,8 +31,8 @@ I = STANDARD_INDEX
 
 
 @pytest.fixture(scope="module", params=["01_01.bvh", "02_01.amc"])
-def clip(request, shared_data):
-    return load_motion(shared_data / "mocap" / "cmu" / request.param)
+def clip(request, cmu_takes):
+    return load_motion(cmu_takes / request.param)
 
 
 # ------------------------------------------------------------------------------------------

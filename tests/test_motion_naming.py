@@ -2,7 +2,7 @@
 gives the same key-points; real files of public sets; joint maps; unknown namings; bone maps.
 
 The header-only files are written here from the conventions' joint names (facts about each set;
-no file of the set is copied). Real files: CMU 01_01 in ../shared/data/mocap/cmu, and trimmed files
+no file of the set is copied). Real files: CMU 01_01 (the cmu_takes fixture), and trimmed files
 of other public sets in ../shared/data/mocap/<set>/ (or $DEPTH_MOCAP_MOCAP_SETS/<set>/), made with
 tools/trim_bvh.py; a set not present there is skipped with the reason.
 """
@@ -268,9 +268,9 @@ def test_every_naming_gives_the_same_keypoints(naming, reference, tmp_path):
     _check_body(c, naming)
 
 
-def test_detection_reproduces_the_cmu_table_on_real_cmu(shared_data):
+def test_detection_reproduces_the_cmu_table_on_real_cmu(cmu_takes):
     """CMU 01_01 read by the detection instead of the CMU table: the same 14 key-points."""
-    c = load_motion(shared_data / "mocap" / "cmu" / "01_01.bvh").slice(0, 600)
+    c = load_motion(cmu_takes / "01_01.bvh").slice(0, 600)
     sk = c.skeleton
     det, notes = make_skeleton(joint_names=sk.joint_names, parents=sk.parents, offsets_m=sk.offsets_m,
                                end_offsets_m=sk.end_offsets_m, end_child=sk.end_child, conventions=(),
