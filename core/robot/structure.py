@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...rigs.anthropometry import STATURE_RATIOS
 from ..errors import RobotModelError
 from ..keypoints import KEYPOINT_NAMES
 from .model import RobotModel, rotation_about_axis
@@ -48,8 +49,8 @@ from .model import RobotModel, rotation_about_axis
 __all__ = ["BodyParts", "find_body_parts", "link_geometry_points"]
 
 _MEET_TOL_M = 0.015
-#: the human model's waist key-point above the hip-joint centres, fraction of the stature (rigs/human.py)
-WAIST_ABOVE_HIPS = 0.055
+#: the human model's waist key-point above the hip-joint centres, fraction of the stature
+WAIST_ABOVE_HIPS = STATURE_RATIOS["waist_to_hips_m"]
 
 
 @dataclass(frozen=True)
@@ -267,6 +268,62 @@ def find_body_parts(model: RobotModel) -> BodyParts:
     """
     t = _Tree(model)
     notes: list[str] = []
+    legs, pelvis, stature = _find_legs(t, model)
+    leg_links = set(t.subtree(legs["a"][0])) | set(t.subtree(legs["b"][0]))
+    foot_pts = {k: t.points([v[-1]]) for k, v in legs.items()}
+    feet_c = {k: p.mean(axis=0) for k, p in foot_pts.items()}
+    lateral = feet_c["a"] - feet_c["b"]
+    lateral[2] = 0.0
+    feet_apart = float(np.linalg.norm(lateral))
+    if feet_apart < 1e-3:
+        raise RobotModelError(f"robot {model.name!r}: its two feet are at the same place; write a correspondence file")
+    lateral /= feet_apart
+    mid = 0.5 * (feet_c["a"] + feet_c["b"])
+    arm_roots = _find_arms(t, model, leg_links, lateral, mid, max(0.25 * feet_apart, 0.03 * stature))
+
+    def limb(root_link: str) -> _Limb:
+        first = next(x for x in t.subtree(root_link) if t.movable(x) and x not in leg_links)
+        start = t.joint_line(first)[0]
+        main, end = _main_path(t, first, start)
+        return _Limb(t, main, end)
+
+    limbs = {("arm", s): limb(r) for s, r in arm_roots.items()}
+    for k, v in legs.items():
+        P = foot_pts[k]
+        sole = P[P[:, 2] < P[:, 2].min() + 0.01].mean(axis=0)
+        limbs[("leg", 1 if k == "a" else -1)] = _Limb(t, v, sole)
+    kp = {key: lb.key_points() for key, lb in limbs.items()}
+    a_is_left, how = _left_side(t, model, limbs, kp, legs, feet_c, lateral, notes)
+    # lateral points from foot b to foot a; arms with sign +1 are on foot a's side
+    side_of = {1: "left" if a_is_left else "right", -1: "right" if a_is_left else "left"}
+    for (kind, s), lb in limbs.items():
+        named = _name_side(lb.links)
+        if named is not None and named != side_of[s] and how in ("the knees' bend", "the feet"):
+            notes.append(f"the {kind} ending at {lb.links[-1]!r} is on the robot's {side_of[s]} by its geometry "
+                         f"but named {named}")
+
+    points = {}
+    chains = {}
+    for (kind, s), (r, m_, d) in kp.items():
+        side = side_of[s]
+        names = ("shoulder", "elbow", "wrist") if kind == "arm" else ("hip", "knee", "ankle")
+        for nm, (ln, p) in zip(names, (r, m_, d)):
+            points[f"{side}_{nm}"] = (ln, t.local(ln, p))
+        chains[f"{side}_{kind}"] = tuple(limbs[(kind, s)].links)
+    hip_l = t.pose(points["left_hip"][0])[:3, :3] @ points["left_hip"][1] + t.pose(points["left_hip"][0])[:3, 3]
+    hip_r = t.pose(points["right_hip"][0])[:3, :3] @ points["right_hip"][1] + t.pose(points["right_hip"][0])[:3, 3]
+    # the waist key-point as the human model places it: 0.055 of the stature above the hips' middle
+    points["waist"] = (pelvis, t.local(pelvis, 0.5 * (hip_l + hip_r) + [0.0, 0.0, WAIST_ABOVE_HIPS * stature]))
+    points["head"] = _head(t, points, leg_links, set().union(*[set(t.subtree(r)) for r in arm_roots.values()]), notes)
+    missing = [k for k in KEYPOINT_NAMES if k not in points]
+    assert not missing, missing
+    return BodyParts({k: points[k] for k in KEYPOINT_NAMES}, chains, tuple(notes))
+
+
+def _find_legs(t: "_Tree", model: RobotModel):
+    """The two legs (link paths pelvis -> foot, keyed "a" and "b": foot a the lowest link), the
+    pelvis (where the legs meet) and the stature (the geometry's height). Raises RobotModelError
+    when there is no geometry, one leg, or no second foot near the floor."""
     alln = [n for n in t.names if len(t.pts[n])]
     if not alln:
         raise RobotModelError(f"robot {model.name!r} has no geometry, so its body parts cannot be found; "
@@ -300,20 +357,16 @@ def find_body_parts(model: RobotModel) -> BodyParts:
         return p[:p.index(pelvis)][::-1]
 
     legs = {"a": leg_path(foot_a), "b": leg_path(foot_b)}
-    leg_links = set(t.subtree(legs["a"][0])) | set(t.subtree(legs["b"][0]))
-    foot_pts = {k: t.points([v[-1]]) for k, v in legs.items()}
-    feet_c = {k: p.mean(axis=0) for k, p in foot_pts.items()}
-    lateral = feet_c["a"] - feet_c["b"]
-    lateral[2] = 0.0
-    feet_apart = float(np.linalg.norm(lateral))
-    if feet_apart < 1e-3:
-        raise RobotModelError(f"robot {model.name!r}: its two feet are at the same place; write a correspondence file")
-    lateral /= feet_apart
-    mid = 0.5 * (feet_c["a"] + feet_c["b"])
+    return legs, pelvis, stature
 
+
+def _find_arms(t: "_Tree", model: RobotModel, leg_links: set, lateral: np.ndarray, mid: np.ndarray,
+               side_min: float) -> dict:
+    """The arms' root links, keyed by side (+1 on foot a's side of ``lateral``, -1 the other): the
+    maximal one-sided subtrees of the upper body with two or more joints whose centroid lies more
+    than ``side_min`` (m) from the feet's middle ``mid``, the farthest-reaching on each side."""
     # arms: maximal one-sided subtrees of the upper body with >= 2 hinges
     upper = [n for n in t.names if n not in leg_links]
-    side_min = max(0.25 * feet_apart, 0.03 * stature)
     one_sided = {}
     for n in upper:
         if n == model.root_link:
@@ -343,20 +396,13 @@ def find_body_parts(model: RobotModel) -> BodyParts:
             "joints on one side), so left_shoulder, right_shoulder, left_elbow, right_elbow, left_wrist and "
             "right_wrist have no place; write a correspondence file (docs/formats.md; "
             "load_correspondence(model, path))", setting="correspondence")
+    return arm_roots
 
-    def limb(root_link: str) -> _Limb:
-        first = next(x for x in t.subtree(root_link) if t.movable(x) and x not in leg_links)
-        start = t.joint_line(first)[0]
-        main, end = _main_path(t, first, start)
-        return _Limb(t, main, end)
 
-    limbs = {("arm", s): limb(r) for s, r in arm_roots.items()}
-    for k, v in legs.items():
-        P = foot_pts[k]
-        sole = P[P[:, 2] < P[:, 2].min() + 0.01].mean(axis=0)
-        limbs[("leg", 1 if k == "a" else -1)] = _Limb(t, v, sole)
-    kp = {key: lb.key_points() for key, lb in limbs.items()}
-
+def _left_side(t: "_Tree", model: RobotModel, limbs: dict, kp: dict, legs: dict, feet_c: dict,
+               lateral: np.ndarray, notes: list) -> tuple[bool, str]:
+    """Whether foot a's side is the robot's left, and how that was told (appending a note when
+    neither the knees nor the feet show which way is forward)."""
     # forward: a knee bends the foot backwards (a human knee; its larger joint limit is the
     # flexion), else the feet's centres lie ahead of the ankles, else names, else the root's +x
     def horizontal(d):
@@ -391,30 +437,7 @@ def find_body_parts(model: RobotModel) -> BodyParts:
             x_root = t.pose(model.root_link)[:3, 0]
             a_is_left, how = float(lateral @ np.cross(up, x_root)) > 0, "the root's +x axis"
         notes.append(f"left and right from {how} (neither the knees nor the feet show which way is forward)")
-    # lateral points from foot b to foot a; arms with sign +1 are on foot a's side
-    side_of = {1: "left" if a_is_left else "right", -1: "right" if a_is_left else "left"}
-    for (kind, s), lb in limbs.items():
-        named = _name_side(lb.links)
-        if named is not None and named != side_of[s] and how in ("the knees' bend", "the feet"):
-            notes.append(f"the {kind} ending at {lb.links[-1]!r} is on the robot's {side_of[s]} by its geometry "
-                         f"but named {named}")
-
-    points = {}
-    chains = {}
-    for (kind, s), (r, m_, d) in kp.items():
-        side = side_of[s]
-        names = ("shoulder", "elbow", "wrist") if kind == "arm" else ("hip", "knee", "ankle")
-        for nm, (ln, p) in zip(names, (r, m_, d)):
-            points[f"{side}_{nm}"] = (ln, t.local(ln, p))
-        chains[f"{side}_{kind}"] = tuple(limbs[(kind, s)].links)
-    hip_l = t.pose(points["left_hip"][0])[:3, :3] @ points["left_hip"][1] + t.pose(points["left_hip"][0])[:3, 3]
-    hip_r = t.pose(points["right_hip"][0])[:3, :3] @ points["right_hip"][1] + t.pose(points["right_hip"][0])[:3, 3]
-    # the waist key-point as the human model places it: 0.055 of the stature above the hips' middle
-    points["waist"] = (pelvis, t.local(pelvis, 0.5 * (hip_l + hip_r) + [0.0, 0.0, WAIST_ABOVE_HIPS * stature]))
-    points["head"] = _head(t, points, leg_links, set().union(*[set(t.subtree(r)) for r in arm_roots.values()]), notes)
-    missing = [k for k in KEYPOINT_NAMES if k not in points]
-    assert not missing, missing
-    return BodyParts({k: points[k] for k in KEYPOINT_NAMES}, chains, tuple(notes))
+    return a_is_left, how
 
 
 def _head(t: _Tree, points, leg_links, arm_links, notes):
