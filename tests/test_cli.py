@@ -24,14 +24,14 @@ def test_info_canonical(tiny_clip):
     assert d["depth_range_m"][0] == pytest.approx(1.5, abs=1e-3) and d["depth_range_m"][1] == pytest.approx(3.0, abs=1e-3)
 
 
-def test_info_azure_kinect_recording(shared_data):
-    mkv = shared_data / "sensors" / "azure_kinect" / "recording.mkv"
+def test_info_azure_kinect_recording(azure_recording):
+    mkv = azure_recording
     r = run("info", mkv, "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert (d["width"], d["height"]) == (640, 576)
     # intrinsics come from the calibration attached inside the file, not a preset
-    calib = json.loads((shared_data / "sensors" / "azure_kinect" / "calibration.json").read_text())
+    calib = json.loads((azure_recording.parent / "calibration.json").read_text())
     depth_cam = next(c for c in calib["CalibrationInformation"]["Cameras"] if c["Location"] == "CALIBRATION_CameraLocationD0")
     fx_norm = depth_cam["Intrinsics"]["ModelParameters"][2]
     assert d["fx"] == pytest.approx(fx_norm * 1024, rel=1e-6), "NFOV unbinned keeps the 1024-px sensor's focal length"
@@ -63,9 +63,9 @@ def test_import_saves_blend(tiny_clip, tmp_path):
     assert r2.returncode == 2 and "--overwrite" in r2.stderr
 
 
-def test_simulate_writes_clip_and_ground_truth(tmp_path, shared_data):
+def test_simulate_writes_clip_and_ground_truth(tmp_path, cmu_takes):
     out = tmp_path / "sim"
-    amc = shared_data / "mocap" / "cmu" / "02_01.amc"
+    amc = cmu_takes / "02_01.amc"
     r = run("simulate", amc, "--out", out, "--camera", "sr3000", "--seconds", "0.5", "--tpose-hold", "0.2",
             "--subject", "height=1.8,girth=1.1", "--seed", "3")
     assert r.returncode == 0, r.stderr
@@ -82,7 +82,7 @@ def test_simulate_writes_clip_and_ground_truth(tmp_path, shared_data):
     assert len(list((out / "frames").glob("*.png"))) == info["frames"]
 
 
-def test_simulate_bad_subject_lists_valid_keys(tmp_path, shared_data):
-    r = run("simulate", shared_data / "mocap" / "cmu" / "01_01.bvh", "--out", tmp_path / "x", "--subject", "wings=2")
+def test_simulate_bad_subject_lists_valid_keys(tmp_path, cmu_takes):
+    r = run("simulate", cmu_takes / "01_01.bvh", "--out", tmp_path / "x", "--subject", "wings=2")
     assert r.returncode == 2 and "valid keys" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "x").exists()

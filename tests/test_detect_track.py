@@ -255,7 +255,7 @@ def test_upper_body_mode(sample_clip):
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_held_out_take_keeps_the_trunk_while_bending(seed):
+def test_held_out_take_keeps_the_trunk_while_bending(seed, cmu_takes):
     """CMU 02_09 (washing: the subject bends over), which no bound was tuned on: after a few poor
     template fits in a row the template is detected afresh instead of staying in the trap of the
     tracked configuration (tracker.TEMPLATE_RESTART_AFTER). A template left in that trap puts the
@@ -266,7 +266,7 @@ def test_held_out_take_keeps_the_trunk_while_bending(seed):
     from depth_mocap.core.sim import simulate_in_memory
     from depth_mocap.core.sim.scenarios import cmu_motion
 
-    clip, res = simulate_in_memory(cmu_motion("02_09"), SimulationConfig(camera="kinect_v2", start_s=0.5,
+    clip, res = simulate_in_memory(cmu_motion("02_09", cmu_takes), SimulationConfig(camera="kinect_v2", start_s=0.5,
                                                                            duration_s=4.0, seed=seed, noise=True))
     det = KeypointDetector(res.intrinsics)
     det._rng = np.random.default_rng(seed)

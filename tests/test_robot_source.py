@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,12 +10,9 @@ from depth_mocap.core.errors import ConfigError, MotionFormatError
 from depth_mocap.core.keypoints import KEYPOINT_INDEX as K
 from depth_mocap.core.robot.source import SourceMotion, load_source
 
-CMU = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap" / "cmu"
-
-
 @pytest.mark.parametrize("name", ["02_01.amc", "01_01.bvh"])
-def test_mocap_files_give_upright_keypoints_on_the_floor(name):
-    s = load_source(CMU / name)
+def test_mocap_files_give_upright_keypoints_on_the_floor(name, cmu_takes):
+    s = load_source(cmu_takes / name)
     assert s.fps == 120.0 and s.points_m.shape == (s.n_frames, 14, 3) and np.all(s.weights == 1.0)
     P = s.points_m
     assert np.all(np.isfinite(P))
@@ -57,14 +53,14 @@ def test_track_folder_and_keypoints_json(tmp_path, sample_clip):
     assert np.nanmedian(r.points_m[:, K["head"], 2]) > np.nanmedian(r.points_m[:, K["waist"], 2])
 
 
-def test_bad_sources(tmp_path):
+def test_bad_sources(tmp_path, cmu_takes):
     with pytest.raises(MotionFormatError, match="no such file"):
         load_source(tmp_path / "missing.bvh")
     (tmp_path / "x.txt").write_text("hello")
     with pytest.raises(MotionFormatError, match="unknown source type"):
         load_source(tmp_path / "x.txt")
     with pytest.raises(MotionFormatError, match="ASF"):
-        load_source(CMU / "02_01.amc", asf=tmp_path / "none.asf")
+        load_source(cmu_takes / "02_01.amc", asf=tmp_path / "none.asf")
     (tmp_path / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
     with pytest.raises(MotionFormatError):
         load_source(tmp_path / "broken.bvh")
@@ -74,19 +70,19 @@ def test_bad_sources(tmp_path):
         load_source(tmp_path / "k.json")
     with pytest.raises(MotionFormatError, match="weights"):
         SourceMotion("x", 30.0, np.zeros((2, 14, 3)), np.full((2, 14), 2.0), "bvh")
-    s = load_source(CMU / "02_01.amc")
+    s = load_source(cmu_takes / "02_01.amc")
     with pytest.raises(ConfigError, match="fewer than 2 frames"):
         s.window(100.0, 1.0)
 
 
-def test_a_leading_calibration_frame_is_dropped():
+def test_a_leading_calibration_frame_is_dropped(cmu_takes):
     """CMU's BVH files start with one T-pose frame the motion then jumps away from: the robot would have to
     chase a jump no joint can follow within its velocity limits, so the source drops it (and says so)."""
-    bvh = load_source(CMU / "01_01.bvh")
+    bvh = load_source(cmu_takes / "01_01.bvh")
     assert bvh.diagnostics["dropped_leading_frames"] == 1
     assert any("dropped the first 1 frame" in w for w in bvh.diagnostics["warnings"])
     speed = np.linalg.norm(np.diff(bvh.points_m[:60], axis=0), axis=2).max(axis=1) * bvh.fps
     print(f"01_01.bvh after the drop: fastest key-point over the first 0.5 s {speed.max():.2f} m/s")
     assert speed.max() < 20.0
-    amc = load_source(CMU / "02_01.amc")  # no calibration frame: nothing dropped
+    amc = load_source(cmu_takes / "02_01.amc")  # no calibration frame: nothing dropped
     assert "dropped_leading_frames" not in amc.diagnostics
