@@ -271,29 +271,9 @@ def _snap_fps(fps: float) -> float:
     return float(nearest) if nearest > 0 and abs(fps - nearest) <= 1e-4 * fps else fps
 
 
-def parse_bvh(
-    text: str,
-    *,
-    name: str = "bvh",
-    source: str = "<string>",
-    scale_m_per_unit: float | None = None,
-    standing_height_m: float = DEFAULT_STANDING_HEIGHT_M,
-    allow_truncated: bool = False,
-    joint_map=None,
-) -> MotionClip:
-    """Parse BVH ``text`` into a :class:`MotionClip` (rules in the module docstring).
-
-    ``source`` names the file in error messages; ``joint_map`` (a :class:`.joint_map.JointMap`)
-    names joints the detection cannot find. Raises :class:`MotionFormatError`.
-    """
-    path = source
-    lines = text.splitlines()
-    joints, motion_idx = _parse_hierarchy(lines, path)
-    for j in joints:
-        if j.offset is None:
-            raise MotionFormatError(f"{path}:{j.line}: joint {j.name!r} has no OFFSET")
-
-    # -- MOTION header ---------------------------------------------------------------------
+def _motion_header(lines: list[str], motion_idx: int, path: str):
+    """The MOTION section's 'Frames:' and 'Frame Time:' lines: (the non-empty lines after MOTION as
+    (line number, text), the declared frame count, the frame time in s, the 'Frames:' line number)."""
     rest = [(i, ln) for i, ln in enumerate(lines[motion_idx + 1 :], start=motion_idx + 2) if ln.strip()]
     if len(rest) < 2:
         raise MotionFormatError(f"{path}: the MOTION section lacks 'Frames:' and 'Frame Time:'; the file is truncated")
@@ -313,8 +293,11 @@ def parse_bvh(
         )
     if n_declared == 0:
         raise MotionFormatError(f"{path}:{ln_frames}: the file declares 0 frames; there is no motion to load")
+    return rest, n_declared, frame_time_s, ln_frames
 
-    # -- frame data ------------------------------------------------------------------------
+
+def _frame_values(rest, joints, n_declared: int, ln_frames: int, allow_truncated: bool, path: str):
+    """The frame lines as an (N, channels) array and the warnings (a truncated file's cut frames)."""
     n_channels = sum(len(j.channels) for j in joints)
     data_lines = rest[2:]
     warnings: list[str] = []
@@ -354,9 +337,14 @@ def parse_bvh(
     if bad.any():
         ln = data_lines[int(np.argmax(bad))][0]
         raise MotionFormatError(f"{path}:{ln}: frame holds NaN or infinite values; the file is damaged")
+    return values, warnings
 
-    # -- per-joint rotations and translations, all frames at once ---------------------------
-    J = len(joints)
+
+def _local_transforms(joints, values: np.ndarray):
+    """Per joint and frame, at once: the local rotations (N, J, 3, 3) from the rotation channels in
+    their order, the translations (N, J, 3) (the offsets, replaced by position channels) and which
+    joints have position channels (J,)."""
+    n, J = len(values), len(joints)
     R_local = np.empty((n, J, 3, 3))
     translation = np.broadcast_to(np.stack([j.offset for j in joints]), (n, J, 3)).copy()
     translated = np.zeros(J, dtype=bool)
@@ -373,6 +361,35 @@ def parse_bvh(
                 translated[k] = True
             col += 1
         R_local[:, k] = euler_to_matrix(np.deg2rad(values[:, rot_cols]), rot_axes, intrinsic=True)
+    return R_local, translation, translated
+
+
+def parse_bvh(
+    text: str,
+    *,
+    name: str = "bvh",
+    source: str = "<string>",
+    scale_m_per_unit: float | None = None,
+    standing_height_m: float = DEFAULT_STANDING_HEIGHT_M,
+    allow_truncated: bool = False,
+    joint_map=None,
+) -> MotionClip:
+    """Parse BVH ``text`` into a :class:`MotionClip` (rules in the module docstring).
+
+    ``source`` names the file in error messages; ``joint_map`` (a :class:`.joint_map.JointMap`)
+    names joints the detection cannot find. Raises :class:`MotionFormatError`.
+    """
+    path = source
+    lines = text.splitlines()
+    joints, motion_idx = _parse_hierarchy(lines, path)
+    for j in joints:
+        if j.offset is None:
+            raise MotionFormatError(f"{path}:{j.line}: joint {j.name!r} has no OFFSET")
+
+    rest, n_declared, frame_time_s, ln_frames = _motion_header(lines, motion_idx, path)
+    values, warnings = _frame_values(rest, joints, n_declared, ln_frames, allow_truncated, path)
+    R_local, translation, translated = _local_transforms(joints, values)
+    J = len(joints)
 
     names = [j.name for j in joints]
     parents = [j.parent for j in joints]
