@@ -178,6 +178,104 @@ def _axis_order(tok: str, where: str) -> str:
     return order
 
 
+def _asf_root_line(key: str, toks: list[str], where: str, root: dict) -> None:
+    """One line of the ``:root`` section into ``root`` (order, axis, position, orientation)."""
+    if key == "order":
+        order = tuple(t.lower() for t in toks[1:])
+        bad = [t for t in order if t not in _ROT_DOFS and t not in _ROOT_TRANS]
+        if bad or len(set(order)) != len(order):
+            raise MotionFormatError(
+                f"{where}: ':root order' must list TX TY TZ RX RY RZ each at most once, "
+                f"got {' '.join(toks[1:])!r}"
+            )
+        root["order"] = order
+    elif key == "axis":
+        root["axis"] = _axis_order(toks[1] if len(toks) > 1 else "", where)
+    elif key == "position":
+        root["position"] = _numbers(toks[1:], 3, where, "':root position'")
+    elif key == "orientation":
+        root["orientation"] = _numbers(toks[1:], 3, where, "':root orientation'")
+
+
+def _asf_bone_line(key: str, toks: list[str], where: str, current: dict) -> None:
+    """One line inside a ``:bonedata`` begin/end block into ``current`` (name, direction, length,
+    axis, dof; id, limits, bodymass and cofmass are not needed)."""
+    if key == "name":
+        if len(toks) < 2:
+            raise MotionFormatError(f"{where}: 'name' needs a bone name")
+        current["name"] = toks[1]
+    elif key == "direction":
+        current["direction"] = _numbers(toks[1:], 3, where, "'direction'")
+    elif key == "length":
+        current["length"] = float(_numbers(toks[1:], 1, where, "'length'")[0])
+    elif key == "axis":
+        current["axis"] = _numbers(toks[1:], 3, where, "'axis'")
+        current["axis_order"] = _axis_order(toks[4], where) if len(toks) > 4 else "XYZ"
+    elif key == "dof":
+        dofs = tuple(t.lower() for t in toks[1:])
+        for d in dofs:
+            if d in ("tx", "ty", "tz", "l"):
+                raise MotionFormatError(
+                    f"{where}: translation/length dof {d!r} on a bone is not supported; only rx ry rz"
+                )
+            if d not in _ROT_DOFS:
+                raise MotionFormatError(f"{where}: unknown dof {d!r}; valid dofs are rx ry rz")
+        if len(set(dofs)) != len(dofs):
+            raise MotionFormatError(f"{where}: repeated dof in {' '.join(toks[1:])!r}")
+        current["dof"] = dofs
+    # id, limits (and their continuation lines), bodymass, cofmass: not needed
+
+
+def _asf_bones(bones_raw: list[dict], to_rad: float, path: str) -> dict[str, "AsfBone"]:
+    """The :class:`AsfBone` of each ``:bonedata`` block, checked (names, lengths, directions)."""
+    bones: dict[str, AsfBone] = {}
+    for b in bones_raw:
+        where = f"{path}:{b['line']}"
+        for k in ("name", "direction", "length"):
+            if k not in b:
+                raise MotionFormatError(f"{where}: bone block lacks '{k}'")
+        name = str(b["name"])
+        if name in bones or name.lower() == "root":
+            raise MotionFormatError(f"{where}: bone name {name!r} is used twice (or is 'root')")
+        direction = np.asarray(b["direction"], dtype=np.float64)
+        norm = float(np.linalg.norm(direction))
+        length = float(b["length"])  # type: ignore[arg-type]
+        if length < 0:
+            raise MotionFormatError(f"{where}: bone {name!r} has a negative length")
+        if norm < 1e-12 and length > 0:
+            raise MotionFormatError(f"{where}: bone {name!r} has a zero direction")
+        bones[name] = AsfBone(
+            name=name,
+            direction=direction / norm if norm > 0 else direction,
+            length=length,
+            axis_rad=np.asarray(b.get("axis", np.zeros(3)), dtype=np.float64) * to_rad,
+            axis_order=str(b.get("axis_order", "XYZ")),
+            dofs=tuple(b.get("dof", ())),  # type: ignore[arg-type]
+            line=int(b["line"]),  # type: ignore[arg-type]
+        )
+    return bones
+
+
+def _asf_children(hierarchy: list, bones: dict, path: str) -> dict[str, list[str]]:
+    """Each bone's children from the ``:hierarchy`` lines (every name a bone, one parent each)."""
+    children: dict[str, list[str]] = {}
+    parent_of: dict[str, str] = {}
+    for ln, toks in hierarchy:
+        parent, kids = toks[0], toks[1:]
+        for name in [parent, *kids]:
+            if name != "root" and name not in bones:
+                raise MotionFormatError(
+                    f"{path}:{ln}: :hierarchy names {name!r}, which is not a bone of :bonedata "
+                    f"(bones: {sorted(bones)})"
+                )
+        for kid in kids:
+            if kid == "root" or kid in parent_of:
+                raise MotionFormatError(f"{path}:{ln}: {kid!r} has more than one parent in :hierarchy")
+            parent_of[kid] = parent
+        children.setdefault(parent, []).extend(kids)
+    return children
+
+
 def parse_asf(text: str, *, source: str = "<string>") -> AsfSkeleton:
     """Parse ASF ``text`` (module docstring). Raises :class:`MotionFormatError`."""
     path = source
@@ -211,21 +309,7 @@ def parse_asf(text: str, *, source: str = "<string>") -> AsfSkeleton:
                     raise MotionFormatError(f"{where}: ':units angle' must be 'deg' or 'rad'")
                 units["angle"] = toks[1].lower()
         elif section == "root":
-            if key == "order":
-                order = tuple(t.lower() for t in toks[1:])
-                bad = [t for t in order if t not in _ROT_DOFS and t not in _ROOT_TRANS]
-                if bad or len(set(order)) != len(order):
-                    raise MotionFormatError(
-                        f"{where}: ':root order' must list TX TY TZ RX RY RZ each at most once, "
-                        f"got {' '.join(toks[1:])!r}"
-                    )
-                root["order"] = order
-            elif key == "axis":
-                root["axis"] = _axis_order(toks[1] if len(toks) > 1 else "", where)
-            elif key == "position":
-                root["position"] = _numbers(toks[1:], 3, where, "':root position'")
-            elif key == "orientation":
-                root["orientation"] = _numbers(toks[1:], 3, where, "':root orientation'")
+            _asf_root_line(key, toks, where, root)
         elif section == "bonedata":
             if key == "begin":
                 current = {"line": ln}
@@ -236,30 +320,8 @@ def parse_asf(text: str, *, source: str = "<string>") -> AsfSkeleton:
                 current = None
             elif current is None:
                 raise MotionFormatError(f"{where}: {toks[0]!r} outside a begin/end block in :bonedata")
-            elif key == "name":
-                if len(toks) < 2:
-                    raise MotionFormatError(f"{where}: 'name' needs a bone name")
-                current["name"] = toks[1]
-            elif key == "direction":
-                current["direction"] = _numbers(toks[1:], 3, where, "'direction'")
-            elif key == "length":
-                current["length"] = float(_numbers(toks[1:], 1, where, "'length'")[0])
-            elif key == "axis":
-                current["axis"] = _numbers(toks[1:], 3, where, "'axis'")
-                current["axis_order"] = _axis_order(toks[4], where) if len(toks) > 4 else "XYZ"
-            elif key == "dof":
-                dofs = tuple(t.lower() for t in toks[1:])
-                for d in dofs:
-                    if d in ("tx", "ty", "tz", "l"):
-                        raise MotionFormatError(
-                            f"{where}: translation/length dof {d!r} on a bone is not supported; only rx ry rz"
-                        )
-                    if d not in _ROT_DOFS:
-                        raise MotionFormatError(f"{where}: unknown dof {d!r}; valid dofs are rx ry rz")
-                if len(set(dofs)) != len(dofs):
-                    raise MotionFormatError(f"{where}: repeated dof in {' '.join(toks[1:])!r}")
-                current["dof"] = dofs
-            # id, limits (and their continuation lines), bodymass, cofmass: not needed
+            else:
+                _asf_bone_line(key, toks, where, current)
         elif section == "hierarchy":
             if key not in ("begin", "end"):  # the begin/end pair is optional
                 hierarchy.append((ln, toks))
@@ -271,48 +333,9 @@ def parse_asf(text: str, *, source: str = "<string>") -> AsfSkeleton:
         if sec not in seen_sections:
             raise MotionFormatError(f"{path}: no ':{sec}' section; is this an ASF skeleton file?")
 
-    bones: dict[str, AsfBone] = {}
     to_rad = math.pi / 180.0 if units["angle"] == "deg" else 1.0
-    for b in bones_raw:
-        where = f"{path}:{b['line']}"
-        for k in ("name", "direction", "length"):
-            if k not in b:
-                raise MotionFormatError(f"{where}: bone block lacks '{k}'")
-        name = str(b["name"])
-        if name in bones or name.lower() == "root":
-            raise MotionFormatError(f"{where}: bone name {name!r} is used twice (or is 'root')")
-        direction = np.asarray(b["direction"], dtype=np.float64)
-        norm = float(np.linalg.norm(direction))
-        length = float(b["length"])  # type: ignore[arg-type]
-        if length < 0:
-            raise MotionFormatError(f"{where}: bone {name!r} has a negative length")
-        if norm < 1e-12 and length > 0:
-            raise MotionFormatError(f"{where}: bone {name!r} has a zero direction")
-        bones[name] = AsfBone(
-            name=name,
-            direction=direction / norm if norm > 0 else direction,
-            length=length,
-            axis_rad=np.asarray(b.get("axis", np.zeros(3)), dtype=np.float64) * to_rad,
-            axis_order=str(b.get("axis_order", "XYZ")),
-            dofs=tuple(b.get("dof", ())),  # type: ignore[arg-type]
-            line=int(b["line"]),  # type: ignore[arg-type]
-        )
-
-    children: dict[str, list[str]] = {}
-    parent_of: dict[str, str] = {}
-    for ln, toks in hierarchy:
-        parent, kids = toks[0], toks[1:]
-        for name in [parent, *kids]:
-            if name != "root" and name not in bones:
-                raise MotionFormatError(
-                    f"{path}:{ln}: :hierarchy names {name!r}, which is not a bone of :bonedata "
-                    f"(bones: {sorted(bones)})"
-                )
-        for kid in kids:
-            if kid == "root" or kid in parent_of:
-                raise MotionFormatError(f"{path}:{ln}: {kid!r} has more than one parent in :hierarchy")
-            parent_of[kid] = parent
-        children.setdefault(parent, []).extend(kids)
+    bones = _asf_bones(bones_raw, to_rad, path)
+    children = _asf_children(hierarchy, bones, path)
     asf = AsfSkeleton(
         source=path,
         metres_per_unit=METRES_PER_INCH / float(units["length"]),
