@@ -439,7 +439,7 @@ def test_point_at_distance_on_python_floats_equals_the_numpy_scalar_form():
 
 
 def test_head_pixels_on_the_disc_window_equal_the_whole_crop():
-    from depth_mocap.core.detect.tracker import _disc_window
+    from depth_mocap.core.detect.crop_geometry import _disc_window
 
     rng = np.random.default_rng(16)
     n_px = 0
@@ -543,7 +543,8 @@ def test_medial_bins_by_radix_sort_equal_the_lexsort_form(backend):
 def test_side_strips_on_the_trunk_box_equal_the_full_grid_form():
     from types import SimpleNamespace
 
-    from depth_mocap.core.detect.tracker import _STRIP_MARGIN_M, KeypointDetector
+    from depth_mocap.core.detect.limb_candidates import _STRIP_MARGIN_M
+    from depth_mocap.core.detect.tracker import KeypointDetector
 
     rng = np.random.default_rng(18)
     n_px = 0
@@ -651,14 +652,14 @@ def test_trunk_depth_model_equals_the_stack_and_mean_form():
 
 
 def test_quarter_points_equal_linspace_rounded():
-    from depth_mocap.core.detect.tracker import _quarter_points
+    from depth_mocap.core.detect.crop_geometry import _quarter_points
 
     for n in range(1, 20001):
         assert _quarter_points(n) == np.linspace(0, n - 1, 4).round().astype(int).tolist()
 
 
 def test_open_grid_equals_np_ogrid():
-    from depth_mocap.core.detect.tracker import _open_grid
+    from depth_mocap.core.detect.crop_geometry import _open_grid
 
     for h, w in ((1, 1), (3, 7), (40, 25), (240, 320)):
         for got, want in zip(_open_grid((h, w)), np.ogrid[0:h, 0:w]):
@@ -709,7 +710,8 @@ def _trunk_fore_full(z, mask, tp, s):
 def test_trunk_lean_on_the_band_window_equals_the_whole_crop():
     from types import SimpleNamespace
 
-    from depth_mocap.core.detect.tracker import KeypointDetector, _band_window
+    from depth_mocap.core.detect.crop_geometry import _band_window
+    from depth_mocap.core.detect.tracker import KeypointDetector
 
     rng = np.random.default_rng(21)
     n_found = 0

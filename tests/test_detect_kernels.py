@@ -498,7 +498,7 @@ def test_crop_line_maps_are_the_same_in_both_backends():
     """tracker.line_maps (the crop's signed offsets to the crotch line, the trunk axis and the hip
     midline) over random crops, points, directions and scales of +-1 and others: the same bits in
     both backends, equal to the plain broadcast expressions they stand for."""
-    from depth_mocap.core.detect.tracker import _open_grid, line_maps
+    from depth_mocap.core.detect.crop_geometry import _open_grid, line_maps
 
     rng = np.random.default_rng(47)
     for trial in range(200):

@@ -324,7 +324,7 @@ def test_arm_reappears_after_being_behind_the_back(scenario_runs):
 def test_forearms_join_only_on_a_trusted_trunk(scenario_runs, tmp_path, monkeypatch):
     """The forearm join (limbs.BRIDGE_M) runs on every frame but those whose template fit is poor
     (``template_poor``: the trunk, and so the barrier the join crosses, is wrong)."""
-    import depth_mocap.core.detect.tracker as tracker
+    import depth_mocap.core.detect.limb_tracking as tracker
 
     def bridged_and_poor(track):
         poor = {f.index for f in track.frames if f.diagnostics.get("template_poor")}

@@ -401,7 +401,7 @@ def test_template_position_is_predicted_in_fast_motion_only():
     """KeypointDetector._template_to_crop: last frame's template moved on at its image velocity
     when that is over TEMPLATE_MIN_SPEED_M_S, at most TEMPLATE_MAX_STEP_M ahead; slower, or
     without a time, it stays where it was."""
-    from depth_mocap.core.detect.tracker import TEMPLATE_MAX_STEP_M, TEMPLATE_MIN_SPEED_M_S
+    from depth_mocap.core.detect.template_tracking import TEMPLATE_MAX_STEP_M, TEMPLATE_MIN_SPEED_M_S
 
     intr = camera_preset("kinect_v1")
     det = KeypointDetector(intr)

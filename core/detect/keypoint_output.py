@@ -26,10 +26,14 @@ import numpy as np
 from ..keypoints import KEYPOINT_NAMES
 from ..vecmath import row_norms
 from .accel import compiled
+from .limb_names import LIMB_KEYPOINTS
 
-__all__ = ["KeypointHistory", "ROOT_OF", "SEGMENT_PARENT", "SOURCE_CONFIDENCE", "evidence_factor", "border_cut"]
+__all__ = ["KeypointHistory", "ROOT_OF", "SEGMENT_PARENT", "SOURCE_CONFIDENCE", "evidence_factor", "border_cut",
+           "output_keypoints", "neutral_pose"]
 
 N_KP = len(KEYPOINT_NAMES)
+_HEAD, _WAIST, _LSH, _RSH = 0, 1, 2, 3
+_ARMS = ("left_arm", "right_arm")
 #: root key-point of each key-point for relative prediction (-1 = absolute)
 ROOT_OF = np.array([-1, -1, -1, -1, 2, 3, 2, 3, -1, -1, 8, 9, 8, 9])
 _ROOTS = ROOT_OF.tolist()
@@ -323,4 +327,77 @@ def border_cut(points: np.ndarray, observed: np.ndarray, mask: np.ndarray, intr)
         near = (touches[0] and u[k] < BORDER_PX, touches[1] and u[k] > w - 1 - BORDER_PX,
                 touches[2] and v[k] < BORDER_PX, touches[3] and v[k] > h - 1 - BORDER_PX)
         out[j] = any(near)
+    return out
+
+def output_keypoints(hist: KeypointHistory, points: np.ndarray, observed: np.ndarray, sources: list,
+                     seg_mask: np.ndarray, grid, body, accepted: bool, time_s: float, cfg
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The frame's key-points as the detector reports them (module notes): the observed ``points``
+    (14, 3) camera metres / ``observed`` (14,) less those cut by the image border (of the subject's
+    mask ``seg_mask`` on the working grid ``grid``) or jumping away from their history, the others
+    predicted by ``hist`` (or the :func:`neutral_pose`), the confidences from each source times the
+    frame's evidence (a template not ``accepted``: 0.6 of it). ``points``, ``observed`` and
+    ``sources`` (the observed ones' sources; "predicted" / "none" written for the others) are
+    updated in place. Returns (points (14, 3), visible (14,), confidence (14,))."""
+    # -- with temporal prediction (module notes)
+    if cfg.upper_only:
+        observed[8:] = False
+    cut = border_cut(points, observed, seg_mask, grid.intr)
+    if cut.any():   # the image border is not the body's outline: predicted there, not observed
+        observed &= ~cut
+        points[cut] = np.nan
+    gated = hist.gate(time_s, points, observed, 0.25)
+    if gated.any():
+        observed &= ~gated
+        points[gated] = np.nan
+    neutral = None if observed[: (8 if cfg.upper_only else N_KP)].all() else \
+        neutral_pose(points, body)
+    out, predicted, scale = hist.update(time_s, points, observed, cfg.predict_decay, cfg.predict_max_s, neutral)
+    out = hist.attach_ends(time_s, out, observed, cfg.predict_max_s, neutral)
+    if cfg.upper_only:
+        out[8:] = np.nan
+        predicted[8:] = False
+        scale[8:] = 0.0
+    conf = np.zeros(N_KP)
+    vis = observed.copy()
+    # how it was found, times this frame's evidence (segment lengths, free space; module notes)
+    seg_len = np.full(N_KP, np.nan)
+    seg_len[[4, 5]], seg_len[[6, 7]] = body.upper_arm_m, body.forearm_m
+    seg_len[[10, 11]], seg_len[[12, 13]] = body.thigh_m, body.shin_m
+    gi = grid.intr
+    evidence = evidence_factor(points, observed, seg_len, grid.depth_m, gi.fx, gi.fy, gi.cx, gi.cy)
+    for j in range(N_KP):
+        if vis[j]:
+            conf[j] = SOURCE_CONFIDENCE.get(sources[j], 0.7) * (1.0 if accepted else 0.6) * float(evidence[j])
+        elif np.isfinite(out[j]).all():
+            sources[j] = "predicted"
+            conf[j] = min(max(float(scale[j]), 0.0), 1.0) * 0.6  # np.clip of a float
+        else:
+            sources[j] = "none"
+            out[j] = np.nan
+    return out, vis, conf
+
+
+def neutral_pose(points: np.ndarray, body) -> np.ndarray:
+    """Arms and legs hanging along the trunk axis (3D), the fallback of unobserved limbs: (14, 3)
+    camera metres from the observed trunk ``points`` (14, 3) and the body's segment lengths
+    (``body``, a BodyCalibration); NaN rows where there is no root."""
+    out = np.full((N_KP, 3), np.nan)
+    # 3D "down" along the trunk: from the shoulder line to the waist
+    mid_sh = 0.5 * (points[_LSH] + points[_RSH])
+    down = points[_WAIST] - mid_sh
+    n = np.linalg.norm(down)
+    if not np.isfinite(down).all() or n < 1e-6:
+        return out
+    down /= n
+    for limb, (jr, jm, je) in LIMB_KEYPOINTS.items():
+        root = points[jr]
+        if not np.isfinite(root).all():
+            continue
+        l1, l2 = (body.upper_arm_m, body.forearm_m) if limb in _ARMS else (body.thigh_m, body.shin_m)
+        out[jr] = root
+        out[jm] = root + down * l1
+        out[je] = root + down * (l1 + l2)
+    out[_HEAD] = mid_sh - down * (body.neck_m + body.head_half_height_m + body.shoulder_drop_m)
+    out[_WAIST] = points[_WAIST]
     return out

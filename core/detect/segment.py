@@ -31,7 +31,7 @@ from .grid import WorkGrid, flat_pixels_of, pixels_of
 from .robust import median, percentile
 
 __all__ = ["FloorPlane", "Segmentation", "PersonCandidate", "SubjectGate", "CHOOSE_RULES", "ground_distance",
-           "surface_normals", "estimate_floor", "segment_person"]
+           "surface_normals", "estimate_floor", "segment_person", "SubjectCrop", "subject_crop"]
 
 #: ``segment_person(choose=...)`` rules for picking a person without a subject prior
 CHOOSE_RULES = ("auto", "nearest", "largest", "center", "pixel")
@@ -617,3 +617,36 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         bottom_above_floor_m=float(h_bot + floor.offset_m) if floor is not None else float("nan"),
         floor=floor, floor_mask=floor_mask, n_candidates=n_cand, candidates=tuple(cands),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class SubjectCrop:
+    """The subject's crop of the working grid, the detector's stages' frame: off (2,) its top-left
+    corner in the grid (px); mask (h, w) bool the subject's pixels; z (h, w) float32 their depth (m,
+    0 elsewhere); P (h, w, 3) float32 their camera points (x, y, z); s grid px per metre at the
+    subject's median depth."""
+
+    off: np.ndarray
+    mask: np.ndarray
+    z: np.ndarray
+    P: np.ndarray
+    s: float
+
+
+def subject_crop(grid: WorkGrid, seg: Segmentation) -> SubjectCrop:
+    """The :class:`SubjectCrop` of ``seg`` on ``grid``: its bounding box with 0.25 m of margin."""
+    s = grid.px_per_m(seg.depth_median_m)
+    margin = int(math.ceil(0.25 * s))
+    u0, v0, u1, v1 = seg.bbox
+    H, W = grid.shape
+    u0, v0, u1, v1 = max(0, u0 - margin), max(0, v0 - margin), min(W, u1 + margin), min(H, v1 + margin)
+    off = np.array([u0, v0], np.float64)
+    mask = np.ascontiguousarray(seg.mask[v0:v1, u0:u1])
+    # = np.where(mask, depth, 0).astype(np.float32): cv2.copyTo into a new (zero-filled) array
+    z = cv2.copyTo(grid.depth_m[v0:v1, u0:u1], mask.view(np.uint8)).astype(np.float32, copy=False) \
+        if mask.size else np.zeros(mask.shape, np.float32)
+    P = np.empty(z.shape + (3,), np.float32)  # the crop's points (x, y, z)
+    np.multiply(z, grid.ray_x[None, u0:u1], out=P[..., 0])
+    np.multiply(z, grid.ray_y[v0:v1, None], out=P[..., 1])
+    P[..., 2] = z
+    return SubjectCrop(off, mask, z, P, s)

@@ -10,6 +10,13 @@ non-occluded-configuration / T-pose test (Sec. 3.2.4-3.2.5; a T-pose or any non-
 also calibrates the body dimensions and (re-)initialises the limbs) -> otherwise upper / lower body
 separation, open-arm regions, depth slicing and two-slice Bayesian labeling with occlusion states
 (Sec. 3.2.6-3.2.7) -> per-limb fit (Eq. 3.24-3.25) -> 3D key-points (:mod:`.keypoint_output`).
+
+Each stage's code is in its module, called once per frame by :meth:`KeypointDetector._analyse`:
+:func:`.segment.subject_crop`, :func:`.template_tracking.fit_frame_template` (and
+:mod:`.skeleton`), :func:`.trunk_surface.trunk_depth_model` and :func:`.trunk_joints.trunk_joints`,
+:func:`.limb_candidates.limb_candidates`, :mod:`.limb_tracking` (predictions, labels, fits and
+occlusion states), :func:`.trunk_joints.head_keypoint` and
+:func:`.keypoint_output.output_keypoints`; the detector keeps the state between frames.
 """
 from __future__ import annotations
 
@@ -25,20 +32,24 @@ from ..camera import Intrinsics
 from ..errors import ClipFormatError, ConfigError
 from ..keypoints import KEYPOINT_NAMES, FrameKeypoints, KeypointTrack
 from ..progress import Progress
-from .accel import compiled
-from .body import STATURE_RATIOS, BodyCalibration
+from .body import BodyCalibration
 from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
-from .keypoint_output import SOURCE_CONFIDENCE, KeypointHistory, border_cut, evidence_factor
-from .grid import WorkGrid, pixels_of, reduce_factor, sanitize_depth, sanitize_depth_sampled
-from .loops import arm_regions, find_loops, head_on_loop, head_under_loop, template_mask, wrist_at_contact
-from .limbs import (LIMB_KEYPOINTS, LIMBS, LimbPrediction, TrunkModel, capsule_distances, depth_histogram, depth_slices,
-                    fit_limbs, front_depth_slope, label_limbs, trunk_depth_model)
-from .robust import median, percentile
-from .segment import _UP_GUESS, FloorPlane, Segmentation, SubjectGate, ground_distance, segment_person
+from .grid import WorkGrid, reduce_factor, sanitize_depth, sanitize_depth_sampled
+from .keypoint_output import KeypointHistory, output_keypoints
+from .limb_candidates import hands_below_crotch, limb_candidates, side_strips
+from .limb_names import LIMBS
+from .limb_tracking import LimbState, fit_frame_limbs, label_frame_limbs, predict_limb
+from .robust import median
+from .segment import (_UP_GUESS, FloorPlane, Segmentation, SubjectCrop, SubjectGate, ground_distance, segment_person,
+                      subject_crop)
 from .skeleton import SkeletonAnalysis, analyse_skeleton
 from .template_model import HNTTemplate
-from .template_search import fit_template
+from .template_tracking import (FORE_GAIN, FORE_MAX_STEP, FORE_MIN, TEMPLATE_POOR_FRACTION, TEMPLATE_RESTART_AFTER,
+                                TEMPLATE_VELOCITY_MAX_GAP_S, fit_frame_template, template_to_crop, template_to_full,
+                                trunk_fore, up_angle_at)
+from .trunk_joints import head_keypoint, trunk_joints
+from .trunk_surface import trunk_depth_model
 
 __all__ = ["KeypointDetector", "track_clip", "STAGES"]
 
@@ -63,25 +74,8 @@ OTHER_GATE_M, OTHER_MIN_SEPARATION_M, OTHER_FORGET_S = 0.35, 0.6, 2.0
 #: timed stages (``diagnostics["timing_s"]``)
 STAGES = ("segment", "template", "skeleton", "occlusion", "export")
 N_KP = len(KEYPOINT_NAMES)
-_HEAD, _WAIST, _LSH, _RSH, _LHIP, _RHIP = 0, 1, 2, 3, 8, 9
-_ARMS = ("left_arm", "right_arm")
-#: how far beyond half the calibrated chest width an arm alongside the trunk starts (m; :meth:`_side_strips`)
-_STRIP_MARGIN_M = 0.015
-#: the hands' zone below the crotch line (:meth:`_hands_below_crotch`): how far beyond half the
-#: calibrated pelvis width it starts, how far past a hand's length below the line it reaches, and
-#: how far clear of both legs' predicted capsules its pixels lie (m)
-_HAND_ZONE_LAT_M, _HAND_ZONE_BELOW_M, _HAND_ZONE_CLEAR_M = 0.02, 0.05, 0.03
+_LSH, _RSH, _LHIP, _RHIP = 2, 3, 8, 9
 _LEGS = ("left_leg", "right_leg")
-
-
-@dataclass
-class _LimbState:
-    """Last frame's configuration of one limb (camera metres)."""
-
-    chain_cam: np.ndarray | None = None   # (4, 3) root, middle, end, tip
-    visible: bool = False                 # O^{t-1} = 0
-    hist: np.ndarray | None = None        # depth histogram relative to the root (Eq. 3.17)
-    last_seen_s: float = -math.inf
 
 
 @dataclass
@@ -91,111 +85,6 @@ class _Calibrator:
     frames: list
     n_tpose: int = 0
     n_open: int = 0
-
-
-#: the template's position is predicted at constant velocity when it moves faster than this in
-#: the image plane (m/s at the subject's depth), at most TEMPLATE_MAX_STEP_M ahead of the last
-#: frame's: the local hypotheses (3 cm steps) and the temporal prior around the last position
-#: cannot follow a jump. Slower, the prediction only amplifies the template's own jitter: with
-#: every motion predicted the accuracy matrix lost 0.5 points of found key-points and 1 mm of
-#: median; from 0.8 m/s on it gained 0.1 points and 0.3 mm, and the jumps of CMU 01_01 (the
-#: Kinect v2 clip) stopped losing the trunk (head, waist and shoulders 15-40 cm off for 25 frames)
-TEMPLATE_MIN_SPEED_M_S, TEMPLATE_MAX_STEP_M = 0.8, 0.10
-#: frames further apart than this (s) neither measure the template's velocity nor predict by it
-TEMPLATE_VELOCITY_MAX_GAP_S = 0.2
-#: template fits in a row below 0.35 of the acceptance log-likelihood after which the template is
-#: detected afresh, without the last frame's configuration and its prior. Measured on the held-out
-#: CMU takes (benchmarks/accuracy_takes.py, frames with the waist over 12 cm off): 02_09 55 -> 2,
-#: 02_06 106 -> 58, but 02_10 36 -> 45 and 02_07 19 -> 35; the accuracy matrix and the named
-#: scenarios unchanged but for crossing legs (rate 82.6 -> 82.4 %, focus 53.2 -> 55.0 %)
-TEMPLATE_RESTART_AFTER = 3
-#: the trunk's foreshortening (cosine of its lean out of the image plane) follows each frame's
-#: estimate by this gain, at most this step a frame, and never below this
-FORE_GAIN, FORE_MAX_STEP, FORE_MIN = 0.3, 0.05, 0.3
-#: a template fit whose log posterior is below this fraction of the acceptance threshold (Eq. 3.14)
-#: is poor: it counts towards TEMPLATE_RESTART_AFTER, and the frame's diagnostics say
-#: ``template_poor`` (the dense tracker then labels the points without the detection)
-TEMPLATE_POOR_FRACTION = 0.35
-
-
-def _disc_window(centre: np.ndarray, radius: float, shape: tuple[int, int]) -> tuple[slice, slice]:
-    """(rows, columns) slices of an (h, w) image holding every pixel within ``radius`` (px) of
-    ``centre`` ((2,) u, v), with a pixel to spare each way; the whole image when they are not finite."""
-    h, w = shape
-    cu, cv_, r = float(centre[0]), float(centre[1]), float(radius)
-    if not (math.isfinite(cu) and math.isfinite(cv_) and math.isfinite(r)):
-        return slice(0, h), slice(0, w)
-    r = abs(r)
-    v0, v1 = min(max(math.floor(cv_ - r) - 1, 0), h), min(max(math.ceil(cv_ + r) + 2, 0), h)
-    u0, u1 = min(max(math.floor(cu - r) - 1, 0), w), min(max(math.ceil(cu + r) + 2, 0), w)
-    return slice(v0, max(v0, v1)), slice(u0, max(u0, u1))
-
-
-def _open_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """``np.ogrid[0:h, 0:w]`` (rows (h, 1), columns (1, w), intp) without its index-trick overhead."""
-    h, w = shape
-    return np.arange(h, dtype=np.intp)[:, None], np.arange(w, dtype=np.intp)[None, :]
-
-
-def line_maps(shape: tuple[int, int], points: np.ndarray, dirs: np.ndarray, scales: np.ndarray) -> np.ndarray:
-    """Signed offsets of every pixel of an (h, w) crop along directions (grid px): map ``k`` is
-    ``scales[k] * ((u - points[k, 0]) * dirs[k, 0] + (v - points[k, 1]) * dirs[k, 1])`` (u the
-    column, v the row), (k, h, w) float64. With a unit normal of a line it is the pixel's signed
-    distance to that line (the crotch line, the trunk axis, the hip midline of Sec. 3.2.6-3.2.7);
-    scales of +-1 give either side. The kernel writes all maps in one pass with the same products
-    and sums as the broadcast array form."""
-    kern = compiled(_line_maps_loop)
-    if kern is not None:
-        return kern(shape[0], shape[1], np.ascontiguousarray(points, np.float64), np.ascontiguousarray(dirs, np.float64),
-                    np.ascontiguousarray(scales, np.float64))
-    vv, uu = _open_grid(shape)
-    out = np.empty((len(scales),) + tuple(shape))
-    for k in range(len(scales)):
-        np.multiply(scales[k], (uu - points[k, 0]) * dirs[k, 0] + (vv - points[k, 1]) * dirs[k, 1], out=out[k])
-    return out
-
-
-def _line_maps_loop(h, w, points, dirs, scales):
-    """numba kernel of :func:`line_maps`: per pixel and map the column and row terms, their sum and
-    its scaling, in the array form's order."""
-    m = scales.shape[0]
-    out = np.empty((m, h, w))
-    for k in range(m):
-        p0, p1, d0, d1, sc = points[k, 0], points[k, 1], dirs[k, 0], dirs[k, 1], scales[k]
-        for v in range(h):
-            row = (v - p1) * d1
-            for u in range(w):
-                out[k, v, u] = sc * ((u - p0) * d0 + row)
-    return out
-
-
-def _band_window(origin: np.ndarray, axis: np.ndarray, side: np.ndarray, t_lo: float, t_hi: float, half: float,
-                 shape: tuple[int, int]) -> tuple[slice, slice]:
-    """(rows, columns) slices of an (h, w) image holding every pixel whose offset ``r`` from
-    ``origin`` has ``t_lo < -r . axis < t_hi`` and ``|r . side| < half`` (the corners of that
-    parallelogram, two pixels to spare each way); the whole image when it is degenerate or not finite."""
-    h, w = shape
-    a0, a1, s0, s1 = float(axis[0]), float(axis[1]), float(side[0]), float(side[1])
-    det = s0 * a1 - a0 * s1  # of (t, lat) = ((-a0, -a1), (s0, s1)) r
-    vals = (a0, a1, s0, s1, det, float(t_lo), float(t_hi), float(half), float(origin[0]), float(origin[1]))
-    if not all(math.isfinite(x) for x in vals) or abs(det) < 1e-6:
-        return slice(0, h), slice(0, w)
-    us_, vs_ = [], []
-    for tt in (float(t_lo), float(t_hi)):
-        for ll in (-float(half), float(half)):
-            us_.append((s1 * tt + a1 * ll) / det)
-            vs_.append((-s0 * tt - a0 * ll) / det)
-    cu, cv_ = float(origin[0]), float(origin[1])
-    u0, u1 = min(max(math.floor(cu + min(us_)) - 2, 0), w), min(max(math.ceil(cu + max(us_)) + 3, 0), w)
-    v0, v1 = min(max(math.floor(cv_ + min(vs_)) - 2, 0), h), min(max(math.ceil(cv_ + max(vs_)) + 3, 0), h)
-    return slice(v0, max(v0, v1)), slice(u0, max(u0, u1))
-
-
-def _quarter_points(n: int) -> list[int]:
-    """``np.linspace(0, n - 1, 4).round().astype(int)`` as a list (the same products, rounded half
-    to even as np.round does)."""
-    step = (n - 1) / 3
-    return [0, round(step), round(2 * step), n - 1]
 
 
 class KeypointDetector:
@@ -232,7 +121,7 @@ class KeypointDetector:
         self._tpl_full: np.ndarray | None = None  # template params in full-image pixels (abs alpha)
         self._tpl_time = -math.inf  # when _tpl_full was fitted (s)
         self._tpl_vel = np.zeros(2)  # its image velocity (full px / s), for the next frame's prediction
-        self._limbs = {k: _LimbState() for k in LIMBS}
+        self._limbs = {k: LimbState() for k in LIMBS}
         self._hist = KeypointHistory()
         self._last_person_s = -math.inf
         self._subject: dict | None = None  # once established: {"c": centroid, "top": m, "t": s}
@@ -402,7 +291,7 @@ class KeypointDetector:
 
     def _restart_tracking(self) -> None:
         self._tpl_full = None
-        self._limbs = {k: _LimbState() for k in LIMBS}
+        self._limbs = {k: LimbState() for k in LIMBS}
         self._hist.reset()
 
     def _no_person(self, index, time_s, timing, reason, grid, seg=None) -> FrameKeypoints:
@@ -413,80 +302,120 @@ class KeypointDetector:
         diag = {"config": "no_person", "reason": reason, "timing_s": timing}
         return FrameKeypoints.empty(index, time_s, person_found=False, **diag)
 
-    # ------------------------------------------------------------------------------------------
+    # -- the stages of a frame with a person (module notes) ------------------------------------
     def _analyse(self, grid: WorkGrid, seg: Segmentation, index: int, time_s: float, timing: dict) -> FrameKeypoints:
         cfg = self.config
         t0 = time.perf_counter()
-        s = grid.px_per_m(seg.depth_median_m)
-        px_m = 1.0 / s
-        if self._stature_guess is None and self.calibration is None:
-            h = seg.height_m + (cfg.floor_band_m if seg.floor is not None else 0.0)
-            self._stature_guess = float(np.clip(h, 1.4, 2.1)) if 0.9 < h < 2.4 else cfg.default_height_m
-        body = self._body()
-        # crop around the subject
-        margin = int(math.ceil(0.25 * s))
-        u0, v0, u1, v1 = seg.bbox
-        H, W = grid.shape
-        u0, v0, u1, v1 = max(0, u0 - margin), max(0, v0 - margin), min(W, u1 + margin), min(H, v1 + margin)
-        off = np.array([u0, v0], np.float64)
-        mask = np.ascontiguousarray(seg.mask[v0:v1, u0:u1])
-        # = np.where(mask, depth, 0).astype(np.float32): cv2.copyTo into a new (zero-filled) array
-        z = cv2.copyTo(grid.depth_m[v0:v1, u0:u1], mask.view(np.uint8)).astype(np.float32, copy=False) \
-            if mask.size else np.zeros(mask.shape, np.float32)
-        P = np.empty(z.shape + (3,), np.float32)  # the crop's points (x, y, z)
-        np.multiply(z, grid.ray_x[None, u0:u1], out=P[..., 0])
-        np.multiply(z, grid.ray_y[v0:v1, None], out=P[..., 1])
-        P[..., 2] = z
-        up_angle = self._up_angle(grid, seg)
-        # -- HNT template (Sec. 3.2.3) on the mask with its ragged edges and sensor holes closed
-        # after TEMPLATE_RESTART_AFTER poor fits in a row the tracked configuration is a trap: the
-        # template is detected afresh, without the temporal prior
-        prev = self._template_to_crop(grid, off, time_s) if self._poor < TEMPLATE_RESTART_AFTER else None
-        mask_t = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_CLOSE,
-                                  cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))).view(bool)  # 0 / 1 bytes
-        # looped arms (Sec. 3.2.7, module loops): the holes of the silhouette and the arm strips
-        # around them
-        loops = find_loops(mask_t, s, body.upper_arm_r_m, up_angle)
-        # the detection hypotheses every frame until tracking is steady, then every third frame
-        steady = prev is not None and self._steady >= 5
-        tp = fit_template(mask_t, body, s, up_angle, prev, self.calibration is not None, cfg.template_accept_logp,
-                          self._rng, fore=self._fore, detect=not steady or index % 3 == 0)
-        caught = head_on_loop(loops, tp.head_centre, up_angle) if tp is not None and loops else None
-        if caught:
-            # the head caught on the arms over it: fitted again without them (module loops); from
-            # the detection hypotheses alone when it sits on the hands above the hole (the tracked
-            # configuration is the trap there: its temporal prior held the refit on the hands),
-            # else from the tracked one; its own random draws: a refit, kept or not, leaves the
-            # tracking's sequence alone
-            refit = fit_template(template_mask(mask_t, loops, up_angle), body, s, up_angle,
-                                 None if caught == "above" else prev, self.calibration is not None,
-                                 cfg.template_accept_logp, np.random.default_rng(index), fore=self._fore)
-            if refit is not None and head_under_loop(loops, refit.head_centre, refit.head_radius,
-                                                                        up_angle):
-                tp = refit
-                self._tpl_full = None  # the jump off the arms is no motion: no velocity from it
+        crop = subject_crop(grid, seg)
+        s, off, mask, z = crop.s, crop.off, crop.mask, crop.z
+        body = self._stature_prior(seg)
+        up_angle = up_angle_at(grid, seg)
+        # -- HNT template (Sec. 3.2.3)
+        tp, mask_t, loops, steady = self._template_stage(grid, crop, body, up_angle, index, time_s)
         poor_logp = TEMPLATE_POOR_FRACTION * cfg.template_accept_logp
-        self._steady = self._steady + 1 if tp is not None and tp.logp > poor_logp else 0
-        self._poor = 0 if self._steady else self._poor + 1
         t1 = time.perf_counter()
         timing["template"] = t1 - t0
         if tp is None:
             return self._lost(grid, seg, index, time_s, timing, "no template")
         parts = tp.rasterize(mask.shape)
         # -- skeleton analysis: non-occluded configuration and T-pose (Sec. 3.2.4-3.2.5)
-        # Sec. 3.2.4-3.2.5 each frame while calibrating; later, during a steady occluded stretch,
-        # every second frame (the other frames keep the occluded verdict)
-        if steady and self.calibration is not None and self._last_config == "occluded" and index % 2 == 1:
-            ana = SkeletonAnalysis(np.zeros(mask.shape, bool), None, (), {}, {}, False, False, "skipped")
-        else:
-            ana = analyse_skeleton(mask_t, parts, tp, body, s, not cfg.upper_only, cfg.tpose_arm_angle_deg)
+        ana = self._skeleton_stage(mask_t, parts, tp, body, s, steady, index)
         t2 = time.perf_counter()
         timing["skeleton"] = t2 - t1
         if not tp.accepted and not ana.noc:
             self._tpl_full = None  # (the next accepted fit starts its velocity afresh)
             self._fore = 1.0
             return self._lost(grid, seg, index, time_s, timing, f"template rejected (log p {tp.logp:.1f})", tp, mask, off)
-        full = self._template_to_full(grid, off, tp.params)
+        self._track_template(grid, off, tp, time_s)
+        configuration = "tpose" if ana.tpose else ("open" if ana.noc else "occluded")
+        self._last_config = configuration
+        # -- trunk depth and the root joints
+        torso_region = parts["torso"] | parts["waist"]
+        model = trunk_depth_model(z, torso_region & mask, tp.shoulder_mid, tp.side, s)
+        if model is None:
+            return self._lost(grid, seg, index, time_s, timing, "no trunk depth", tp, mask, off)
+        self._follow_lean(z, mask, tp, s)
+        if self._update_stature(seg, tp, up_angle, grid, off, mask):
+            body = self._body()  # this frame's key-points already use the new proportions
+        trunk_src = "tpose" if ana.tpose else ("skeleton" if ana.noc else "fit")
+        tj = trunk_joints(grid, off, mask, tp, model, body, s, trunk_src, self.calibration is not None, cfg.upper_only)
+        # -- limbs: candidates, predictions, labels (Sec. 3.2.6-3.2.7), fits and occlusion states
+        cands = limb_candidates(z, mask, parts, torso_region, tp, model, body, s, tj.yaw_cos, loops, ana.noc,
+                                (tj.lsh, tj.rsh), cfg)
+        roots = {"left_arm": (tj.lsh, tj.points[_LSH]), "right_arm": (tj.rsh, tj.points[_RSH]),
+                 "left_leg": (tj.lhip, tj.points[_LHIP]), "right_leg": (tj.rhip, tj.points[_RHIP])}
+        preds = self._predict_limbs(grid, off, roots, body, s, ana, tp, time_s)
+        labels, loop_limb = label_frame_limbs(cands, z, crop.P, mask, tp, preds, body, s, cfg)
+        fits, limb_info = fit_frame_limbs(labels, loop_limb, cands, preds, roots, crop.P, z, body, 1.0 / s,
+                                          tp.logp > poor_logp, ana.noc, trunk_src, self._limbs, tj.points,
+                                          tj.observed, tj.sources, time_s, cfg)
+        head_keypoint(tj, grid, off, mask, z, cands.front, labels, tp, model, body, s, cands.z_head)
+        t3 = time.perf_counter()
+        timing["occlusion"] = t3 - t2
+        # -- calibration from T-pose / open frames (Sec. 5.2 "body dimensions are measured")
+        if ana.noc:
+            self._calibrate(ana, tp, seg, grid, off, s, model, fits, mask, body)
+        # -- export with temporal prediction (module keypoint_output)
+        out, vis, conf = output_keypoints(self._hist, tj.points, tj.observed, tj.sources, seg.mask, grid, body,
+                                          tp.accepted, time_s, cfg)
+        timing["export"] = time.perf_counter() - t3
+        sources = tuple(tj.sources)
+        self._last = {"grid": grid, "seg": seg, "off": off, "mask": mask, "template": tp, "parts": parts,
+                      "analysis": ana, "trunk": model, "labels": labels, "front": cands.front, "fits": fits,
+                      "points": out, "visible": vis, "sources": sources, "config": configuration}
+        slice_m = cands.slice_m
+        diag = {"config": configuration, "timing_s": timing, "template_logp": round(float(tp.logp), 3),
+                "template_accepted": bool(tp.accepted),
+                "template_poor": bool(tp.logp <= poor_logp),
+                "grid_factor": int(grid.k),
+                "slice_depth_m": None if not math.isfinite(slice_m) else round(slice_m, 3),
+                "limbs": limb_info, "loops": None if cands.looped is None else cands.looped.summary(),
+                "trunk_yaw_deg": round(math.degrees(math.acos(min(1.0, tj.yaw_cos))), 1),
+                "skeleton": ana.reason or ("tpose" if ana.tpose else "noc" if ana.noc else "")}
+        return FrameKeypoints(index, time_s, out, vis, conf, sources, True, diag)
+
+    def _stature_prior(self, seg: Segmentation) -> BodyCalibration:
+        """The body for this frame; on the first frame with a person and no calibration, the stature
+        is guessed from the subject's height."""
+        cfg = self.config
+        if self._stature_guess is None and self.calibration is None:
+            h = seg.height_m + (cfg.floor_band_m if seg.floor is not None else 0.0)
+            self._stature_guess = float(np.clip(h, 1.4, 2.1)) if 0.9 < h < 2.4 else cfg.default_height_m
+        return self._body()
+
+    def _template_stage(self, grid: WorkGrid, crop: SubjectCrop, body: BodyCalibration, up_angle: float, index: int,
+                        time_s: float):
+        """The frame's template (:func:`.template_tracking.fit_frame_template`) from last frame's
+        configuration, and the counts of steady / poor fits. Returns (template or None, the closed
+        mask, the loops, whether tracking was steady)."""
+        cfg = self.config
+        # after TEMPLATE_RESTART_AFTER poor fits in a row the tracked configuration is a trap: the
+        # template is detected afresh, without the temporal prior
+        prev = self._template_to_crop(grid, crop.off, time_s) if self._poor < TEMPLATE_RESTART_AFTER else None
+        # the detection hypotheses every frame until tracking is steady, then every third frame
+        steady = prev is not None and self._steady >= 5
+        tp, mask_t, loops, refitted = fit_frame_template(crop.mask, crop.s, body, up_angle, prev,
+                                                         self.calibration is not None, cfg.template_accept_logp,
+                                                         self._rng, self._fore, not steady or index % 3 == 0, index)
+        if refitted:
+            self._tpl_full = None  # the jump off the arms is no motion: no velocity from it
+        poor_logp = TEMPLATE_POOR_FRACTION * cfg.template_accept_logp
+        self._steady = self._steady + 1 if tp is not None and tp.logp > poor_logp else 0
+        self._poor = 0 if self._steady else self._poor + 1
+        return tp, mask_t, loops, steady
+
+    def _skeleton_stage(self, mask_t: np.ndarray, parts: dict, tp: HNTTemplate, body: BodyCalibration, s: float,
+                        steady: bool, index: int) -> SkeletonAnalysis:
+        """Sec. 3.2.4-3.2.5 each frame while calibrating; later, during a steady occluded stretch,
+        every second frame (the other frames keep the occluded verdict)."""
+        cfg = self.config
+        if steady and self.calibration is not None and self._last_config == "occluded" and index % 2 == 1:
+            return SkeletonAnalysis(np.zeros(mask_t.shape, bool), None, (), {}, {}, False, False, "skipped")
+        return analyse_skeleton(mask_t, parts, tp, body, s, not cfg.upper_only, cfg.tpose_arm_angle_deg)
+
+    def _track_template(self, grid: WorkGrid, off: np.ndarray, tp: HNTTemplate, time_s: float) -> None:
+        """Keep the template (full-image pixels) and its image velocity for the next frame."""
+        full = template_to_full(grid, off, tp.params)
         dt = time_s - self._tpl_time
         if self._tpl_full is not None and 0.0 < dt <= TEMPLATE_VELOCITY_MAX_GAP_S:
             # the template's image velocity (the trunk's position; a jump or a crouch moves it
@@ -496,255 +425,31 @@ class KeypointDetector:
             self._tpl_vel = np.zeros(2)
         self._tpl_full = full
         self._tpl_time = time_s
-        configuration = "tpose" if ana.tpose else ("open" if ana.noc else "occluded")
-        self._last_config = configuration
-        # -- trunk depth and the root joints
-        torso_region = parts["torso"] | parts["waist"]
-        model = trunk_depth_model(z, torso_region & mask, tp.shoulder_mid, tp.side, s)
-        if model is None:
-            return self._lost(grid, seg, index, time_s, timing, "no trunk depth", tp, mask, off)
-        # lean of the trunk out of the image plane, from the depth slope of the upper trunk (arms in
-        # front are outliers of the fit): the trunk's image height is foreshortened by its cosine;
-        # refit the template when the foreshortening changed much
-        fore = self._trunk_fore(z, mask, tp, s) if tp.accepted else None
+
+    def _follow_lean(self, z: np.ndarray, mask: np.ndarray, tp: HNTTemplate, s: float) -> None:
+        """The trunk's foreshortening for the next frames' templates: the lean of the trunk out of
+        the image plane from the depth slope of the upper trunk (arms in front are outliers of the
+        fit), smoothed (:data:`.template_tracking.FORE_GAIN`)."""
+        fore = trunk_fore(z, mask, tp, s) if tp.accepted else None
         if fore is not None:
             # the lean changes slowly and its estimate is noisy (arms in front of the trunk): a
             # smoothed value, used from the next frame on
             step = min(max(FORE_GAIN * (fore - self._fore), -FORE_MAX_STEP), FORE_MAX_STEP)  # np.clip of a float
             self._fore = min(max(self._fore + step, FORE_MIN), 1.0)
-        if self._update_stature(seg, tp, up_angle, grid, off, mask):
-            body = self._body()  # this frame's key-points already use the new proportions
-        points = np.full((N_KP, 3), np.nan)
-        observed = np.zeros(N_KP, bool)
-        sources = ["none"] * N_KP
-        trunk_src = "tpose" if ana.tpose else ("skeleton" if ana.noc else "fit")
-        # the trunk's turn about its axis (the front surface's depth slope across the body): the
-        # shoulder and hip widths are foreshortened in the image by its cosine
-        lat_slope = float((model.coef[1] * tp.side[0] + model.coef[2] * tp.side[1]) * s)
-        yaw_cos = 1.0 / math.sqrt(1.0 + min(lat_slope * lat_slope, 10.0))
-        lsh, rsh = tp.shoulders(yaw_cos)
-        waist_uv = self._waist_from_head(mask, tp, body, s)
-        lhip, rhip = self._hips_from_waist(tp, waist_uv, body, s, yaw_cos)
-        uv_root = {_LSH: lsh, _RSH: rsh, _WAIST: waist_uv, _LHIP: lhip, _RHIP: rhip}
-        for j, uv in uv_root.items():
-            hd = body.shoulder_depth_m if j in (_LSH, _RSH) else (body.waist_depth_m if j == _WAIST else body.hip_depth_m)
-            zc = float(model.depth(np.array(uv[0]), np.array(uv[1]), lateral=False)) + hd
-            if cfg.upper_only and j in (_LHIP, _RHIP):
-                continue
-            points[j] = self._cam_point(grid, uv + off, zc)
-            observed[j] = True
-            sources[j] = trunk_src
-        # -- candidates: beside the trunk (open arms, legs) and in front of it (depth slicing)
-        trunk_all = parts["trunk"]
-        head_mask = parts["head"] & mask
-        dil = max(1, int(round(0.015 * s)))
-        kern = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dil + 1, 2 * dil + 1))
-        trunk_dil = cv2.dilate(trunk_all.view(np.uint8), kern).view(bool)
-        outside = mask & ~trunk_dil
-        # arms hanging along the trunk inside the template box: its strips beyond the calibrated chest
-        strips = self._side_strips(mask, trunk_dil & ~head_mask, tp, body, s, yaw_cos)
-        outside |= strips
-        max_blob = cfg.max_arm_area_m2 * s * s
-        front, slice_m = depth_slices(z, mask, trunk_dil & ~head_mask, model, cfg.slice_min_m, cfg.slice_step_m, max_blob)
-        has_z = z > 0
-        head_z = z[head_mask & has_z]
-        head_front = np.zeros(mask.shape, bool)
-        z_head = float("nan")
-        if head_z.size >= 3:
-            z_head = float(percentile(head_z, 70))
-            head_front = head_mask & has_z & (z < z_head - cfg.slice_min_m - 0.02)
-        front |= head_front
-        cand = outside | front
-        # upper / lower body separation at the crotch line (Sec. 3.2.6)
-        aw = tp.waist_axis
-        crotch = tp.waist - aw * (body.waist_to_hip_m + 0.7 * body.thigh_r_m) * s
-        # the crop's offsets (grid px): below the crotch line, beside the shoulders' trunk axis on each
-        # arm's side, beside the hip midline on each leg's side, below the shoulders along the axis
-        ax, sd, f = tp.axis, tp.side, tp.facing
-        sw = np.array([-aw[1], aw[0]])
-        sm, wst = tp.shoulder_mid, tp.waist
-        maps = line_maps(mask.shape, np.array((crotch, sm, sm, wst, wst, sm)), np.array((aw, sd, sd, sw, sw, ax)),
-                         np.array((-1.0, f, -f, f, -f, -1.0)))
-        under = maps[0]
-        below = under > 0
-        # looped arms (R3 / R4, Sec. 3.2.7): labelled by the loop, not by the Bayesian network
-        # (not in a non-occluded frame: both arms end in free hands there, a hole is something else)
-        looped = arm_regions(loops, tp, (lsh, rsh), crotch, s, body.upper_arm_m, body.shoulder_width_m, mask.shape,
-                             torso_region, z, model, cfg.slice_min_m) if loops and not ana.noc else None
-        loop_px = looped.union(mask.shape) if looped is not None and looped.any else None
-        if loop_px is not None:
-            cand = cand & ~loop_px
-        groups = {"arms": cand & (~below | front)}
-        if not cfg.upper_only:
-            groups["legs"] = cand & below & ~front
-        side_sign = {"left_arm": maps[1], "right_arm": maps[2], "left_leg": maps[3], "right_leg": maps[4]}
-        self._axis_cache = tp.axis if not cfg.upper_only else tp.axis
-        # predictions: skeleton branches in a non-occluded frame, else last frame's limbs
-        roots = {"left_arm": (lsh, points[_LSH]), "right_arm": (rsh, points[_RSH]),
-                 "left_leg": (lhip, points[_LHIP]), "right_leg": (rhip, points[_RHIP])}
+
+    def _predict_limbs(self, grid: WorkGrid, off: np.ndarray, roots: dict, body: BodyCalibration, s: float,
+                       ana: SkeletonAnalysis, tp: HNTTemplate, time_s: float) -> dict:
+        """Each limb's prediction (:func:`.limb_tracking.predict_limb`): skeleton branches in a
+        non-occluded frame, else last frame's limbs."""
+        cfg = self.config
+        self._axis_cache = tp.axis
         preds = {}
         for limb in LIMBS:
             if cfg.upper_only and limb in _LEGS:
                 continue
-            preds[limb] = self._predict_limb(limb, grid, off, roots[limb], body, s, ana, f, time_s)
-        # in front of the trunk and 15 cm below the shoulders (a forearm held in front, not a hand
-        # raised to the face, which recedes towards the face): the side it recedes to, its elbow's
-        below_sh = maps[5] > 0.15 * s
-        slope = front_depth_slope(z, front & below_sh, f * tp.side)
-        if "legs" in groups:
-            hands = self._hands_below_crotch(groups["legs"], preds, under, side_sign["left_leg"], body, s)
-            if hands is not None:
-                groups["legs"] = groups["legs"] & ~hands
-                groups["arms"] = groups["arms"] | hands
-        labels = label_limbs(cand, z, groups, preds, side_sign, s, cfg.label_gamma_per_m,
-                             min_region_px=0.004 * s * s, max_dist_px=0.25 * s, points=P, seed_ok=mask,
-                             front_slope={"left_arm": slope, "right_arm": -slope})
-        loop_limb = {}
-        if loop_px is not None:
-            for side_img, reg in looped.regions.items():
-                limb = "left_arm" if side_img * f > 0 else "right_arm"  # as side_sign: f * lat is the left's
-                labels[limb] = labels[limb] | reg
-                loop_limb[limb] = looped.kinds[side_img]
-        # -- per-limb fit (Eq. 3.24-3.25) and occlusion states (Eq. 3.22-3.23)
-        fits = {}
-        limb_info = {}
-        lens = {k: (body.upper_arm_m, body.forearm_m) if k in _ARMS else (body.thigh_m, body.shin_m) for k in preds}
-        radii = {k: (body.upper_arm_r_m, body.forearm_r_m) if k in _ARMS else (body.thigh_r_m, body.shin_r_m)
-                 for k in preds}
-        barrier = trunk_dil & ~front & ~strips  # a medial line ending in a strip is not cut off
-        if loop_px is not None:
-            barrier = barrier | looped.contact  # where two looped arms meet: a contact, not the finger tips
-        raw_fits = fit_limbs({k: labels[k] for k in preds}, P, roots, lens, radii, px_m, cfg.depth_jump_m,
-                             {k: body.hand_m for k in preds if k in _ARMS}, barrier=barrier,
-                             bridge=tp.logp > poor_logp)  # a poor template's trunk is no barrier to trust
-        for limb in preds:
-            lm = labels[limb]
-            root_uv, root_cam = roots[limb]
-            fit = raw_fits.get(limb)
-            if limb in loop_limb:  # the loop's end is the hand (Fig. 3.6)
-                wrist_at_contact(fit, looped.contact if loop_limb[limb] == "two_arms" else None, body.forearm_m)
-            pred = preds[limb]
-            area = max(pred.area_px if pred is not None else 0.0, 1.0)
-            n_lm = int(np.count_nonzero(lm))
-            frac = float(n_lm) / area
-            vis = fit is not None and frac >= cfg.visible_fraction  # Eq. 3.22-3.23
-            fits[limb] = fit if vis else None
-            from_front = float(np.count_nonzero(lm & front)) / max(n_lm, 1)
-            limb_info[limb] = {"pixels": n_lm, "area_share": round(frac, 3), "visible": bool(vis),
-                               "from_slice": round(from_front, 3), "tracked": bool(pred is not None and pred.tracked),
-                               "fit": [] if fit is None else list(fit.notes)}
-            if limb in loop_limb:
-                limb_info[limb]["loop"] = loop_limb[limb]
-            st = self._limbs[limb]
-            if vis:
-                src = trunk_src if ana.noc else ("slice" if from_front > 0.5 else "fit")
-                if limb in loop_limb and not ana.noc:
-                    src = "skeleton"  # Sec. 3.2.7: a looped arm's label is certain (R3 / R4)
-                _, jm, je = LIMB_KEYPOINTS[limb]
-                for jj, row in ((jm, 1), (je, 2)):
-                    if fit.found[row] and fit.reliable[row]:
-                        points[jj] = fit.joints[row]
-                        observed[jj] = True
-                        sources[jj] = src
-
-                chain = np.array((root_cam, fit.joints[1], fit.joints[2], fit.tip), np.float64)  # = np.stack
-                for r in range(1, 3):
-                    if not np.isfinite(chain[r]).all():
-                        chain[r] = chain[r - 1] + (fit.tip - chain[r - 1]) * 0.5
-                st.chain_cam = chain
-                st.visible = True
-                zz = z[lm & has_z]
-                st.hist = depth_histogram(zz - root_cam[2]) if zz.size else None
-                st.last_seen_s = time_s
-            else:
-                st.visible = False
-        # head (Table 6.1 hd): the head's own pixels; its centre lies half a head height below the
-        # top of the head along the head axis; depth = median of the pixels + the head's half depth
-        hc = tp.head_centre
-        ah = hc - tp.neck_top
-        ah = ah / max(np.hypot(*ah), 1e-9)
-        rad = 1.6 * tp.head_radius
-        # on the window holding the disc of radius rad about hc (a pixel more each way): the same
-        # per-pixel values as on the whole crop, in the same raster order
-        win = _disc_window(hc, rad, mask.shape)
-        vv, uu = _open_grid(mask.shape)
-        uw, vw, zw = uu[:, win[1]], vv[win[0]], z[win]
-        near_head = ((uw - hc[0]) ** 2 + (vw - hc[1]) ** 2 <= rad * rad) & mask[win] & (zw > 0) & ~front[win]
-        for lm in labels.values():
-            near_head &= ~lm[win]
-        lat = (uw - hc[0]) * ah[1] - (vw - hc[1]) * ah[0]
-        along = (uw - hc[0]) * ah[0] + (vw - hc[1]) * ah[1]
-        head_px = near_head & (np.abs(lat) <= 0.8 * tp.head_radius) & (along > -0.5 * tp.head_radius)
-        if np.count_nonzero(head_px) >= 4:
-            top = float(percentile(along[head_px], 97)) + 0.5
-            centre_uv = hc + ah * (top - body.head_half_height_m * s)
-            core_px = head_px & (np.abs(along - (top - body.head_half_height_m * s)) <= 0.6 * body.head_half_height_m * s)
-            zsel = zw[core_px] if np.count_nonzero(core_px) >= 3 else zw[head_px]
-            zh = float(median(zsel)) + 0.8 * body.head_half_depth_m
-            points[_HEAD] = self._cam_point(grid, centre_uv + off, zh)
-            observed[_HEAD] = True
-            sources[_HEAD] = trunk_src
-        else:  # the head is covered (an arm in front): its template and the trunk's depth
-            z_front = float(model.depth(np.array(hc[0]), np.array(hc[1]), lateral=False))
-            zh = (z_head if math.isfinite(z_head) else z_front) \
-                + body.head_half_depth_m
-            points[_HEAD] = self._cam_point(grid, hc + off, zh)
-            observed[_HEAD] = True
-            sources[_HEAD] = "fit"
-        t3 = time.perf_counter()
-        timing["occlusion"] = t3 - t2
-        # -- calibration from T-pose / open frames (Sec. 5.2 "body dimensions are measured")
-        if ana.noc:
-            self._calibrate(ana, tp, seg, grid, off, s, model, fits, mask, body)
-        # -- export with temporal prediction (module keypoint_output)
-        if cfg.upper_only:
-            observed[8:] = False
-        cut = border_cut(points, observed, seg.mask, grid.intr)
-        if cut.any():   # the image border is not the body's outline: predicted there, not observed
-            observed &= ~cut
-            points[cut] = np.nan
-        gated = self._hist.gate(time_s, points, observed, 0.25)
-        if gated.any():
-            observed &= ~gated
-            points[gated] = np.nan
-        neutral = None if observed[: (8 if cfg.upper_only else N_KP)].all() else \
-            self._neutral_pose(points, tp, grid, off, body, model, s)
-        out, predicted, scale = self._hist.update(time_s, points, observed, cfg.predict_decay, cfg.predict_max_s, neutral)
-        out = self._hist.attach_ends(time_s, out, observed, cfg.predict_max_s, neutral)
-        if cfg.upper_only:
-            out[8:] = np.nan
-            predicted[8:] = False
-            scale[8:] = 0.0
-        conf = np.zeros(N_KP)
-        vis = observed.copy()
-        # how it was found, times this frame's evidence (segment lengths, free space; module keypoint_output)
-        seg_len = np.full(N_KP, np.nan)
-        seg_len[[4, 5]], seg_len[[6, 7]] = body.upper_arm_m, body.forearm_m
-        seg_len[[10, 11]], seg_len[[12, 13]] = body.thigh_m, body.shin_m
-        gi = grid.intr
-        evidence = evidence_factor(points, observed, seg_len, grid.depth_m, gi.fx, gi.fy, gi.cx, gi.cy)
-        for j in range(N_KP):
-            if vis[j]:
-                conf[j] = SOURCE_CONFIDENCE.get(sources[j], 0.7) * (1.0 if tp.accepted else 0.6) * float(evidence[j])
-            elif np.isfinite(out[j]).all():
-                sources[j] = "predicted"
-                conf[j] = min(max(float(scale[j]), 0.0), 1.0) * 0.6  # np.clip of a float
-            else:
-                sources[j] = "none"
-                out[j] = np.nan
-        timing["export"] = time.perf_counter() - t3
-        self._last = {"grid": grid, "seg": seg, "off": off, "mask": mask, "template": tp, "parts": parts,
-                      "analysis": ana, "trunk": model, "labels": labels, "front": front, "fits": fits, "points": out,
-                      "visible": vis, "sources": tuple(sources), "config": configuration}
-        diag = {"config": configuration, "timing_s": timing, "template_logp": round(float(tp.logp), 3),
-                "template_accepted": bool(tp.accepted),
-                "template_poor": bool(tp.logp <= poor_logp),
-                "grid_factor": int(grid.k),
-                "slice_depth_m": None if not math.isfinite(slice_m) else round(slice_m, 3),
-                "limbs": limb_info, "loops": None if looped is None else looped.summary(),
-                "trunk_yaw_deg": round(math.degrees(math.acos(min(1.0, yaw_cos))), 1),
-                "skeleton": ana.reason or ("tpose" if ana.tpose else "noc" if ana.noc else "")}
-        return FrameKeypoints(index, time_s, out, vis, conf, tuple(sources), True, diag)
+            preds[limb] = predict_limb(limb, self._limbs[limb], grid, off, roots[limb], body, s, ana, tp.facing, time_s,
+                                       self._axis_cache, cfg.predict_max_s)
+        return preds
 
     def _lost(self, grid, seg, index, time_s, timing, reason, tp=None, mask=None, off=None) -> FrameKeypoints:
         """A person is there but the trunk was not found: predictions only (config "lost")."""
@@ -766,7 +471,21 @@ class KeypointDetector:
         return FrameKeypoints(index, time_s, np.where(ok[:, None], out, np.nan), np.zeros(N_KP, bool), conf, sources,
                               True, diag)
 
-    # -- helpers --------------------------------------------------------------------------------
+
+    # -- the stage functions under the detector's own names (tests call them so) -----------------
+    _side_strips = staticmethod(side_strips)
+    _hands_below_crotch = staticmethod(hands_below_crotch)
+
+    def _trunk_fore(self, z, mask, tp: HNTTemplate, s: float) -> float | None:
+        """:func:`.template_tracking.trunk_fore`."""
+        return trunk_fore(z, mask, tp, s)
+
+    def _template_to_crop(self, grid: WorkGrid, off: np.ndarray, time_s: float | None = None) -> np.ndarray | None:
+        """Last frame's template in this frame's crop (:func:`.template_tracking.template_to_crop`)."""
+        return template_to_crop(self._tpl_full, self._tpl_time, self._tpl_vel,
+                                None if self._person_c is None else self._person_c[2], self.intrinsics.fx, grid, off,
+                                time_s)
+
     def _update_stature(self, seg: Segmentation, tp: HNTTemplate, up_angle: float, grid: WorkGrid,
                         off: np.ndarray, mask: np.ndarray) -> bool:
         """Until a T-pose measured it, the stature is the 90th percentile of the subject's height above
@@ -801,240 +520,6 @@ class KeypointDetector:
                 self.calibration = combine(self._cal.frames, self._stature_guess, self._cal.n_tpose, self._cal.n_open)
             return old is None or abs(self._stature_guess - old) > 1e-9
         return False
-
-    def _waist_from_head(self, mask, tp: HNTTemplate, body: BodyCalibration, s: float) -> np.ndarray:
-        """The waist key-point (pelvis centre) hung from the top of the head: (1 - 0.585) of the
-        stature below it along the trunk axis, foreshortened by the trunk's lean [92]. The top of
-        the head is the highest foreground pixel within the head's width near the head template.
-        Once the body is calibrated, the mean of this and the calibrated trunk length below the
-        shoulder line; without a head top, the latter alone."""
-        hc, r = tp.head_centre, tp.head_radius
-        ah = hc - tp.neck_top
-        n = float(np.hypot(*ah))
-        if n < 1e-9:
-            return tp.waist_joint
-        ah = ah / n
-        y0, y1 = int(max(0, hc[1] - 2.5 * r)), int(min(mask.shape[0], hc[1] + 2.5 * r + 1))
-        x0, x1 = int(max(0, hc[0] - 2.5 * r)), int(min(mask.shape[1], hc[0] + 2.5 * r + 1))
-        vv, uu = pixels_of(mask[y0:y1, x0:x1])
-        du, dv = uu + x0 - hc[0], vv + y0 - hc[1]
-        along = du * ah[0] + dv * ah[1]
-        lat = du * ah[1] - dv * ah[0]
-        sel = (np.abs(lat) <= 0.8 * r) & (along > -0.5 * r) & (along < 2.0 * r)
-        if np.count_nonzero(sel) < 4:
-            return tp.waist_joint
-        top_uv = hc + ah * (float(percentile(along[sel], 97)) + 0.5)
-        drop = (1.0 - STATURE_RATIOS["waist_h"]) * body.height_m * s * tp.fore
-        from_head = top_uv - tp.axis * drop
-        if self.calibration is None:
-            return from_head
-        # calibrated: both are measured; their mean halves the head's nodding and the shoulders' shrug
-        return 0.5 * (from_head + tp.waist_joint)
-
-    def _hips_from_waist(self, tp: HNTTemplate, waist_uv: np.ndarray, body: BodyCalibration, s: float,
-                         yaw_cos: float = 1.0):
-        aw = tp.waist_axis
-        sw = np.array([-aw[1], aw[0]])
-        base = waist_uv - aw * (body.waist_to_hip_m * s * tp.fore)
-        half = 0.5 * body.hip_width_m * s * yaw_cos
-        return base + tp.facing * sw * half, base - tp.facing * sw * half
-
-    @staticmethod
-    def _side_strips(mask: np.ndarray, trunk: np.ndarray, tp: HNTTemplate, body: BodyCalibration, s: float,
-                     yaw_cos: float) -> np.ndarray:
-        """Pixels of the trunk region (``trunk``, bool, crop) farther from the trunk axis than half
-        the calibrated chest width (foreshortened by the trunk's turn, ``yaw_cos``) plus
-        ``_STRIP_MARGIN_M``, between the shoulder line and the waist: an arm hanging against the side
-        of the trunk that the template box swallowed (the thesis's open-arm step, Sec. 3.2.7, sees
-        only arms beside the box). Returns (h, w) bool."""
-        h, w = mask.shape
-        out = np.zeros((h, w), bool)
-        tm = trunk & mask
-        x, y, bw, bh = cv2.boundingRect(tm.view(np.uint8))  # every strip pixel lies in this box
-        if bw == 0 or bh == 0:
-            return out
-        vv, uu = _open_grid((h, w))  # (h, 1), (1, w): the same values as full grids, broadcast
-        ru, rv = uu[:, x:x + bw] - tp.shoulder_mid[0], vv[y:y + bh] - tp.shoulder_mid[1]
-        lat = np.abs(ru * tp.side[0] + rv * tp.side[1])
-        along = -(ru * tp.axis[0] + rv * tp.axis[1])
-        half = (0.5 * body.torso_width_m * max(yaw_cos, 0.5) + _STRIP_MARGIN_M) * s
-        out[y:y + bh, x:x + bw] = tm[y:y + bh, x:x + bw] & (lat > half) & (along > 0.05 * s) & (along < tp.params[4])
-        return out
-
-    @staticmethod
-    def _hands_below_crotch(legs: np.ndarray, preds: dict, under: np.ndarray, lat_hip: np.ndarray,
-                            body: BodyCalibration, s: float) -> np.ndarray | None:
-        """Pixels of the legs' group (``legs``, (h, w) bool) that are a hanging hand: the thesis's
-        upper / lower body split at the crotch line (Sec. 3.2.6) gives the legs everything below
-        it, but hands hanging at the sides reach a hand's length below it, beside the thighs (on the
-        simulated walk 53 of the 83 missed wrists were labelled as a leg). A pixel is a hand's when
-        it lies beyond half the calibrated pelvis width (+ ``_HAND_ZONE_LAT_M``) from the hip
-        midline (``lat_hip``, grid px, either sign), at most a hand's length (+ ``_HAND_ZONE_BELOW_M``) below the
-        crotch line (``under``: grid px below it, (h, w) or broadcasting), clear of both legs' predicted
-        capsules by ``_HAND_ZONE_CLEAR_M`` and nearer an arm's predicted capsule than a leg's; only
-        while both legs are tracked (an untracked leg's neutral capsule says nothing of where a
-        raised thigh is). None when there is no such pixel."""
-        if not all(preds.get(k) is not None and preds[k].tracked for k in _LEGS):
-            return None
-        zone = legs & (np.abs(lat_hip) > (0.5 * body.pelvis_width_m + _HAND_ZONE_LAT_M) * s) \
-            & (under < (body.hand_m + _HAND_ZONE_BELOW_M) * s)
-        zv, zu = pixels_of(zone)
-        if zv.size == 0:
-            return None
-        have = [k for k in LIMBS if preds.get(k) is not None]
-        dists = capsule_distances(zu.astype(np.float64), zv.astype(np.float64),
-                                  [(preds[k].chain_uv, preds[k].radii_px) for k in have])
-        d_leg = np.full(zv.size, np.inf)
-        d_arm = np.full(zv.size, np.inf)
-        for k, d in zip(have, dists):
-            acc = d_leg if k in _LEGS else d_arm
-            np.minimum(acc, d, out=acc)
-        keep = (d_leg > _HAND_ZONE_CLEAR_M * s) & (d_arm < d_leg)
-        if not keep.any():
-            return None
-        out = np.zeros(legs.shape, bool)
-        out[zv[keep], zu[keep]] = True
-        return out
-
-    def _trunk_fore(self, z, mask, tp: HNTTemplate, s: float) -> float | None:
-        """Cosine of the trunk's lean out of the image plane: the depth slope along the trunk axis of
-        the upper trunk's surface (per row across the axis the farthest central depth: arms in front
-        are nearer and drop out), by a robust line fit."""
-        hT = tp.params[4]
-        # on the window holding the band's parallelogram (the same per-pixel values, raster order)
-        rows_w, cols_w = _band_window(tp.shoulder_mid, tp.axis, tp.side, 0.08 * hT, 0.65 * hT, 0.35 * tp.params[3],
-                                      mask.shape)
-        vv, uu = _open_grid(mask.shape)
-        rel_u, rel_v = uu[:, cols_w] - tp.shoulder_mid[0], vv[rows_w] - tp.shoulder_mid[1]
-        t = -(rel_u * tp.axis[0] + rel_v * tp.axis[1])
-        lat = rel_u * tp.side[0] + rel_v * tp.side[1]
-        zw = z[rows_w, cols_w]
-        band = mask[rows_w, cols_w] & (zw > 0) & (t > 0.08 * hT) & (t < 0.65 * hT) & (np.abs(lat) < 0.35 * tp.params[3])
-        tb = np.rint(t[band]).astype(np.int64)
-        if tb.size < 12:
-            return None
-        tb -= tb.min()
-        zmax = np.full(tb.max() + 1, -np.inf)
-        np.maximum.at(zmax, tb, zw[band].astype(np.float64))
-        rows = np.nonzero(np.isfinite(zmax))[0]
-        if rows.size < 4:
-            return None
-        zr = zmax[rows]
-        A = np.empty((rows.size, 2))  # columns 1, row (as np.stack of them)
-        A[:, 0] = 1.0
-        A[:, 1] = rows
-        keep = np.ones(rows.size, bool)
-        for _ in range(2):
-            coef = np.linalg.lstsq(A[keep], zr[keep], rcond=None)[0]
-            r = zr - A @ coef
-            keep = np.abs(r) < max(0.03, 2.5 * 1.4826 * median(np.abs(r)))
-            if np.count_nonzero(keep) < 4:
-                return None
-        tan = float(coef[1] * s)
-        return 1.0 / math.sqrt(1.0 + min(tan * tan, 8.0))
-
-    def _up_angle(self, grid: WorkGrid, seg: Segmentation) -> float:
-        """Image angle of "up" at the subject (0 = towards -v) from the floor normal."""
-        if seg.floor is None:
-            return 0.0
-        c = seg.centroid_cam_m
-        a = grid.project(c)
-        b = grid.project(c + 0.3 * seg.floor.up_cam)
-        d = b - a
-        if not np.isfinite(d).all() or np.hypot(*d) < 1e-6:
-            return 0.0
-        return float(math.atan2(d[0], -d[1]))
-
-    def _cam_point(self, grid: WorkGrid, uv_grid: np.ndarray, z: float) -> np.ndarray:
-        r = grid.ray(np.asarray(uv_grid, np.float64))
-        return r * z
-
-    def _template_to_crop(self, grid: WorkGrid, off: np.ndarray, time_s: float | None = None) -> np.ndarray | None:
-        """Last frame's template parameters in this frame's crop (grid px), or None. With ``time_s``
-        its position moves on at its image velocity when that is over TEMPLATE_MIN_SPEED_M_S
-        (a constant-velocity prediction, at most TEMPLATE_MAX_STEP_M ahead)."""
-        if self._tpl_full is None:
-            return None
-        p = self._tpl_full.copy()
-        dt = -1.0 if time_s is None else time_s - self._tpl_time
-        if 0.0 < dt <= TEMPLATE_VELOCITY_MAX_GAP_S:
-            px_per_m = self.intrinsics.fx / max(float(self._person_c[2]) if self._person_c is not None else 3.0, 0.3)
-            step = self._tpl_vel * dt
-            n = math.hypot(float(step[0]), float(step[1]))
-            if n > TEMPLATE_MIN_SPEED_M_S * px_per_m * dt:
-                p[0:2] += step * min(1.0, TEMPLATE_MAX_STEP_M * px_per_m / n)
-        k = grid.k
-        p[0:2] = grid.to_grid_px(p[0:2]) - off
-        p[[3, 4, 6, 7, 9]] /= k
-        return p
-
-    def _template_to_full(self, grid: WorkGrid, off: np.ndarray, params: np.ndarray) -> np.ndarray:
-        p = np.array(params, dtype=np.float64)
-        p[0:2] = grid.to_full_px(p[0:2] + off)
-        p[[3, 4, 6, 7, 9]] *= grid.k
-        return p
-
-    def _predict_limb(self, limb, grid, off, root, body, s, ana: SkeletonAnalysis, facing,
-                      time_s) -> LimbPrediction | None:
-        """The limb's expected 2D chain in the crop: the skeleton branch in a non-occluded frame,
-        else last frame's chain moved with its root (Eq. 3.16's X~^t)."""
-        root_uv, root_cam = root
-        is_arm = limb in _ARMS
-        r_px = np.array([body.upper_arm_r_m, body.forearm_r_m, body.forearm_r_m * 0.8] if is_arm
-                        else [body.thigh_r_m, body.shin_r_m, body.shin_r_m * 0.8]) * s
-        seg_len = (body.upper_arm_m + body.forearm_m + body.hand_m) if is_arm else body.leg_m
-        full_area = 2 * float(np.add.reduce(r_px) / r_px.size) * seg_len * s  # = np.mean(r_px)
-        side = facing if limb in ("left_arm", "left_leg") else -facing
-        if ana.noc:
-            br = (ana.arms if is_arm else ana.legs).get(side)
-            if br is not None:
-                path = br.path_uv
-                chain = np.vstack((root_uv[None], path[_quarter_points(len(path))[1:]]))
-                return LimbPrediction(chain, r_px, None, True, full_area, float(root_cam[2]))
-        st = self._limbs[limb]
-        if not np.isfinite(root_cam).all():
-            return None
-        tracked = st.chain_cam is not None and st.visible and (time_s - st.last_seen_s) <= self.config.predict_max_s
-        if tracked:
-            chain = st.chain_cam - st.chain_cam[0] + root_cam  # moved with the root
-            uv = grid.project(chain) - off
-        else:
-            uv = None
-        if uv is None or not np.isfinite(uv).all():
-            # neutral guess: hanging from the root along the trunk axis (spatial context only)
-            down = -self._axis_cache if self._axis_cache is not None else np.array([0.0, 1.0])
-            lens = np.array([0.0, body.upper_arm_m, body.upper_arm_m + body.forearm_m, body.arm_m] if is_arm
-                            else [0.0, body.thigh_m, body.thigh_m + body.shin_m, body.leg_m]) * s
-            uv = root_uv[None] + down[None] * lens[:, None]
-            return LimbPrediction(uv, r_px * 1.5, None, False, full_area, float(root_cam[2]))
-        step = uv[1:] - uv[:-1]  # = np.diff(uv, axis=0)
-        seglen = np.hypot(step[:, 0], step[:, 1])
-        area = float(np.add.reduce(2 * r_px * seglen))  # = np.sum
-        return LimbPrediction(uv, r_px, st.hist, True, max(area, 0.25 * full_area), float(root_cam[2]))
-
-    def _neutral_pose(self, points, tp: HNTTemplate, grid, off, body: BodyCalibration, model: TrunkModel,
-                      s) -> np.ndarray:
-        """Arms and legs hanging along the trunk axis (3D), the fallback of unobserved limbs."""
-        out = np.full((N_KP, 3), np.nan)
-        a2 = tp.axis
-        # 3D "down" along the trunk: from the shoulder line to the waist
-        mid_sh = 0.5 * (points[_LSH] + points[_RSH])
-        down = points[_WAIST] - mid_sh
-        n = np.linalg.norm(down)
-        if not np.isfinite(down).all() or n < 1e-6:
-            return out
-        down /= n
-        for limb, (jr, jm, je) in LIMB_KEYPOINTS.items():
-            root = points[jr]
-            if not np.isfinite(root).all():
-                continue
-            l1, l2 = (body.upper_arm_m, body.forearm_m) if limb in _ARMS else (body.thigh_m, body.shin_m)
-            out[jr] = root
-            out[jm] = root + down * l1
-            out[je] = root + down * (l1 + l2)
-        out[_HEAD] = mid_sh - down * (body.neck_m + body.head_half_height_m + body.shoulder_drop_m)
-        out[_WAIST] = points[_WAIST]
-        return out
 
     def _calibrate(self, ana: SkeletonAnalysis, tp: HNTTemplate, seg: Segmentation, grid, off, s, model, fits,
                    mask, body) -> None:
