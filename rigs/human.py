@@ -103,7 +103,7 @@ HINGES: tuple[tuple, ...] = (
      "right_forearm"),
     # the hip joints sit a third of the hip drop (~0.018 H) in front of the waist: the simulator's
     # ground truth has them 2.9 cm ahead of the waist for a 1.62 m subject in T-pose, and a model with
-    # them on the trunk axis drew the dense fit's waist 4-5 cm back (measured 13 Dec)
+    # them on the trunk axis draws the dense fit's waist 4-5 cm back
     ("left_hip_flexion", "pelvis", (("hip_width_m", (0.5, 0.0, 0.0)), ("hip_drop_m", (0.0, -1.0, 0.33))), (-1.0, 0.0, 0.0), None),
     ("left_hip_abduction", "left_hip_flexion", (), (0.0, 0.0, 1.0), None),
     ("left_hip_rotation", "left_hip_abduction", (), (0.0, 1.0, 0.0), "left_thigh"),

@@ -65,9 +65,9 @@ class DenseConfig:
     fused_fit_iterations: int = 3        # local optimisation of each hypothesis (Eq. 6.9), and of the MAP
     ik_iterations: int = 8               # C-CLIK steps of each key-point hypothesis (Eq. 6.6, Table 6.2)
     n_samples: int = 1                   # L2: samples of the last posterior (Sec. 6.3)
-    # M of Eq. 6.16-6.18: the posterior's modes carried to the next frame. 1 by default: measured 13 Dec
-    # on the three accuracy clips and the sample, M = 2 changed nothing on three and made the broad
-    # subject's clip worse (median 2.86 -> 3.15 cm, p90 8.9 -> 10.5 cm: the weaker mode widens the prior)
+    # M of Eq. 6.16-6.18: the posterior's modes carried to the next frame. 1 by default: on the three
+    # accuracy clips and the sample, M = 2 changes nothing on three and makes the broad subject's clip
+    # worse (median 2.86 against 3.15 cm, p90 8.9 against 10.5 cm: the weaker mode widens the prior)
     modes: int = 1
     mode_separation_m: float = 0.04      # a mode this close (key-point RMS) to a stronger one merges into it
     sample_scale: float = 0.5            # their spread, a fraction of the prior's
