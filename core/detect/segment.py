@@ -426,42 +426,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     zref = float(median(z[valid][::5])) if person_prior_cam_m is None else float(person_prior_cam_m[2])
     px_m = zref / f
     step = max(1, int(round(0.5 * cfg.normal_baseline_m / px_m)))
-    cos_a = math.cos(math.radians(cfg.floor_angle_deg))
-    fg = valid.copy()
-    floor_mask = empty
-    floor = None
-    hgt = None
-    if floor_prior is not None and not refit_floor:
-        # the camera rarely moves: refine last frame's plane from its own inliers (every third
-        # pixel), Eq. 3.7-3.9 normals only where the height alone does not decide
-        up0 = floor_prior.up_cam.astype(np.float32)
-        hgt = P @ up0 + np.float32(floor_prior.offset_m)
-        inl = valid & (np.abs(hgt) < 0.05)
-        pts = np.take(P3, np.flatnonzero(inl)[::3], axis=0).astype(np.float64)
-        area = float(np.sum((pts[:, 2] / f) ** 2)) * 3
-        floor = floor_prior
-        if len(pts) >= 30 and area >= 0.25:
-            n_new, d_new = _fit_plane(pts, floor_prior.up_cam)
-            if n_new @ floor_prior.up_cam > math.cos(math.radians(8.0)):
-                up = 0.8 * floor_prior.up_cam + 0.2 * n_new
-                up /= np.linalg.norm(up)
-                floor = FloorPlane(up, float(0.8 * floor_prior.offset_m + 0.2 * d_new), area)
-                hgt = P @ up.astype(np.float32) + np.float32(floor.offset_m)
-        mid = valid & (hgt >= cfg.floor_band_m) & (hgt < cfg.floor_normal_band_m)
-        mi, mv, mu_ = flat_pixels_of(mid)
-        nrm, nok_m = normals_at(P, valid, mv, mu_, step)
-        flat = nok_m & (nrm @ floor.up_cam > cos_a)  # Eq. 3.9
-        floor_mask = valid & (hgt < cfg.floor_band_m)
-        floor_mask.ravel()[mi[flat]] = True
-        fg &= ~floor_mask
-    else:
-        normals, nok = surface_normals(P, valid, step)
-        floor = estimate_floor(P, normals, nok, f, cfg, floor_prior)
-        if floor is not None:
-            hgt = floor.height(P)
-            flat = nok & (normals @ floor.up_cam.astype(np.float32) > cos_a)
-            floor_mask = valid & ((hgt < cfg.floor_band_m) | (flat & (hgt < cfg.floor_normal_band_m)))  # Eq. 3.9
-            fg &= ~floor_mask
+    fg, floor, floor_mask, hgt = _remove_floor(P, P3, valid, empty, f, step, cfg, floor_prior, refit_floor)
     up = floor.up_cam if floor is not None else _UP_GUESS
     # depth jumps: a pixel with a much nearer 8-neighbour is cut off from it (the far side only)
     zinf = np.where(fg, z, np.float32(1e6))  # float32 (z is)
@@ -514,6 +479,96 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
     g_cnt = np.bincount(roots, weights=cnt * (np.arange(n_lab) > 0), minlength=n_lab)
     g_cen = np.stack([np.bincount(roots, weights=cen[:, i] * cnt * (np.arange(n_lab) > 0), minlength=n_lab)
                       for i in range(3)], axis=1) / np.maximum(g_cnt, 1)[:, None]
+    scored, cands, n_cand = _score_candidates(g_area, g_cen, roots, cc, labels, P, hgt_img, h, floor, cfg, gate,
+                                              person_prior_cam_m, choose, pick_uv)
+    if not scored:
+        gated = sum(c_.status != "candidate" for c_ in cands)
+        reason = ("only other people in view (the subject is hidden or gone)" if gated else
+                  "no blob of a person's size")
+        return Segmentation(empty, False, floor=floor, floor_mask=floor_mask, n_candidates=n_cand,
+                            reason=reason, candidates=tuple(cands))
+    scored.sort(key=lambda t: -t[0])
+    _, best, area_p, cen_p, height_p, i_best = scored[0]
+    cands[i_best] = dataclasses.replace(cands[i_best], status="chosen")
+    person = np.take(roots == best, labels)
+    zs = z[person]
+    person, box = _person_mask(person, cut, z, zs, cfg, px_m)
+    if person is None:
+        return Segmentation(empty, False, floor=floor, floor_mask=floor_mask, reason="person vanished in morphology")
+    u0, v0, u1, v1 = box
+    sel = np.flatnonzero(person & valid)
+    zs = np.take(z.ravel(), sel)
+    hh = np.take(hgt_img.ravel(), sel)
+    sub = max(1, zs.size // 3000)
+    z_lo, z_med, z_hi = percentile(zs[::sub], [2, 50, 98])
+    h_lo, h_bot, h_top, h_hi = percentile(hh, [0.5, 0.3, 99.7, 99.5])
+    return Segmentation(
+        mask=person, found=True, bbox=(u0, v0, u1, v1), centroid_cam_m=_centroid(P3, sel),
+        depth_median_m=float(z_med), depth_lo_m=float(z_lo), depth_hi_m=float(z_hi),
+        area_m2=float(np.sum((zs / f) ** 2)), height_m=float(h_hi - h_lo),
+        top_above_floor_m=float(h_top + floor.offset_m) if floor is not None else float("nan"),
+        bottom_above_floor_m=float(h_bot + floor.offset_m) if floor is not None else float("nan"),
+        floor=floor, floor_mask=floor_mask, n_candidates=n_cand, candidates=tuple(cands),
+    )
+
+
+def _remove_floor(P: np.ndarray, P3: np.ndarray, valid: np.ndarray, empty: np.ndarray, f: float, step: int,
+                  cfg: DetectConfig, floor_prior: FloorPlane | None, refit_floor: bool):
+    """:func:`segment_person`'s floor (Sec. 3.2.2, Eq. 3.7-3.9): last frame's plane refined from its
+    own inliers (``refit_floor`` False), else searched afresh. P / P3: the grid's points (h, w, 3) /
+    (h * w, 3); valid: (h, w) pixels with depth; f: focal length (grid px); step: the normals'
+    baseline (px). Returns (foreground (h, w) bool, the floor or None, its pixels (h, w) bool, each
+    pixel's height above it (h, w) float32 or None)."""
+    fg = valid.copy()
+    floor_mask = empty
+    floor = None
+    hgt = None
+    cos_a = math.cos(math.radians(cfg.floor_angle_deg))
+    if floor_prior is not None and not refit_floor:
+        # the camera rarely moves: refine last frame's plane from its own inliers (every third
+        # pixel), Eq. 3.7-3.9 normals only where the height alone does not decide
+        up0 = floor_prior.up_cam.astype(np.float32)
+        hgt = P @ up0 + np.float32(floor_prior.offset_m)
+        inl = valid & (np.abs(hgt) < 0.05)
+        pts = np.take(P3, np.flatnonzero(inl)[::3], axis=0).astype(np.float64)
+        area = float(np.sum((pts[:, 2] / f) ** 2)) * 3
+        floor = floor_prior
+        if len(pts) >= 30 and area >= 0.25:
+            n_new, d_new = _fit_plane(pts, floor_prior.up_cam)
+            if n_new @ floor_prior.up_cam > math.cos(math.radians(8.0)):
+                up = 0.8 * floor_prior.up_cam + 0.2 * n_new
+                up /= np.linalg.norm(up)
+                floor = FloorPlane(up, float(0.8 * floor_prior.offset_m + 0.2 * d_new), area)
+                hgt = P @ up.astype(np.float32) + np.float32(floor.offset_m)
+        mid = valid & (hgt >= cfg.floor_band_m) & (hgt < cfg.floor_normal_band_m)
+        mi, mv, mu_ = flat_pixels_of(mid)
+        nrm, nok_m = normals_at(P, valid, mv, mu_, step)
+        flat = nok_m & (nrm @ floor.up_cam > cos_a)  # Eq. 3.9
+        floor_mask = valid & (hgt < cfg.floor_band_m)
+        floor_mask.ravel()[mi[flat]] = True
+        fg &= ~floor_mask
+    else:
+        normals, nok = surface_normals(P, valid, step)
+        floor = estimate_floor(P, normals, nok, f, cfg, floor_prior)
+        if floor is not None:
+            hgt = floor.height(P)
+            flat = nok & (normals @ floor.up_cam.astype(np.float32) > cos_a)
+            floor_mask = valid & ((hgt < cfg.floor_band_m) | (flat & (hgt < cfg.floor_normal_band_m)))  # Eq. 3.9
+            fg &= ~floor_mask
+    return fg, floor, floor_mask, hgt
+
+
+def _score_candidates(g_area: np.ndarray, g_cen: np.ndarray, roots: np.ndarray, cc: np.ndarray, labels: np.ndarray,
+                      P: np.ndarray, hgt_img: np.ndarray, h: int, floor: FloorPlane | None, cfg: DetectConfig,
+                      gate: SubjectGate | None, person_prior_cam_m: np.ndarray | None, choose: str,
+                      pick_uv: np.ndarray | None):
+    """:func:`segment_person`'s person candidates among the grouped components (``roots``: each
+    component's group; ``g_area`` / ``g_cen`` per group its area, m^2, and centroid, camera m; ``cc``
+    the components' stats, ``labels`` their (h, w) image; ``hgt_img`` each pixel's height, m; ``h``
+    the grid's rows): the groups of a person's size and shape, each scored by ``choose`` (module
+    notes). Returns (scored: (score, group, area, centroid, height, index into the candidates),
+    the candidates, the number of groups large enough to be looked at)."""
+    n_lab = len(roots)
     scored = []
     cands: list[PersonCandidate] = []
     n_cand = 0
@@ -568,17 +623,13 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
             if s > -0.75:
                 s = 0.0
         scored.append((s, g, a, c, height, len(cands) - 1))
-    if not scored:
-        gated = sum(c_.status != "candidate" for c_ in cands)
-        reason = ("only other people in view (the subject is hidden or gone)" if gated else
-                  "no blob of a person's size")
-        return Segmentation(empty, False, floor=floor, floor_mask=floor_mask, n_candidates=n_cand,
-                            reason=reason, candidates=tuple(cands))
-    scored.sort(key=lambda t: -t[0])
-    _, best, area_p, cen_p, height_p, i_best = scored[0]
-    cands[i_best] = dataclasses.replace(cands[i_best], status="chosen")
-    person = np.take(roots == best, labels)
-    zs = z[person]
+    return scored, cands, n_cand
+
+
+def _person_mask(person: np.ndarray, cut: np.ndarray, z: np.ndarray, zs: np.ndarray, cfg: DetectConfig, px_m: float):
+    """The chosen person's mask (h, w) bool cleaned: the pixels cut off at depth jumps next to it
+    (within its depth range, from ``zs`` its depths) back, an opening, small holes filled. Returns
+    (mask, its box (u0, v0, u1, v1) grid px), or (None, None) when nothing is left."""
     z_lo, z_hi = percentile(zs, [2, 98])
     # cut pixels of the body itself (next to a nearer arm) come back
     grow = cv2.dilate(person.view(np.uint8), _K3, iterations=2).astype(bool)
@@ -590,7 +641,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
         person = cv2.morphologyEx(person.view(np.uint8), cv2.MORPH_OPEN, ker).astype(bool)
     bx, by, bw_, bh_ = cv2.boundingRect(person.view(np.uint8))  # box of the nonzero pixels
     if bw_ == 0:
-        return Segmentation(empty, False, floor=floor, floor_mask=floor_mask, reason="person vanished in morphology")
+        return None, None
     u0, u1, v0, v1 = bx, bx + bw_, by, by + bh_
     if cfg.hole_area_m2 > 0:
         crop = ~person[v0:v1, u0:u1]
@@ -603,20 +654,7 @@ def segment_person(grid: WorkGrid, cfg: DetectConfig, floor_prior: FloorPlane | 
             fill[0] = False
             if fill.any():
                 person[v0:v1, u0:u1] |= fill[hl]
-    sel = np.flatnonzero(person & valid)
-    zs = np.take(z.ravel(), sel)
-    hh = np.take(hgt_img.ravel(), sel)
-    sub = max(1, zs.size // 3000)
-    z_lo, z_med, z_hi = percentile(zs[::sub], [2, 50, 98])
-    h_lo, h_bot, h_top, h_hi = percentile(hh, [0.5, 0.3, 99.7, 99.5])
-    return Segmentation(
-        mask=person, found=True, bbox=(u0, v0, u1, v1), centroid_cam_m=_centroid(P3, sel),
-        depth_median_m=float(z_med), depth_lo_m=float(z_lo), depth_hi_m=float(z_hi),
-        area_m2=float(np.sum((zs / f) ** 2)), height_m=float(h_hi - h_lo),
-        top_above_floor_m=float(h_top + floor.offset_m) if floor is not None else float("nan"),
-        bottom_above_floor_m=float(h_bot + floor.offset_m) if floor is not None else float("nan"),
-        floor=floor, floor_mask=floor_mask, n_candidates=n_cand, candidates=tuple(cands),
-    )
+    return person, (u0, v0, u1, v1)
 
 
 @dataclass(frozen=True, eq=False)
