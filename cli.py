@@ -527,7 +527,7 @@ SETTING_FLAGS = {
     "joint_map": "--map MAP.json",
     "correspondence": "--map MAP.json (retarget)",
     "rig": "--rig RIG.blend:ARMATURE",
-    "debug_dir": "--debug (track)",
+    "debug_dir": "--no-solve --debug (track)",
     "asf": "--asf ASF (retarget)",
 }
 

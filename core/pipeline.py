@@ -193,7 +193,7 @@ def track_job(clip_path: str | os.PathLike, config: TrackConfig | None = None,
     if not cfg.solve:
         return TrackOutputs(cfg, track, None, None, text=detected)
     if len(lost) == len(track.frames):
-        raise MocapError(f"{clip_path}: {no_person_message(len(track.frames), det_cfg)}")
+        raise MocapError(f"{clip_path}: {no_person_message(len(track.frames), det_cfg)}", setting="debug_dir")
     if dense_result is None:
         from .human.clik import ClikConfig
         from .human.solve import SolveConfig, solve_keypoints

@@ -1,4 +1,4 @@
-"""Observed key-point confidences that track the 3D error (issue 3; core.detect.export.evidence_factor).
+"""Observed key-point confidences that track the 3D error (core.detect.keypoint_output.evidence_factor).
 
 The detector's confidence of an observed key-point is its source's confidence (how it was found,
 ``SOURCE_CONFIDENCE``) times this frame's evidence: segment-length consistency with the body

@@ -528,9 +528,8 @@ def test_the_compiled_shoulder_rows_follow_their_definition():
     (background steps forward + backward) is shorter than the limit, or -1; both outcomes occur."""
     from depth_mocap.core.detect.template_search import _lookup, _shoulder_row_loop
 
-    kern = accel.compiled(_shoulder_row_loop) if accel.backend() == "numba" else None
-    if kern is None:
-        pytest.skip("numba backend not available")
+    with use_backend("numba"):                        # numba is a dependency: no numba fails here
+        kern = accel.compiled(_shoulder_row_loop)
     rng = np.random.default_rng(53)
     outcomes = set()
     for trial in range(150):

@@ -544,7 +544,8 @@ def no_person_message(n_frames: int, config: DetectConfig) -> str:
     """What to tell the user when no frame of a clip showed a person."""
     return (f"no person found in any of the {n_frames} frames; the subject must stand in view, "
             f"{config.min_depth_m:g}-{config.max_depth_m:g} m from the camera, whole (or the upper body with "
-            "--body upper); 'depth-mocap track --no-solve --debug' shows what the detector saw")
+            "body='upper'); detection alone with its overlays (solve=False and a debug_dir) shows what the "
+            "detector saw")
 
 
 def write_overlay(det: KeypointDetector, out_dir: Path, index: int) -> None:

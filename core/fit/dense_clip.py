@@ -124,7 +124,7 @@ def dense_track_clip(clip, config: DenseConfig | None = None, detect_config=None
     if not any(f.person_found for f in frames):
         from ..detect.tracker import no_person_message
 
-        raise NoPersonError(no_person_message(n, tr.detector.config))
+        raise NoPersonError(no_person_message(n, tr.detector.config), setting="debug_dir")
     if not valid.any():
         raise ConfigError("the dense tracker never initialised: no frame showed the subject's head, shoulders "
                           "and most key-points; start the clip with the subject in full view (a T-pose is best)")
