@@ -1,6 +1,6 @@
 """Accuracy across bodies that are not the tracker's model: sensors x skinned bodies x motions.
 
-Run: ``.venv/dev/bin/python benchmarks/accuracy_bodies.py [--jobs 2] [--seconds 2] [--out FILE.md]``
+Run: ``.venv/dev/bin/python benchmarks/accuracy_bodies.py [--jobs 2] [--seconds 1.5] [--out FILE.md]``
 (``--bodies``, ``--sensors``, ``--motions`` pick subsets; ``--method`` the tracking method,
 default ``fused``).
 
@@ -143,7 +143,7 @@ def main(argv=None) -> int:
     ap.add_argument("--bodies", nargs="*", default=None)
     ap.add_argument("--sensors", nargs="*", default=None)
     ap.add_argument("--motions", nargs="*", default=None)
-    ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--seconds", type=float, default=1.5)
     ap.add_argument("--method", default="fused")
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--tpose", type=float, default=0.0, help="seconds of T-pose before each clip (default none)")
