@@ -309,6 +309,37 @@ def initialise_multistart(solver: ClikSolver, targets: np.ndarray, weights: np.n
 
 
 # -- the solve ----------------------------------------------------------------------------------
+def _extrapolate_lost(tgt, w, vel, act, last_p, last_v, last_t, last_w, t_now: float, cfg: "SolveConfig"):
+    """Velocity extrapolation of the key-points lost for less than ``extrapolate_s``: their targets
+    ``tgt`` (14, 3) and weights ``w`` (14,) set in place from the last observed position and
+    velocity, the weight fading over ``extrapolate_s``; returns the target velocities (14, 3)."""
+    lost = (w == 0) & act & np.isfinite(last_t) & (t_now - last_t <= cfg.extrapolate_s) & (cfg.extrapolate_s > 0)
+    if not lost.any():
+        return vel
+    el = (t_now - last_t[lost])
+    tgt[lost] = last_p[lost] + last_v[lost] * el[:, None]
+    w[lost] = last_w[lost] * cfg.extrapolate_weight * (1.0 - el / cfg.extrapolate_s)
+    v = vel.copy()
+    v[lost] = last_v[lost]
+    return v
+
+
+def _observe(last_p, last_v, last_t, last_w, P_i, V_i, C_i, t: float, max_speed_mps: float) -> None:
+    """The extrapolation state (last position (14, 3), velocity (14, 3), time (14,), confidence
+    (14,)) updated in place with the key-points ``V_i`` observed at time ``t``: the velocity from
+    the last observation if it is recent (0.5 s), capped at ``max_speed_mps``."""
+    seen = V_i
+    dtp = np.maximum(t - last_t[seen], 1e-6)
+    vnew = np.where(np.isfinite(last_p[seen]) & (t - last_t[seen] < 0.5)[:, None],
+                    (P_i[seen] - np.nan_to_num(last_p[seen])) / dtp[:, None], 0.0)
+    sp = np.linalg.norm(vnew, axis=1, keepdims=True)
+    vnew *= np.minimum(1.0, max_speed_mps / np.maximum(sp, 1e-12))
+    last_v[seen] = vnew
+    last_p[seen] = P_i[seen]
+    last_t[seen] = t
+    last_w[seen] = C_i[seen]
+
+
 def solve_keypoints(track: KeypointTrack, config: SolveConfig | None = None):
     """Fit the human model to every frame of ``track`` (module notes). A generator: yields
     :class:`Progress` ("solve", frames done, total), returns a :class:`SolveResult`."""
@@ -399,32 +430,14 @@ def solve_keypoints(track: KeypointTrack, config: SolveConfig | None = None):
             if last:        # seen only now: counts from this frame on
                 new = (Wd[i] > 0) & ~both
                 tgt[new], w[new] = T[i, new], w_next[new]
-            v = vel
-            # velocity extrapolation of key-points lost for less than extrapolate_s
-            lost = (w == 0) & act & np.isfinite(last_t) & (t_now - last_t <= cfg.extrapolate_s) & (cfg.extrapolate_s > 0)
-            if lost.any():
-                el = (t_now - last_t[lost])
-                tgt[lost] = last_p[lost] + last_v[lost] * el[:, None]
-                w[lost] = last_w[lost] * cfg.extrapolate_weight * (1.0 - el / cfg.extrapolate_s)
-                v = v.copy()
-                v[lost] = last_v[lost]
+            v = _extrapolate_lost(tgt, w, vel, act, last_p, last_v, last_t, last_w, t_now, cfg)
             solver.step(tgt, np.clip(w, 0.0, 1.0), v, dt=h)
             dm = min(dm, solver.last_step.min_distance_m)
         steps[i] = m
         total_steps += m
-        # update the extrapolation state with this frame's observations
-        seen = V[i]
-        if seen.any():
+        if V[i].any():    # the extrapolation state takes this frame's observations
             last_any = b
-            dtp = np.maximum(b - last_t[seen], 1e-6)
-            vnew = np.where(np.isfinite(last_p[seen]) & (b - last_t[seen] < 0.5)[:, None],
-                            (P[i, seen] - np.nan_to_num(last_p[seen])) / dtp[:, None], 0.0)
-            sp = np.linalg.norm(vnew, axis=1, keepdims=True)
-            vnew *= np.minimum(1.0, cfg.max_extrapolation_speed_mps / np.maximum(sp, 1e-12))
-            last_v[seen] = vnew
-            last_p[seen] = P[i, seen]
-            last_t[seen] = b
-            last_w[seen] = C[i, seen]
+            _observe(last_p, last_v, last_t, last_w, P[i], V[i], C[i], b, cfg.max_extrapolation_speed_mps)
         w_prev = w_next
         record(i, dm)
         valid[i] = b - last_any <= cfg.max_unobserved_s
