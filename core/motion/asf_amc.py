@@ -371,6 +371,30 @@ def _read(p: Path, kind: str) -> str:
         raise MotionFormatError(f"{p}: cannot read the {kind} file ({exc})") from None
 
 
+def _amc_arrays(values: dict, lines_of: dict, n_values: dict, n_frames: int, path: str) -> dict[str, np.ndarray]:
+    """Each bone's (N, dofs) values as numbers; a clear error naming the line of a token that is not
+    a number or of a NaN / infinite value."""
+    arrays: dict[str, np.ndarray] = {}
+    for bone, rows in values.items():
+        try:
+            arr = np.array(rows, dtype=np.float64).reshape(n_frames, n_values[bone])
+        except ValueError:
+            for row, ln in zip(rows, lines_of[bone]):
+                for t in row:
+                    try:
+                        float(t)
+                    except ValueError:
+                        raise MotionFormatError(f"{path}:{ln}: {t!r} is not a number") from None
+            raise
+        bad = ~np.all(np.isfinite(arr), axis=1)
+        if bad.any():
+            raise MotionFormatError(
+                f"{path}:{lines_of[bone][int(np.argmax(bad))]}: NaN or infinite value for {bone!r}; the file is damaged"
+            )
+        arrays[bone] = arr
+    return arrays
+
+
 def parse_amc(
     text: str,
     asf: AsfSkeleton,
@@ -472,24 +496,7 @@ def parse_amc(
         warnings.append(msg + f"; kept the {n_frames} complete frames")
 
     to_rad = math.pi / 180.0 if angle_unit == "deg" else 1.0
-    arrays: dict[str, np.ndarray] = {}
-    for bone, rows in values.items():
-        try:
-            arr = np.array(rows, dtype=np.float64).reshape(n_frames, n_values[bone])
-        except ValueError:
-            for row, ln in zip(rows, lines_of[bone]):
-                for t in row:
-                    try:
-                        float(t)
-                    except ValueError:
-                        raise MotionFormatError(f"{path}:{ln}: {t!r} is not a number") from None
-            raise
-        bad = ~np.all(np.isfinite(arr), axis=1)
-        if bad.any():
-            raise MotionFormatError(
-                f"{path}:{lines_of[bone][int(np.argmax(bad))]}: NaN or infinite value for {bone!r}; the file is damaged"
-            )
-        arrays[bone] = arr
+    arrays = _amc_arrays(values, lines_of, n_values, n_frames, path)
     return _build_clip(asf, arrays, n_frames, name=name, fps=fps, to_rad=to_rad, warnings=warnings, where=path,
                        joint_map=joint_map)
 
