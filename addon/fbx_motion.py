@@ -24,7 +24,8 @@ import numpy as np
 
 from ..core.errors import MotionFormatError
 from ..core.motion.bvh import BVH_CONVENTIONS
-from ..core.motion.mocap import MotionClip, clip_from_rotations, make_skeleton, upright_rest
+from ..core.motion.mocap import MotionClip, clip_from_rotations
+from ..core.motion.skeleton_build import make_skeleton, upright_rest
 from . import compat
 
 __all__ = ["load_fbx_motion"]

@@ -22,7 +22,7 @@ from depth_mocap.core.errors import MotionFormatError
 from depth_mocap.core.motion import (KEYPOINT_STANDARD_JOINTS, STANDARD_INDEX, STANDARD_JOINTS, forward_kinematics,
                                      load_motion, standard_positions)
 from depth_mocap.core.motion.bvh import BVH_CONVENTIONS
-from depth_mocap.core.motion.mocap import make_skeleton
+from depth_mocap.core.motion.skeleton_build import make_skeleton
 
 KP = [STANDARD_INDEX[KEYPOINT_STANDARD_JOINTS[k]] for k in KEYPOINT_STANDARD_JOINTS]
 SIDES = {"L": {"Side": "Left", "S": "L", "s": "l", "side": "left"},

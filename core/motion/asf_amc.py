@@ -43,13 +43,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MotionFormatError
-from .mocap import (
-    MotionClip,
-    NamingConvention,
-    PointRef,
-    clip_from_rotations,
-    make_skeleton,
-)
+from .mocap import MotionClip, NamingConvention, PointRef, clip_from_rotations
+from .skeleton_build import make_skeleton
 from ..kin.so3 import euler_to_matrix
 
 __all__ = [

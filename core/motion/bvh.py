@@ -51,10 +51,9 @@ from .mocap import (
     NamingConvention,
     PointRef,
     clip_from_rotations,
-    make_skeleton,
     R_WORLD_MOCAP,
-    upright_rest,
 )
+from .skeleton_build import make_skeleton, upright_rest
 from ..kin.so3 import euler_to_matrix
 
 __all__ = ["load_bvh", "parse_bvh", "CMU_BVH", "BVH_CONVENTIONS"]
