@@ -9,6 +9,7 @@ import numpy as np
 
 from depth_mocap.core.detect.limb_labels import (FRONT_SLOPE_MIN, LIMBS, LimbPrediction, front_depth_slope,
                                                 geodesic_split, label_limbs)
+from depth_mocap.core.detect.limb_candidates import hands_below_crotch, side_strips
 from depth_mocap.core.detect.tracker import KeypointDetector
 
 PX_M = 0.02           # metres per grid pixel at the subject
@@ -150,7 +151,7 @@ def test_side_strips_are_the_trunk_box_beyond_the_calibrated_chest():
     tp = SimpleNamespace(shoulder_mid=np.array([30.0, 10.0]), side=np.array([1.0, 0.0]),
                          axis=np.array([0.0, -1.0]), params=np.array([0, 0, 0, 31.0, 30.0, 0, 0, 0, 0, 0]))
     body = SimpleNamespace(torso_width_m=0.30)      # 15 px: the chest spans u = 22.5 .. 37.5
-    both = KeypointDetector._side_strips(mask, mask, tp, body, S, 1.0)
+    both = side_strips(mask, mask, tp, body, S, 1.0)
     half = (0.15 + 0.015) * S
     uu = np.mgrid[0:60, 0:60][1]
     assert both.any() and np.all(np.abs(uu[both] - 30.0) > half)
@@ -158,9 +159,9 @@ def test_side_strips_are_the_trunk_box_beyond_the_calibrated_chest():
     assert vv[both].min() > 10 and vv[both].max() < 40     # between the shoulders and the waist
     assert np.any(uu[both] > 30) and np.any(uu[both] < 30)  # both sides
     # a turned trunk (cos 0.6) is narrower in the image: wider strips
-    turned = KeypointDetector._side_strips(mask, mask, tp, body, S, 0.6)
+    turned = side_strips(mask, mask, tp, body, S, 0.6)
     assert turned.sum() > both.sum()
-    assert not KeypointDetector._side_strips(mask, np.zeros(shape, bool), tp, body, S, 1.0).any()
+    assert not side_strips(mask, np.zeros(shape, bool), tp, body, S, 1.0).any()
 
 
 def _pred(chain_uv, radius_px, tracked=True):
@@ -183,16 +184,16 @@ def test_hands_below_the_crotch_line_go_to_the_arms():
     body = SimpleNamespace(pelvis_width_m=0.36, hand_m=0.18)   # zone: |u - 30| > 10 px, v < 30 + 11.5
     under = (vv - 30.0).astype(np.float64)                    # px below the crotch line v = 30
     lat_hip = (uu - 30.0).astype(np.float64)
-    got = KeypointDetector._hands_below_crotch(legs, preds, under, lat_hip, body, S)
+    got = hands_below_crotch(legs, preds, under, lat_hip, body, S)
     assert got is not None
     assert np.array_equal(got, hands & legs)                     # the hands, not a thigh pixel
     # an untracked leg (its neutral capsule says nothing): the split stays the thesis's
     untracked = dict(preds, left_leg=_pred([(34, 30), (34, 44), (34, 58), (34, 59)], 3, tracked=False))
-    assert KeypointDetector._hands_below_crotch(legs, untracked, under, lat_hip, body, S) is None
+    assert hands_below_crotch(legs, untracked, under, lat_hip, body, S) is None
     # a thigh spread out to the side (the leg's own capsule covers it) stays with the legs
     spread = _bar(shape, (34, 30), (50, 50), 3)[0] & (vv >= 30)
     preds_spread = dict(preds, left_leg=_pred([(34, 30), (42, 40), (50, 50), (51, 51)], 3))
-    got = KeypointDetector._hands_below_crotch(spread, preds_spread, under, lat_hip, body, S)
+    got = hands_below_crotch(spread, preds_spread, under, lat_hip, body, S)
     assert got is None or not (got & spread).any()
 
 

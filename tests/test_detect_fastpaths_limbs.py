@@ -543,8 +543,7 @@ def test_medial_bins_by_radix_sort_equal_the_lexsort_form(backend):
 def test_side_strips_on_the_trunk_box_equal_the_full_grid_form():
     from types import SimpleNamespace
 
-    from depth_mocap.core.detect.limb_candidates import _STRIP_MARGIN_M
-    from depth_mocap.core.detect.tracker import KeypointDetector
+    from depth_mocap.core.detect.limb_candidates import _STRIP_MARGIN_M, side_strips
 
     rng = np.random.default_rng(18)
     n_px = 0
@@ -562,7 +561,7 @@ def test_side_strips_on_the_trunk_box_equal_the_full_grid_form():
             a0, b0 = int(rng.integers(0, h)), int(rng.integers(0, w))
             box[a0:int(rng.integers(a0, h + 1)), b0:int(rng.integers(b0, w + 1))] = True
             trunk &= box
-        got = KeypointDetector._side_strips(mask, trunk, tp, body, s, yaw_cos)
+        got = side_strips(mask, trunk, tp, body, s, yaw_cos)
         vv, uu = np.mgrid[0:h, 0:w]  # the full-grid form
         ru, rv = uu - tp.shoulder_mid[0], vv - tp.shoulder_mid[1]
         lat = np.abs(ru * tp.side[0] + rv * tp.side[1])
@@ -676,7 +675,7 @@ def test_python_clip_of_floats_equals_np_clip():
 
 
 def _trunk_fore_full(z, mask, tp, s):
-    """KeypointDetector._trunk_fore as it was: on the whole crop, the line-fit matrix by np.stack."""
+    """template_tracking.trunk_fore's array form: on the whole crop, the line-fit matrix by np.stack."""
     from depth_mocap.core.detect.robust import median
 
     vv, uu = np.ogrid[0:mask.shape[0], 0:mask.shape[1]]
@@ -711,7 +710,7 @@ def test_trunk_lean_on_the_band_window_equals_the_whole_crop():
     from types import SimpleNamespace
 
     from depth_mocap.core.detect.crop_geometry import _band_window
-    from depth_mocap.core.detect.tracker import KeypointDetector
+    from depth_mocap.core.detect.template_tracking import trunk_fore
 
     rng = np.random.default_rng(21)
     n_found = 0
@@ -727,7 +726,7 @@ def test_trunk_lean_on_the_band_window_equals_the_whole_crop():
         z[rng.random((h, w)) < 0.1] = 0
         mask = rng.random((h, w)) < 0.9
         s = float(rng.uniform(30, 120))
-        got = KeypointDetector._trunk_fore(None, z, mask, tp, s)
+        got = trunk_fore(z, mask, tp, s)
         want = _trunk_fore_full(z, mask, tp, s)
         assert got == want
         n_found += got is not None

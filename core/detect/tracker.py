@@ -37,7 +37,7 @@ from .calibrate import combine, head_top_height, measure_frame
 from .config import DetectConfig
 from .grid import WorkGrid, reduce_factor, sanitize_depth, sanitize_depth_sampled
 from .keypoint_output import KeypointHistory, output_keypoints
-from .limb_candidates import hands_below_crotch, limb_candidates, side_strips
+from .limb_candidates import limb_candidates
 from .limb_names import LIMBS
 from .limb_tracking import LimbState, fit_frame_limbs, label_frame_limbs, predict_limb
 from .robust import median
@@ -471,14 +471,6 @@ class KeypointDetector:
         return FrameKeypoints(index, time_s, np.where(ok[:, None], out, np.nan), np.zeros(N_KP, bool), conf, sources,
                               True, diag)
 
-
-    # -- the stage functions under the detector's own names (tests call them so) -----------------
-    _side_strips = staticmethod(side_strips)
-    _hands_below_crotch = staticmethod(hands_below_crotch)
-
-    def _trunk_fore(self, z, mask, tp: HNTTemplate, s: float) -> float | None:
-        """:func:`.template_tracking.trunk_fore`."""
-        return trunk_fore(z, mask, tp, s)
 
     def _template_to_crop(self, grid: WorkGrid, off: np.ndarray, time_s: float | None = None) -> np.ndarray | None:
         """Last frame's template in this frame's crop (:func:`.template_tracking.template_to_crop`)."""
