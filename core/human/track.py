@@ -26,6 +26,7 @@ from ...rigs.anthropometry import STATURE_RATIOS
 from ..errors import ClipFormatError
 from ..frames import T_world_cam_from_floor, default_T_world_cam
 from ..keypoints import KEYPOINT_NAMES
+from ..kin.so3 import quat_wxyz_to_matrix
 from .model import BODY_MODES, JOINT_DOF_NAMES, BodyDimensions, HumanModel, HumanPose
 
 __all__ = ["PoseTrack", "DenseDiagnostics", "POSES_FORMAT", "estimate_T_world_cam"]
@@ -360,12 +361,6 @@ class PoseTrack:
         return json.loads(self.calibration_json)
 
 
-def _pelvis_up(q_wxyz: np.ndarray) -> np.ndarray:
-    """(N, 3) the y column of the rotation matrices of quaternions ``q_wxyz`` (N, 4), normalised first."""
-    w, x, y, z = np.moveaxis(q_wxyz / np.linalg.norm(q_wxyz, axis=-1, keepdims=True), -1, 0)
-    return np.stack([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], axis=-1)
-
-
 def estimate_T_world_cam(floor: dict | None, track: PoseTrack) -> tuple[np.ndarray, str]:
     """The camera's pose in the Blender world (z up, floor at z = 0) and where it came from:
     'floor' (the detector's floor plane ``floor``: ``up_cam``, ``offset_m``), else 'subject' (the
@@ -379,7 +374,7 @@ def estimate_T_world_cam(floor: dict | None, track: PoseTrack) -> tuple[np.ndarr
     valid = track.pose_valid
     if valid.sum() >= 1:
         Q = track.root_quat_wxyz[valid]
-        up = _pelvis_up(Q).mean(axis=0)  # pelvis y axis = the subject's up
+        up = quat_wxyz_to_matrix(Q)[:, :, 1].mean(axis=0)  # pelvis y axis = the subject's up
         if np.linalg.norm(up) > 0.5:
             up /= np.linalg.norm(up)
             K = track.keypoints_m[valid]
